@@ -1,0 +1,32 @@
+# sdagger: `make demo` runs the main job, `make test` the tests. Both install first on a fresh clone.
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+SDAG   := $(VENV)/bin/sdagger
+# torch is pinned to the CPU wheel on this machine's disk; set TORCH_SPEC="torch" to take your own build.
+TORCH_SPEC ?= torch==2.13.0
+
+.PHONY: install test demo bench lint clean
+
+$(VENV)/.installed: pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q "$(TORCH_SPEC)"
+	$(PY) -m pip install -q -e ".[dev]"
+	touch $@
+
+install: $(VENV)/.installed
+
+test: $(VENV)/.installed
+	$(PY) -m pytest -q
+
+demo: $(VENV)/.installed
+	$(SDAG) demo
+
+bench: $(VENV)/.installed
+	$(SDAG) bench --json
+
+lint: $(VENV)/.installed
+	$(VENV)/bin/ruff check src tests
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache

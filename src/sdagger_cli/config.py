@@ -1,0 +1,206 @@
+"""Typed configuration: one dataclass per Hydra config group, validated once, up front.
+
+The YAML files under ``conf/`` are composed by Hydra's compose API (in :func:`load_config`),
+merged onto these dataclasses (so unknown keys and ill-typed values fail), and then checked
+for ranges by :meth:`Config.validate`. The core only ever sees the dataclasses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sdagger_cli.errors import UserInputError
+from sdagger_cli.paths import conf_dir
+
+
+@dataclass
+class VehicleConfig:
+    """highway-env kinematic bicycle; steering is commanded in the paper's alpha units (see env)."""
+
+    length_m: float = 5.0
+    max_wheel_angle_deg: float = 35.0
+    max_accel: float = 3.0
+    max_decel: float = 6.0
+    speed_gain: float = 1.5
+    max_speed: float = 30.0
+
+
+@dataclass
+class CameraConfig:
+    """Pinhole camera on the car's roof; frames are height x width x 3 uint8."""
+
+    width: int = 256
+    height: int = 144
+    hfov_deg: float = 90.0
+    mount_height_m: float = 1.5
+    pitch_deg: float = 8.0
+    side_yaw_deg: float = 3.0
+    texture_resolution_m: float = 0.1
+    roi_top: int = 2
+    roi_height: int = 59
+    roi_width: int = 255
+
+
+@dataclass
+class ExpertConfig:
+    """The paper's rule-based expert (Eqs. SteeringCommand, RefDist, SpeedCommand) plus feedback."""
+
+    l_ref: float = 1.0
+    k_steering: float = 5.0
+    v_cruise: float = 13.8
+    k_speed: float = 10.0
+    v_min: float = 3.0
+    k_lateral: float = 0.02
+    k_heading: float = 0.1
+
+
+@dataclass
+class LabelsConfig:
+    """Table 'Threshold Values in Labeling Process' and the scale of the l2 metric."""
+
+    tau_safe: float = 0.5
+    tau_turn_deg: float = 0.25
+    tau_speed_turn: float = 10.0
+    tau_speed_straight: float = 13.75
+    steering_deg_at_tau_safe: float = 0.25
+    speed_at_tau_safe: float = 1.0
+
+
+@dataclass
+class EnvConfig:
+    dt: float = 0.1
+    substeps: int = 2
+    max_seconds: float = 1000.0
+    speed_history: int = 10
+    cameras: list[str] = field(default_factory=lambda: ["front"])
+    start_speed: float = 8.0
+    start_lateral_jitter_m: float = 0.5
+    start_heading_jitter_deg: float = 3.0
+
+
+@dataclass
+class Config:
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+    labels: LabelsConfig = field(default_factory=LabelsConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    seed: int = 0
+
+    def validate(self) -> Config:
+        """Check ranges that types cannot express. Raises UserInputError naming the field."""
+        positive = {
+            "vehicle.length_m": self.vehicle.length_m,
+            "vehicle.max_wheel_angle_deg": self.vehicle.max_wheel_angle_deg,
+            "vehicle.max_accel": self.vehicle.max_accel,
+            "vehicle.max_decel": self.vehicle.max_decel,
+            "vehicle.speed_gain": self.vehicle.speed_gain,
+            "vehicle.max_speed": self.vehicle.max_speed,
+            "camera.width": self.camera.width,
+            "camera.height": self.camera.height,
+            "camera.hfov_deg": self.camera.hfov_deg,
+            "camera.mount_height_m": self.camera.mount_height_m,
+            "camera.texture_resolution_m": self.camera.texture_resolution_m,
+            "camera.roi_height": self.camera.roi_height,
+            "camera.roi_width": self.camera.roi_width,
+            "expert.l_ref": self.expert.l_ref,
+            "expert.k_steering": self.expert.k_steering,
+            "expert.v_cruise": self.expert.v_cruise,
+            "labels.tau_safe": self.labels.tau_safe,
+            "labels.tau_turn_deg": self.labels.tau_turn_deg,
+            "labels.tau_speed_turn": self.labels.tau_speed_turn,
+            "labels.tau_speed_straight": self.labels.tau_speed_straight,
+            "labels.steering_deg_at_tau_safe": self.labels.steering_deg_at_tau_safe,
+            "labels.speed_at_tau_safe": self.labels.speed_at_tau_safe,
+            "env.dt": self.env.dt,
+            "env.substeps": self.env.substeps,
+            "env.max_seconds": self.env.max_seconds,
+            "env.speed_history": self.env.speed_history,
+        }
+        for key, value in positive.items():
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise UserInputError(f"config: {key} must be a positive number, got {value!r}")
+        non_negative = {
+            "expert.k_speed": self.expert.k_speed,
+            "expert.v_min": self.expert.v_min,
+            "expert.k_lateral": self.expert.k_lateral,
+            "expert.k_heading": self.expert.k_heading,
+            "camera.side_yaw_deg": self.camera.side_yaw_deg,
+            "camera.roi_top": self.camera.roi_top,
+            "env.start_speed": self.env.start_speed,
+            "env.start_lateral_jitter_m": self.env.start_lateral_jitter_m,
+            "env.start_heading_jitter_deg": self.env.start_heading_jitter_deg,
+        }
+        for key, value in non_negative.items():
+            if not (math.isfinite(value) and value >= 0):
+                raise UserInputError(f"config: {key} must be >= 0, got {value!r}")
+        if not self.vehicle.max_wheel_angle_deg < 80:
+            raise UserInputError("config: vehicle.max_wheel_angle_deg must be below 80 degrees")
+        if not self.camera.hfov_deg < 170:
+            raise UserInputError("config: camera.hfov_deg must be below 170 degrees")
+        unknown = set(self.env.cameras) - {"front", "left", "right"}
+        if unknown:
+            raise UserInputError(
+                f"config: env.cameras has unknown camera(s) {sorted(unknown)}; "
+                "choose from front, left, right"
+            )
+        if self.camera.roi_width > self.camera.width:
+            raise UserInputError(
+                f"config: camera.roi_width ({self.camera.roi_width}) exceeds "
+                f"camera.width ({self.camera.width})"
+            )
+        if self.expert.v_min > self.expert.v_cruise:
+            raise UserInputError("config: expert.v_min must not exceed expert.v_cruise")
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _hydra_compose(overrides: list[str]):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        return compose(config_name="config", overrides=overrides)
+
+
+def load_config(overrides: list[str] | None = None) -> Config:
+    """Compose ``conf/`` with Hydra overrides (``key=value``), type-check, and validate.
+
+    Every failure (an unknown key, a bad type, an unparsable override, a value out of range)
+    becomes one ``UserInputError`` line.
+    """
+    from hydra.errors import HydraException
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    overrides = list(overrides or [])
+    for item in overrides:
+        if "=" not in item:
+            raise UserInputError(
+                f"override {item!r} is not of the form key=value (e.g. expert.v_cruise=12)"
+            )
+    try:
+        composed = _hydra_compose(overrides)
+        schema = OmegaConf.structured(Config)
+        merged = OmegaConf.merge(schema, composed)
+        config = OmegaConf.to_object(merged)
+    except (HydraException, OmegaConfBaseException) as error:
+        message = str(error).strip().splitlines()[0]
+        raise UserInputError(f"config: bad override or config file: {message}") from None
+    assert isinstance(config, Config)
+    return config.validate()
+
+
+def save_config(config: Config, path: Path) -> None:
+    """Write the resolved config as YAML, atomically."""
+    import yaml
+
+    from sdagger_cli.io import atomic_write_text
+
+    atomic_write_text(path, yaml.safe_dump(config.to_dict(), sort_keys=False))

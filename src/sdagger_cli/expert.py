@@ -1,0 +1,62 @@
+"""The paper's rule-based expert (section Expert Policy), with a small feedback term.
+
+Steering (Eq. SteeringCommand): alpha, the signed angle between the road tangent at the car (T1)
+and the tangent l_ref further along the road (T2). Speed (Eqs. RefDist, SpeedCommand):
+V_cruise - beta * k_speed, with beta the unsigned angle between T1 and the tangent T3 at
+l_P2 = l_ref * V * k_steering ahead.
+
+Steering is expressed in the paper's units: alpha is the heading change over l_ref metres, so a
+command alpha asks for the curvature alpha / l_ref (the env turns it into a wheel angle). Alpha
+alone is pure curvature feed-forward: any offset or heading error is never corrected and the car
+drifts off. We add the smallest feedback that keeps it on the road:
+    steering = alpha - k_lateral * lateral_offset - k_heading * course_error,
+where the course error is the angle between the direction of travel and the road tangent.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from sdagger_cli.config import ExpertConfig
+from sdagger_cli.track import Track
+
+
+def wrap_angle(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class CarState:
+    """What the expert sees: the car's pose, speed, and its projection on the centreline.
+
+    ``course`` is the direction of travel: highway-env's bicycle model moves its centre at the
+    slip angle atan(tan(wheel) / 2) to the body heading, so in a turn the two differ.
+    """
+
+    x: float
+    y: float
+    heading: float
+    speed: float
+    s: float
+    lateral: float
+    course: float
+
+
+class Expert:
+    """pi*: maps a CarState to (steering [rad, alpha units], target speed [m/s])."""
+
+    def __init__(self, track: Track, cfg: ExpertConfig):
+        self.track = track
+        self.cfg = cfg
+
+    def act(self, state: CarState) -> tuple[float, float]:
+        cfg = self.cfg
+        road_heading = self.track.heading_at(state.s)
+        alpha = wrap_angle(self.track.heading_at(state.s + cfg.l_ref) - road_heading)
+        heading_error = wrap_angle(state.course - road_heading)
+        steering = alpha - cfg.k_lateral * state.lateral - cfg.k_heading * heading_error
+        l_p2 = cfg.l_ref * max(state.speed, 0.0) * cfg.k_steering
+        beta = abs(wrap_angle(self.track.heading_at(state.s + l_p2) - road_heading))
+        speed = max(cfg.v_min, cfg.v_cruise - beta * cfg.k_speed)
+        return steering, speed

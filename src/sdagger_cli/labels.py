@@ -1,0 +1,53 @@
+"""Trajectory classes (paper Eq. multi-class) and the scaled l2 metric (Eq. l2_norm_metric).
+
+The one implementation of each; every other module calls these.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sdagger_cli.config import LabelsConfig
+
+CLASS_NAMES = ("safe", "LL", "HL", "LR", "HR", "LS", "HS")
+"""Index i is the paper's class i + 1: Safe, unsafe Low/High-speed Left, Right, Straight."""
+UNSAFE_CLASS_NAMES = CLASS_NAMES[1:]
+SAFE = 0
+
+
+def action_scale(cfg: LabelsConfig) -> np.ndarray:
+    """Per-action weights so that 0.25 deg of steering, or 1 m/s of speed, has norm tau_safe.
+
+    Actions are (steering [rad], speed [m/s]); the weights apply to (degrees, m/s).
+    """
+    return np.array(
+        [cfg.tau_safe / cfg.steering_deg_at_tau_safe, cfg.tau_safe / cfg.speed_at_tau_safe]
+    )
+
+
+def scaled_l2(policy_action, expert_action, cfg: LabelsConfig) -> np.ndarray:
+    """||pi(phi) - pi*(phi)|| over scaled actions; inputs (..., 2) of (steering rad, speed m/s)."""
+    diff = np.asarray(policy_action, dtype=np.float64) - np.asarray(expert_action, np.float64)
+    diff = np.stack([np.degrees(diff[..., 0]), diff[..., 1]], axis=-1) * action_scale(cfg)
+    return np.sqrt(np.sum(diff * diff, axis=-1))
+
+
+def maneuver_class(expert_action, cfg: LabelsConfig) -> np.ndarray:
+    """The unsafe class (1..6) a state would get: left/right/straight by tau_turn on the
+    expert's steering, then low/high speed by tau_speed,turn or tau_speed,straight."""
+    action = np.asarray(expert_action, dtype=np.float64)
+    steering_deg = np.degrees(action[..., 0])
+    speed = action[..., 1]
+    left = steering_deg > cfg.tau_turn_deg
+    right = steering_deg < -cfg.tau_turn_deg
+    turning = left | right
+    threshold = np.where(turning, cfg.tau_speed_turn, cfg.tau_speed_straight)
+    high = speed >= threshold
+    base = np.where(left, 1, np.where(right, 3, 5))
+    return (base + high).astype(np.int64)
+
+
+def trajectory_class(policy_action, expert_action, cfg: LabelsConfig) -> np.ndarray:
+    """Paper Eq. multi-class: 0 (safe) when the scaled l2 <= tau_safe, else maneuver_class."""
+    unsafe = scaled_l2(policy_action, expert_action, cfg) > cfg.tau_safe
+    return np.where(unsafe, maneuver_class(expert_action, cfg), SAFE).astype(np.int64)
