@@ -191,10 +191,21 @@ def load_config(overrides: list[str] | None = None) -> Config:
         merged = OmegaConf.merge(schema, composed)
         config = OmegaConf.to_object(merged)
     except (HydraException, OmegaConfBaseException) as error:
-        message = str(error).strip().splitlines()[0]
-        raise UserInputError(f"config: bad override or config file: {message}") from None
+        raise UserInputError(f"config: {_one_line(error)}") from None
     assert isinstance(config, Config)
     return config.validate()
+
+
+def _one_line(error: Exception) -> str:
+    """Hydra and OmegaConf spread their messages over lines; keep what names the problem."""
+    lines = [line.strip() for line in str(error).strip().splitlines() if line.strip()]
+    lines = [line for line in lines if not line.startswith(("full_key:", "object_type", "Visit"))]
+    key = getattr(error, "full_key", None)
+    cause = getattr(error, "__cause__", None)
+    if cause is not None and getattr(cause, "full_key", None):
+        key = cause.full_key
+    message = " ".join(lines[:2]) or type(error).__name__
+    return f"{key}: {message}" if key and key not in message else message
 
 
 def save_config(config: Config, path: Path) -> None:

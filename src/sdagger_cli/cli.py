@@ -1,0 +1,212 @@
+"""The ``sdagger`` command line: a thin Typer layer over the core modules.
+
+Hydra overrides go as trailing arguments, e.g. ``sdagger drive --track test2 expert.v_cruise=12``.
+Bad input of any kind prints one line on stderr and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from sdagger_cli.errors import UserInputError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Interactive imitation learning for self-driving: DAgger, SafeDAgger, "
+    "EnsembleDAgger and Selective SafeDAgger on highway-env tracks.",
+)
+tracks_app = typer.Typer(no_args_is_help=True, help="List and show the tracks.")
+app.add_typer(tracks_app, name="tracks")
+
+Overrides = Annotated[
+    list[str] | None, typer.Argument(help="Hydra overrides, key=value (e.g. expert.v_cruise=12).")
+]
+
+
+def _config(overrides: list[str] | None):
+    from sdagger_cli.config import load_config
+
+    return load_config(overrides or [])
+
+
+def _output_path(path: Path, suffixes: tuple[str, ...], option: str) -> Path:
+    """Check an output path up front: right suffix, not a directory, parent creatable."""
+    if path.suffix.lower() not in suffixes:
+        raise UserInputError(f"{option} {path}: expected a file ending in {' or '.join(suffixes)}")
+    if path.is_dir():
+        raise UserInputError(f"{option} {path}: is a directory")
+    parent = path.parent
+    existing = next((p for p in (parent, *parent.parents) if p.exists()), None)
+    if existing is not None and not existing.is_dir():
+        raise UserInputError(f"{option} {path}: {existing} is a file, not a directory")
+    parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _make_env(track: str, overrides: list[str] | None, cameras: list[str] | None = None):
+    from sdagger_cli.env import TrackEnv
+
+    config = _config(overrides)
+    if cameras is not None:
+        config.env.cameras = cameras
+    return TrackEnv(track=track, config=config)
+
+
+def _policy(name: str, env):
+    from sdagger_cli.drive import ExpertPolicy
+
+    if name == "expert":
+        return ExpertPolicy(env)
+    raise UserInputError(f"--policy {name}: unknown policy; the only policy so far is 'expert'")
+
+
+@tracks_app.command("list")
+def tracks_list(as_json: Annotated[bool, typer.Option("--json")] = False) -> None:
+    """The shipped tracks with their length and turn mix."""
+    from sdagger_cli.env import min_turn_radius
+    from sdagger_cli.track import load_track, shipped_track_names
+
+    config = _config([])
+    radius = min_turn_radius(config.vehicle.length_m, config.vehicle.max_wheel_angle_deg)
+    rows = []
+    for name in shipped_track_names():
+        track = load_track(name, radius)
+        mix = track.turn_mix()
+        arcs = [p for p in track.pieces if p.is_arc]
+        rows.append({
+            "name": name, "length_m": round(track.length, 1), "width_m": track.width,
+            "left_m": round(mix["left_m"], 1), "right_m": round(mix["right_m"], 1),
+            "straight_m": round(mix["straight_m"], 1),
+            "min_radius_m": round(min(p.radius for p in arcs), 1) if arcs else None,
+        })
+    if as_json:
+        print(json.dumps(rows))
+        return
+    header = f"{'track':<8} {'length':>8} {'left':>7} {'right':>7} {'straight':>9} {'min R':>6}"
+    print(header)
+    for r in rows:
+        print(
+            f"{r['name']:<8} {r['length_m']:>7.0f}m {r['left_m']:>6.0f}m {r['right_m']:>6.0f}m "
+            f"{r['straight_m']:>8.0f}m {r['min_radius_m'] or 0:>5.0f}m"
+        )
+
+
+@tracks_app.command("show")
+def tracks_show(
+    track: Annotated[str, typer.Argument(help="A shipped track name or a track YAML path.")],
+    out: Annotated[Path, typer.Option("--out", help="Output image (.png or .pdf).")],
+    overrides: Overrides = None,
+) -> None:
+    """A top-down map coloured by the expert's trajectory class, with a camera strip."""
+    from sdagger_cli.viz import save_track_figure
+
+    out = _output_path(out, (".png", ".pdf"), "--out")
+    env = _make_env(track, overrides, cameras=[])
+    counts = save_track_figure(env, out)
+    print(f"wrote {out}  (expert lap samples per class: {counts})")
+
+
+@app.command()
+def drive(
+    track: Annotated[str, typer.Option("--track", help="Track name or YAML path.")] = "train",
+    policy: Annotated[str, typer.Option("--policy", help="'expert' or a checkpoint path.")] = (
+        "expert"
+    ),
+    seconds: Annotated[float, typer.Option("--seconds", min=0.1)] = 60.0,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    video: Annotated[Path | None, typer.Option("--video", help="Write an .mp4.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="One JSON line on stdout.")] = False,
+    overrides: Overrides = None,
+) -> None:
+    """Drive a track and report distance, laps, off-road events and mean |lateral offset|."""
+    from sdagger_cli.drive import drive as run_drive
+
+    if video is not None:
+        video = _output_path(video, (".mp4",), "--video")
+    env = _make_env(track, overrides)
+    driver = _policy(policy, env)
+    summary = run_drive(env, driver, seconds, seed=seed, video_path=video, progress=not as_json)
+    result = summary.to_dict()
+    if as_json:
+        print(json.dumps({k: result[k] for k in
+                          ("distance_m", "laps", "offroad_events", "mean_abs_lateral_m")}))
+        return
+    print(
+        f"{env.track.name}: {summary.distance_m:.0f} m in {summary.seconds:.0f} s, "
+        f"{summary.laps} laps, {summary.offroad_events} off-road events, "
+        f"mean |lateral| {summary.mean_abs_lateral_m:.3f} m"
+    )
+    if video is not None:
+        print(f"video: {video}")
+
+
+@app.command()
+def bench(
+    as_json: Annotated[bool, typer.Option("--json", help="One JSON line on stdout.")] = False,
+    seconds: Annotated[float, typer.Option("--seconds", min=0.2)] = 3.0,
+    overrides: Overrides = None,
+) -> None:
+    """Measure env, camera and training speed, with highway-env's racetrack-v0 as baseline."""
+    from sdagger_cli.bench import run_bench
+
+    result = run_bench(_config(overrides), seconds=seconds)
+    if as_json:
+        print(json.dumps(result))
+        return
+    for key, value in result.items():
+        print(f"{key:>36}: {value}")
+
+
+@app.command()
+def demo(
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("results/demo"),
+    seconds: Annotated[float, typer.Option("--seconds", min=1.0)] = 60.0,
+    overrides: Overrides = None,
+) -> None:
+    """The main job: render every track and drive the expert on each, with a video of train."""
+    from sdagger_cli.drive import ExpertPolicy
+    from sdagger_cli.drive import drive as run_drive
+    from sdagger_cli.env import TrackEnv
+    from sdagger_cli.track import shipped_track_names
+    from sdagger_cli.viz import save_track_figure
+
+    if out.exists() and not out.is_dir():
+        raise UserInputError(f"--out {out}: is a file, not a directory")
+    config = _config(overrides)
+    out.mkdir(parents=True, exist_ok=True)
+    lines = []
+    for name in shipped_track_names():
+        env = TrackEnv(track=name, config=config)
+        figure = out / f"track_{name}.png"
+        save_track_figure(env, figure)
+        video = out / "drive_train.mp4" if name == "train" else None
+        summary = run_drive(env, ExpertPolicy(env), seconds, video_path=video)
+        lines.append(
+            f"  {name:<7} {summary.distance_m:6.0f} m, {summary.laps} laps, "
+            f"{summary.offroad_events} off-road, mean |lateral| {summary.mean_abs_lateral_m:.3f} m"
+            f"  -> {figure}"
+        )
+    print(f"expert, {seconds:g} s per track:")
+    print("\n".join(lines))
+    print(f"video of the expert on train: {out / 'drive_train.mp4'}")
+    print(f"outputs are in {out}/")
+
+
+def main() -> None:
+    """Entry point: one line and exit code 2 for any bad input, never a traceback."""
+    try:
+        app()
+    except UserInputError as error:
+        print(f"sdagger: error: {error}", file=sys.stderr)
+        sys.exit(UserInputError.exit_code)
+    except OSError as error:
+        print(f"sdagger: error: {error.strerror or error}: {error.filename or ''}".rstrip(": "),
+              file=sys.stderr)
+        sys.exit(2)

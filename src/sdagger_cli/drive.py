@@ -1,0 +1,114 @@
+"""Closed-loop driving: run a policy on a track, summarise it, optionally record a video."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from tqdm import tqdm
+
+from sdagger_cli.env import TrackEnv
+from sdagger_cli.expert import Expert
+
+
+class DrivingPolicy(Protocol):
+    """Anything that picks (steering, target speed) for the env's current observation."""
+
+    def act(self, env: TrackEnv, observation: dict[str, np.ndarray]) -> tuple[float, float]: ...
+
+
+class ExpertPolicy:
+    """pi*, driving from the privileged car state."""
+
+    def __init__(self, env: TrackEnv):
+        self.expert = Expert(env.track, env.cfg.expert)
+
+    def act(self, env: TrackEnv, observation: dict[str, np.ndarray]) -> tuple[float, float]:
+        return self.expert.act(env.state)
+
+
+@dataclass
+class DriveSummary:
+    distance_m: float
+    laps: int
+    offroad_events: int
+    mean_abs_lateral_m: float
+    seconds: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def drive(
+    env: TrackEnv,
+    policy: DrivingPolicy,
+    seconds: float,
+    seed: int = 0,
+    video_path: Path | None = None,
+    progress: bool = True,
+) -> DriveSummary:
+    """Drive for ``seconds`` of simulated time. Leaving the road counts an off-road event and
+    restarts the car at a random position; laps count whole laps of progress along the road."""
+    steps = max(1, int(round(seconds / env.cfg.env.dt)))
+    observation, _ = env.reset(seed=seed)
+    recorder = VideoRecorder(env, video_path) if video_path else None
+    distance = 0.0
+    progress_m = 0.0
+    offroad = 0
+    abs_lateral = 0.0
+    try:
+        for _ in tqdm(range(steps), desc=f"driving {env.track.name}", disable=not progress):
+            action = policy.act(env, observation)
+            observation, ds, terminated, truncated, info = env.step(np.asarray(action, np.float32))
+            distance += abs(ds)
+            progress_m += ds
+            abs_lateral += abs(info["lateral"])
+            if recorder:
+                recorder.add(action, offroad)
+            if terminated or truncated:
+                offroad += int(terminated)
+                observation, _ = env.reset(seed=int(env.np_random.integers(2**31)))
+    finally:
+        if recorder:
+            recorder.close()
+    return DriveSummary(
+        distance_m=round(distance, 3),
+        laps=int(math.floor(progress_m / env.track.length)),
+        offroad_events=offroad,
+        mean_abs_lateral_m=round(abs_lateral / steps, 4),
+        seconds=round(steps * env.cfg.env.dt, 3),
+    )
+
+
+class VideoRecorder:
+    """An H.264 mp4 of the front camera beside a top-down map of the track."""
+
+    def __init__(self, env: TrackEnv, path: Path):
+        import imageio.v2 as imageio
+
+        from sdagger_cli.viz import TrackMap
+
+        self.env = env
+        self.path = Path(path)
+        self.map = TrackMap(env, size=288)
+        self.tmp = self.path.with_name(f".{self.path.stem}.partial{self.path.suffix}")
+        fps = int(round(1.0 / env.cfg.env.dt))
+        self.writer = imageio.get_writer(
+            self.tmp, fps=fps, codec="libx264", quality=7, macro_block_size=16,
+            ffmpeg_log_level="error", pixelformat="yuv420p",
+        )
+        self.ok = False
+
+    def add(self, action, offroad_events: int) -> None:
+        from sdagger_cli.viz import compose_video_frame
+
+        self.writer.append_data(compose_video_frame(self.env, self.map, action, offroad_events))
+
+    def close(self) -> None:
+        import os
+
+        self.writer.close()
+        os.replace(self.tmp, self.path)
