@@ -33,8 +33,7 @@ CAMERA_YAWS = {"front": 0.0, "left": 1.0, "right": -1.0}
 
 def paint_ground_texture(track: Track, resolution_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Top-down RGB texture of the track and the affine map world (x, y) -> texture (col, row)."""
-    x_min, y_min, x_max, y_max = track.bounds
-    x_min, y_min, x_max, y_max = x_min - MARGIN_M, y_min - MARGIN_M, x_max + MARGIN_M, y_max + MARGIN_M
+    x_min, y_min, x_max, y_max = np.array(track.bounds) + [-MARGIN_M, -MARGIN_M, MARGIN_M, MARGIN_M]
     cols = int(math.ceil((x_max - x_min) / resolution_m))
     rows = int(math.ceil((y_max - y_min) / resolution_m))
     world_to_texture = np.array(

@@ -59,12 +59,16 @@ def _make_env(track: str, overrides: list[str] | None, cameras: list[str] | None
     return TrackEnv(track=track, config=config)
 
 
+def _check_policy(name: str) -> None:
+    if name != "expert":
+        raise UserInputError(f"--policy {name}: unknown policy; the only policy so far is 'expert'")
+
+
 def _policy(name: str, env):
     from sdagger_cli.drive import ExpertPolicy
 
-    if name == "expert":
-        return ExpertPolicy(env)
-    raise UserInputError(f"--policy {name}: unknown policy; the only policy so far is 'expert'")
+    _check_policy(name)
+    return ExpertPolicy(env)
 
 
 @tracks_app.command("list")
@@ -128,6 +132,7 @@ def drive(
     """Drive a track and report distance, laps, off-road events and mean |lateral offset|."""
     from sdagger_cli.drive import drive as run_drive
 
+    _check_policy(policy)
     if video is not None:
         video = _output_path(video, (".mp4",), "--video")
     env = _make_env(track, overrides)

@@ -112,6 +112,11 @@ class TrackEnv(gym.Env):
         )
 
     @property
+    def speed_profile(self) -> np.ndarray:
+        """The past speed profile of the observation (oldest first), float32."""
+        return np.asarray(self._speeds, dtype=np.float32)
+
+    @property
     def laps(self) -> int:
         return int(math.floor(self.progress / self.track.length))
 
@@ -120,7 +125,8 @@ class TrackEnv(gym.Env):
         x, y, road_heading = self.track.pose_at(s)
         x -= lateral * math.sin(road_heading)
         y += lateral * math.cos(road_heading)
-        self.vehicle = TrackVehicle(self.road, self.track, x, y, road_heading + heading_offset, speed)
+        heading = road_heading + heading_offset
+        self.vehicle = TrackVehicle(self.road, self.track, x, y, heading, speed)
         self.road.vehicles = [self.vehicle]
         self._speeds.clear()
         self._speeds.extend([speed] * self._speeds.maxlen)

@@ -28,7 +28,8 @@ class TrackMap:
             env.rig = CameraRig(env.track, env.cfg.camera)
         texture = env.rig.texture
         self.scale = size / max(texture.shape[:2])
-        shape = (max(1, round(texture.shape[1] * self.scale)), max(1, round(texture.shape[0] * self.scale)))
+        rows, cols = texture.shape[:2]
+        shape = (max(1, round(cols * self.scale)), max(1, round(rows * self.scale)))
         small = cv2.resize(texture, shape, interpolation=cv2.INTER_AREA)
         self.image = np.full((size, size, 3), 40, np.uint8)
         self.offset = ((size - small.shape[0]) // 2, (size - small.shape[1]) // 2)

@@ -1,0 +1,3 @@
+from sdagger_cli.cli import main
+
+main()

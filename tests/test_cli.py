@@ -1,0 +1,121 @@
+"""The CLI end to end, through a real subprocess, on short drives."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+
+def sdagger(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "sdagger_cli", *args],
+        capture_output=True, text=True, cwd=cwd, timeout=300,
+    )
+
+
+def assert_one_line_error(result: subprocess.CompletedProcess, *fragments: str) -> None:
+    assert result.returncode == 2, result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+
+
+def test_tracks_list_shows_every_shipped_track():
+    result = sdagger("tracks", "list", "--json")
+    assert result.returncode == 0, result.stderr
+    rows = {row["name"]: row for row in json.loads(result.stdout)}
+    assert set(rows) >= {"train", "test1", "test2", "test3"}
+    for row in rows.values():
+        assert row["length_m"] > 500
+        total = row["left_m"] + row["right_m"] + row["straight_m"]
+        assert total == pytest.approx(row["length_m"], abs=0.5)
+    assert rows["test3"]["right_m"] > rows["test3"]["left_m"], "test3 runs clockwise"
+
+
+def test_tracks_show_writes_a_png(tmp_path):
+    out = tmp_path / "figs" / "train.png"
+    result = sdagger("tracks", "show", "train", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for name in ("LL", "HL", "LR", "HR", "LS", "HS"):
+        assert f"'{name}'" in result.stdout
+
+
+def test_drive_json_keys_and_expert_stays_on_road():
+    result = sdagger("drive", "--track", "test2", "--policy", "expert", "--seconds", "60",
+                     "--json")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    assert set(summary) == {"distance_m", "laps", "offroad_events", "mean_abs_lateral_m"}
+    assert summary["offroad_events"] == 0
+    assert summary["distance_m"] > 400
+    assert summary["mean_abs_lateral_m"] < 0.3
+
+
+def test_drive_override_changes_the_expert():
+    base = sdagger("drive", "--track", "test2", "--seconds", "30", "--json")
+    slow = sdagger("drive", "--track", "test2", "--seconds", "30", "--json",
+                   "expert.v_cruise=8")
+    assert base.returncode == 0 and slow.returncode == 0, slow.stderr
+    assert json.loads(slow.stdout)["distance_m"] < json.loads(base.stdout)["distance_m"] - 20
+
+
+def test_drive_accepts_a_track_path_and_writes_a_video(tmp_path):
+    track = Path(__file__).resolve().parents[1] / "tracks" / "test1.yaml"
+    video = tmp_path / "drive.mp4"
+    result = sdagger("drive", "--track", str(track), "--seconds", "5", "--video", str(video))
+    assert result.returncode == 0, result.stderr
+    import imageio.v2 as imageio
+
+    frames = sum(1 for _ in imageio.get_reader(video))
+    assert frames == 50
+    assert not list(tmp_path.glob(".*partial*"))
+
+
+@pytest.mark.parametrize(
+    ("args", "fragments"),
+    [
+        (("drive", "--track", "nowhere"), ("unknown track 'nowhere'",)),
+        (("drive", "--track", "missing/track.yaml"), ("track file not found",)),
+        (("drive", "expert.no_such_key=1"), ("expert.no_such_key",)),
+        (("drive", "expert.v_cruise=fast"), ("expert.v_cruise",)),
+        (("drive", "env.dt=-1"), ("env.dt",)),
+        (("drive", "v_cruise"), ("key=value",)),
+        (("drive", "--policy", "nobody"), ("--policy",)),
+        (("drive", "--video", "out.avi"), (".mp4",)),
+        (("tracks", "show", "train", "--out", "map.jpg"), (".png",)),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_code_2(args, fragments, tmp_path):
+    assert_one_line_error(sdagger(*args, cwd=tmp_path), *fragments)
+    assert not any(tmp_path.iterdir()), "nothing half-written is left behind"
+
+
+def test_bad_track_file_is_one_line(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: bad\nwidth: 7\nstart: {x: 0, y: 0, heading_deg: 0}\n"
+                   "segments:\n  - straight: 100\n  - left: {radius: -5, angle_deg: 90}\n")
+    assert_one_line_error(sdagger("drive", "--track", str(bad)), "bad.yaml", "segments[1]",
+                          "radius")
+
+
+def test_output_under_a_file_is_refused(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    result = sdagger("tracks", "show", "train", "--out", str(blocker / "map.png"))
+    assert_one_line_error(result, "is a file")
+
+
+def test_bench_json_has_the_peer_baselines():
+    result = sdagger("bench", "--json", "--seconds", "0.3")
+    assert result.returncode == 0, result.stderr
+    figures = json.loads(result.stdout.strip().splitlines()[-1])
+    for key in ("env_steps_per_s", "camera_fps", "racetrack_v0_steps_per_s",
+                "pygame_topdown_fps"):
+        assert figures[key] > 0
