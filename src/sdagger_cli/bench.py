@@ -113,14 +113,22 @@ def _bench_racetrack(seconds: float) -> tuple[float, float]:
     return steps_per_s, render_fps
 
 
-def run_bench(config: Config, track: str = "train", seconds: float = 3.0) -> dict[str, float]:
+def run_bench(
+    config: Config, track: str = "train", seconds: float = 3.0, progress: bool = True
+) -> dict[str, float]:
     """All benchmark figures, measured in this one process, one after another."""
     import torch
+    from tqdm import tqdm
 
     torch.set_num_threads(1)
+    stages = tqdm(total=3, desc="bench", disable=not progress)
     env_rate = bench_env(config, track, seconds)
+    stages.update()
     camera_fps = bench_camera(config, track, seconds)
+    stages.update()
     racetrack_rate, topdown_fps = bench_racetrack(seconds)
+    stages.update()
+    stages.close()
     result = {
         "env_steps_per_s": round(env_rate, 1),
         "camera_fps": round(camera_fps, 1),

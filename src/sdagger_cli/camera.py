@@ -40,11 +40,9 @@ def paint_ground_texture(track: Track, resolution_m: float) -> tuple[np.ndarray,
         [[1 / resolution_m, 0, -x_min / resolution_m], [0, -1 / resolution_m, y_max / resolution_m]]
     )
     rng = np.random.default_rng(zlib.crc32(track.name.encode()))
-    noise = rng.integers(-12, 13, size=(max(rows // 40, 2), max(cols // 40, 2)), dtype=np.int16)
-    noise = cv2.resize(noise.astype(np.float32), (cols, rows), interpolation=cv2.INTER_LINEAR)
-    texture = np.empty((rows, cols, 3), np.uint8)
-    for channel, value in enumerate(GRASS):
-        texture[..., channel] = np.clip(value + noise, 0, 255).astype(np.uint8)
+    noise = rng.integers(-12, 13, size=(max(rows // 40, 2), max(cols // 40, 2), 1))
+    grass = np.clip(np.array(GRASS) + noise, 0, 255).astype(np.uint8)
+    texture = cv2.resize(grass, (cols, rows), interpolation=cv2.INTER_LINEAR)
 
     shift = 4
     scale = float(1 << shift)
