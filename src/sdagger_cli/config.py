@@ -54,7 +54,7 @@ class ExpertConfig:
     k_speed: float = 10.0
     v_min: float = 3.0
     k_lateral: float = 0.02
-    k_heading: float = 0.1
+    k_heading: float = 0.25
 
 
 @dataclass

@@ -143,12 +143,12 @@ class Track:
             overshoot = max(-along, along - piece.length, 0.0)
             cost = math.hypot(overshoot, lateral)
             if best is None or cost < best[0]:
-                best = (cost, i, min(max(along, 0.0), piece.length), lateral)
+                best = (cost, i, min(max(along, 0.0), piece.length), lateral, overshoot)
             if overshoot == 0.0 and abs(lateral) <= self.width:
                 break
         assert best is not None
-        cost, i, along, lateral = best
-        if hint is not None and cost > self.width:
+        cost, i, along, lateral, overshoot = best
+        if hint is not None and (cost > self.width or overshoot > 0.0):
             return self.project(x, y, None)
         return (self.pieces[i].s0 + along) % self.length, lateral, i
 
