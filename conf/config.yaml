@@ -6,6 +6,14 @@ defaults:
   - expert: paper
   - labels: paper
   - env: default
+  - data: default
+  - model: default
+  - train: default
+  - eval: default
+  - loop: default
   - _self_
+  - experiment: default
 
 seed: 0
+experiment: default
+algo: {}     # the parameters of loop.algo, from conf/algo/<name>.yaml

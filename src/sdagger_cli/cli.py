@@ -60,15 +60,31 @@ def _make_env(track: str, overrides: list[str] | None, cameras: list[str] | None
 
 
 def _check_policy(name: str) -> None:
-    if name != "expert":
-        raise UserInputError(f"--policy {name}: unknown policy; the only policy so far is 'expert'")
+    if name != "expert" and not Path(name).exists():
+        raise UserInputError(
+            f"--policy {name}: give 'expert', a checkpoint (.pt) or a run's iter_*/best folder"
+        )
+
+
+def _load_learner(path: Path, config):
+    """A checkpoint file, or a folder of policy_*.pt (a run's iter_<i>/ or best/)."""
+    from sdagger_cli.train import load_checkpoint
+
+    if path.is_dir():
+        from sdagger_cli.experiment import load_learner
+
+        return load_learner(path, config)
+    return load_checkpoint(path, config.train.device)
 
 
 def _policy(name: str, env):
     from sdagger_cli.drive import ExpertPolicy
+    from sdagger_cli.evaluate import LearnedDriver
 
     _check_policy(name)
-    return ExpertPolicy(env)
+    if name == "expert":
+        return ExpertPolicy(env)
+    return LearnedDriver(_load_learner(Path(name), env.cfg))
 
 
 @tracks_app.command("list")
@@ -160,13 +176,147 @@ def bench(
 ) -> None:
     """Measure env, camera and training speed, with highway-env's racetrack-v0 as baseline."""
     from sdagger_cli.bench import run_bench
+    from sdagger_cli.learning_bench import bench_learning
 
-    result = run_bench(_config(overrides), seconds=seconds)
+    config = _config(overrides)
+    result = run_bench(config, seconds=seconds)
+    result.update(bench_learning(config))
     if as_json:
         print(json.dumps(result))
         return
     for key, value in result.items():
         print(f"{key:>36}: {value}")
+
+
+def _results_base(results: Path | None) -> Path:
+    if results is None:
+        return Path("results")
+    if not results.is_dir():
+        raise UserInputError(f"--results {results}: no such directory (create it first)")
+    return results
+
+
+@app.command("eval")
+def evaluate(
+    checkpoint: Annotated[Path, typer.Option("--checkpoint", help="A policy .pt or a run's "
+                                             "iter_*/ or best/ folder.")],
+    track: Annotated[str, typer.Option("--track", help="Track name or YAML path.")] = "train",
+    samples: Annotated[int | None, typer.Option("--samples", min=1)] = None,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="One JSON line on stdout.")] = False,
+    overrides: Overrides = None,
+) -> None:
+    """Closed-loop evaluation: the policy drives alone; the expert labels but never acts."""
+    import numpy as np
+
+    from sdagger_cli.evaluate import evaluate_closed_loop
+    from sdagger_cli.track import resolve_track_path
+
+    if not checkpoint.exists():
+        raise UserInputError(f"--checkpoint {checkpoint}: no such file or folder")
+    config = _config(overrides)
+    resolve_track_path(track)
+    learner = _load_learner(checkpoint, config)
+    result = evaluate_closed_loop(learner, config, np.random.default_rng(seed), track, samples)
+    if as_json:
+        keys = ("mean_l2", "per_class", "offroad_per_km", "mean_abs_lateral_m", "distance_m")
+        print(json.dumps({k: result[k] for k in keys}))
+        return
+    print(f"{result['track']}: mean l2 {result['mean_l2']:.4f} over {result['samples']} samples, "
+          f"{result['distance_m']:.0f} m, {result['offroad_events']} off-road "
+          f"({result['offroad_per_km'] or 0:.2f}/km), mean |lateral| "
+          f"{result['mean_abs_lateral_m']:.3f} m")
+    for name, row in result["per_class"].items():
+        mean = "-" if row["mean_l2"] is None else f"{row['mean_l2']:.4f}"
+        print(f"  {name:<5} mean l2 {mean:>8}  n={row['count']}")
+
+
+@app.command()
+def run(
+    algo: Annotated[str, typer.Option("--algo", help="Algorithm name (see `sdagger algos`).")],
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    results: Annotated[Path | None, typer.Option("--results", help="Base folder (results/).")]
+    = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue an unfinished run.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Delete an existing run first.")] = False,
+    overrides: Overrides = None,
+) -> None:
+    """One algorithm, one seed: D0, pi_0, N aggregation iterations, the best pi_i on the tests."""
+    from sdagger_cli.config import load_config
+    from sdagger_cli.experiment import build_algorithm, run_dir_for, run_experiment
+
+    base = _results_base(results)
+    config = load_config(overrides or [], algo=_algorithm_name(algo))
+    build_algorithm(config)
+    out = base / config.experiment
+    summary = run_experiment(config, seed, out, resume=resume, force=force)
+    run_dir = run_dir_for(out, summary["algo"], seed)
+    tests = ", ".join(f"{k} {v:.4f}" for k, v in summary["test_mean_l2"].items())
+    print(f"{summary['algo']} seed {seed}: {summary['queries_total']} queries, best iteration "
+          f"{summary['best_iteration']}, test mean l2: {tests}  ({summary['wall_s']:.0f} s)")
+    print(f"run directory: {run_dir}")
+
+
+def _algorithm_name(name: str) -> str:
+    from sdagger_cli.algorithms import get_algorithm
+
+    get_algorithm(name)
+    return name
+
+
+@app.command()
+def algos() -> None:
+    """The registered algorithms."""
+    from sdagger_cli.algorithms import available, get_algorithm
+
+    for name in available():
+        doc = (get_algorithm(name).__module__, get_algorithm(name).__doc__ or "")
+        module = __import__(doc[0], fromlist=["_"])
+        print(f"{name:<15} {(module.__doc__ or '').strip().splitlines()[0]}")
+
+
+DEFAULT_ALGOS = "selective,safedagger,ensembledagger,dagger,bc"
+
+
+@app.command()
+def compare(
+    algos: Annotated[str, typer.Option("--algos", help="Comma-separated algorithm names.")]
+    = DEFAULT_ALGOS,
+    seeds: Annotated[int, typer.Option("--seeds", min=1, help="Seeds 0..N-1.")] = 1,
+    executor: Annotated[str, typer.Option("--executor", help="local or ray.")] = "local",
+    address: Annotated[str | None, typer.Option("--address", help="Ray cluster address.")]
+    = None,
+    workers: Annotated[int, typer.Option("--workers", min=1)] = 2,
+    results: Annotated[Path | None, typer.Option("--results", help="Base folder (results/).")]
+    = None,
+    overrides: Overrides = None,
+) -> None:
+    """Run the grid of algorithms x seeds as independent jobs; finished jobs are skipped."""
+    from sdagger_cli.compare import compare as run_compare
+
+    base = _results_base(results)
+    names = [_algorithm_name(a.strip()) for a in algos.split(",") if a.strip()]
+    if not names:
+        raise UserInputError("--algos: give at least one algorithm")
+    experiment = _config(overrides).experiment
+    run_compare(names, seeds, overrides or [], base / experiment, executor, address, workers)
+    print(f"results: {base / experiment}  (next: sdagger report {base / experiment})")
+
+
+@app.command()
+def report(
+    directory: Annotated[Path, typer.Argument(help="An experiment folder, e.g. results/smoke.")]
+    = Path("results/default"),
+) -> None:
+    """Regenerate the paper's tables and figures from the files of a results folder."""
+    from sdagger_cli.report import write_report
+
+    result = write_report(directory)
+    print(f"report: {result.report_dir}  ({len(result.written)} files)")
+    for item in result.skipped:
+        print(f"  skipped {item}")
+    if not result.complete:
+        raise UserInputError(result.missing_line())
 
 
 @app.command()

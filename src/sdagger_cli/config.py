@@ -82,12 +82,93 @@ class EnvConfig:
 
 
 @dataclass
+class DataConfig:
+    """Expert datasets (dataset.py): D0 size, the three cameras of Eq. 3cam, the perturbations."""
+
+    d0_samples: int = 2800
+    bc_extra_samples: int = 3200
+    cameras: list[str] = field(default_factory=lambda: ["front", "left", "right"])
+    p_speed: float = 4.0
+    record_every: int = 3
+    episode_steps: int = 300
+    steering_noise: float = 0.01
+    speed_noise: float = 3.0
+    noise_rho: float = 0.95
+    start_speed_min: float = 0.0
+    start_speed_max: float = 14.0
+
+
+@dataclass
+class ModelConfig:
+    """The multi-task network (model.py, section Network Architecture)."""
+
+    conv_channels: list[int] = field(default_factory=lambda: [12, 24, 32, 32])
+    conv_kernels: list[list[int]] = field(
+        default_factory=lambda: [[7, 11], [5, 5], [3, 3], [3, 3]]
+    )
+    conv_strides: list[list[int]] = field(
+        default_factory=lambda: [[2, 4], [2, 2], [2, 2], [1, 1]]
+    )
+    visual_fc: list[int] = field(default_factory=lambda: [64, 32])
+    lstm_hidden: int = 16
+    speed_fc: list[int] = field(default_factory=lambda: [16])
+    head_fc: int = 32
+
+
+@dataclass
+class TrainConfig:
+    """NAdam training (train.py, section Training); conf/train/paper.yaml has the paper's values."""
+
+    lr: float = 2e-3
+    beta1: float = 0.9
+    beta2: float = 0.999
+    batch_size: int = 32
+    epochs: int = 30
+    brightness: float = 0.4
+    class_holdout: float = 0.2
+    holdout_block: int = 60
+    class_epochs: int = 20
+    class_lr: float = 1e-3
+    device: str = "auto"
+
+
+@dataclass
+class EvalConfig:
+    """Closed-loop evaluation (evaluate.py)."""
+
+    samples: int = 10000
+    cars: int = 4
+
+
+@dataclass
+class LoopConfig:
+    """Algorithm 1's loop (experiment.py): N iterations of T queries, the same for every algo."""
+
+    algo: str = "selective"
+    iterations: int = 10
+    queries_per_iteration: int = 320
+    validation_samples: int = 1000
+    test_tracks: list[str] = field(default_factory=lambda: ["test1", "test2", "test3"])
+    warm_start: bool = True
+    retrain_epochs: int = 8
+    max_rollout_steps: int = 20000
+    query_cameras: list[str] = field(default_factory=lambda: ["front"])
+
+
+@dataclass
 class Config:
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     expert: ExpertConfig = field(default_factory=ExpertConfig)
     labels: LabelsConfig = field(default_factory=LabelsConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    algo: dict[str, Any] = field(default_factory=dict)
+    experiment: str = "default"
     seed: int = 0
 
     def validate(self) -> Config:
@@ -154,7 +235,93 @@ class Config:
             )
         if self.expert.v_min > self.expert.v_cruise:
             raise UserInputError("config: expert.v_min must not exceed expert.v_cruise")
+        self._validate_learning()
+        self._validate_loop()
         return self
+
+    def _validate_loop(self) -> None:
+        loop = self.loop
+        for key in ("iterations", "queries_per_iteration", "validation_samples",
+                    "retrain_epochs", "max_rollout_steps"):
+            value = getattr(loop, key)
+            if value < 1:
+                raise UserInputError(f"config: loop.{key} must be at least 1, got {value}")
+        unknown = set(loop.query_cameras) - {"front", "left", "right"}
+        if unknown or not loop.query_cameras:
+            raise UserInputError(
+                "config: loop.query_cameras must be a non-empty subset of front, left, right"
+            )
+        if not self.experiment or "/" in self.experiment or self.experiment.startswith("."):
+            raise UserInputError(f"config: experiment must be a plain name, got "
+                                 f"{self.experiment!r}")
+
+    def _validate_learning(self) -> None:
+        """Ranges of the data, model, train and eval groups (learning core)."""
+        data, model, train = self.data, self.model, self.train
+        positive = {
+            "data.d0_samples": data.d0_samples,
+            "data.record_every": data.record_every,
+            "data.episode_steps": data.episode_steps,
+            "data.start_speed_max": data.start_speed_max,
+            "model.lstm_hidden": model.lstm_hidden,
+            "model.head_fc": model.head_fc,
+            "train.lr": train.lr,
+            "train.batch_size": train.batch_size,
+            "train.epochs": train.epochs,
+            "train.holdout_block": train.holdout_block,
+            "train.class_lr": train.class_lr,
+            "eval.samples": self.eval.samples,
+            "eval.cars": self.eval.cars,
+        }
+        for key, value in positive.items():
+            if not (math.isfinite(value) and value > 0):
+                raise UserInputError(f"config: {key} must be a positive number, got {value!r}")
+        non_negative = {
+            "data.bc_extra_samples": data.bc_extra_samples,
+            "data.p_speed": data.p_speed,
+            "data.steering_noise": data.steering_noise,
+            "data.speed_noise": data.speed_noise,
+            "data.start_speed_min": data.start_speed_min,
+            "train.class_epochs": train.class_epochs,
+        }
+        for key, value in non_negative.items():
+            if not (math.isfinite(value) and value >= 0):
+                raise UserInputError(f"config: {key} must be >= 0, got {value!r}")
+        unit = {
+            "data.noise_rho": data.noise_rho,
+            "train.beta1": train.beta1,
+            "train.beta2": train.beta2,
+            "train.brightness": train.brightness,
+            "train.class_holdout": train.class_holdout,
+        }
+        for key, value in unit.items():
+            if not (0 <= value < 1):
+                raise UserInputError(f"config: {key} must be in [0, 1), got {value!r}")
+        unknown = set(data.cameras) - {"front", "left", "right"}
+        if unknown or not data.cameras:
+            raise UserInputError(
+                f"config: data.cameras must be a non-empty subset of front, left, right, "
+                f"got {list(data.cameras)}"
+            )
+        if data.start_speed_min > data.start_speed_max:
+            raise UserInputError("config: data.start_speed_min must not exceed start_speed_max")
+        layers = (len(model.conv_channels), len(model.conv_kernels), len(model.conv_strides))
+        if len(set(layers)) != 1 or layers[0] < 2:
+            raise UserInputError(
+                "config: model.conv_channels, conv_kernels and conv_strides need the same "
+                f"length (at least 2), got {layers}"
+            )
+        for key in ("conv_kernels", "conv_strides"):
+            for pair in getattr(model, key):
+                if len(pair) != 2 or min(pair) < 1:
+                    raise UserInputError(f"config: model.{key} entries must be [h, w] >= 1")
+        widths = [*model.conv_channels, *model.visual_fc, *model.speed_fc]
+        if min(widths) < 1 or not model.visual_fc or not model.speed_fc:
+            raise UserInputError("config: model layer widths must be >= 1 and lists non-empty")
+        if train.device not in ("auto", "cpu", "cuda") and not train.device.startswith("cuda:"):
+            raise UserInputError(
+                f"config: train.device must be auto, cpu or cuda[:N], got {train.device!r}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -169,11 +336,12 @@ def _hydra_compose(overrides: list[str]):
         return compose(config_name="config", overrides=overrides)
 
 
-def load_config(overrides: list[str] | None = None) -> Config:
+def load_config(overrides: list[str] | None = None, algo: str | None = None) -> Config:
     """Compose ``conf/`` with Hydra overrides (``key=value``), type-check, and validate.
 
-    Every failure (an unknown key, a bad type, an unparsable override, a value out of range)
-    becomes one ``UserInputError`` line.
+    ``algo`` selects an algorithm: ``loop.algo`` and, when ``conf/algo/<algo>.yaml`` exists,
+    its parameters as ``algo``. Every failure (an unknown key, a bad type, an unparsable
+    override, a value out of range) becomes one ``UserInputError`` line.
     """
     from hydra.errors import HydraException
     from omegaconf import OmegaConf
@@ -185,6 +353,11 @@ def load_config(overrides: list[str] | None = None) -> Config:
             raise UserInputError(
                 f"override {item!r} is not of the form key=value (e.g. expert.v_cruise=12)"
             )
+    if algo is not None:
+        prefix = [f"loop.algo={algo}"]
+        if (conf_dir() / "algo" / f"{algo}.yaml").is_file():
+            prefix.append(f"+algo={algo}")
+        overrides = prefix + overrides
     try:
         composed = _hydra_compose(overrides)
         schema = OmegaConf.structured(Config)

@@ -1,0 +1,13 @@
+# Expert datasets (src/sdagger_cli/dataset.py). A sample is one ROI image and its label.
+d0_samples: 2800              # the paper's D0: 2800 images (section Training)
+bc_extra_samples: 3200        # behaviour cloning gets D0 plus the DAgger query budget (10 x 320)
+cameras: [front, left, right] # every recorded state gives one sample per camera (Eq. 3cam)
+p_speed: 4.0                  # m/s taken off the speed label of the side cameras (Eq. 3cam)
+record_every: 3               # record one state every this many env steps (decorrelates, covers >2 laps)
+episode_steps: 300            # expert rollouts restart at a random pose after this many steps
+# Perturbations (ours): the car executes expert + AR(1) noise; labels stay the clean expert action.
+steering_noise: 0.01          # rad (alpha units), stationary std of the steering perturbation
+speed_noise: 3.0              # m/s, stationary std of the speed perturbation (breaks "label = current speed")
+noise_rho: 0.95               # AR(1) coefficient per step (correlation time ~2 s)
+start_speed_min: 0.0          # rollout start speed drawn uniformly in [min, max]; low starts teach acceleration
+start_speed_max: 14.0

@@ -1,0 +1,28 @@
+# @package _global_
+# Tiny, for CI: every algorithm, compare and report in well under 2 minutes.
+experiment: smoke
+data:
+  d0_samples: 240
+  episode_steps: 120
+model:
+  conv_channels: [4, 8]
+  conv_kernels: [[7, 11], [5, 5]]
+  conv_strides: [[4, 8], [2, 2]]
+  visual_fc: [8]
+  lstm_hidden: 4
+  speed_fc: [4]
+  head_fc: 8
+train:
+  epochs: 2
+  class_epochs: 2
+  holdout_block: 20
+loop:
+  iterations: 2
+  queries_per_iteration: 16
+  validation_samples: 60
+  retrain_epochs: 1
+  max_rollout_steps: 400
+  test_tracks: [test1]
+eval:
+  samples: 100
+  cars: 4

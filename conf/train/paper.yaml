@@ -1,0 +1,12 @@
+# The paper's values (section Training): Nadam, lr 1e-5, momentum 0.99, 10 epochs, batch 32.
+lr: 1.0e-5
+beta1: 0.99
+beta2: 0.999
+batch_size: 32
+epochs: 10
+brightness: 0.4
+class_holdout: 0.2
+holdout_block: 60
+class_epochs: 10
+class_lr: 1.0e-5
+device: auto

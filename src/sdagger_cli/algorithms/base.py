@@ -1,0 +1,187 @@
+"""What every algorithm shares: the learner it trains, and the interactive rollout of one
+aggregation iteration (Algorithm 1, lines "while k <= T").
+
+An algorithm is a subclass of :class:`Algorithm` that says, at each step, who drives and
+whether the state is queried (labelled by the expert and added to D'). It can also change how
+its learner is trained (:meth:`Algorithm.fit`), what it prepares from the validation set before
+an iteration (:meth:`Algorithm.begin_iteration`), or how it collects data altogether
+(:meth:`Algorithm.collect`, as behaviour cloning does).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from sdagger_cli.config import Config
+from sdagger_cli.dataset import Samples, random_place, record_state, roi_image
+from sdagger_cli.env import TrackEnv
+from sdagger_cli.errors import UserInputError
+from sdagger_cli.expert import Expert
+from sdagger_cli.labels import CLASS_NAMES, SAFE, trajectory_class
+from sdagger_cli.train import Policy, PolicyOutput, train_policy
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One step's choice: who executes the action, and whether the state is queried."""
+
+    expert_drives: bool
+    query: bool
+    trigger_class: int = -1
+    """The class (index into CLASS_NAMES) that made the algorithm query, or -1."""
+
+
+class StepView:
+    """What an algorithm sees at one step: the learner's output for the car's current
+    observation and, on request, the expert's action (a call the loop counts)."""
+
+    def __init__(self, output: PolicyOutput, doubt: float | None, expert_fn, iteration: int,
+                 rng: np.random.Generator):
+        self.action = output.actions[0]
+        self.class_probs = output.class_probs[0]
+        self.doubt = doubt
+        self.iteration = iteration
+        self.rng = rng
+        self._expert_fn = expert_fn
+        self._expert_action: np.ndarray | None = None
+
+    @property
+    def predicted_class(self) -> int:
+        return int(np.argmax(self.class_probs))
+
+    @property
+    def expert_consulted(self) -> bool:
+        return self._expert_action is not None
+
+    def expert_action(self) -> np.ndarray:
+        if self._expert_action is None:
+            self._expert_action = np.asarray(self._expert_fn(), np.float64)
+        return self._expert_action
+
+
+@dataclass
+class CollectStats:
+    """The bookkeeping of one aggregation iteration (section 2 of the budget rules)."""
+
+    queries: int = 0
+    queries_by_class: list[int] = field(default_factory=lambda: [0] * len(CLASS_NAMES))
+    """Per class at query time: the class that triggered the query (selective's prediction),
+    or, for an algorithm that does not classify, the state's true trajectory class."""
+    true_classes: list[int] = field(default_factory=lambda: [0] * len(CLASS_NAMES))
+    """Per true trajectory class (Eq. multi-class with the expert's label) of the state."""
+    expert_calls: int = 0
+    handovers: int = 0
+    steps: int = 0
+    offroad_events: int = 0
+    expert_steps: int = 0
+
+
+@dataclass
+class EmptyParams:
+    """An algorithm without parameters of its own."""
+
+
+class Algorithm:
+    """Base class; see the module docstring. Subclasses are registered with ``@register``."""
+
+    name: ClassVar[str] = ""
+    Params: ClassVar[type] = EmptyParams
+
+    def __init__(self, config: Config, params: Any):
+        self.config = config
+        self.params = params
+
+    @classmethod
+    def parse_params(cls, raw: dict[str, Any]) -> Any:
+        """The typed parameters from ``config.algo`` (checked before anything runs)."""
+        from omegaconf import OmegaConf
+        from omegaconf.errors import OmegaConfBaseException
+
+        try:
+            merged = OmegaConf.merge(OmegaConf.structured(cls.Params), raw or {})
+            params = OmegaConf.to_object(merged)
+        except OmegaConfBaseException as error:
+            first = str(error).strip().splitlines()[0]
+            raise UserInputError(f"config: algo ({cls.name}): {first}") from None
+        check = getattr(params, "validate", None)
+        if check is not None:
+            check()
+        return params
+
+    # -- learning ----------------------------------------------------------------------------
+    def fit(self, samples: Samples, generator: torch.Generator, init, epochs: int | None,
+            progress=None):
+        """pi_i = argmin l_supervised(pi, pi*, D_i) (Eq. primary); warm-started from ``init``."""
+        config = self.config
+        if epochs is not None:
+            config = dataclasses.replace(config, train=dataclasses.replace(config.train,
+                                                                           epochs=epochs))
+        return train_policy(samples, config, generator, init, progress).policy
+
+    def initial_learner(self, pi0: Policy, d0: Samples, generator: torch.Generator,
+                        progress=None):
+        """The learner the iterations start from; by default the shared pi_0 itself."""
+        return pi0
+
+    def begin_iteration(self, iteration: int, learner, validation: dict) -> dict[str, Any]:
+        """Prepare iteration ``iteration`` from the learner's validation report; what is
+        returned is logged in the iteration's row."""
+        return {}
+
+    def decide(self, step: StepView) -> Decision:
+        raise NotImplementedError
+
+    # -- data --------------------------------------------------------------------------------
+    def collect(self, env: TrackEnv, learner, budget: int, iteration: int,
+                rng: np.random.Generator, max_steps: int) -> tuple[Samples, CollectStats]:
+        """Drive until ``budget`` states are queried (or ``max_steps``): the learner or the
+        expert drives as :meth:`decide` says; queried states are labelled by the expert."""
+        config = self.config
+        cameras = config.loop.query_cameras
+        expert = Expert(env.track, config.expert)
+        stats = CollectStats()
+        parts: list[Samples] = []
+        random_place(env, config, rng, config.env.start_speed)
+        previous_driver = None
+        while stats.queries < budget and stats.steps < max_steps:
+            frame = roi_image(env, "front")
+            output = learner.act(frame[None], env.speed_profile[None])
+            doubt = getattr(output, "doubt", None)
+            step = StepView(output, None if doubt is None else float(doubt[0]),
+                            lambda: expert.act(env.state), iteration, rng)
+            decision = self.decide(step)
+            if decision.expert_drives or decision.query:
+                expert_action = step.expert_action()
+            if decision.query:
+                parts.append(record_state(env, expert_action, config, cameras))
+                true_class = int(trajectory_class(step.action, expert_action, config.labels))
+                stats.queries += 1
+                stats.true_classes[true_class] += 1
+                trigger = decision.trigger_class if decision.trigger_class >= 0 else true_class
+                stats.queries_by_class[trigger] += 1
+            elif step.expert_consulted:
+                stats.expert_calls += 1
+            driver = "expert" if decision.expert_drives else "policy"
+            if previous_driver is not None and driver != previous_driver:
+                stats.handovers += 1
+            previous_driver = driver
+            stats.expert_steps += decision.expert_drives
+            env.step(expert_action if decision.expert_drives else step.action)
+            stats.steps += 1
+            if env.off_road:
+                stats.offroad_events += 1
+                random_place(env, config, rng, config.env.start_speed)
+                previous_driver = None
+        roi = config.camera.roi_height, config.camera.roi_width
+        samples = Samples.concat(parts) if parts else Samples.empty(roi, config.env.speed_history)
+        return samples, stats
+
+
+def unsafe_probability(class_probs: np.ndarray) -> float:
+    """P(unsafe) from the 7-way class head: 1 - P(safe)."""
+    return 1.0 - float(class_probs[SAFE])

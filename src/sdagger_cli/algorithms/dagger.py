@@ -1,0 +1,47 @@
+"""DAgger (Ross et al. 2011): roll out the beta-mixture of expert and learner, label every state.
+
+At iteration i the executed action is the expert's with probability beta_i, else the learner's;
+every visited state is queried. beta_i = max(0, 1 - i / N) (``linear``) or p ** i
+(``exponential``); D0 already plays DAgger's pure-expert first round.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sdagger_cli.algorithms import register
+from sdagger_cli.algorithms.base import Algorithm, Decision, StepView
+from sdagger_cli.errors import UserInputError
+
+
+@dataclass
+class DaggerParams:
+    beta_schedule: str = "linear"
+    beta_decay: float = 0.5
+
+    def validate(self) -> None:
+        if self.beta_schedule not in ("linear", "exponential"):
+            raise UserInputError(
+                f"config: algo.beta_schedule must be linear or exponential, got "
+                f"{self.beta_schedule!r}"
+            )
+        if not 0.0 <= self.beta_decay < 1.0:
+            raise UserInputError("config: algo.beta_decay must be in [0, 1)")
+
+
+@register("dagger")
+class Dagger(Algorithm):
+    Params = DaggerParams
+
+    def beta(self, iteration: int) -> float:
+        if self.params.beta_schedule == "linear":
+            return max(0.0, 1.0 - iteration / self.config.loop.iterations)
+        return self.params.beta_decay**iteration
+
+    def begin_iteration(self, iteration, learner, validation):
+        self._beta = self.beta(iteration)
+        return {"beta": round(self._beta, 6)}
+
+    def decide(self, step: StepView) -> Decision:
+        expert_drives = bool(step.rng.random() < self._beta)
+        return Decision(expert_drives=expert_drives, query=True)

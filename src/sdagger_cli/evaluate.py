@@ -1,0 +1,197 @@
+"""Closed-loop evaluation and the per-class statistics of section Training.
+
+:func:`evaluate_closed_loop`: the learned policy drives alone; at every visited state the
+expert's action is computed but not executed. Reported: the mean scaled l2 (Eq. l2_norm_metric,
+labels.scaled_l2), per-class mean l2 and counts (class by labels.trajectory_class), and the
+closed-loop figures the paper lacks: off-road events per km, mean |lateral offset|, distance
+driven and the longest stretch without leaving the road (``full_laps`` of it). On leaving the
+road the event is counted and the car restarts at a random pose (the rng's).
+
+:func:`validation_report`: on a pre-collected set, per-class mean l2, sigma and the weakness
+coefficient c_i = N_L2,i / N_i * mu_L2,i (Eq. class_weak), N_L2,i being the class's samples whose
+l2 lies within one sigma of its mean.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager, nullcontext
+
+import numpy as np
+import torch
+
+from sdagger_cli.config import Config, LabelsConfig
+from sdagger_cli.dataset import Samples, make_env, random_place, roi_image
+from sdagger_cli.expert import Expert
+from sdagger_cli.labels import CLASS_NAMES, scaled_l2, trajectory_class
+from sdagger_cli.train import Policy
+
+
+def per_class_l2(l2: np.ndarray, classes: np.ndarray) -> dict[str, dict]:
+    """Class name -> {"mean_l2": float or None when empty, "count": int}."""
+    out = {}
+    for i, name in enumerate(CLASS_NAMES):
+        values = l2[classes == i]
+        out[name] = {
+            "mean_l2": float(values.mean()) if len(values) else None,
+            "count": int(len(values)),
+        }
+    return out
+
+
+def class_statistics(l2: np.ndarray, classes: np.ndarray) -> dict[str, dict]:
+    """Per class: count N_i, mean mu, population sigma, N_L2,i (|l2 - mu| <= sigma) and the
+    weakness coefficient c_i = N_L2,i / N_i * mu (Eq. class_weak; 0 for an empty class)."""
+    l2, classes = np.asarray(l2, np.float64), np.asarray(classes)
+    out = {}
+    for i, name in enumerate(CLASS_NAMES):
+        values = l2[classes == i]
+        if len(values) == 0:
+            out[name] = {"count": 0, "mean_l2": None, "sigma": None, "n_within": 0, "weakness": 0.0}
+            continue
+        mu, sigma = float(values.mean()), float(values.std())
+        within = int(np.sum(np.abs(values - mu) <= sigma + 1e-12))
+        out[name] = {
+            "count": int(len(values)),
+            "mean_l2": mu,
+            "sigma": sigma,
+            "n_within": within,
+            "weakness": within / len(values) * mu,
+        }
+    return out
+
+
+def validation_report(policy: Policy, samples: Samples, labels: LabelsConfig) -> dict:
+    """The policy on a pre-collected labelled set: mean l2 and :func:`class_statistics`."""
+    predicted = policy.predict(samples).actions
+    l2 = scaled_l2(predicted, samples.actions, labels)
+    classes = trajectory_class(predicted, samples.actions, labels)
+    return {
+        "mean_l2": float(l2.mean()),
+        "samples": int(len(samples)),
+        "per_class": class_statistics(l2, classes),
+    }
+
+
+@contextmanager
+def torch_threads(n: int):
+    """Run a block with ``n`` torch threads, then restore (small-batch inference is fastest,
+    and immune to CPU contention, on one thread)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def evaluate_closed_loop(
+    policy: Policy,
+    config: Config,
+    rng: np.random.Generator,
+    track="train",
+    samples: int | None = None,
+    progress=None,
+) -> dict:
+    """The policy drives ``samples`` steps in all (default ``eval.samples``) alone on ``track``.
+
+    ``eval.cars`` cars drive side by side (independent envs, one batched inference per step),
+    samples / cars steps each; with one car this is the paper's single run.
+    """
+    n = config.eval.samples if samples is None else samples
+    n_cars = max(1, min(config.eval.cars, n))
+    envs = [make_env(track, config)]
+    envs += [make_env(track, config, like=envs[0]) for _ in range(n_cars - 1)]
+    expert = Expert(envs[0].track, config.expert)
+    lap = envs[0].track.length
+    start = time.perf_counter()
+    for env in envs:
+        random_place(env, config, rng, config.env.start_speed)
+    policy_actions = np.empty((n, 2))
+    expert_actions = np.empty((n, 2))
+    lateral = np.empty(n)
+    events, distance = 0, 0.0
+    stretch = np.zeros(n_cars)
+    longest = np.zeros(n_cars)
+    k = 0
+    with torch_threads(1) if policy.device.type == "cpu" else nullcontext():
+        while k < n:
+            cars = envs[: min(n_cars, n - k)]
+            rows = slice(k, k + len(cars))
+            states = [env.state for env in cars]
+            expert_actions[rows] = [expert.act(state) for state in states]
+            lateral[rows] = [state.lateral for state in states]
+            frames = np.stack([roi_image(env, "front") for env in cars])
+            speeds = np.stack([env.speed_profile for env in cars])
+            policy_actions[rows] = policy.act(frames, speeds).actions
+            for i, env in enumerate(cars):
+                _, ds, _, _, _ = env.step(policy_actions[k + i])
+                distance += ds
+                stretch[i] += ds
+                if env.off_road:
+                    events += 1
+                    longest[i] = max(longest[i], stretch[i])
+                    stretch[i] = 0.0
+                    random_place(env, config, rng, config.env.start_speed)
+            k += len(cars)
+            if progress:
+                progress(k, n)
+    longest = np.maximum(longest, stretch)
+    l2 = scaled_l2(policy_actions, expert_actions, config.labels)
+    classes = trajectory_class(policy_actions, expert_actions, config.labels)
+    error = policy_actions - expert_actions
+    km = distance / 1000.0
+    return {
+        "track": envs[0].track.name,
+        "samples": n,
+        "cars": n_cars,
+        "mean_l2": float(l2.mean()),
+        "per_class": per_class_l2(l2, classes),
+        "mean_abs_steering_error_deg": float(np.degrees(np.abs(error[:, 0])).mean()),
+        "mean_abs_speed_error_ms": float(np.abs(error[:, 1]).mean()),
+        "mean_speed_ms": float(distance / (n * config.env.dt)),
+        "offroad_events": events,
+        "offroad_per_km": events / km if km > 0 else None,
+        "mean_abs_lateral_m": float(np.abs(lateral).mean()),
+        "distance_m": float(distance),
+        "longest_stretch_m": float(longest.max()),
+        "full_laps": int(longest.max() // lap),
+        "wall_s": time.perf_counter() - start,
+    }
+
+
+class LearnedDriver:
+    """A Policy behind drive.DrivingPolicy's ``act(env, observation)`` (``sdagger drive``)."""
+
+    def __init__(self, policy: Policy):
+        self.policy = policy
+
+    def act(self, env, observation: dict) -> tuple[float, float]:
+        if "front" in observation and env.rig is not None:
+            roi = env.rig.roi(observation["front"])
+        else:
+            roi = roi_image(env, "front")
+        out = self.policy.act(roi, observation.get("speeds", env.speed_profile))
+        return float(out.steering[0]), float(out.speed[0])
+
+
+def lap_test(policy: Policy, config: Config, track="train", max_steps: int = 20000) -> dict:
+    """One car from the start line (no jitter): does the policy drive a full lap on the road?"""
+    env = make_env(track, config)
+    env.place(0.0, 0.0, 0.0, config.env.start_speed)
+    progress, steps, lateral = 0.0, 0, 0.0
+    with torch_threads(1) if policy.device.type == "cpu" else nullcontext():
+        while progress < env.track.length and steps < max_steps and not env.off_road:
+            out = policy.act(roi_image(env, "front"), env.speed_profile)
+            _, ds, _, _, _ = env.step((out.steering[0], out.speed[0]))
+            progress += ds
+            steps += 1
+            lateral = max(lateral, abs(env.state.lateral))
+    return {
+        "full_lap": bool(progress >= env.track.length and not env.off_road),
+        "progress_m": float(progress),
+        "steps": steps,
+        "lap_time_s": steps * config.env.dt,
+        "max_abs_lateral_m": float(lateral),
+        "left_road": bool(env.off_road),
+    }

@@ -1,0 +1,113 @@
+"""Speed and learning checks of the learning core (issue: Speed, Learning must work).
+
+``bench_learning(config)``: train samples/s through the real pipeline (train.train_policy:
+uint8 batches, /255, brightness augmentation, NAdam) and through a plain PyTorch loop over the
+same network on in-memory float tensors, in the same process; and the seconds to evaluate
+10000 closed-loop samples (render, expert, policy inference).
+
+``check_learning(config)``: BC on D0, then the mean l2 on the train track of the trained and of
+an untrained network, the trained one's closed-loop figures (off-road per km, ...) and
+evaluate.lap_test: one full lap from the start line without leaving the road.
+
+    python -m sdagger_cli.learning_bench [--learning] [overrides...]
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+from sdagger_cli.config import Config, load_config
+from sdagger_cli.dataset import collect_expert_data
+from sdagger_cli.evaluate import evaluate_closed_loop, lap_test, torch_threads
+from sdagger_cli.model import build_model, multitask_loss
+from sdagger_cli.train import Normalisation, resolve_device, train_policy, untrained_policy
+
+
+def reference_samples_per_s(samples, config: Config, epochs: int, generator) -> float:
+    """Plain loop: the same network and optimiser on pre-normalised in-memory float tensors."""
+    device = resolve_device(config.train.device)
+    model = build_model(config.model, generator, samples.images.shape[1:3]).to(device)
+    norm = Normalisation.fit(samples.actions)
+    images = torch.from_numpy(samples.images).permute(0, 3, 1, 2).float().div(255).to(device)
+    speeds = norm.speeds(samples.speeds).to(device)
+    steering, speed = (t.to(device) for t in norm.targets(samples.actions))
+    train = config.train
+    params = [p for name, p in model.named_parameters() if not name.startswith("class_head")]
+    optimizer = torch.optim.NAdam(params, lr=train.lr, betas=(train.beta1, train.beta2))
+    start = time.perf_counter()
+    for _ in range(epochs):
+        order = torch.randperm(len(samples), generator=generator).to(device)
+        for i in range(0, len(order), train.batch_size):
+            idx = order[i : i + train.batch_size]
+            losses = multitask_loss(model(images[idx], speeds[idx]), steering[idx], speed[idx])
+            optimizer.zero_grad(set_to_none=True)
+            losses["total"].backward()
+            optimizer.step()
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+    return epochs * len(samples) / (time.perf_counter() - start)
+
+
+def bench_learning(config: Config, samples: int = 1600, repeats: int = 2) -> dict:
+    """train_samples_per_s, train_reference_samples_per_s (best of ``repeats``, interleaved),
+    eval_10k_s; training on min(2, cpus) torch threads."""
+    rng = np.random.default_rng(config.seed)
+    data = collect_expert_data(config, samples, rng)
+    quick = replace(config, train=replace(config.train, epochs=1, class_holdout=0.0))
+    real, reference = [], []
+    with torch_threads(min(2, os.cpu_count() or 1)):
+        for repeat in range(repeats):
+            generator = torch.Generator().manual_seed(config.seed + repeat)
+            reference.append(reference_samples_per_s(data, quick, 1, generator))
+            result = train_policy(data, quick, generator)
+            real.append(result.train_samples_per_s)
+    evaluation = evaluate_closed_loop(result.policy, config, rng, samples=10000)
+    return {
+        "train_samples_per_s": round(max(real), 1),
+        "train_reference_samples_per_s": round(max(reference), 1),
+        "train_pipeline_ratio": round(max(real) / max(reference), 3),
+        "eval_10k_s": round(evaluation["wall_s"], 2),
+    }
+
+
+def check_learning(config: Config, seed: int | None = None) -> dict:
+    """BC on D0 (data.d0_samples): trained vs untrained mean l2 on the train track."""
+    seed = config.seed if seed is None else seed
+    from sdagger_cli.experiment import numpy_rng, torch_rng
+
+    data = collect_expert_data(config, config.data.d0_samples, numpy_rng(seed, "d0"))
+    generator = torch_rng(seed, "pi0")
+    with torch_threads(min(2, os.cpu_count() or 1)):
+        result = train_policy(data, config, generator)
+        untrained = untrained_policy(config, generator, data)
+    trained_eval = evaluate_closed_loop(result.policy, config, numpy_rng(seed, "eval0"))
+    untrained_eval = evaluate_closed_loop(untrained, config, numpy_rng(seed, "eval0"))
+    lap = lap_test(result.policy, config)
+    return {
+        "train_s": round(result.wall_s, 1),
+        "lap": lap,
+        "trained": trained_eval,
+        "untrained": untrained_eval,
+        "trained_mean_l2": trained_eval["mean_l2"],
+        "untrained_mean_l2": untrained_eval["mean_l2"],
+        "full_lap": lap["full_lap"],
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    learning = "--learning" in argv
+    config = load_config([a for a in argv if a != "--learning"])
+    out = check_learning(config) if learning else bench_learning(config)
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,105 @@
+"""The paper's multi-task network (section Network Architecture, after its ref. c6).
+
+- Visual encoder: convolutions (large kernels on Conv1 and Conv2) and fully connected layers;
+  its last FC feeds the steering output.
+- Speed encoder: an LSTM over the past speed profile, then fully connected layers.
+- Speed and 7-way trajectory class (Eq. multi-class) from [visual features, speed features].
+- ReLU everywhere. Losses: MAE for steering and speed, cross-entropy for the class.
+
+Inputs are normalised by the caller (train.Policy): images in [0, 1] as (B, 3, H, W), speeds
+standardised; outputs are standardised steering and speed, and class logits. Images enter in
+channels_last memory order (a permuted (B, H, W, 3) batch), which is the fast layout on CPU.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from sdagger_cli.config import ModelConfig
+from sdagger_cli.labels import CLASS_NAMES
+
+
+def mlp(sizes: list[int]) -> nn.Sequential:
+    """Linear layers with ReLU after each."""
+    layers: list[nn.Module] = []
+    for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
+        layers += [nn.Linear(n_in, n_out), nn.ReLU()]
+    return nn.Sequential(*layers)
+
+
+class MultiTaskNet(nn.Module):
+    def __init__(self, cfg: ModelConfig, roi_shape: tuple[int, int] = (59, 255)):
+        super().__init__()
+        self.roi_shape = tuple(roi_shape)
+        convs: list[nn.Module] = []
+        channels = 3
+        for width, kernel, stride in zip(
+            cfg.conv_channels, cfg.conv_kernels, cfg.conv_strides, strict=True
+        ):
+            convs += [nn.Conv2d(channels, width, tuple(kernel), tuple(stride)), nn.ReLU()]
+            channels = width
+        self.conv = nn.Sequential(*convs, nn.Flatten())
+        with torch.no_grad():
+            n_flat = self.conv(torch.zeros(1, 3, *roi_shape)).shape[1]
+        self.visual_fc = mlp([n_flat, *cfg.visual_fc])
+        self.steering = nn.Linear(cfg.visual_fc[-1], 1)
+        self.lstm = nn.LSTM(1, cfg.lstm_hidden, batch_first=True)
+        self.speed_fc = mlp([cfg.lstm_hidden, *cfg.speed_fc])
+        n_joint = cfg.visual_fc[-1] + cfg.speed_fc[-1]
+        self.speed_head = nn.Sequential(*mlp([n_joint, cfg.head_fc]), nn.Linear(cfg.head_fc, 1))
+        self.class_head = nn.Sequential(
+            *mlp([n_joint, cfg.head_fc]), nn.Linear(cfg.head_fc, len(CLASS_NAMES))
+        )
+
+    def features(self, images: torch.Tensor, speeds: torch.Tensor) -> torch.Tensor:
+        """[visual, speed] features: (B, visual_fc[-1] + speed_fc[-1])."""
+        visual = self.visual_fc(self.conv(images))
+        _, (hidden, _) = self.lstm(speeds.unsqueeze(-1))
+        return torch.cat([visual, self.speed_fc(hidden[-1])], dim=1)
+
+    def heads(self, joint: torch.Tensor, n_visual: int):
+        steering = self.steering(joint[:, :n_visual]).squeeze(1)
+        return steering, self.speed_head(joint).squeeze(1), self.class_head(joint)
+
+    def forward(self, images: torch.Tensor, speeds: torch.Tensor):
+        """(steering, speed, class logits): (B,), (B,), (B, 7)."""
+        return self.heads(self.features(images, speeds), self.steering.in_features)
+
+
+def init_weights(model: nn.Module, generator: torch.Generator) -> nn.Module:
+    """Deterministic initialisation from ``generator`` (no global seeding).
+
+    Kaiming-uniform weights for the ReLU layers, zero biases, PyTorch's default LSTM range.
+    """
+    with torch.no_grad():
+        for module in model.modules():
+            if isinstance(module, nn.Conv2d | nn.Linear):
+                nn.init.kaiming_uniform_(module.weight, nonlinearity="relu", generator=generator)
+                nn.init.zeros_(module.bias)
+            elif isinstance(module, nn.LSTM):
+                bound = 1 / math.sqrt(module.hidden_size)
+                for param in module.parameters():
+                    nn.init.uniform_(param, -bound, bound, generator=generator)
+    return model
+
+
+def build_model(cfg: ModelConfig, generator: torch.Generator, roi_shape=(59, 255)) -> MultiTaskNet:
+    model = init_weights(MultiTaskNet(cfg, roi_shape), generator)
+    return model.to(memory_format=torch.channels_last)
+
+
+def multitask_loss(outputs, steering, speed, classes=None) -> dict[str, torch.Tensor]:
+    """MAE steering + MAE speed (+ cross-entropy class when ``classes`` is given)."""
+    pred_steering, pred_speed, logits = outputs
+    losses = {
+        "steering": F.l1_loss(pred_steering, steering),
+        "speed": F.l1_loss(pred_speed, speed),
+    }
+    if classes is not None:
+        losses["class"] = F.cross_entropy(logits, classes)
+    losses["total"] = sum(losses.values())
+    return losses

@@ -1,0 +1,295 @@
+"""Learning core: dataset, network, training, checkpoints, evaluation, BC (issue 3)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from sdagger_cli.config import load_config
+from sdagger_cli.dataset import (
+    Dataset,
+    Samples,
+    camera_labels,
+    collect_expert_data,
+    make_env,
+    record_state,
+)
+from sdagger_cli.errors import UserInputError
+from sdagger_cli.evaluate import (
+    class_statistics,
+    evaluate_closed_loop,
+    lap_test,
+    validation_report,
+)
+from sdagger_cli.expert import Expert
+from sdagger_cli.labels import CLASS_NAMES
+from sdagger_cli.model import build_model, multitask_loss
+from sdagger_cli.train import (
+    PolicyOutput,
+    holdout_split,
+    image_batch,
+    load_checkpoint,
+    save_checkpoint,
+    train_policy,
+    untrained_policy,
+)
+
+TINY = [
+    "data.d0_samples=120",
+    "data.bc_extra_samples=30",
+    "data.episode_steps=60",
+    "train.epochs=2",
+    "train.class_epochs=1",
+    "train.holdout_block=12",
+    "train.device=cpu",
+    "eval.samples=60",
+]
+
+
+@pytest.fixture(scope="module")
+def config():
+    return load_config(TINY)
+
+
+@pytest.fixture(scope="module")
+def data(config):
+    return collect_expert_data(config, 120, np.random.default_rng(0))
+
+
+@pytest.fixture(scope="module")
+def trained(config, data):
+    return train_policy(data, config, torch.Generator().manual_seed(0))
+
+
+def test_dataset_fields_and_determinism(config, data):
+    assert len(data) == 120
+    assert data.images.shape == (120, 59, 255, 3) and data.images.dtype == np.uint8
+    assert data.speeds.shape == (120, config.env.speed_history)
+    assert data.actions.shape == (120, 2) and data.classes.min() >= 1
+    assert set(np.unique(data.camera)) == {0, 1, 2}
+    again = collect_expert_data(config, 120, np.random.default_rng(0))
+    for name in ("images", "speeds", "actions", "s", "lateral"):
+        assert np.array_equal(getattr(data, name), getattr(again, name))
+
+
+def test_camera_labels_eq_3cam(config):
+    gamma = math.radians(config.camera.side_yaw_deg)
+    labels = camera_labels((0.01, 12.0), ("front", "left", "right"), gamma, 4.0)
+    np.testing.assert_allclose(
+        labels, [[0.01, 12.0], [0.01 - gamma, 8.0], [0.01 + gamma, 8.0]], rtol=1e-6
+    )
+    assert camera_labels((0.0, 2.0), ("left",), gamma, 4.0)[0, 1] == 0.0
+
+
+def test_side_camera_correction_has_the_experts_sign(config):
+    """The left camera sees the road as a car yawed left would: the expert then steers right."""
+    env = make_env("train", config)
+    expert = Expert(env.track, config.expert)
+    gamma = math.radians(config.camera.side_yaw_deg)
+    env.place(10.0, 0.0, 0.0, 10.0)
+    straight = expert.act(env.state)[0]
+    env.place(10.0, 0.0, gamma, 10.0)
+    yawed_left = expert.act(env.state)[0]
+    left_label = camera_labels((straight, 10.0), ("left",), gamma, 4.0)[0, 0]
+    assert np.sign(yawed_left - straight) == np.sign(left_label - straight) == -1
+
+
+def test_record_state_one_sample_per_camera(config):
+    env = make_env("train", config)
+    env.place(30.0, 0.5, 0.0, 9.0)
+    samples = record_state(env, (0.02, 11.0), config)
+    assert len(samples) == 3 and samples.images.shape == (3, 59, 255, 3)
+    assert not np.array_equal(samples.images[1], samples.images[2])
+    np.testing.assert_allclose(samples.s, env.state.s, rtol=1e-6)
+    np.testing.assert_allclose(samples.speeds[0], 9.0)
+
+
+def test_dataset_appends_without_rewriting(tmp_path, data):
+    store = Dataset(tmp_path)
+    store.append(data.take(slice(0, 60)), "d0")
+    first = (tmp_path / "shard_00000.npz").read_bytes()
+    store.append(data.take(slice(60, 90)), "round_1")
+    assert (tmp_path / "shard_00000.npz").read_bytes() == first
+    index = json.loads((tmp_path / "index.json").read_text())
+    assert [s["samples"] for s in index["shards"]] == [60, 30]
+    reopened = Dataset(tmp_path)
+    assert len(reopened) == 90 and reopened.rounds == ["d0", "round_1"]
+    assert np.array_equal(reopened.samples.images, data.images[:90])
+
+
+def test_shapes_and_losses(config):
+    model = build_model(config.model, torch.Generator().manual_seed(0))
+    images = torch.rand(4, 3, 59, 255)
+    steering, speed, logits = model(images, torch.zeros(4, config.env.speed_history))
+    assert steering.shape == (4,) and speed.shape == (4,) and logits.shape == (4, len(CLASS_NAMES))
+    losses = multitask_loss(
+        (torch.tensor([1.0, -1.0]), torch.tensor([0.0, 2.0]), torch.zeros(2, 7)),
+        torch.tensor([0.0, 0.0]),
+        torch.tensor([1.0, 1.0]),
+        torch.tensor([0, 3]),
+    )
+    assert losses["steering"].item() == pytest.approx(1.0)
+    assert losses["speed"].item() == pytest.approx(1.0)
+    assert losses["class"].item() == pytest.approx(math.log(7))
+    assert losses["total"].item() == pytest.approx(2 + math.log(7))
+
+
+def test_augmentation_only_with_a_generator():
+    images = torch.full((3, 59, 255, 3), 128, dtype=torch.uint8)
+    plain = image_batch(images, torch.device("cpu"), brightness=0.4)
+    assert torch.equal(plain, torch.full((3, 3, 59, 255), 128 / 255))
+    augmented = image_batch(images, torch.device("cpu"), 0.4, torch.Generator().manual_seed(0))
+    assert not torch.equal(augmented, plain)
+    factors = augmented[:, 0, 0, 0] / plain[:, 0, 0, 0]
+    assert torch.all((factors >= 0.6 - 1e-6) & (factors <= 1.4 + 1e-6))
+
+
+def test_policy_inference_is_deterministic_and_unaugmented(trained, data):
+    policy = trained.policy
+    first = policy.act(data.images[:5], data.speeds[:5])
+    second = policy.act(data.images[:5], data.speeds[:5])
+    assert np.array_equal(first.actions, second.actions)
+    one = policy.act(data.images[0], data.speeds[0])
+    assert isinstance(one, PolicyOutput) and one.class_probs.shape == (1, 7)
+    np.testing.assert_allclose(one.class_probs.sum(), 1.0)
+    np.testing.assert_allclose(one.actions[0], first.actions[0], rtol=1e-5, atol=1e-6)
+
+
+def test_tiny_training_loss_falls(config, data):
+    quick = load_config([*TINY, "train.epochs=6", "train.class_holdout=0"])
+    result = train_policy(data, quick, torch.Generator().manual_seed(1))
+    losses = [h["loss"] for h in result.history]
+    assert losses[-1] < 0.8 * losses[0]
+    again = train_policy(data, quick, torch.Generator().manual_seed(1))
+    assert [h["loss"] for h in again.history] == losses
+
+
+def test_class_head_trained_on_held_out_split(trained):
+    assert sum(trained.holdout_class_counts.values()) > 0
+    assert len(trained.class_history) == 1
+
+
+def test_holdout_split_uses_whole_blocks():
+    fit, held = holdout_split(100, 0.3, 10, torch.Generator().manual_seed(0))
+    assert len(np.intersect1d(fit, held)) == 0 and len(fit) + len(held) == 100
+    assert len(held) == 30 and set(np.bincount(held // 10)[np.unique(held // 10)]) == {10}
+
+
+def test_checkpoint_round_trip(tmp_path, trained, data):
+    path = tmp_path / "policy.pt"
+    save_checkpoint(trained.policy, path, {"note": "test"})
+    loaded = load_checkpoint(path, device="cpu")
+    before = trained.policy.act(data.images[:8], data.speeds[:8])
+    after = loaded.act(data.images[:8], data.speeds[:8])
+    assert np.array_equal(before.actions, after.actions)
+    assert np.array_equal(before.class_probs, after.class_probs)
+    payload = torch.load(path, weights_only=True)
+    assert payload["meta"] == {"note": "test"} and "torch" in payload["versions"]
+    assert payload["config"]["train"]["epochs"] == 2
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(UserInputError):
+        load_checkpoint(tmp_path / "bad.pt")
+    with pytest.raises(UserInputError):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_weakness_coefficient_hand_made():
+    l2 = np.array([1.0, 2.0, 3.0, 10.0, 0.2, 0.4])
+    classes = np.array([1, 1, 1, 1, 0, 0])
+    stats = class_statistics(l2, classes)
+    ll = stats["LL"]
+    assert ll["count"] == 4 and ll["mean_l2"] == pytest.approx(4.0)
+    assert ll["sigma"] == pytest.approx(math.sqrt(12.5))
+    assert ll["n_within"] == 3 and ll["weakness"] == pytest.approx(3 / 4 * 4.0)
+    assert stats["safe"]["n_within"] == 2 and stats["safe"]["weakness"] == pytest.approx(0.3)
+    assert stats["HR"] == {
+        "count": 0,
+        "mean_l2": None,
+        "sigma": None,
+        "n_within": 0,
+        "weakness": 0.0,
+    }
+
+
+def test_validation_report(trained, data, config):
+    report = validation_report(trained.policy, data, config.labels)
+    assert report["samples"] == len(data)
+    assert sum(c["count"] for c in report["per_class"].values()) == len(data)
+
+
+class ConstantPolicy:
+    """Stub with the Policy interface: the same action everywhere."""
+
+    device = torch.device("cpu")
+
+    def __init__(self, steering, speed):
+        self.action = (steering, speed)
+
+    def act(self, frames, speeds):
+        n = len(frames)
+        return PolicyOutput(
+            np.full(n, self.action[0]), np.full(n, self.action[1]), np.full((n, 7), 1 / 7)
+        )
+
+
+def test_evaluation_counts(config):
+    circling = evaluate_closed_loop(
+        ConstantPolicy(0.2, 10.0), config, np.random.default_rng(0), samples=90
+    )
+    assert circling["samples"] == 90
+    assert sum(c["count"] for c in circling["per_class"].values()) == 90
+    assert circling["offroad_events"] > 0 and circling["full_laps"] == 0
+    assert circling["offroad_per_km"] == pytest.approx(
+        circling["offroad_events"] / (circling["distance_m"] / 1000)
+    )
+    parked = evaluate_closed_loop(
+        ConstantPolicy(0.0, 0.0), config, np.random.default_rng(0), samples=40
+    )
+    assert parked["offroad_events"] == 0 and parked["per_class"]["safe"]["count"] == 0
+    lap = lap_test(ConstantPolicy(0.2, 10.0), config)
+    assert lap["left_road"] and not lap["full_lap"]
+    same = evaluate_closed_loop(
+        ConstantPolicy(0.2, 10.0), config, np.random.default_rng(0), samples=90
+    )
+    assert same["mean_l2"] == circling["mean_l2"] and same["distance_m"] == circling["distance_m"]
+
+
+def test_untrained_policy_has_data_normalisation(config, data):
+    policy = untrained_policy(config, torch.Generator().manual_seed(0), data)
+    assert policy.norm.speed_mean == pytest.approx(float(data.actions[:, 1].mean()), rel=1e-5)
+
+
+def test_samples_concat_and_take(data):
+    joined = Samples.concat([data.take(slice(0, 10)), data.take(slice(10, 20))])
+    assert np.array_equal(joined.actions, data.actions[:20])
+
+
+@pytest.mark.slow
+def test_bc_on_d0_learns_to_drive():
+    """Honest thresholds of the learning check (README): BC on D0 far below an untrained net."""
+    from sdagger_cli.learning_bench import check_learning
+
+    out = check_learning(load_config([]))
+    assert out["trained_mean_l2"] < 0.6 * out["untrained_mean_l2"]
+    assert out["full_lap"] and out["trained"]["offroad_events"] == 0
+
+
+def test_paper_training_values_are_a_config():
+    paper = load_config(["train=paper"]).train
+    assert (paper.lr, paper.beta1, paper.batch_size, paper.epochs) == (1e-5, 0.99, 32, 10)
+    with pytest.raises(UserInputError):
+        load_config(["train.class_holdout=1.5"])
+
+
+def test_learned_driver_drives_the_env(trained, config):
+    from sdagger_cli.env import TrackEnv
+    from sdagger_cli.evaluate import LearnedDriver
+
+    env = TrackEnv("train", config)
+    observation, _ = env.reset(seed=0)
+    steering, speed = LearnedDriver(trained.policy).act(env, observation)
+    assert math.isfinite(steering) and math.isfinite(speed)
