@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -42,6 +43,7 @@ TINY = [
     "data.d0_samples=120",
     "data.bc_extra_samples=30",
     "data.episode_steps=60",
+    "data.cameras=[front,left,right]",
     "train.epochs=2",
     "train.class_epochs=1",
     "train.holdout_block=12",
@@ -96,6 +98,24 @@ def test_side_camera_correction_has_the_experts_sign(config):
     yawed_left = expert.act(env.state)[0]
     left_label = camera_labels((straight, 10.0), ("left",), gamma, 4.0)[0, 0]
     assert np.sign(yawed_left - straight) == np.sign(left_label - straight) == -1
+
+
+def test_expert_view_labels_are_the_experts_action_at_the_yawed_pose(config):
+    cfg = dataclasses.replace(
+        config, data=dataclasses.replace(config.data, side_camera_labels="expert")
+    )
+    env = make_env("train", cfg)
+    expert = Expert(env.track, cfg.expert)
+    gamma = math.radians(cfg.camera.side_yaw_deg)
+    env.place(10.0, 0.3, 0.0, 10.0)
+    centre = expert.act(env.state)
+    samples = record_state(env, centre, cfg)
+    env.place(10.0, 0.3, gamma, 10.0)
+    yawed_left = expert.act(env.state)
+    env.place(10.0, 0.3, -gamma, 10.0)
+    yawed_right = expert.act(env.state)
+    np.testing.assert_allclose(samples.actions, [centre, yawed_left, yawed_right], rtol=1e-5)
+    assert samples.actions[1, 0] < centre[0] < samples.actions[2, 0]
 
 
 def test_record_state_one_sample_per_camera(config):

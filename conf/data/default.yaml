@@ -1,8 +1,11 @@
 # Expert datasets (src/sdagger_cli/dataset.py). A sample is one ROI image and its label.
 d0_samples: 2800              # the paper's D0: 2800 images (section Training)
 bc_extra_samples: 3200        # behaviour cloning gets D0 plus the DAgger query budget (10 x 320)
-cameras: [front, left, right] # every recorded state gives one sample per camera (Eq. 3cam)
+# Every recorded state gives one sample per camera. [front, left, right] is the paper's three-camera
+# set-up with Eq. 3cam labels; it is not the default because it measured worse here (README, "Cameras").
+cameras: [front]
 p_speed: 4.0                  # m/s taken off the speed label of the side cameras (Eq. 3cam)
+side_camera_labels: eq3cam    # eq3cam: the paper's rule; expert: the expert's action at the yawed pose
 record_every: 3               # record one state every this many env steps (decorrelates, covers >2 laps)
 episode_steps: 300            # expert rollouts restart at a random pose after this many steps
 # Perturbations (ours): the car executes expert + AR(1) noise; labels stay the clean expert action.

@@ -270,8 +270,7 @@ def algos() -> None:
     from sdagger_cli.algorithms import available, get_algorithm
 
     for name in available():
-        doc = (get_algorithm(name).__module__, get_algorithm(name).__doc__ or "")
-        module = __import__(doc[0], fromlist=["_"])
+        module = sys.modules[get_algorithm(name).__module__]
         print(f"{name:<15} {(module.__doc__ or '').strip().splitlines()[0]}")
 
 
@@ -321,37 +320,48 @@ def report(
 
 @app.command()
 def demo(
-    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("results/demo"),
-    seconds: Annotated[float, typer.Option("--seconds", min=1.0)] = 60.0,
+    results: Annotated[Path | None, typer.Option("--results", help="Base folder (results/).")]
+    = None,
+    workers: Annotated[int, typer.Option("--workers", min=1)] = 2,
     overrides: Overrides = None,
 ) -> None:
-    """The main job: render every track and drive the expert on each, with a video of train."""
+    """The main job: every algorithm on the demo preset, the report, track maps and videos."""
+    from sdagger_cli.compare import compare as run_compare
     from sdagger_cli.drive import ExpertPolicy
     from sdagger_cli.drive import drive as run_drive
     from sdagger_cli.env import TrackEnv
+    from sdagger_cli.evaluate import LearnedDriver
+    from sdagger_cli.experiment import load_learner, run_dir_for
+    from sdagger_cli.report import write_report
     from sdagger_cli.track import shipped_track_names
     from sdagger_cli.viz import save_track_figure
 
-    if out.exists() and not out.is_dir():
-        raise UserInputError(f"--out {out}: is a file, not a directory")
+    base = _results_base(results)
+    overrides = ["experiment=demo", *(overrides or [])]
     config = _config(overrides)
-    out.mkdir(parents=True, exist_ok=True)
-    lines = []
+    out = base / config.experiment
+    names = [n.strip() for n in DEFAULT_ALGOS.split(",")]
+    print(f"[1/3] {len(names)} algorithms on the '{config.experiment}' preset -> {out}")
+    run_compare(names, 1, overrides, out, "local", None, workers)
+    print("[2/3] report")
+    report = write_report(out)
+    print("[3/3] track maps and videos")
     for name in shipped_track_names():
-        env = TrackEnv(track=name, config=config)
-        figure = out / f"track_{name}.png"
-        save_track_figure(env, figure)
-        video = out / "drive_train.mp4" if name == "train" else None
-        summary = run_drive(env, ExpertPolicy(env), seconds, video_path=video)
-        lines.append(
-            f"  {name:<7} {summary.distance_m:6.0f} m, {summary.laps} laps, "
-            f"{summary.offroad_events} off-road, mean |lateral| {summary.mean_abs_lateral_m:.3f} m"
-            f"  -> {figure}"
-        )
-    print(f"expert, {seconds:g} s per track:")
-    print("\n".join(lines))
-    print(f"video of the expert on train: {out / 'drive_train.mp4'}")
-    print(f"outputs are in {out}/")
+        save_track_figure(TrackEnv(track=name, config=config), out / "tracks" / f"{name}.png")
+    train_env = TrackEnv(track="train", config=config)
+    expert_video = out / "videos" / "expert_train.mp4"
+    run_drive(train_env, ExpertPolicy(train_env), 60.0, video_path=expert_video)
+    test_env = TrackEnv(track="test1", config=config)
+    learner = load_learner(run_dir_for(out, "selective", 0) / "best", config)
+    policy_video = out / "videos" / "selective_test1.mp4"
+    summary = run_drive(test_env, LearnedDriver(learner), 60.0, video_path=policy_video)
+    print(f"\ntables and figures: {report.report_dir}/  (query_table.md, weakness_table.md, "
+          "test_tracks_table.md, summary_table.md, convergence.png, per_class_l2.png, ...)")
+    print((report.report_dir / "test_tracks_table.md").read_text().strip())
+    print(f"\ntrack maps: {out / 'tracks'}/")
+    print(f"videos: {expert_video} (expert), {policy_video} (Selective SafeDAgger's best "
+          f"policy on unseen test1: {summary.distance_m:.0f} m in 60 s, "
+          f"{summary.offroad_events} off-road)")
 
 
 def main() -> None:

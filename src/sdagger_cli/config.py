@@ -87,8 +87,9 @@ class DataConfig:
 
     d0_samples: int = 2800
     bc_extra_samples: int = 3200
-    cameras: list[str] = field(default_factory=lambda: ["front", "left", "right"])
+    cameras: list[str] = field(default_factory=lambda: ["front"])
     p_speed: float = 4.0
+    side_camera_labels: str = "eq3cam"
     record_every: int = 3
     episode_steps: int = 300
     steering_noise: float = 0.01
@@ -302,6 +303,11 @@ class Config:
             raise UserInputError(
                 f"config: data.cameras must be a non-empty subset of front, left, right, "
                 f"got {list(data.cameras)}"
+            )
+        if data.side_camera_labels not in ("eq3cam", "expert"):
+            raise UserInputError(
+                "config: data.side_camera_labels must be eq3cam or expert, got "
+                f"{data.side_camera_labels!r}"
             )
         if data.start_speed_min > data.start_speed_max:
             raise UserInputError("config: data.start_speed_min must not exceed start_speed_max")

@@ -105,6 +105,21 @@ def camera_labels(action, cameras, gamma: float, p_speed: float) -> np.ndarray:
     return out
 
 
+def expert_view_labels(env: TrackEnv, state, expert_action, cameras, gamma: float,
+                       config: Config) -> np.ndarray:
+    """Side-camera labels without Eq. 3cam's approximation: the expert's action at the pose
+    the camera sees, the car yawed by the camera's angle (left +gamma, right -gamma)."""
+    expert = Expert(env.track, config.expert)
+    out = np.empty((len(cameras), 2), np.float32)
+    for i, name in enumerate(cameras):
+        if name == "front":
+            out[i] = expert_action
+            continue
+        yaw = -CAMERA_STEERING_SIGN[name] * gamma
+        out[i] = expert.act(replace(state, heading=state.heading + yaw, course=state.course + yaw))
+    return out
+
+
 def record_state(env: TrackEnv, expert_action, config: Config, cameras=None) -> Samples:
     """Samples of the env's current state labelled by ``expert_action``, one per camera.
 
@@ -113,8 +128,11 @@ def record_state(env: TrackEnv, expert_action, config: Config, cameras=None) -> 
     """
     cameras = tuple(config.data.cameras if cameras is None else cameras)
     gamma = math.radians(config.camera.side_yaw_deg)
-    labels = camera_labels(expert_action, cameras, gamma, config.data.p_speed)
     state = env.state
+    if config.data.side_camera_labels == "expert":
+        labels = expert_view_labels(env, state, expert_action, cameras, gamma, config)
+    else:
+        labels = camera_labels(expert_action, cameras, gamma, config.data.p_speed)
     images = np.stack([roi_image(env, name) for name in cameras])
     speeds = env.speed_profile
     n = len(cameras)

@@ -94,6 +94,7 @@ class VideoRecorder:
         self.env = env
         self.path = Path(path)
         self.map = TrackMap(env, size=288)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = self.path.with_name(f".{self.path.stem}.partial{self.path.suffix}")
         fps = int(round(1.0 / env.cfg.env.dt))
         self.writer = imageio.get_writer(

@@ -1,13 +1,15 @@
 """One run of one algorithm for one seed: Algorithm 1's loop, shared by every algorithm.
 
-1. collect D0 with the expert, and a separate validation set; train pi_0. These are computed
+1. collect D0 with the expert, and a separate front-camera validation set (the paper's
+   "pre-collected dataset"); train pi_0. These are computed
    once per seed and configuration and shared by every algorithm (``<results>/_shared/``);
 2. run N iterations, each aggregating T queries (D_i = D_{i-1} + D') and retraining;
 3. return the best pi_i over the validation set, and evaluate it on the test tracks.
 
 Run directory ``<results>/<algo>/seed_<S>/``: config.yaml (resolved), iterations.csv (one row
 per completed iteration, the commit point of each), iter_<i>/ (the learner of iteration i),
-data/ (the D' shards), log.txt, summary.json, and DONE, written last. A killed run resumes
+best/ (a copy of the best one), data/ (the D' shards), log.txt, summary.json, and DONE,
+written last. A killed run resumes
 from its last completed iteration with the same results: every iteration draws its random
 numbers from its own seed stream, so nothing but the files above needs saving.
 """
@@ -15,6 +17,7 @@ numbers from its own seed stream, so nothing but the files above needs saving.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import fcntl
 import hashlib
 import io
@@ -74,6 +77,12 @@ def _shared_key(config: Config) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:12]
 
 
+def _front_camera_only(config: Config) -> Config:
+    """The validation set holds what the policy sees when it drives: front-camera frames
+    labelled by the expert (no Eq. 3cam side-camera labels)."""
+    return dataclasses.replace(config, data=dataclasses.replace(config.data, cameras=["front"]))
+
+
 @contextmanager
 def _locked(path: Path):
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -96,7 +105,8 @@ def shared_start(config: Config, seed: int, results: Path, progress=None, log=pr
             log(f"shared start for seed {seed}: collecting D0 and the validation set")
             d0 = collect_expert_data(config, config.data.d0_samples, numpy_rng(seed, "d0"))
             Dataset(root / "d0").append(d0, "d0")
-            validation = collect_expert_data(config, config.loop.validation_samples,
+            validation = collect_expert_data(_front_camera_only(config),
+                                             config.loop.validation_samples,
                                              numpy_rng(seed, "validation"))
             Dataset(root / "validation").append(validation, "validation")
             log("training pi_0 on D0")
@@ -145,7 +155,8 @@ def csv_columns() -> list[str]:
         + [f"val_l2_{c}" for c in CLASS_NAMES]
         + ["val_mean_l2", "eval_mean_l2", "eval_offroad_per_km", "eval_mean_abs_lateral_m",
            "eval_distance_m", "expert_calls", "handovers", "rollout_steps",
-           "rollout_offroad_events", "dataset_size", "wall_s", "dominant", "allowable", "beta"]
+           "rollout_offroad_events", "dataset_size", "wall_s", "dominant", "allowable", "beta",
+           "doubt_threshold"]
     )
 
 
@@ -175,6 +186,7 @@ def _row(iteration, stats, info, validation, evaluation, dataset_size, wall_s) -
         "dominant": info.get("dominant", ""),
         "allowable": info.get("allowable", ""),
         "beta": info.get("beta", ""),
+        "doubt_threshold": info.get("doubt_threshold", ""),
     })
     return row
 
@@ -220,6 +232,8 @@ def run_experiment(config: Config, seed: int, results: Path, resume: bool = Fals
 
     algorithm = build_algorithm(config)
     run_dir = run_dir_for(results, algorithm.name, seed)
+    if resume and force:  # checked before the finished-run shortcut below
+        raise UserInputError("give --resume or --force, not both")
     if resume and (run_dir / "DONE").exists():
         return json.loads((run_dir / "summary.json").read_text())
     prepare_run_dir(run_dir, resume, force)
@@ -259,7 +273,7 @@ def run_experiment(config: Config, seed: int, results: Path, resume: bool = Fals
                    disable=not progress, initial=completed, total=loop.iterations)
         for iteration in bar:
             began = time.perf_counter()
-            info = algorithm.begin_iteration(iteration, learner, validation)
+            info = algorithm.begin_iteration(iteration, learner, validation, validation_set)
             new, stats = algorithm.collect(env, learner, loop.queries_per_iteration, iteration,
                                            numpy_rng(seed, "collect", iteration),
                                            loop.max_rollout_steps)
@@ -298,7 +312,9 @@ def _finish(config: Config, algo: str, seed: int, run_dir: Path, rows: list[dict
     """Pick the best pi_i over the validation set, test it, write summary.json and DONE."""
     best = min(rows, key=lambda r: (float(r["val_mean_l2"]), int(r["iteration"])))
     best_iteration = int(best["iteration"])
-    learner = load_learner(run_dir / f"iter_{best_iteration:03d}", config)
+    best_dir = run_dir / f"iter_{best_iteration:03d}"
+    learner = load_learner(best_dir, config)
+    _copy_dir_atomic(best_dir, run_dir / "best")
     tests = {}
     for k, track in enumerate(config.loop.test_tracks):
         tests[track] = evaluate_closed_loop(learner, config, numpy_rng(seed, "test", k), track,
@@ -323,6 +339,14 @@ def _finish(config: Config, algo: str, seed: int, run_dir: Path, rows: list[dict
     atomic_write_text(run_dir / "DONE", "")
     log(f"done: best iteration {best_iteration}, test l2 {summary['test_mean_l2']}")
     return summary
+
+
+def _copy_dir_atomic(source: Path, target: Path) -> None:
+    staging = target.with_name(f".{target.name}.partial")
+    shutil.rmtree(staging, ignore_errors=True)
+    shutil.copytree(source, staging)
+    shutil.rmtree(target, ignore_errors=True)
+    staging.rename(target)
 
 
 def summary_metrics(summary: dict) -> dict:

@@ -128,9 +128,10 @@ class Algorithm:
         """The learner the iterations start from; by default the shared pi_0 itself."""
         return pi0
 
-    def begin_iteration(self, iteration: int, learner, validation: dict) -> dict[str, Any]:
-        """Prepare iteration ``iteration`` from the learner's validation report; what is
-        returned is logged in the iteration's row."""
+    def begin_iteration(self, iteration: int, learner, validation: dict,
+                        validation_set: Samples | None = None) -> dict[str, Any]:
+        """Prepare iteration ``iteration`` from the learner's validation report (and the
+        validation samples themselves); what is returned is logged in the iteration's row."""
         return {}
 
     def decide(self, step: StepView) -> Decision:

@@ -1,6 +1,9 @@
 """EnsembleDAgger (Menda et al. 2019): K policies; their mean drives. When the ensemble's doubt
-(the spread of its members' actions) exceeds ``algo.doubt_threshold``, the expert takes control
-and the state is queried. With ``algo.discrepancy: true`` the expert is also consulted at every
+(the spread of its members' actions) exceeds a threshold, the expert takes control and the
+state is queried. The threshold is ``algo.doubt_threshold`` or, when that is null (the default),
+the ``algo.doubt_quantile`` quantile of the ensemble's doubt on the validation set, recomputed
+before every iteration (a fixed threshold either never or always fires as the members agree
+more with training). With ``algo.discrepancy: true`` the expert is also consulted at every
 step (counted as a decision call) and takes over when ||mean - pi*|| > ``algo.discrepancy_l2``.
 
 Doubt is the norm of the members' per-action standard deviation in the scaled units of the l2
@@ -27,15 +30,20 @@ from sdagger_cli.train import Policy, PolicyOutput, train_policy
 @dataclass
 class EnsembleParams:
     members: int = 5
-    doubt_threshold: float = 0.25
+    doubt_threshold: float | None = None
+    doubt_quantile: float = 0.5
     discrepancy: bool = False
     discrepancy_l2: float = 0.5
 
     def validate(self) -> None:
         if self.members < 2:
             raise UserInputError("config: algo.members must be at least 2")
-        if not (self.doubt_threshold > 0 and self.discrepancy_l2 > 0):
-            raise UserInputError("config: algo.doubt_threshold and discrepancy_l2 must be > 0")
+        if self.doubt_threshold is not None and not self.doubt_threshold > 0:
+            raise UserInputError("config: algo.doubt_threshold must be > 0 (or null)")
+        if not 0.0 < self.doubt_quantile < 1.0:
+            raise UserInputError("config: algo.doubt_quantile must be in (0, 1)")
+        if not self.discrepancy_l2 > 0:
+            raise UserInputError("config: algo.discrepancy_l2 must be > 0")
 
 
 class EnsembleOutput(PolicyOutput):
@@ -100,8 +108,15 @@ class EnsembleDagger(Algorithm):
         ]
         return EnsemblePolicy(members, config.labels)
 
+    def begin_iteration(self, iteration, learner, validation, validation_set=None):
+        self._threshold = self.params.doubt_threshold
+        if self._threshold is None:
+            doubt = learner.predict(validation_set).doubt
+            self._threshold = float(np.quantile(doubt, self.params.doubt_quantile))
+        return {"doubt_threshold": round(self._threshold, 6)}
+
     def decide(self, step: StepView) -> Decision:
-        hand_over = step.doubt is not None and step.doubt > self.params.doubt_threshold
+        hand_over = step.doubt is not None and step.doubt > self._threshold
         if not hand_over and self.params.discrepancy:
             error = float(scaled_l2(step.action, step.expert_action(), self.config.labels))
             hand_over = error > self.params.discrepancy_l2

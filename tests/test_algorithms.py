@@ -1,0 +1,635 @@
+"""Each algorithm's decision rule on constructed cases, the registry, and the shared collection
+loop (budget, expert calls, hand-overs) with stub learners on the real train track."""
+
+from __future__ import annotations
+
+import math
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import sdagger_cli.algorithms as algorithms
+from sdagger_cli.algorithms import available, get_algorithm, register
+from sdagger_cli.algorithms import base as algorithms_base
+from sdagger_cli.algorithms.base import Algorithm, Decision, StepView
+from sdagger_cli.algorithms.ensembledagger import EnsembleOutput, EnsemblePolicy
+from sdagger_cli.algorithms.selective import choose_classes
+from sdagger_cli.config import LabelsConfig, load_config
+from sdagger_cli.dataset import make_env, random_place
+from sdagger_cli.errors import UserInputError
+from sdagger_cli.expert import Expert
+from sdagger_cli.labels import CLASS_NAMES, SAFE, UNSAFE_CLASS_NAMES, scaled_l2
+from sdagger_cli.train import PolicyOutput
+
+ALGOS = ["bc", "dagger", "ensembledagger", "safedagger", "selective"]
+LL, HL, LR, HR, LS, HS = (CLASS_NAMES.index(n) for n in UNSAFE_CLASS_NAMES)
+
+
+# ------------------------------------------------------------------------------ helpers
+
+
+def probs(cls: int, p: float = 0.9) -> np.ndarray:
+    """A 7-way distribution whose argmax is ``cls`` with probability ``p``."""
+    out = np.full(len(CLASS_NAMES), (1.0 - p) / (len(CLASS_NAMES) - 1))
+    out[cls] = p
+    return out
+
+
+def output(class_probs=None, steering=0.0, speed=10.0) -> PolicyOutput:
+    class_probs = probs(SAFE) if class_probs is None else np.asarray(class_probs, float)
+    return PolicyOutput(steering=np.array([steering]), speed=np.array([speed]),
+                        class_probs=class_probs[None])
+
+
+class CountingExpert:
+    """The expert function a StepView calls; counts its calls."""
+
+    def __init__(self, action=(0.0, 10.0)):
+        self.action = action
+        self.calls = 0
+
+    def __call__(self):
+        self.calls += 1
+        return self.action
+
+
+def view(class_probs=None, doubt=None, expert=None, steering=0.0, speed=10.0, iteration=1,
+         seed=0) -> StepView:
+    expert = expert or CountingExpert()
+    return StepView(output(class_probs, steering, speed), doubt, expert, iteration,
+                    np.random.default_rng(seed))
+
+
+_CONFIGS: dict = {}
+
+
+def config_for(algo: str, *overrides: str):
+    key = (algo, overrides)
+    if key not in _CONFIGS:
+        _CONFIGS[key] = load_config(["experiment=smoke", *overrides], algo=algo)
+    return _CONFIGS[key]
+
+
+def make(algo: str, params: dict | None = None, *overrides: str):
+    cls = get_algorithm(algo)
+    return cls(config_for(algo, *overrides), cls.parse_params(params or {}))
+
+
+def per_class(weakness: dict[str, float], mean_l2: dict[str, float | None]) -> dict:
+    """A validation report's per_class block; unspecified classes get 0 / None."""
+    out = {"safe": {"weakness": 0.0, "mean_l2": 0.1, "count": 5}}
+    for name in UNSAFE_CLASS_NAMES:
+        out[name] = {"weakness": weakness.get(name, 0.0), "mean_l2": mean_l2.get(name),
+                     "count": 0 if mean_l2.get(name) is None else 3}
+    return out
+
+
+# ------------------------------------------------------------------------------ selective
+
+
+def test_choose_classes_picks_the_two_largest_weakness_coefficients():
+    stats = per_class({"LL": 0.2, "HL": 1.5, "LR": 0.1, "HR": 0.9, "LS": 1.4, "HS": 0.0},
+                      {"LL": 0.4, "HL": 2.0, "LR": 0.99, "HR": 1.0, "LS": 1.5, "HS": None})
+    dominant, allowable = choose_classes(stats, 2, 1.0)
+    assert dominant == ["HL", "LS"]
+    # mean l2 < 1 strictly: 0.99 is allowable, 1.0 is not; an empty class (None) is not.
+    assert allowable == ["LL", "LR"]
+
+
+def test_choose_classes_ignores_the_safe_class_and_breaks_ties_by_class_order():
+    stats = per_class({"HR": 0.7, "LR": 0.7, "HS": 0.7, "LL": 0.1}, {})
+    stats["safe"]["weakness"] = 99.0  # never a candidate
+    dominant, allowable = choose_classes(stats, 2, 1.0)
+    assert dominant == ["LR", "HR"]
+    assert allowable == []
+    assert choose_classes(stats, 3, 1.0)[0] == ["LR", "HR", "HS"]
+    assert choose_classes(stats, 1, 1.0)[0] == ["LR"]
+    # all equal (e.g. every coefficient 0): the paper's class order
+    assert choose_classes(per_class({}, {}), 2, 1.0)[0] == ["LL", "HL"]
+
+
+def test_choose_classes_allowable_threshold_is_a_parameter():
+    stats = per_class({}, {"LL": 0.4, "HL": 1.2, "LR": 1.9, "HR": None, "LS": 2.0, "HS": 0.0})
+    assert choose_classes(stats, 2, 2.0)[1] == ["LL", "HL", "LR", "HS"]
+    assert choose_classes(stats, 2, 0.3)[1] == ["HS"]
+
+
+@pytest.fixture(scope="module")
+def selective():
+    algo = make("selective")
+    info = algo.begin_iteration(
+        1, None,
+        {"per_class": per_class({"HL": 2.0, "HR": 1.0, "LL": 0.5, "LS": 0.2},
+                                {"LL": 0.5, "HL": 0.8, "LR": 3.0, "HR": 2.0, "LS": 0.9,
+                                 "HS": 1.7})},
+    )
+    assert info == {"dominant": "HL;HR", "allowable": "LL;HL;LS"}
+    return algo
+
+
+def test_selective_dominant_class_hands_over_and_queries(selective):
+    for cls in (HL, HR):  # HL is dominant *and* allowable: dominant wins
+        expert = CountingExpert()
+        decision = selective.decide(view(probs(cls), expert=expert))
+        assert decision == Decision(expert_drives=True, query=True, trigger_class=cls)
+        assert expert.calls == 0  # deciding needs no expert call
+
+
+def test_selective_safe_and_allowable_classes_let_the_policy_drive(selective):
+    for cls in (SAFE, LL, LS):
+        expert = CountingExpert()
+        decision = selective.decide(view(probs(cls), expert=expert))
+        assert decision.expert_drives is False and decision.query is False
+        assert decision.trigger_class == -1
+        assert expert.calls == 0
+
+
+def test_selective_other_unsafe_classes_hand_over_and_query(selective):
+    for cls in (LR, HS):
+        decision = selective.decide(view(probs(cls)))
+        assert decision == Decision(expert_drives=True, query=True, trigger_class=cls)
+
+
+def test_selective_uses_the_argmax_class(selective):
+    # P(safe) is the single largest but P(unsafe) = 0.6 in total: the 7-way argmax decides.
+    p = np.array([0.4, 0.0, 0.0, 0.3, 0.3, 0.0, 0.0])
+    assert selective.decide(view(p)).query is False
+    p = np.array([0.3, 0.0, 0.35, 0.0, 0.0, 0.35, 0.0])  # tie HL/LS -> HL (np.argmax)
+    assert selective.decide(view(p)).trigger_class == HL
+
+
+def test_selective_recomputes_its_classes_each_iteration():
+    algo = make("selective", {"dominant_classes": 1, "allowable_l2": 0.5})
+    algo.begin_iteration(1, None, {"per_class": per_class({"LS": 1.0}, {"HS": 0.4})})
+    assert algo.decide(view(probs(LS))).trigger_class == LS
+    assert algo.decide(view(probs(HS))).query is False
+    assert algo.decide(view(probs(LL))).query is True
+    info = algo.begin_iteration(2, None, {"per_class": per_class({"LL": 1.0}, {"LS": 0.1})})
+    assert info == {"dominant": "LL", "allowable": "LS"}
+    assert algo.decide(view(probs(LS))).query is False
+    assert algo.decide(view(probs(HS))).trigger_class == HS
+
+
+# ------------------------------------------------------------------------------ safedagger
+
+
+def safe_probs(p_safe: float) -> np.ndarray:
+    rest = (1.0 - p_safe) / 6
+    return np.array([p_safe] + [rest] * 6)
+
+
+@pytest.mark.parametrize("p_safe, hands_over", [
+    (0.49, True), (0.4999, True), (0.5, False), (0.5001, False), (0.51, False), (0.0, True),
+    (1.0, False),
+])
+def test_safedagger_hands_over_exactly_when_p_unsafe_exceeds_threshold(p_safe, hands_over):
+    algo = make("safedagger")
+    expert = CountingExpert()
+    decision = algo.decide(view(safe_probs(p_safe), expert=expert))
+    assert decision.expert_drives is hands_over
+    assert decision.query is hands_over
+    assert expert.calls == 0
+
+
+def test_safedagger_collapses_the_unsafe_classes():
+    # No single unsafe class beats "safe", but together they do: SafeDAgger is binary.
+    algo = make("safedagger")
+    p = np.array([0.4, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1])
+    assert algo.decide(view(p)).expert_drives is True
+
+
+def test_safedagger_threshold_is_a_parameter():
+    algo = make("safedagger", {"unsafe_threshold": 0.2})
+    assert algo.decide(view(safe_probs(0.79))).query is True
+    assert algo.decide(view(safe_probs(0.81))).query is False
+
+
+# ------------------------------------------------------------------------------ ensembledagger
+
+
+class StubPolicy:
+    def __init__(self, out: PolicyOutput):
+        self.out = out
+        self.device = "cpu"
+        self.calls = 0
+
+    def act(self, frames, speeds):
+        self.calls += 1
+        return self.out
+
+    def predict(self, samples, batch_size=256):
+        return self.out
+
+
+def ensemble(params: dict | None = None):
+    """An EnsembleDAgger with a fixed doubt threshold (0.25 unless given), ready to decide."""
+    algo = make("ensembledagger", {"doubt_threshold": 0.25, **(params or {})})
+    assert algo.begin_iteration(1, None, {}) == {
+        "doubt_threshold": algo.params.doubt_threshold}
+    return algo
+
+
+@pytest.mark.parametrize("doubt, hands_over", [
+    (0.0, False), (0.2499, False), (0.25, False), (0.2501, True), (3.0, True), (None, False),
+])
+def test_ensembledagger_doubt_threshold(doubt, hands_over):
+    algo = ensemble()
+    expert = CountingExpert()
+    step = view(doubt=doubt, expert=expert)
+    decision = algo.decide(step)
+    assert decision.expert_drives is hands_over and decision.query is hands_over
+    assert expert.calls == 0 and not step.expert_consulted  # no discrepancy check by default
+
+
+def test_ensembledagger_threshold_from_the_validation_doubt_quantile():
+    """With no fixed threshold, it is the doubt_quantile of the ensemble's doubt on the
+    validation samples, recomputed before each iteration."""
+    labels = LabelsConfig()
+    speeds = np.array([10.0, 10.0, 10.0, 10.0, 10.0])
+    spread = np.array([0.0, 0.2, 0.4, 1.0, 2.0])  # speed std in m/s -> doubt = 0.5 * std
+    members = [
+        StubPolicy(PolicyOutput(np.zeros(5), speeds + sign * spread, np.tile(probs(SAFE), (5, 1))))
+        for sign in (-1.0, 1.0)
+    ]
+    learner = EnsemblePolicy(members, labels)
+    np.testing.assert_allclose(learner.predict(None).doubt, 0.5 * spread)
+    algo = make("ensembledagger", {"doubt_quantile": 0.5})
+    assert algo.params.doubt_threshold is None  # the shipped default
+    info = algo.begin_iteration(1, learner, {}, validation_set="samples")
+    assert info == {"doubt_threshold": pytest.approx(0.2)}  # the median of 0.5 * spread
+    assert algo.decide(view(doubt=0.21)).query is True
+    assert algo.decide(view(doubt=0.2)).query is False
+    high = make("ensembledagger", {"doubt_quantile": 0.75})
+    assert high.begin_iteration(1, learner, {}, validation_set="samples") == {
+        "doubt_threshold": pytest.approx(np.quantile(0.5 * spread, 0.75))}
+    assert high.decide(view(doubt=0.45)).query is False
+    assert high.decide(view(doubt=0.55)).query is True
+
+
+def test_ensembledagger_discrepancy_consults_the_expert_only_when_enabled():
+    algo = ensemble({"discrepancy": True, "discrepancy_l2": 0.5})
+    labels = algo.config.labels
+    # 0.2 deg of steering error: scaled l2 0.4 <= 0.5 -> policy keeps driving
+    close = CountingExpert((math.radians(0.2), 10.0))
+    step = view(doubt=0.0, expert=close)
+    assert scaled_l2([0.0, 10.0], close.action, labels) == pytest.approx(0.4)
+    assert algo.decide(step) == Decision(expert_drives=False, query=False)
+    assert step.expert_consulted and close.calls == 1
+    # 2 m/s of speed error: scaled l2 1.0 > 0.5 -> expert takes over and labels
+    far = CountingExpert((0.0, 12.0))
+    step = view(doubt=0.0, expert=far)
+    assert algo.decide(step) == Decision(expert_drives=True, query=True)
+    assert step.expert_consulted and far.calls == 1
+    # doubt above threshold hands over without asking the expert to decide
+    quiet = CountingExpert((0.0, 10.0))
+    step = view(doubt=1.0, expert=quiet)
+    assert algo.decide(step).query is True
+    assert not step.expert_consulted and quiet.calls == 0
+    # disabled: never consulted, however far the expert is
+    off = ensemble({"discrepancy": False})
+    step = view(doubt=0.0, expert=far)
+    assert off.decide(step).query is False and not step.expert_consulted
+
+
+def test_stepview_calls_the_expert_once_per_step():
+    expert = CountingExpert((0.1, 5.0))
+    step = view(expert=expert)
+    assert not step.expert_consulted
+    np.testing.assert_allclose(step.expert_action(), [0.1, 5.0])
+    step.expert_action()
+    assert expert.calls == 1 and step.expert_consulted
+
+
+def test_ensemble_combine_doubt_is_the_scaled_std_norm():
+    labels = LabelsConfig()  # 0.25 deg and 1 m/s each have norm tau_safe = 0.5
+    a = PolicyOutput(np.array([0.0, 0.0]), np.array([10.0, 5.0]),
+                     np.array([probs(SAFE, 1.0), probs(LL, 1.0)]))
+    b = PolicyOutput(np.array([math.radians(0.2), 0.0]), np.array([12.0, 5.0]),
+                     np.array([probs(LL, 1.0), probs(LL, 1.0)]))
+    ensemble = EnsemblePolicy([StubPolicy(a), StubPolicy(b)], labels)
+    out = ensemble.act(None, None)
+    assert isinstance(out, EnsembleOutput)
+    # sample 0: std steering 0.1 deg -> 0.2 scaled; std speed 1 m/s -> 0.5 scaled
+    np.testing.assert_allclose(out.doubt, [math.sqrt(0.2**2 + 0.5**2), 0.0], atol=1e-12)
+    np.testing.assert_allclose(out.steering, [math.radians(0.1), 0.0])
+    np.testing.assert_allclose(out.speed, [11.0, 5.0])
+    np.testing.assert_allclose(out.class_probs[0], (probs(SAFE, 1.0) + probs(LL, 1.0)) / 2)
+    np.testing.assert_allclose(out.class_probs[1], probs(LL, 1.0))
+    # three members, population std: steering deg (0, 0.3, 0.6) -> std sqrt(0.06)
+    members = [PolicyOutput(np.array([math.radians(d)]), np.array([8.0]), probs(SAFE)[None])
+               for d in (0.0, 0.3, 0.6)]
+    doubt = EnsemblePolicy([StubPolicy(m) for m in members], labels)._combine(members).doubt
+    np.testing.assert_allclose(doubt, [2.0 * math.sqrt(0.06)])
+    assert ensemble.predict(None).doubt.shape == (2,)
+
+
+# ------------------------------------------------------------------------------ dagger
+
+
+def test_dagger_linear_beta_schedule():
+    algo = make("dagger", {}, "loop.iterations=10")
+    assert algo.params.beta_schedule == "linear"
+    assert [algo.beta(i) for i in range(11)] == pytest.approx([1 - i / 10 for i in range(11)])
+    assert algo.beta(12) == 0.0  # floored at 0
+    assert algo.begin_iteration(3, None, {}) == {"beta": 0.7}
+
+
+def test_dagger_exponential_beta_schedule():
+    algo = make("dagger", {"beta_schedule": "exponential", "beta_decay": 0.6})
+    assert [algo.beta(i) for i in range(6)] == pytest.approx([0.6**i for i in range(6)])
+    assert algo.begin_iteration(2, None, {}) == {"beta": 0.36}
+
+
+def test_dagger_beta_one_expert_always_drives_beta_zero_never():
+    algo = make("dagger", {}, "loop.iterations=4")
+    algo.begin_iteration(0, None, {})  # beta 1
+    rng = np.random.default_rng(1)
+    expert = CountingExpert()
+    decisions = [algo.decide(StepView(output(), None, expert, 0, rng)) for _ in range(500)]
+    assert all(d.expert_drives and d.query for d in decisions)
+    algo.begin_iteration(4, None, {})  # beta 0
+    decisions = [algo.decide(StepView(output(), None, expert, 4, rng)) for _ in range(500)]
+    assert not any(d.expert_drives for d in decisions)
+    assert all(d.query for d in decisions)  # every visited state is labelled
+    assert expert.calls == 0
+
+
+def test_dagger_mixture_fraction_follows_beta():
+    algo = make("dagger", {}, "loop.iterations=4")
+    algo.begin_iteration(1, None, {})  # beta 0.75
+    rng = np.random.default_rng(2)
+    drives = [algo.decide(StepView(output(), None, CountingExpert(), 1, rng)).expert_drives
+              for _ in range(4000)]
+    assert np.mean(drives) == pytest.approx(0.75, abs=0.03)
+
+
+# ------------------------------------------------------------------------------ registry
+
+
+def test_registry_lists_the_five_algorithms():
+    assert available() == ALGOS
+    for name in ALGOS:
+        cls = get_algorithm(name)
+        assert issubclass(cls, Algorithm) and cls.name == name
+
+
+def test_unknown_algorithm_names_the_available_ones():
+    with pytest.raises(UserInputError, match="unknown algorithm 'nope'") as error:
+        get_algorithm("nope")
+    for name in ALGOS:
+        assert name in str(error.value)
+    assert "\n" not in str(error.value)
+
+
+@pytest.mark.parametrize("algo, raw, message", [
+    ("selective", {"bogus": 1}, "bogus"),
+    ("selective", {"dominant_classes": 0}, "dominant_classes"),
+    ("selective", {"dominant_classes": 7}, "dominant_classes"),
+    ("selective", {"dominant_classes": "two"}, "two"),
+    ("selective", {"allowable_l2": -1.0}, "allowable_l2"),
+    ("safedagger", {"unsafe_threshold": 1.5}, "unsafe_threshold"),
+    ("safedagger", {"unsafe_threshold": 0.0}, "unsafe_threshold"),
+    ("ensembledagger", {"members": 1}, "members"),
+    ("ensembledagger", {"doubt_threshold": 0.0}, "doubt_threshold"),
+    ("ensembledagger", {"doubt_quantile": 1.0}, "doubt_quantile"),
+    ("ensembledagger", {"discrepancy_l2": -0.5}, "discrepancy_l2"),
+    ("ensembledagger", {"discrepancy": "maybe"}, "maybe"),
+    ("dagger", {"beta_schedule": "cubic"}, "beta_schedule"),
+    ("dagger", {"beta_decay": 1.0}, "beta_decay"),
+    ("dagger", {"beta_decay": "fast"}, "fast"),
+    ("bc", {"anything": 1}, "anything"),
+])
+def test_parse_params_rejects_unknown_keys_and_bad_values(algo, raw, message):
+    with pytest.raises(UserInputError, match=message) as error:
+        get_algorithm(algo).parse_params(raw)
+    assert "\n" not in str(error.value)
+
+
+def test_parse_params_reads_the_shipped_defaults():
+    for name in ALGOS:
+        cls = get_algorithm(name)
+        params = cls.parse_params(config_for(name).algo)
+        assert params == cls.parse_params({})  # conf/algo/<name>.yaml = the dataclass defaults
+    params = get_algorithm("ensembledagger").parse_params({"members": 3, "discrepancy": True})
+    assert params.members == 3 and params.discrepancy is True
+
+
+def test_register_makes_a_new_algorithm_available():
+    @register("test_always_expert")
+    class AlwaysExpert(Algorithm):
+        def decide(self, step):
+            return Decision(expert_drives=True, query=True)
+
+    try:
+        assert get_algorithm("test_always_expert") is AlwaysExpert
+        assert "test_always_expert" in available()
+        assert AlwaysExpert.name == "test_always_expert"
+        register("test_always_expert")(AlwaysExpert)  # re-registering the same class is fine
+        with pytest.raises(ValueError, match="registered twice"):
+            @register("test_always_expert")
+            class Impostor(Algorithm):
+                pass
+    finally:
+        algorithms._REGISTRY.pop("test_always_expert", None)
+    assert available() == ALGOS
+
+
+def test_adding_an_algorithm_is_one_file(tmp_path, monkeypatch):
+    """A module dropped into the package's search path is discovered on the next lookup."""
+    (tmp_path / "test_plugin_algo.py").write_text(textwrap.dedent("""
+        from sdagger_cli.algorithms import register
+        from sdagger_cli.algorithms.base import Algorithm, Decision
+
+        @register("plugin")
+        class Plugin(Algorithm):
+            def decide(self, step):
+                return Decision(expert_drives=False, query=False)
+    """))
+    monkeypatch.setattr(algorithms, "__path__", [*algorithms.__path__, str(tmp_path)])
+    monkeypatch.setattr(algorithms, "_DISCOVERED", False)
+    try:
+        assert "plugin" in available()
+        cls = get_algorithm("plugin")
+        algo = cls(load_config(["experiment=smoke"], algo="plugin"), cls.parse_params({}))
+        assert algo.decide(view()) == Decision(expert_drives=False, query=False)
+    finally:
+        algorithms._REGISTRY.pop("plugin", None)
+        sys.modules.pop("sdagger_cli.algorithms.test_plugin_algo", None)
+
+
+# ------------------------------------------------------------------------------ collect
+
+
+@pytest.fixture(scope="module")
+def env():
+    return make_env("train", config_for("selective"))
+
+
+class ExpertLikeLearner:
+    """A learner that drives like the expert (so the car stays on the road and every state is
+    'safe') and predicts a chosen class; or, with ``offset``, is off by a fixed steering."""
+
+    def __init__(self, env, cls: int = SAFE, offset: float = 0.0):
+        self.env = env
+        self.expert = Expert(env.track, config_for("selective").expert)
+        self.cls = cls
+        self.offset = offset
+        self.device = "cpu"
+        self.calls = 0
+
+    def act(self, frames, speeds):
+        assert frames.shape[0] == 1 and speeds.shape[0] == 1
+        self.calls += 1
+        steering, speed = self.expert.act(self.env.state)
+        return output(probs(self.cls), steering + self.offset, speed)
+
+
+class Scripted(Algorithm):
+    """Decides by a function of the step number (and the StepView)."""
+
+    def __init__(self, config, rule):
+        super().__init__(config, None)
+        self.rule = rule
+        self.n = 0
+
+    def decide(self, step):
+        decision = self.rule(self.n, step)
+        self.n += 1
+        return decision
+
+
+@pytest.fixture
+def counted_expert(monkeypatch):
+    """Count every expert.act call the collection loop makes."""
+    calls = []
+
+    class Counting(Expert):
+        def act(self, state):
+            calls.append(1)
+            return super().act(state)
+
+    monkeypatch.setattr(algorithms_base, "Expert", Counting)
+    return calls
+
+
+def collect(algo, env, learner, budget, max_steps, seed=0):
+    return algo.collect(env, learner, budget, 1, np.random.default_rng(seed), max_steps)
+
+
+@pytest.mark.parametrize("expert_drives", [True, False])
+def test_collect_stops_at_exactly_the_budget(env, counted_expert, expert_drives):
+    config = config_for("selective")
+    algo = Scripted(config, lambda n, s: Decision(expert_drives=expert_drives, query=True))
+    learner = ExpertLikeLearner(env)
+    samples, stats = collect(algo, env, learner, budget=7, max_steps=1000)
+    assert stats.queries == 7 and len(samples) == 7 and stats.steps == 7
+    assert learner.calls == 7 and len(counted_expert) == 7
+    assert stats.expert_calls == 0 and stats.handovers == 0
+    assert stats.expert_steps == (7 if expert_drives else 0)
+    assert sum(stats.queries_by_class) == 7 and sum(stats.true_classes) == 7
+    assert stats.true_classes[SAFE] == 7  # the learner acts as the expert: all safe
+    assert samples.images.shape == (7, config.camera.roi_height, config.camera.roi_width, 3)
+    assert set(samples.camera.tolist()) == {0}  # loop.query_cameras: front only
+
+
+def test_collect_with_a_real_algorithm_stops_at_exactly_the_budget(env):
+    # SafeDAgger with a learner that always says unsafe: every state is a query.
+    algo = make("safedagger")
+    samples, stats = collect(algo, env, ExpertLikeLearner(env, cls=HR), budget=16,
+                             max_steps=400)
+    assert stats.queries == 16 == len(samples) == stats.steps
+    # selective: a dominant predicted class is queried with its trigger class recorded
+    algo = make("selective")
+    algo.begin_iteration(1, None, {"per_class": per_class({"LS": 1.0, "HS": 0.5}, {})})
+    samples, stats = collect(algo, env, ExpertLikeLearner(env, cls=LS), budget=5, max_steps=400)
+    assert stats.queries == 5 == len(samples)
+    assert stats.queries_by_class == [0, 0, 0, 0, 0, 5, 0]
+    assert stats.true_classes[SAFE] == 5
+
+
+def test_collect_labels_queried_states_with_the_expert(env):
+    offset = math.radians(3.0)  # far beyond tau_safe: every state is unsafe
+    algo = Scripted(config_for("selective"), lambda n, s: Decision(False, True))
+    samples, stats = collect(algo, env, ExpertLikeLearner(env, offset=offset), 6, 1000)
+    assert stats.true_classes[SAFE] == 0 and sum(stats.true_classes) == 6
+    # no trigger class: queries are counted by the true class, in the unsafe classes
+    assert stats.queries_by_class == stats.true_classes
+    # the labels are the expert's, not the learner's (which is offset by 3 degrees)
+    config = config_for("selective")
+    expert = Expert(env.track, config.expert)
+    fresh = make_env("train", config)
+    random_place(fresh, config, np.random.default_rng(0), config.env.start_speed)
+    np.testing.assert_allclose(samples.actions[0], expert.act(fresh.state), atol=1e-5)
+    assert abs(samples.actions[0, 0] - (expert.act(fresh.state)[0] + offset)) > 0.04
+
+
+def test_collect_without_queries_stops_at_max_steps(env, counted_expert):
+    algo = Scripted(config_for("selective"), lambda n, s: Decision(False, False))
+    samples, stats = collect(algo, env, ExpertLikeLearner(env), budget=16, max_steps=25)
+    assert stats.queries == 0 and len(samples) == 0 and stats.steps == 25
+    assert stats.expert_calls == 0 and stats.handovers == 0 and stats.expert_steps == 0
+    assert len(counted_expert) == 0
+    assert samples.images.shape[1:] == (59, 255, 3)
+
+
+def test_collect_counts_expert_calls_only_when_not_queried(env, counted_expert):
+    def rule(n, step):
+        if n % 3 == 0:
+            step.expert_action()  # a decision-only call (a discrepancy check)
+            return Decision(expert_drives=False, query=False)
+        if n % 3 == 1:
+            step.expert_action()  # consulted, then queried: a query, not an extra call
+            return Decision(expert_drives=False, query=True)
+        return Decision(expert_drives=False, query=False)
+
+    algo = Scripted(config_for("selective"), rule)
+    samples, stats = collect(algo, env, ExpertLikeLearner(env), budget=100, max_steps=30)
+    assert stats.steps == 30 and stats.queries == 10 == len(samples)
+    assert stats.expert_calls == 10
+    assert len(counted_expert) == 20  # one expert evaluation per consulted step
+
+
+def test_collect_expert_driving_without_query_is_an_expert_call(env):
+    algo = Scripted(config_for("selective"), lambda n, s: Decision(True, False))
+    _, stats = collect(algo, env, ExpertLikeLearner(env), budget=10, max_steps=12)
+    assert stats.queries == 0 and stats.expert_calls == 12 and stats.expert_steps == 12
+    assert stats.handovers == 0
+
+
+def test_collect_counts_handovers_when_the_driver_changes(env):
+    # expert for 3 steps, policy for 3, expert for 3, policy for 3: 3 hand-overs
+    pattern = [True] * 3 + [False] * 3 + [True] * 3 + [False] * 3
+    algo = Scripted(config_for("selective"),
+                    lambda n, s: Decision(expert_drives=pattern[n], query=pattern[n]))
+    samples, stats = collect(algo, env, ExpertLikeLearner(env), budget=100, max_steps=12)
+    assert stats.offroad_events == 0
+    assert stats.steps == 12 and stats.queries == 6 == len(samples)
+    assert stats.handovers == 3 and stats.expert_steps == 6
+    # alternating every step: 11 hand-overs in 12 steps
+    algo = Scripted(config_for("selective"), lambda n, s: Decision(n % 2 == 0, False))
+    _, stats = collect(algo, env, ExpertLikeLearner(env), budget=100, max_steps=12)
+    assert stats.handovers == 11
+
+
+def test_collect_is_reproducible_for_a_seed(env):
+    def run(seed):
+        algo = Scripted(config_for("selective"), lambda n, s: Decision(n % 4 == 0, True))
+        return collect(algo, env, ExpertLikeLearner(env), 8, 100, seed=seed)
+
+    (a, sa), (b, sb), (c, _) = run(3), run(3), run(4)
+    np.testing.assert_array_equal(a.images, b.images)
+    np.testing.assert_array_equal(a.actions, b.actions)
+    assert sa == sb
+    assert not np.array_equal(a.s, c.s)
+
+
+def test_bc_collects_exactly_the_budget_from_the_expert(env):
+    algo = make("bc")
+    samples, stats = algo.collect(env, None, 20, 1, np.random.default_rng(0), 400)
+    assert len(samples) == 20 == stats.queries == sum(stats.queries_by_class)
+    assert stats.queries_by_class == stats.true_classes
+    assert stats.expert_calls == 0 and stats.handovers == 0
+    with pytest.raises(AssertionError):
+        algo.decide(view())

@@ -1,0 +1,243 @@
+"""The experiment commands through the real CLI (``python -m sdagger_cli``): the whole smoke
+compare plus report in under two minutes, eval and drive of a run's checkpoints, and bad input
+(one line on stderr, exit code 2, nothing written)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from sdagger_cli.experiment import run_dir_for
+
+ALGOS = ["selective", "safedagger", "ensembledagger", "dagger", "bc"]
+TABLES = ("query_table", "weakness_table", "test_tracks_table")
+FIGURES = ("per_class_l2", "convergence", "queries_per_class")
+BUDGET_S = 120.0
+
+
+def cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "sdagger_cli", *args]
+
+
+def run_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(cli(*args), capture_output=True, text=True, timeout=timeout)
+
+
+def run_many(commands: dict[str, list[str]], timeout: float = 300) -> dict:
+    """Run several CLI commands side by side; name -> CompletedProcess."""
+    started = {name: subprocess.Popen(cli(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True)
+               for name, args in commands.items()}
+    done = {}
+    for name, process in started.items():
+        out, err = process.communicate(timeout=timeout)
+        done[name] = subprocess.CompletedProcess(process.args, process.returncode, out, err)
+    return done
+
+
+def assert_one_line_error(result: subprocess.CompletedProcess) -> str:
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    line = result.stderr.strip()
+    assert line.startswith("sdagger: error: ") and "\n" not in line, result.stderr
+    assert "Traceback" not in result.stderr
+    return line
+
+
+# ------------------------------------------------------------------------ the whole grid
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    """`sdagger compare` of every algorithm, then `sdagger report`, timed."""
+    base = tmp_path_factory.mktemp("cli")
+    began = time.perf_counter()
+    compared = run_cli("compare", "--results", str(base), "experiment=smoke")
+    reported = run_cli("report", str(base / "smoke"))
+    elapsed = time.perf_counter() - began
+    return {"base": base, "results": base / "smoke", "compare": compared, "report": reported,
+            "elapsed": elapsed}
+
+
+def test_compare_and_report_all_algorithms_within_two_minutes(smoke):
+    assert smoke["compare"].returncode == 0, smoke["compare"].stderr
+    assert smoke["report"].returncode == 0, smoke["report"].stderr
+    assert f"sdagger report {smoke['results']}" in smoke["compare"].stdout
+    assert smoke["elapsed"] < BUDGET_S, f"compare + report took {smoke['elapsed']:.0f} s"
+    for algo in ALGOS:
+        run = run_dir_for(smoke["results"], algo, 0)
+        assert (run / "DONE").is_file() and (run / "summary.json").is_file()
+    report = smoke["results"] / "report"
+    assert f"report: {report}" in smoke["report"].stdout
+    for name in TABLES:
+        for suffix in (".md", ".csv", ".tex"):
+            assert (report / f"{name}{suffix}").stat().st_size > 0, name + suffix
+    for name in FIGURES:
+        for suffix in (".png", ".pdf"):
+            assert (report / f"{name}{suffix}").stat().st_size > 0, name + suffix
+    index = (report / "index.md").read_text()
+    assert "Missing" not in index and "Skipped" not in index
+    query_table = (report / "query_table.md").read_text()
+    assert "Selective" in query_table
+
+
+def test_partial_results_report_what_exists_and_name_what_is_missing(smoke, tmp_path):
+    partial = tmp_path / "smoke"
+    shutil.copytree(smoke["results"], partial, ignore=shutil.ignore_patterns("report"))
+    (run_dir_for(partial, "dagger", 0) / "DONE").unlink()
+    result = run_cli("report", str(partial))
+    assert result.returncode == 2, result.stderr
+    errors = [line for line in result.stderr.splitlines() if "error" in line]
+    assert len(errors) == 1 and errors[0] == result.stderr.strip().splitlines()[-1]
+    line = errors[0]
+    assert line.startswith("sdagger: error: ") and "Traceback" not in result.stderr
+    assert "missing" in line and "dagger/seed_0" in line
+    assert "selective" not in line.split("missing", 1)[1]
+    report = partial / "report"
+    assert f"report: {report}" in result.stdout
+    for name in TABLES:
+        for suffix in (".md", ".csv", ".tex"):
+            assert (report / f"{name}{suffix}").is_file(), name + suffix
+    index = (report / "index.md").read_text()
+    assert "## Missing" in index and "dagger/seed_0" in index
+    runs = index.split("## Runs", 1)[1].split("##", 1)[0]
+    assert "(dagger)" not in runs  # the unfinished run is not read
+    assert all(f"({algo})" in runs for algo in ALGOS if algo != "dagger")
+
+
+def test_eval_and_drive_a_runs_checkpoint(smoke):
+    run = run_dir_for(smoke["results"], "selective", 0)
+    results = run_many({
+        "eval": ["eval", "--checkpoint", str(run / "iter_001"), "--json", "--samples", "60",
+                 "experiment=smoke"],
+        "drive": ["drive", "--policy", str(run / "iter_001"), "--seconds", "5", "--json"],
+    })
+    evaluated = results["eval"]
+    assert evaluated.returncode == 0, evaluated.stderr
+    payload = json.loads(evaluated.stdout)
+    assert set(payload) == {"mean_l2", "per_class", "offroad_per_km", "mean_abs_lateral_m",
+                            "distance_m"}
+    assert payload["mean_l2"] >= 0 and payload["distance_m"] > 0
+    assert sum(row["count"] for row in payload["per_class"].values()) == 60
+    driven = results["drive"]
+    assert driven.returncode == 0, driven.stderr
+    drive = json.loads(driven.stdout)
+    assert set(drive) == {"distance_m", "laps", "offroad_events", "mean_abs_lateral_m"}
+    assert drive["distance_m"] > 0
+
+
+def test_eval_text_output_of_the_best_checkpoint(smoke, monkeypatch, capsys):
+    best = run_dir_for(smoke["results"], "selective", 0) / "best" / "policy_0.pt"
+    code, out, _ = call_main(monkeypatch, capsys, "eval", "--checkpoint", str(best), "--track",
+                             "test1", "--samples", "20", "experiment=smoke")
+    assert code == 0
+    assert out.startswith("test1: mean l2") and "n=" in out
+
+
+# ------------------------------------------------------------------------ bad input
+
+
+@pytest.fixture(scope="module")
+def bad(tmp_path_factory):
+    """The bad-input commands as subprocesses, side by side, each with its own empty results
+    folder."""
+    root = tmp_path_factory.mktemp("bad")
+    cases = {
+        "unknown_algo": ["run", "--algo", "nope"],
+        "unknown_override": ["run", "--algo", "selective", "expert.bogus=1"],
+        "ill_typed_override": ["run", "--algo", "selective", "loop.iterations=abc"],
+    }
+    dirs = {name: root / name for name in cases}
+    for directory in dirs.values():
+        directory.mkdir()
+    commands = {name: [*args[:1], "--results", str(dirs[name]), *args[1:]]
+                for name, args in cases.items()}
+    commands["missing_results"] = ["run", "--algo", "selective", "--results", "/does/not/exist"]
+    commands["report_missing"] = ["report", "/does/not/exist"]
+    return {"results": run_many(commands), "dirs": dirs}
+
+
+@pytest.mark.parametrize("case, words", [
+    ("unknown_algo", ["unknown algorithm 'nope'", *ALGOS]),
+    ("unknown_override", ["expert.bogus"]),
+    ("ill_typed_override", ["loop.iterations", "abc"]),
+])
+def test_bad_input_one_line_exit_2_nothing_written(bad, case, words):
+    line = assert_one_line_error(bad["results"][case])
+    for word in words:
+        assert word in line
+    assert bad["results"][case].stdout == ""
+    assert list(bad["dirs"][case].iterdir()) == []  # nothing half-written
+
+
+@pytest.mark.parametrize("case, words", [
+    ("missing_results", ["--results", "/does/not/exist"]),
+    ("report_missing", ["/does/not/exist"]),
+])
+def test_missing_paths_one_line_exit_2(bad, case, words):
+    line = assert_one_line_error(bad["results"][case])
+    for word in words:
+        assert word in line
+    assert not Path("/does/not/exist").exists()
+
+
+def call_main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
+    """The CLI's entry point in this process (cheap: no interpreter start): (code, out, err)."""
+    from sdagger_cli.cli import main
+
+    monkeypatch.setattr(sys, "argv", ["sdagger", *args])
+    with pytest.raises(SystemExit) as exited:
+        main()
+    out, err = capsys.readouterr()
+    return exited.value.code or 0, out, err
+
+
+@pytest.mark.parametrize("args, words", [
+    (["run", "--algo", "selective", "+algo.bogus=1"], ["bogus", "selective"]),
+    (["run", "--algo", "safedagger", "algo.unsafe_threshold=2"], ["unsafe_threshold"]),
+    (["run", "--algo", "selective", "loop.queries_per_iteration=0"], ["queries_per_iteration"]),
+    (["run", "--algo", "selective", "experiment=nope"], ["experiment"]),
+    (["run", "--algo", "selective", "notakeyvalue"], ["notakeyvalue"]),
+    (["run", "--algo", "bc", "--resume", "--force", "experiment=smoke"],
+     ["--resume", "--force"]),
+    (["compare", "--algos", "bc,nope", "experiment=smoke"], ["unknown algorithm 'nope'"]),
+    (["compare", "--algos", " , ", "experiment=smoke"], ["--algos"]),
+    (["compare", "experiment=smoke", "loop.iterations=abc"], ["loop.iterations"]),
+    (["compare", "--executor", "dask", "experiment=smoke"], ["--executor", "dask"]),
+])
+def test_more_bad_input_one_line_exit_2_nothing_written(tmp_path, monkeypatch, capsys, args,
+                                                        words):
+    code, out, err = call_main(monkeypatch, capsys, args[0], "--results", str(tmp_path),
+                               *args[1:])
+    assert code == 2 and out == ""
+    line = err.strip()
+    assert line.startswith("sdagger: error: ") and "\n" not in line, err
+    for word in words:
+        assert word in line
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args, words", [
+    (["compare", "--results", "/does/not/exist"], ["--results", "/does/not/exist"]),
+    (["eval", "--checkpoint", "/does/not/exist.pt"], ["/does/not/exist.pt"]),
+    (["drive", "--policy", "/does/not/exist.pt", "--seconds", "1"], ["/does/not/exist.pt"]),
+])
+def test_more_missing_paths_one_line_exit_2(monkeypatch, capsys, args, words):
+    code, out, err = call_main(monkeypatch, capsys, *args)
+    assert code == 2
+    line = err.strip()
+    assert line.startswith("sdagger: error: ") and "\n" not in line, err
+    for word in words:
+        assert word in line
+
+
+def test_algos_lists_every_algorithm(monkeypatch, capsys):
+    code, out, _ = call_main(monkeypatch, capsys, "algos")
+    assert code == 0
+    names = [line.split()[0] for line in out.strip().splitlines()]
+    assert names == sorted(ALGOS)

@@ -1,0 +1,419 @@
+"""Algorithm 1's loop on the smoke preset: run directory, budget totals, the shared start,
+no silent overwrite, determinism, resume after SIGKILL, and compare on both executors.
+
+The expensive runs are shared: one compare of all algorithms (local executor, 2 workers) is
+the reference grid most tests read.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from sdagger_cli.compare import compare
+from sdagger_cli.config import load_config
+from sdagger_cli.errors import UserInputError
+from sdagger_cli.experiment import csv_columns, run_dir_for, run_experiment, summary_metrics
+from sdagger_cli.labels import CLASS_NAMES
+from sdagger_cli.train import load_checkpoint
+
+ALGOS = ["selective", "safedagger", "ensembledagger", "dagger", "bc"]
+SMOKE = ["experiment=smoke"]
+T = 16  # conf/experiment/smoke.yaml: loop.queries_per_iteration
+N = 2  # loop.iterations
+D0 = 240  # data.d0_samples
+SUMMARY_KEYS = {"algo", "seed", "queries_total", "queries_per_iteration", "test_mean_l2",
+                "best_iteration", "wall_s"}
+
+
+def config(algo: str, *overrides: str):
+    return load_config([*SMOKE, *overrides], algo=algo)
+
+
+def read_rows(path: Path) -> list[dict]:
+    with open(path, newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def without_wall(rows: list[dict]) -> list[dict]:
+    return [{k: v for k, v in row.items() if k != "wall_s"} for row in rows]
+
+
+def summary(run_dir: Path) -> dict:
+    return json.loads((run_dir / "summary.json").read_text())
+
+
+def copy_shared(source: Path, target: Path) -> None:
+    """Reuse a results folder's shared start (D0, validation set, pi_0): it is a function of
+    the seed and configuration alone, so copying it only saves the time to recompute it."""
+    shutil.copytree(source / "_shared", target / "_shared")
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory) -> Path:
+    """Every algorithm, seed 0, on the smoke preset, through compare's local executor."""
+    results = tmp_path_factory.mktemp("grid") / "smoke"
+    done = compare(ALGOS, 1, SMOKE, results, executor="local", workers=2, progress=False)
+    assert sorted(s["algo"] for s in done) == sorted(ALGOS)
+    return results
+
+
+# ------------------------------------------------------------------------ one run
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_run_directory_layout(grid, algo):
+    run = run_dir_for(grid, algo, 0)
+    for name in ("config.yaml", "iterations.csv", "summary.json", "DONE", "log.txt"):
+        assert (run / name).is_file(), name
+    saved = yaml.safe_load((run / "config.yaml").read_text())
+    assert saved["loop"]["algo"] == algo and saved["experiment"] == "smoke"
+    assert saved["loop"]["queries_per_iteration"] == T
+    rows = read_rows(run / "iterations.csv")
+    assert list(rows[0]) == csv_columns()
+    assert [int(r["iteration"]) for r in rows] == list(range(N + 1))
+    for i in range(N + 1):
+        assert list((run / f"iter_{i:03d}").glob("policy_*.pt"))
+    members = 5 if algo == "ensembledagger" else 1
+    assert len(list((run / "iter_000").glob("policy_*.pt"))) == members
+    data = json.loads((run / "data" / "index.json").read_text())
+    assert [s["tag"] for s in data["shards"]] == [f"iteration_{i}" for i in range(1, N + 1)]
+    assert [s["samples"] for s in data["shards"]] == [int(r["queries"]) for r in rows[1:]]
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_summary_contents(grid, algo):
+    run = run_dir_for(grid, algo, 0)
+    result = summary(run)
+    assert SUMMARY_KEYS <= set(result)
+    assert result["algo"] == algo and result["seed"] == 0
+    rows = read_rows(run / "iterations.csv")
+    queries = [int(r["queries"]) for r in rows[1:]]
+    assert result["queries_per_iteration"] == queries
+    assert result["queries_total"] == sum(queries)
+    assert set(result["test_mean_l2"]) == {"test1"}
+    assert all(isinstance(v, float) for v in result["test_mean_l2"].values())
+    best = min(rows, key=lambda r: (float(r["val_mean_l2"]), int(r["iteration"])))
+    assert result["best_iteration"] == int(best["iteration"])
+    assert result["expert_calls_total"] == sum(int(r["expert_calls"]) for r in rows[1:])
+    assert result["handovers_total"] == sum(int(r["handovers"]) for r in rows[1:])
+    assert result["wall_s"] > 0
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_done_is_written_last(grid, algo):
+    run = run_dir_for(grid, algo, 0)
+    done = (run / "DONE").stat().st_mtime_ns
+    # (the log's last line, "done: ...", may follow it)
+    others = [p for p in run.rglob("*") if p.is_file() and p.name not in ("DONE", "log.txt")]
+    assert others and all(p.stat().st_mtime_ns <= done for p in others)
+
+
+@pytest.mark.parametrize("algo", ["bc", "dagger"])
+def test_budget_is_exact_for_bc_and_dagger(grid, algo):
+    result = summary(run_dir_for(grid, algo, 0))
+    assert result["queries_per_iteration"] == [T] * N
+    assert result["queries_total"] == N * T
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_queries_per_iteration_within_budget_and_counted_by_class(grid, algo):
+    rows = read_rows(run_dir_for(grid, algo, 0) / "iterations.csv")
+    assert int(rows[0]["queries"]) == 0 and int(rows[0]["dataset_size"]) == D0
+    size = D0
+    for row in rows[1:]:
+        queries = int(row["queries"])
+        assert 0 <= queries <= T
+        assert sum(int(row[f"queries_{c}"]) for c in CLASS_NAMES) == queries
+        assert sum(int(row[f"queries_true_{c}"]) for c in CLASS_NAMES) == queries
+        size += queries  # one front-camera sample per query (loop.query_cameras)
+        assert int(row["dataset_size"]) == size
+        assert int(row["rollout_steps"]) <= config(algo).loop.max_rollout_steps
+        if algo == "dagger":  # every visited state is labelled
+            assert int(row["rollout_steps"]) == queries
+        if algo != "bc" and queries < T:  # stopped by the step cap, not the budget
+            assert int(row["rollout_steps"]) == config(algo).loop.max_rollout_steps
+
+
+def test_algorithm_specific_columns(grid):
+    selective = read_rows(run_dir_for(grid, "selective", 0) / "iterations.csv")
+    for row in selective[1:]:
+        assert len(row["dominant"].split(";")) == 2
+        assert set(row["dominant"].split(";")) <= set(CLASS_NAMES[1:])
+    dagger = read_rows(run_dir_for(grid, "dagger", 0) / "iterations.csv")
+    assert [r["beta"] for r in dagger[1:]] == ["0.5", "0.0"]  # linear: 1 - i/N
+    for algo in ("bc", "safedagger", "ensembledagger"):
+        rows = read_rows(run_dir_for(grid, algo, 0) / "iterations.csv")
+        assert all(r["dominant"] == r["beta"] == "" for r in rows)
+    bc = read_rows(run_dir_for(grid, "bc", 0) / "iterations.csv")
+    assert all(int(r["expert_calls"]) == int(r["handovers"]) == 0 for r in bc)
+
+
+def test_all_algorithms_share_d0_and_pi0(grid):
+    shared = [p for p in (grid / "_shared").iterdir() if p.is_dir()]
+    assert len(shared) == 1  # one shared start for every algorithm
+    assert (shared[0] / "seed_0" / "DONE").is_file()
+    first = {algo: read_rows(run_dir_for(grid, algo, 0) / "iterations.csv")[0]
+             for algo in ALGOS}
+    pi0 = ("selective", "safedagger", "dagger", "bc")
+    for column in ("val_mean_l2", "eval_mean_l2", "weakness_HL", "val_l2_safe"):
+        assert len({first[a][column] for a in pi0}) == 1, column
+    pi0_json = json.loads((shared[0] / "seed_0" / "pi0.json").read_text())
+    assert float(first["bc"]["val_mean_l2"]) == pytest.approx(
+        pi0_json["validation"]["mean_l2"], abs=1e-6)
+    for algo in ALGOS:
+        assert int(first[algo]["dataset_size"]) == D0
+    # the ensemble's member 0 is pi_0 itself
+    member = load_checkpoint(run_dir_for(grid, "ensembledagger", 0) / "iter_000" / "policy_0.pt",
+                             "cpu")
+    pi0 = load_checkpoint(shared[0] / "seed_0" / "pi0.pt", "cpu")
+    a, b = member.model.state_dict(), pi0.model.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+# ------------------------------------------------------------------------ overwrite rules
+
+
+def test_existing_run_dir_needs_resume_or_force(grid):
+    run = run_dir_for(grid, "bc", 0)
+    before = {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()}
+    with pytest.raises(UserInputError, match="--resume.*--force") as error:
+        run_experiment(config("bc"), 0, grid, progress=False)
+    assert "finished" in str(error.value) and "\n" not in str(error.value)
+    with pytest.raises(UserInputError, match="not both"):
+        run_experiment(config("bc"), 0, grid, resume=True, force=True, progress=False)
+    after = {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()}
+    assert after == before  # nothing touched
+
+
+def test_unfinished_run_dir_is_not_overwritten_either(tmp_path):
+    run = run_dir_for(tmp_path, "dagger", 0)
+    run.mkdir(parents=True)
+    (run / "iterations.csv").write_text("partial\n")
+    with pytest.raises(UserInputError, match="unfinished"):
+        run_experiment(config("dagger"), 0, tmp_path, progress=False)
+    assert (run / "iterations.csv").read_text() == "partial\n"
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["dagger", "iterations.csv",
+                                                           "seed_0"]
+
+
+def test_resume_of_a_done_run_returns_its_summary(grid):
+    run = run_dir_for(grid, "selective", 0)
+    done = (run / "DONE").stat().st_mtime_ns
+    assert run_experiment(config("selective"), 0, grid, resume=True,
+                          progress=False) == summary(run)
+    assert (run / "DONE").stat().st_mtime_ns == done
+
+
+def test_force_restarts_a_finished_run(grid, tmp_path):
+    results = tmp_path / "smoke"
+    shutil.copytree(grid, results)
+    run = run_dir_for(results, "bc", 0)
+    (run / "stale.txt").write_text("from an earlier run")
+    before = (run / "DONE").stat().st_mtime_ns
+    result = run_experiment(config("bc"), 0, results, force=True, progress=False)
+    assert not (run / "stale.txt").exists()
+    assert (run / "DONE").stat().st_mtime_ns > before
+    assert summary_metrics(result) == summary_metrics(summary(run_dir_for(grid, "bc", 0)))
+
+
+# ------------------------------------------------------------------------ determinism
+
+
+def test_same_seed_same_results(grid, tmp_path):
+    """A fresh results folder (its own shared start) in this process versus the grid's
+    compare worker: identical CSVs but for wall_s, identical summary metrics."""
+    results = tmp_path / "smoke"
+    for algo in ("selective", "dagger"):
+        fresh = run_experiment(config(algo), 0, results, progress=False)
+        reference = run_dir_for(grid, algo, 0)
+        assert summary_metrics(fresh) == summary_metrics(summary(reference))
+        assert without_wall(read_rows(run_dir_for(results, algo, 0) / "iterations.csv")) == \
+            without_wall(read_rows(reference / "iterations.csv"))
+    shared_fresh = next(p for p in (results / "_shared").iterdir() if p.is_dir())
+    shared_grid = next(p for p in (grid / "_shared").iterdir() if p.is_dir())
+    assert shared_fresh.name == shared_grid.name
+    assert untimed(json.loads((shared_fresh / "seed_0" / "pi0.json").read_text())) == \
+        untimed(json.loads((shared_grid / "seed_0" / "pi0.json").read_text()))
+
+
+def untimed(value):
+    """A JSON value without its timing entries (wall_s at any depth)."""
+    if isinstance(value, dict):
+        return {k: untimed(v) for k, v in value.items() if k != "wall_s"}
+    if isinstance(value, list):
+        return [untimed(v) for v in value]
+    return value
+
+
+def test_other_seed_other_results(grid, tmp_path):
+    results = tmp_path / "smoke"
+    copy_shared(grid, results)
+    other = run_experiment(config("bc"), 1, results, progress=False)
+    assert (results / "_shared").is_dir()
+    assert len(list((results / "_shared").glob("*/seed_1/DONE"))) == 1
+    assert summary_metrics(other) != summary_metrics(summary(run_dir_for(grid, "bc", 0)))
+
+
+# ------------------------------------------------------------------------ resume after a kill
+
+KILL_ITERATIONS = "loop.iterations=3"
+
+
+def cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "sdagger_cli", *args]
+
+
+def cli_env() -> dict:
+    # one torch thread, as in this process and in compare's workers (conftest.py)
+    return {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(grid, tmp_path_factory) -> Path:
+    """The reference: selective, 3 iterations, never interrupted."""
+    results = tmp_path_factory.mktemp("uninterrupted") / "smoke"
+    copy_shared(grid, results)
+    run_experiment(config("selective", KILL_ITERATIONS), 0, results, progress=False)
+    return run_dir_for(results, "selective", 0)
+
+
+def kill_when(base: Path, ready, timeout: float = 120.0) -> subprocess.Popen:
+    """Start ``sdagger run`` (3 iterations), SIGKILL it as soon as ``ready()`` holds."""
+    process = subprocess.Popen(
+        cli("run", "--algo", "selective", "--results", str(base), *SMOKE, KILL_ITERATIONS),
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=cli_env(),
+    )
+    deadline = time.monotonic() + timeout
+    try:
+        while not ready():
+            if process.poll() is not None:
+                pytest.fail(f"run ended before the kill: {process.stderr.read().decode()}")
+            if time.monotonic() > deadline:
+                pytest.fail("timed out waiting for the moment to kill")
+            time.sleep(0.01)
+        os.kill(process.pid, signal.SIGKILL)
+    finally:
+        process.wait(30)
+        process.stderr.close()
+    assert process.returncode == -signal.SIGKILL
+    return process
+
+
+def resume_and_compare(base: Path, reference: Path) -> None:
+    run = run_dir_for(base / "smoke", "selective", 0)
+    assert not (run / "DONE").exists()
+    with pytest.raises(subprocess.CalledProcessError):  # no silent overwrite after a kill
+        subprocess.run(cli("run", "--algo", "selective", "--results", str(base), *SMOKE,
+                           KILL_ITERATIONS), check=True, capture_output=True, env=cli_env())
+    done = subprocess.run(
+        cli("run", "--algo", "selective", "--results", str(base), "--resume", *SMOKE,
+            KILL_ITERATIONS),
+        capture_output=True, text=True, env=cli_env(),
+    )
+    assert done.returncode == 0, done.stderr
+    assert (run / "DONE").is_file()
+    assert summary_metrics(summary(run)) == summary_metrics(summary(reference))
+    assert without_wall(read_rows(run / "iterations.csv")) == \
+        without_wall(read_rows(reference / "iterations.csv"))
+    shards = json.loads((run / "data" / "index.json").read_text())["shards"]
+    assert len(shards) == 3 and len(list((run / "data").glob("*.npz"))) == 3
+
+
+def data_rows(path: Path) -> int:
+    try:
+        return max(len(path.read_text().splitlines()) - 1, 0)
+    except FileNotFoundError:
+        return 0
+
+
+def test_resume_after_sigkill_mid_iterations(grid, uninterrupted, tmp_path):
+    base = tmp_path / "killed"
+    copy_shared(grid, base / "smoke")
+    csv_path = run_dir_for(base / "smoke", "selective", 0) / "iterations.csv"
+    kill_when(base, lambda: data_rows(csv_path) >= 2)  # iterations 0 and 1 done
+    assert 2 <= data_rows(csv_path) <= 3
+    resume_and_compare(base, uninterrupted)
+
+
+def test_resume_after_sigkill_during_the_shared_start(uninterrupted, tmp_path):
+    base = tmp_path / "killed"
+    base.mkdir()
+    shared = base / "smoke" / "_shared"
+    # D0 is on disk; the validation set or pi_0 is being made
+    kill_when(base, lambda: any(shared.glob("*/seed_0/d0/index.json")))
+    assert not any(shared.glob("*/seed_0/DONE"))
+    assert data_rows(run_dir_for(base / "smoke", "selective", 0) / "iterations.csv") == 0
+    resume_and_compare(base, uninterrupted)
+
+
+# ------------------------------------------------------------------------ compare
+
+
+def done_mtimes(results: Path, algos) -> dict:
+    return {a: (run_dir_for(results, a, 0) / "DONE").stat().st_mtime_ns for a in algos}
+
+
+def test_compare_local_rerun_skips_done_jobs(grid):
+    before = done_mtimes(grid, ALGOS)
+    assert compare(["bc", "dagger"], 1, SMOKE, grid, executor="local", workers=2,
+                   progress=False) == []
+    assert compare(ALGOS, 1, SMOKE, grid, executor="local", workers=1, progress=False) == []
+    assert done_mtimes(grid, ALGOS) == before
+
+
+def test_compare_local_runs_only_what_is_missing(grid, tmp_path):
+    results = tmp_path / "smoke"
+    shutil.copytree(grid, results)
+    shutil.rmtree(run_dir_for(results, "bc", 0))
+    before = done_mtimes(results, ["dagger"])
+    done = compare(["bc", "dagger"], 1, SMOKE, results, executor="local", workers=2,
+                   progress=False)
+    assert [s["algo"] for s in done] == ["bc"]
+    assert done_mtimes(results, ["dagger"]) == before
+    assert summary_metrics(done[0]) == summary_metrics(summary(run_dir_for(grid, "bc", 0)))
+
+
+def test_compare_ray_local_instance(grid, tmp_path):
+    pytest.importorskip("ray")
+    results = tmp_path / "smoke"
+    done = compare(["bc", "dagger"], 1, SMOKE, results, executor="ray", workers=2,
+                   progress=False)
+    assert sorted(s["algo"] for s in done) == ["bc", "dagger"]
+    for result in done:  # the same numbers as the local executor's
+        reference = summary(run_dir_for(grid, result["algo"], 0))
+        assert summary_metrics(result) == summary_metrics(reference)
+        assert result["queries_total"] == N * T
+    before = done_mtimes(results, ["bc", "dagger"])
+    assert compare(["bc", "dagger"], 1, SMOKE, results, executor="ray", workers=2,
+                   progress=False) == []
+    assert done_mtimes(results, ["bc", "dagger"]) == before
+    import ray
+
+    assert not ray.is_initialized()  # the instance it started is shut down
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"algos": ["bc", "nope"]}, "unknown algorithm 'nope'"),
+    ({"seeds": 0}, "--seeds"),
+    ({"executor": "dask"}, "--executor"),
+    ({"overrides": [*SMOKE, "loop.iterations=abc"]}, "loop.iterations"),
+    ({"algos": ["selective"], "overrides": [*SMOKE, "+algo.bogus=1"]}, "bogus"),
+])
+def test_compare_bad_input_writes_nothing(tmp_path, kwargs, message):
+    arguments = {"algos": ["bc"], "seeds": 1, "overrides": SMOKE, "executor": "local", **kwargs}
+    with pytest.raises(UserInputError, match=message):
+        compare(arguments["algos"], arguments["seeds"], arguments["overrides"], tmp_path,
+                executor=arguments["executor"], workers=2, progress=False)
+    assert list(tmp_path.iterdir()) == []
