@@ -152,12 +152,25 @@ def test_selective_other_unsafe_classes_hand_over_and_query(selective):
         assert decision == Decision(expert_drives=True, query=True, trigger_class=cls)
 
 
-def test_selective_uses_the_argmax_class(selective):
-    # P(safe) is the single largest but P(unsafe) = 0.6 in total: the 7-way argmax decides.
-    p = np.array([0.4, 0.0, 0.0, 0.3, 0.3, 0.0, 0.0])
-    assert selective.decide(view(p)).query is False
-    p = np.array([0.3, 0.0, 0.35, 0.0, 0.0, 0.35, 0.0])  # tie HL/LS -> HL (np.argmax)
-    assert selective.decide(view(p)).trigger_class == HL
+def test_selective_predicted_class_is_safe_first_then_the_likeliest_unsafe(selective):
+    """The paper's sequential labels: safe iff P(safe) >= 0.5; otherwise the most probable
+    unsafe class (ties by class order), even when P(safe) is the single largest entry."""
+    cases = [
+        ([0.5, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0], SAFE),
+        ([0.9, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0], SAFE),
+        ([0.4, 0.0, 0.0, 0.3, 0.3, 0.0, 0.0], LR),  # tie LR/HR -> LR
+        ([0.45, 0.05, 0.1, 0.1, 0.1, 0.1, 0.1], HL),
+        ([0.3, 0.0, 0.35, 0.0, 0.0, 0.35, 0.0], HL),  # tie HL/LS -> HL
+        ([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], HS),
+    ]
+    for p, expected in cases:
+        step = view(np.array(p))
+        assert step.predicted_class == expected, p
+        decision = selective.decide(step)
+        if expected in (SAFE, LL, LS):  # safe or allowable (not dominant)
+            assert decision == Decision(expert_drives=False, query=False), p
+        else:
+            assert decision == Decision(expert_drives=True, query=True, trigger_class=expected)
 
 
 def test_selective_recomputes_its_classes_each_iteration():
@@ -191,6 +204,12 @@ def test_safedagger_hands_over_exactly_when_p_unsafe_exceeds_threshold(p_safe, h
     assert decision.expert_drives is hands_over
     assert decision.query is hands_over
     assert expert.calls == 0
+
+
+def test_safedagger_and_the_predicted_class_agree_on_safe():
+    for p_safe in (0.0, 0.3, 0.49, 0.4999, 0.5, 0.5001, 0.7, 1.0):
+        step = view(safe_probs(p_safe))
+        assert make("safedagger").decide(step).query is (step.predicted_class != SAFE)
 
 
 def test_safedagger_collapses_the_unsafe_classes():

@@ -209,6 +209,8 @@ def call_main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
     (["compare", "--algos", " , ", "experiment=smoke"], ["--algos"]),
     (["compare", "experiment=smoke", "loop.iterations=abc"], ["loop.iterations"]),
     (["compare", "--executor", "dask", "experiment=smoke"], ["--executor", "dask"]),
+    (["compare", "--algos", "bc,selective", "--executor", "ray", "experiment=smoke",
+      "+algo.bogus=1"], ["bogus"]),
 ])
 def test_more_bad_input_one_line_exit_2_nothing_written(tmp_path, monkeypatch, capsys, args,
                                                         words):

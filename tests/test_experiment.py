@@ -156,6 +156,8 @@ def test_algorithm_specific_columns(grid):
     for algo in ("bc", "safedagger", "ensembledagger"):
         rows = read_rows(run_dir_for(grid, algo, 0) / "iterations.csv")
         assert all(r["dominant"] == r["beta"] == "" for r in rows)
+    ensemble = read_rows(run_dir_for(grid, "ensembledagger", 0) / "iterations.csv")
+    assert all(float(r["doubt_threshold"]) >= 0 for r in ensemble[1:])  # calibrated each time
     bc = read_rows(run_dir_for(grid, "bc", 0) / "iterations.csv")
     assert all(int(r["expert_calls"]) == int(r["handovers"]) == 0 for r in bc)
 
@@ -311,18 +313,22 @@ def kill_when(base: Path, ready, timeout: float = 120.0) -> subprocess.Popen:
     return process
 
 
-def resume_and_compare(base: Path, reference: Path) -> None:
-    run = run_dir_for(base / "smoke", "selective", 0)
+def resume_and_compare(base: Path, reference: Path, via_cli: bool) -> None:
+    results = base / "smoke"
+    run = run_dir_for(results, "selective", 0)
+    killed_config = config("selective", KILL_ITERATIONS)
     assert not (run / "DONE").exists()
-    with pytest.raises(subprocess.CalledProcessError):  # no silent overwrite after a kill
-        subprocess.run(cli("run", "--algo", "selective", "--results", str(base), *SMOKE,
-                           KILL_ITERATIONS), check=True, capture_output=True, env=cli_env())
-    done = subprocess.run(
-        cli("run", "--algo", "selective", "--results", str(base), "--resume", *SMOKE,
-            KILL_ITERATIONS),
-        capture_output=True, text=True, env=cli_env(),
-    )
-    assert done.returncode == 0, done.stderr
+    with pytest.raises(UserInputError, match="unfinished"):  # no silent overwrite after a kill
+        run_experiment(killed_config, 0, results, progress=False)
+    if via_cli:
+        done = subprocess.run(
+            cli("run", "--algo", "selective", "--results", str(base), "--resume", *SMOKE,
+                KILL_ITERATIONS),
+            capture_output=True, text=True, env=cli_env(),
+        )
+        assert done.returncode == 0, done.stderr
+    else:
+        run_experiment(killed_config, 0, results, resume=True, progress=False)
     assert (run / "DONE").is_file()
     assert summary_metrics(summary(run)) == summary_metrics(summary(reference))
     assert without_wall(read_rows(run / "iterations.csv")) == \
@@ -344,7 +350,7 @@ def test_resume_after_sigkill_mid_iterations(grid, uninterrupted, tmp_path):
     csv_path = run_dir_for(base / "smoke", "selective", 0) / "iterations.csv"
     kill_when(base, lambda: data_rows(csv_path) >= 2)  # iterations 0 and 1 done
     assert 2 <= data_rows(csv_path) <= 3
-    resume_and_compare(base, uninterrupted)
+    resume_and_compare(base, uninterrupted, via_cli=True)
 
 
 def test_resume_after_sigkill_during_the_shared_start(uninterrupted, tmp_path):
@@ -355,7 +361,7 @@ def test_resume_after_sigkill_during_the_shared_start(uninterrupted, tmp_path):
     kill_when(base, lambda: any(shared.glob("*/seed_0/d0/index.json")))
     assert not any(shared.glob("*/seed_0/DONE"))
     assert data_rows(run_dir_for(base / "smoke", "selective", 0) / "iterations.csv") == 0
-    resume_and_compare(base, uninterrupted)
+    resume_and_compare(base, uninterrupted, via_cli=False)
 
 
 # ------------------------------------------------------------------------ compare
@@ -378,6 +384,8 @@ def test_compare_local_runs_only_what_is_missing(grid, tmp_path):
     shutil.copytree(grid, results)
     shutil.rmtree(run_dir_for(results, "bc", 0))
     before = done_mtimes(results, ["dagger"])
+    # workers=2: jobs in worker processes with one torch thread each, as in the grid (training
+    # results depend on torch's thread count in the last digits)
     done = compare(["bc", "dagger"], 1, SMOKE, results, executor="local", workers=2,
                    progress=False)
     assert [s["algo"] for s in done] == ["bc"]
@@ -386,21 +394,21 @@ def test_compare_local_runs_only_what_is_missing(grid, tmp_path):
 
 
 def test_compare_ray_local_instance(grid, tmp_path):
-    pytest.importorskip("ray")
+    """Ray on a local instance it starts: runs what is not done (dagger), skips what is (bc),
+    with the local executor's numbers."""
+    ray = pytest.importorskip("ray")
     results = tmp_path / "smoke"
+    copy_shared(grid, results)
+    shutil.copytree(run_dir_for(grid, "bc", 0), run_dir_for(results, "bc", 0))
+    before = done_mtimes(results, ["bc"])
     done = compare(["bc", "dagger"], 1, SMOKE, results, executor="ray", workers=2,
                    progress=False)
-    assert sorted(s["algo"] for s in done) == ["bc", "dagger"]
-    for result in done:  # the same numbers as the local executor's
-        reference = summary(run_dir_for(grid, result["algo"], 0))
-        assert summary_metrics(result) == summary_metrics(reference)
-        assert result["queries_total"] == N * T
-    before = done_mtimes(results, ["bc", "dagger"])
-    assert compare(["bc", "dagger"], 1, SMOKE, results, executor="ray", workers=2,
-                   progress=False) == []
-    assert done_mtimes(results, ["bc", "dagger"]) == before
-    import ray
-
+    assert [s["algo"] for s in done] == ["dagger"]
+    assert done_mtimes(results, ["bc"]) == before
+    reference = summary(run_dir_for(grid, "dagger", 0))
+    assert summary_metrics(done[0]) == summary_metrics(reference)
+    assert summary(run_dir_for(results, "dagger", 0)) == done[0]
+    assert done[0]["queries_total"] == N * T
     assert not ray.is_initialized()  # the instance it started is shut down
 
 
@@ -409,11 +417,41 @@ def test_compare_ray_local_instance(grid, tmp_path):
     ({"seeds": 0}, "--seeds"),
     ({"executor": "dask"}, "--executor"),
     ({"overrides": [*SMOKE, "loop.iterations=abc"]}, "loop.iterations"),
-    ({"algos": ["selective"], "overrides": [*SMOKE, "+algo.bogus=1"]}, "bogus"),
+    ({"algos": ["bc", "selective"], "overrides": [*SMOKE, "+algo.bogus=1"]}, "bogus"),
+    ({"algos": ["safedagger"], "overrides": [*SMOKE, "algo.unsafe_threshold=2"]},
+     "unsafe_threshold"),
+    ({"algos": ["bc", "selective"], "overrides": [*SMOKE, "+algo.bogus=1"],
+      "executor": "ray"}, "bogus"),
 ])
-def test_compare_bad_input_writes_nothing(tmp_path, kwargs, message):
+def test_compare_bad_input_writes_nothing(tmp_path, monkeypatch, kwargs, message):
+    """Everything, algorithm parameters included, is checked before any job starts."""
+    import sdagger_cli.compare as compare_module
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("a job was started despite bad input")
+
+    monkeypatch.setattr(compare_module, "run_local", no_run)
+    monkeypatch.setattr(compare_module, "run_ray", no_run)
     arguments = {"algos": ["bc"], "seeds": 1, "overrides": SMOKE, "executor": "local", **kwargs}
     with pytest.raises(UserInputError, match=message):
         compare(arguments["algos"], arguments["seeds"], arguments["overrides"], tmp_path,
                 executor=arguments["executor"], workers=2, progress=False)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_directory_in_use_is_refused(tmp_path):
+    from sdagger_cli.experiment import _exclusive
+
+    run = run_dir_for(tmp_path, "dagger", 0)
+    with _exclusive(run):
+        with pytest.raises(UserInputError, match="in use by another sdagger process"):
+            run_experiment(config("dagger"), 0, tmp_path, progress=False)
+    assert not run.exists()
+
+
+def test_resume_with_a_different_config_is_refused(grid, tmp_path):
+    results = tmp_path / "smoke"
+    shutil.copytree(grid, results)
+    with pytest.raises(UserInputError, match="different config.*loop.retrain_epochs"):
+        run_experiment(config("dagger", "loop.retrain_epochs=3"), 0, results, resume=True,
+                       progress=False)

@@ -40,9 +40,13 @@ def run_job(job: Job) -> dict:
 
     from sdagger_cli.experiment import run_experiment
 
+    before = torch.get_num_threads()
     torch.set_num_threads(job.threads)
-    return run_experiment(job_config(job), job.seed, Path(job.results), resume=True,
-                          progress=False)
+    try:
+        return run_experiment(job_config(job), job.seed, Path(job.results), resume=True,
+                              progress=False)
+    finally:
+        torch.set_num_threads(before)
 
 
 def is_done(job: Job) -> bool:
@@ -53,11 +57,14 @@ def is_done(job: Job) -> bool:
 
 def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path,
          workers: int) -> list[Job]:
-    """All jobs of the grid; the configs are loaded (and so checked) here, before any runs."""
+    """All jobs of the grid; the configs, and each algorithm's parameters, are loaded (and so
+    checked) here, before any runs."""
+    from sdagger_cli.experiment import build_algorithm
+
     threads = max(1, (os.cpu_count() or 1) // max(workers, 1))
     jobs = [Job(a, s, tuple(overrides), str(results), threads) for a in algos for s in seeds]
     for algo in algos:
-        job_config(Job(algo, seeds[0], tuple(overrides), str(results)))
+        build_algorithm(job_config(Job(algo, seeds[0], tuple(overrides), str(results))))
     return jobs
 
 

@@ -72,9 +72,14 @@ def build_algorithm(config: Config) -> Algorithm:
 
 
 def _shared_key(config: Config) -> str:
+    """What D0, the validation set and pi_0 depend on: the config (less the loop and the
+    algorithm) and the source of the package, so a code change never reuses a stale cache."""
     parts = {k: v for k, v in config.to_dict().items() if k not in ("loop", "algo", "seed")}
     parts["loop"] = {"validation_samples": config.loop.validation_samples}
-    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:12]
+    digest = hashlib.sha256(json.dumps(parts, sort_keys=True).encode())
+    for source in sorted(Path(__file__).parent.rglob("*.py")):
+        digest.update(source.read_bytes())
+    return digest.hexdigest()[:12]
 
 
 def _front_camera_only(config: Config) -> Config:
@@ -209,33 +214,88 @@ def read_rows(path: Path) -> list[dict]:
 # ------------------------------------------------------------------------ the run
 
 
-def prepare_run_dir(run_dir: Path, resume: bool, force: bool) -> None:
+def check_run_dir(run_dir: Path, resume: bool, force: bool) -> None:
     """An existing run directory is an error unless --resume or --force says what to do."""
     if resume and force:
         raise UserInputError("give --resume or --force, not both")
-    if run_dir.exists() and any(run_dir.iterdir()):
-        if force:
-            shutil.rmtree(run_dir)
-        elif not resume:
-            state = "finished" if (run_dir / "DONE").exists() else "unfinished"
-            raise UserInputError(
-                f"{run_dir} already holds an {state} run; pass --resume to continue it "
-                "or --force to start again"
-            )
+    if not (resume or force) and run_dir.exists() and any(run_dir.iterdir()):
+        state = "finished" if (run_dir / "DONE").exists() else "unfinished"
+        raise UserInputError(
+            f"{run_dir} already holds an {state} run; pass --resume to continue it "
+            "or --force to start again"
+        )
+
+
+def prepare_run_dir(run_dir: Path, resume: bool, force: bool) -> None:
+    check_run_dir(run_dir, resume, force)
+    if force and run_dir.exists():
+        shutil.rmtree(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+
+
+def _flatten(tree, prefix: str = "") -> dict:
+    if not isinstance(tree, dict):
+        return {prefix: tree}
+    flat = {}
+    for key, value in tree.items():
+        flat.update(_flatten(value, f"{prefix}{key}."  if isinstance(value, dict) else
+                             f"{prefix}{key}"))
+    return flat
+
+
+def check_same_config(config: Config, saved: Path) -> None:
+    """A resumed run must continue with the configuration it started with."""
+    import yaml
+
+    if not saved.exists():
+        return
+    before = _flatten(yaml.safe_load(saved.read_text()) or {})
+    now = _flatten(config.to_dict())
+    changed = sorted(k for k in before.keys() | now.keys() if before.get(k) != now.get(k))
+    if changed:
+        key = changed[0].rstrip(".")
+        raise UserInputError(
+            f"{saved}: --resume with a different config ({key}: {before.get(changed[0])!r} "
+            f"-> {now.get(changed[0])!r}); resume with the same overrides or use --force"
+        )
 
 
 def run_experiment(config: Config, seed: int, results: Path, resume: bool = False,
                    force: bool = False, progress: bool = True) -> dict:
     """Run ``config.loop.algo`` for ``seed``; returns summary.json's contents."""
-    from tqdm import tqdm
-
     algorithm = build_algorithm(config)
     run_dir = run_dir_for(results, algorithm.name, seed)
-    if resume and force:  # checked before the finished-run shortcut below
-        raise UserInputError("give --resume or --force, not both")
-    if resume and (run_dir / "DONE").exists():
-        return json.loads((run_dir / "summary.json").read_text())
+    check_run_dir(run_dir, resume, force)
+    with _exclusive(run_dir):
+        return _run_locked(config, algorithm, seed, Path(results), run_dir, resume, force,
+                           progress)
+
+
+@contextmanager
+def _exclusive(run_dir: Path):
+    """One process per run directory: a second one fails at once instead of interleaving."""
+    lock = run_dir.parent / f".{run_dir.name}.lock"
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise UserInputError(f"{run_dir} is in use by another sdagger process") from None
+        try:
+            yield
+        finally:
+            lock.unlink(missing_ok=True)
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, run_dir: Path,
+                resume: bool, force: bool, progress: bool) -> dict:
+    from tqdm import tqdm
+
+    if resume:
+        check_same_config(config, run_dir / "config.yaml")
+        if (run_dir / "DONE").exists():
+            return json.loads((run_dir / "summary.json").read_text())
     prepare_run_dir(run_dir, resume, force)
     save_config(config, run_dir / "config.yaml")
     log_file = open(run_dir / "log.txt", "a")
@@ -336,8 +396,8 @@ def _finish(config: Config, algo: str, seed: int, run_dir: Path, rows: list[dict
         "wall_s": round(earlier_wall_s + time.perf_counter() - start, 2),
     }
     atomic_write_json(run_dir / "summary.json", summary)
-    atomic_write_text(run_dir / "DONE", "")
     log(f"done: best iteration {best_iteration}, test l2 {summary['test_mean_l2']}")
+    atomic_write_text(run_dir / "DONE", "")
     return summary
 
 

@@ -52,7 +52,9 @@ class StepView:
 
     @property
     def predicted_class(self) -> int:
-        return int(np.argmax(self.class_probs))
+        """The classifier's class, decided as the paper makes its labels: first safe or not
+        (P(safe) >= 0.5, Eq. l2_norm_metric), then, if unsafe, the likeliest unsafe class."""
+        return predicted_class(self.class_probs)
 
     @property
     def expert_consulted(self) -> bool:
@@ -181,6 +183,15 @@ class Algorithm:
         roi = config.camera.roi_height, config.camera.roi_width
         samples = Samples.concat(parts) if parts else Samples.empty(roi, config.env.speed_history)
         return samples, stats
+
+
+def predicted_class(class_probs: np.ndarray) -> int:
+    """SAFE when P(safe) >= 0.5, else the most probable unsafe class (index into CLASS_NAMES)."""
+    if class_probs[SAFE] >= 0.5:
+        return SAFE
+    unsafe = np.asarray(class_probs, np.float64).copy()
+    unsafe[SAFE] = -1.0
+    return int(np.argmax(unsafe))
 
 
 def unsafe_probability(class_probs: np.ndarray) -> float:

@@ -3,7 +3,8 @@
 Before each iteration, the weakness coefficients c_i = N_L2,i / N_i * mu_L2,i (Eq. class_weak)
 of the current policy on the pre-collected validation set pick the two most dominant unsafe
 classes; unsafe classes with mean l2 below ``algo.allowable_l2`` (1) are allowable. The policy
-drives; its 7-way classifier names the class of each state:
+drives; its 7-way classifier names the class of each state, in the paper's sequential order
+(safe if P(safe) >= 0.5, else the likeliest unsafe class: StepView.predicted_class):
 - a dominant class: the expert takes control and the state is queried;
 - safe, or an allowable unsafe class (not dominant): the policy continues;
 - any other unsafe class: the expert takes control and the state is queried.
