@@ -41,6 +41,8 @@ from sdagger_cli.io import atomic_write_json, atomic_write_text
 from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
 from sdagger_cli.train import load_checkpoint, save_checkpoint, train_policy
 
+SHARED_START_MODULES = ("track", "camera", "env", "expert", "labels", "dataset", "model", "train",
+                        "evaluate", "config")
 STREAMS = ("d0", "validation", "pi0", "eval0", "collect", "fit", "eval", "test", "init")
 
 
@@ -73,12 +75,13 @@ def build_algorithm(config: Config) -> Algorithm:
 
 def _shared_key(config: Config) -> str:
     """What D0, the validation set and pi_0 depend on: the config (less the loop and the
-    algorithm) and the source of the package, so a code change never reuses a stale cache."""
+    algorithm) and the source of the modules that make them, so a code change there never
+    reuses a stale cache."""
     parts = {k: v for k, v in config.to_dict().items() if k not in ("loop", "algo", "seed")}
     parts["loop"] = {"validation_samples": config.loop.validation_samples}
     digest = hashlib.sha256(json.dumps(parts, sort_keys=True).encode())
-    for source in sorted(Path(__file__).parent.rglob("*.py")):
-        digest.update(source.read_bytes())
+    for module in SHARED_START_MODULES:
+        digest.update((Path(__file__).parent / f"{module}.py").read_bytes())
     return digest.hexdigest()[:12]
 
 

@@ -119,11 +119,14 @@ class Algorithm:
     def fit(self, samples: Samples, generator: torch.Generator, init, epochs: int | None,
             progress=None):
         """pi_i = argmin l_supervised(pi, pi*, D_i) (Eq. primary); warm-started from ``init``."""
-        config = self.config
-        if epochs is not None:
-            config = dataclasses.replace(config, train=dataclasses.replace(config.train,
-                                                                           epochs=epochs))
-        return train_policy(samples, config, generator, init, progress).policy
+        return train_policy(samples, self.config_for(epochs), generator, init, progress).policy
+
+    def config_for(self, epochs: int | None) -> Config:
+        """The config, with ``train.epochs`` replaced when retraining for ``epochs``."""
+        if epochs is None:
+            return self.config
+        train = dataclasses.replace(self.config.train, epochs=epochs)
+        return dataclasses.replace(self.config, train=train)
 
     def initial_learner(self, pi0: Policy, d0: Samples, generator: torch.Generator,
                         progress=None):

@@ -13,7 +13,6 @@ the others are trained from their own initialisations on the same D0.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,11 +94,7 @@ class EnsembleDagger(Algorithm):
         return EnsemblePolicy([pi0, *others], self.config.labels)
 
     def fit(self, samples, generator, init, epochs, progress=None):
-        config = self.config
-        if epochs is not None:
-            config = dataclasses.replace(
-                config, train=dataclasses.replace(config.train, epochs=epochs)
-            )
+        config = self.config_for(epochs)
         previous = init.members if init is not None else [None] * self.params.members
         members = [
             train_policy(samples, config, g, member, progress).policy
