@@ -168,13 +168,7 @@ def roi_image(env: TrackEnv, camera: str = "front") -> np.ndarray:
 
 def random_place(env: TrackEnv, config: Config, rng: np.random.Generator, speed: float) -> None:
     """Put the car at a uniform arc length with the env's start jitter (lateral, heading)."""
-    jitter = config.env
-    env.place(
-        float(rng.uniform(0.0, env.track.length)),
-        float(rng.uniform(-1, 1)) * jitter.start_lateral_jitter_m,
-        math.radians(float(rng.uniform(-1, 1)) * jitter.start_heading_jitter_deg),
-        speed,
-    )
+    env.place_at_random(rng, speed)
 
 
 def collect_expert_data(

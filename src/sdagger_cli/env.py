@@ -131,16 +131,20 @@ class TrackEnv(gym.Env):
         self._speeds.clear()
         self._speeds.extend([speed] * self._speeds.maxlen)
 
+    def place_at_random(self, rng: np.random.Generator, speed: float,
+                        s: float | None = None) -> None:
+        """A uniform arc length (unless ``s`` is given) with the start jitter of ``env``."""
+        env = self.cfg.env
+        s = float(s) if s is not None else float(rng.uniform(0, self.track.length))
+        lateral = float(rng.uniform(-1, 1)) * env.start_lateral_jitter_m
+        heading = math.radians(float(rng.uniform(-1, 1)) * env.start_heading_jitter_deg)
+        self.place(s, lateral, heading, speed)
+
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         options = options or {}
-        env = self.cfg.env
-        rng = self.np_random
-        s = float(options["s"]) if "s" in options else float(rng.uniform(0, self.track.length))
-        lateral = float(rng.uniform(-1, 1)) * env.start_lateral_jitter_m
-        heading = math.radians(float(rng.uniform(-1, 1)) * env.start_heading_jitter_deg)
-        self.place(s, lateral, heading, env.start_speed)
+        self.place_at_random(self.np_random, self.cfg.env.start_speed, options.get("s"))
         self.time = 0.0
         self.progress = 0.0
         return self._observation(), self._info()

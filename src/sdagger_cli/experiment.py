@@ -34,7 +34,7 @@ from sdagger_cli.algorithms import get_algorithm
 from sdagger_cli.algorithms.base import Algorithm
 from sdagger_cli.algorithms.ensembledagger import EnsemblePolicy
 from sdagger_cli.config import Config, save_config
-from sdagger_cli.dataset import Dataset, collect_expert_data, make_env
+from sdagger_cli.dataset import Dataset, Samples, collect_expert_data, make_env
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.evaluate import evaluate_closed_loop, validation_report
 from sdagger_cli.io import atomic_write_json, atomic_write_text
@@ -341,7 +341,7 @@ def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, 
                                            numpy_rng(seed, "collect", iteration),
                                            loop.max_rollout_steps)
             dataset.append(new, f"iteration_{iteration}")
-            samples = d0 if len(dataset) == 0 else _concat(d0, dataset)
+            samples = Samples.concat([d0, dataset.samples]) if len(dataset) else d0
             if loop.warm_start:
                 learner = algorithm.fit(samples, torch_rng(seed, "fit", iteration), learner,
                                         loop.retrain_epochs)
@@ -362,12 +362,6 @@ def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, 
     finally:
         log_file.close()
     return summary
-
-
-def _concat(d0, dataset: Dataset):
-    from sdagger_cli.dataset import Samples
-
-    return Samples.concat([d0, dataset.samples])
 
 
 def _finish(config: Config, algo: str, seed: int, run_dir: Path, rows: list[dict], start: float,
