@@ -59,11 +59,9 @@ def bench_env(config: Config, track: str, seconds: float) -> float:
 
 def bench_camera(config: Config, track: str, seconds: float) -> float:
     from sdagger_cli.camera import CameraRig
-    from sdagger_cli.env import min_turn_radius
-    from sdagger_cli.track import load_track
+    from sdagger_cli.env import load_track_for
 
-    radius = min_turn_radius(config.vehicle.length_m, config.vehicle.max_wheel_angle_deg)
-    loaded = load_track(track, radius)
+    loaded = load_track_for(track, config.vehicle)
     rig = CameraRig(loaded, config.camera)
     poses = loaded.poses(np.linspace(0, loaded.length, 997, endpoint=False))
     cursor = [0]

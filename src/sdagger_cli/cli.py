@@ -67,14 +67,9 @@ def _check_policy(name: str) -> None:
 
 
 def _load_learner(path: Path, config):
-    """A checkpoint file, or a folder of policy_*.pt (a run's iter_<i>/ or best/)."""
-    from sdagger_cli.train import load_checkpoint
+    from sdagger_cli.experiment import load_learner
 
-    if path.is_dir():
-        from sdagger_cli.experiment import load_learner
-
-        return load_learner(path, config)
-    return load_checkpoint(path, config.train.device)
+    return load_learner(path, config)
 
 
 def _policy(name: str, env):
@@ -90,14 +85,13 @@ def _policy(name: str, env):
 @tracks_app.command("list")
 def tracks_list(as_json: Annotated[bool, typer.Option("--json")] = False) -> None:
     """The shipped tracks with their length and turn mix."""
-    from sdagger_cli.env import min_turn_radius
-    from sdagger_cli.track import load_track, shipped_track_names
+    from sdagger_cli.env import load_track_for
+    from sdagger_cli.track import shipped_track_names
 
-    config = _config([])
-    radius = min_turn_radius(config.vehicle.length_m, config.vehicle.max_wheel_angle_deg)
+    vehicle = _config([]).vehicle
     rows = []
     for name in shipped_track_names():
-        track = load_track(name, radius)
+        track = load_track_for(name, vehicle)
         mix = track.turn_mix()
         arcs = [p for p in track.pieces if p.is_arc]
         rows.append({
@@ -243,11 +237,10 @@ def run(
 ) -> None:
     """One algorithm, one seed: D0, pi_0, N aggregation iterations, the best pi_i on the tests."""
     from sdagger_cli.config import load_config
-    from sdagger_cli.experiment import build_algorithm, run_dir_for, run_experiment
+    from sdagger_cli.experiment import run_dir_for, run_experiment
 
     base = _results_base(results)
     config = load_config(overrides or [], algo=_algorithm_name(algo))
-    build_algorithm(config)
     out = base / config.experiment
     summary = run_experiment(config, seed, out, resume=resume, force=force)
     run_dir = run_dir_for(out, summary["algo"], seed)

@@ -21,7 +21,7 @@ from highway_env.road.road import Road
 from highway_env.vehicle.kinematics import Vehicle
 
 from sdagger_cli.camera import CameraRig
-from sdagger_cli.config import Config
+from sdagger_cli.config import Config, VehicleConfig
 from sdagger_cli.expert import CarState, wrap_angle
 from sdagger_cli.track import Track, load_track
 
@@ -30,6 +30,11 @@ def min_turn_radius(length_m: float, max_wheel_angle_deg: float) -> float:
     """Tightest circle the bicycle model can drive: R = (L/2) / sin(atan(tan(delta)/2))."""
     slip = math.atan(math.tan(math.radians(max_wheel_angle_deg)) / 2)
     return (length_m / 2) / math.sin(slip)
+
+
+def load_track_for(track: str, vehicle: VehicleConfig) -> Track:
+    """Load a track, rejecting radii this vehicle cannot turn."""
+    return load_track(track, min_turn_radius(vehicle.length_m, vehicle.max_wheel_angle_deg))
 
 
 def wheel_angle_for_curvature(curvature: float, length_m: float) -> float:
@@ -74,7 +79,7 @@ class TrackEnv(gym.Env):
         self.cfg = (config or Config()).validate()
         vehicle = self.cfg.vehicle
         self.min_radius = min_turn_radius(vehicle.length_m, vehicle.max_wheel_angle_deg)
-        self.track = track if isinstance(track, Track) else load_track(track, self.min_radius)
+        self.track = track if isinstance(track, Track) else load_track_for(track, vehicle)
         self.road = Road(network=self.track.road_network(), np_random=np.random.RandomState(0))
         self.cameras = tuple(self.cfg.env.cameras)
         self.rig = CameraRig(self.track, self.cfg.camera) if self.cameras else None

@@ -142,7 +142,12 @@ def save_learner(learner, directory: Path, meta: dict) -> None:
         save_checkpoint(member, directory / f"policy_{k}.pt", meta)
 
 
-def load_learner(directory: Path, config: Config):
+def load_learner(path: Path, config: Config):
+    """A checkpoint file, or a folder of policy_*.pt (a run's iter_<i>/ or best/): one policy,
+    or an ensemble when the folder holds several."""
+    if Path(path).is_file():
+        return load_checkpoint(path, config.train.device)
+    directory = path
     paths = sorted(Path(directory).glob("policy_*.pt"))
     members = [load_checkpoint(p, config.train.device) for p in paths]
     if not members:
