@@ -116,16 +116,17 @@ def test_choose_classes_allowable_threshold_is_a_parameter():
     assert choose_classes(stats, 2, 0.3)[1] == ["HS"]
 
 
+SELECTIVE_VALIDATION = {"per_class": per_class({"HL": 2.0, "HR": 1.0, "LL": 0.5, "LS": 0.2},
+                                                {"LL": 0.5, "HL": 0.8, "LR": 3.0, "HR": 2.0,
+                                                 "LS": 0.9, "HS": 1.7})}
+
+
 @pytest.fixture(scope="module")
 def selective():
-    algo = make("selective")
-    info = algo.begin_iteration(
-        1, None,
-        {"per_class": per_class({"HL": 2.0, "HR": 1.0, "LL": 0.5, "LS": 0.2},
-                                {"LL": 0.5, "HL": 0.8, "LR": 3.0, "HR": 2.0, "LS": 0.9,
-                                 "HS": 1.7})},
-    )
-    assert info == {"dominant": "HL;HR", "allowable": "LL;HL;LS"}
+    """Selective SafeDAgger at the paper's operating point, P(safe) >= 0.5."""
+    algo = make("selective", {"unsafe_threshold": 0.5})
+    info = algo.begin_iteration(1, None, SELECTIVE_VALIDATION)
+    assert info == {"dominant": "HL;HR", "allowable": "LL;HL;LS", "threshold": 0.5}
     return algo
 
 
@@ -174,18 +175,26 @@ def test_selective_predicted_class_is_safe_first_then_the_likeliest_unsafe(selec
 
 
 def test_selective_recomputes_its_classes_each_iteration():
-    algo = make("selective", {"dominant_classes": 1, "allowable_l2": 0.5})
+    algo = make("selective", {"dominant_classes": 1, "allowable_l2": 0.5,
+                              "unsafe_threshold": 0.5})
     algo.begin_iteration(1, None, {"per_class": per_class({"LS": 1.0}, {"HS": 0.4})})
     assert algo.decide(view(probs(LS))).trigger_class == LS
     assert algo.decide(view(probs(HS))).query is False
     assert algo.decide(view(probs(LL))).query is True
     info = algo.begin_iteration(2, None, {"per_class": per_class({"LL": 1.0}, {"LS": 0.1})})
-    assert info == {"dominant": "LL", "allowable": "LS"}
+    assert info == {"dominant": "LL", "allowable": "LS", "threshold": 0.5}
     assert algo.decide(view(probs(LS))).query is False
     assert algo.decide(view(probs(HS))).trigger_class == HS
 
 
 # ------------------------------------------------------------------------------ safedagger
+
+
+def fixed_safedagger(threshold: float = 0.5):
+    """SafeDAgger with a fixed threshold (0.5: Zhang and Cho's P(safe) >= 0.5), ready to decide."""
+    algo = make("safedagger", {"unsafe_threshold": threshold})
+    assert algo.begin_iteration(1, None, {}) == {"threshold": threshold}
+    return algo
 
 
 def safe_probs(p_safe: float) -> np.ndarray:
@@ -198,7 +207,7 @@ def safe_probs(p_safe: float) -> np.ndarray:
     (1.0, False),
 ])
 def test_safedagger_hands_over_exactly_when_p_unsafe_exceeds_threshold(p_safe, hands_over):
-    algo = make("safedagger")
+    algo = fixed_safedagger()
     expert = CountingExpert()
     decision = algo.decide(view(safe_probs(p_safe), expert=expert))
     assert decision.expert_drives is hands_over
@@ -209,20 +218,82 @@ def test_safedagger_hands_over_exactly_when_p_unsafe_exceeds_threshold(p_safe, h
 def test_safedagger_and_the_predicted_class_agree_on_safe():
     for p_safe in (0.0, 0.3, 0.49, 0.4999, 0.5, 0.5001, 0.7, 1.0):
         step = view(safe_probs(p_safe))
-        assert make("safedagger").decide(step).query is (step.predicted_class != SAFE)
+        assert fixed_safedagger().decide(step).query is (step.predicted_class != SAFE)
 
 
 def test_safedagger_collapses_the_unsafe_classes():
     # No single unsafe class beats "safe", but together they do: SafeDAgger is binary.
-    algo = make("safedagger")
+    algo = fixed_safedagger()
     p = np.array([0.4, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1])
     assert algo.decide(view(p)).expert_drives is True
 
 
 def test_safedagger_threshold_is_a_parameter():
-    algo = make("safedagger", {"unsafe_threshold": 0.2})
+    algo = fixed_safedagger(0.2)
     assert algo.decide(view(safe_probs(0.79))).query is True
     assert algo.decide(view(safe_probs(0.81))).query is False
+
+
+def stub_learner(class_probs: np.ndarray) -> StubPolicy:
+    n = len(class_probs)
+    return StubPolicy(PolicyOutput(np.zeros(n), np.full(n, 10.0), np.asarray(class_probs)))
+
+
+def test_calibrated_threshold_flags_the_query_rate_of_the_scores():
+    scores = np.linspace(0.0, 1.0, 1001)
+    for rate in (0.05, 0.1, 0.5):
+        threshold = algorithms_base.calibrated_threshold(scores, rate)
+        assert np.mean(scores > threshold) == pytest.approx(rate, abs=1e-3)
+
+
+def test_safedagger_calibrates_its_threshold_on_the_learners_own_drive():
+    """Default (no fixed threshold): before each iteration, the threshold on P(unsafe) is set
+    so that query_rate of the states the learner drives to alone would hand over, however
+    confident the classifier is that they are safe."""
+    p_unsafe = np.linspace(0.001, 0.02, 100)  # a classifier that never says unsafe at 0.5
+    learner = stub_learner(np.array([safe_probs(1.0 - p) for p in p_unsafe]))
+    algo = make("safedagger", {"query_rate": 0.2})
+    assert algo.params.unsafe_threshold is None  # the shipped default
+    info = algo.begin_iteration(1, None, {}, lambda: learner.predict(None))
+    assert info["threshold"] == pytest.approx(np.quantile(p_unsafe, 0.8), abs=1e-6)
+    flagged = [algo.decide(view(safe_probs(1.0 - p))).query for p in p_unsafe]
+    assert np.mean(flagged) == pytest.approx(0.2, abs=0.011)
+    assert flagged[-1] and not flagged[0]  # the least confident states are the ones queried
+
+
+def test_selective_calibration_counts_only_states_it_would_query():
+    """The threshold is calibrated on the states whose likeliest unsafe class is queried
+    (dominant, or not allowable); states whose class would pass never count towards the rate."""
+    algo = make("selective", {"query_rate": 0.25})
+    rows = []
+    for k in range(40):  # P(unsafe) rising; classes cycle LL (allowable), HL, HR (dominant), LR
+        p_unsafe = 0.01 + 0.001 * k
+        row = np.full(7, 0.0)
+        row[SAFE] = 1.0 - p_unsafe
+        row[[LL, HL, HR, LR][k % 4]] = p_unsafe
+        rows.append(row)
+    rows = np.array(rows)
+    own_drive = stub_learner(rows).predict
+    info = algo.begin_iteration(1, None, SELECTIVE_VALIDATION, lambda: own_drive(None))
+    decisions = [algo.decide(view(row)) for row in rows]
+    queried = [d.query for d in decisions]
+    assert np.mean(queried) == pytest.approx(0.25, abs=0.03)
+    assert not any(q for q, row in zip(queried, rows, strict=True) if row[LL] > 0)  # allowable
+    assert 0.0 < info["threshold"] < 0.05
+    assert {d.trigger_class for d in decisions if d.query} <= {HL, HR, LR}
+
+
+def test_selective_calibration_floors_at_zero_when_few_states_can_be_queried():
+    algo = make("selective", {"query_rate": 0.5})
+    rows = np.array([probs(LL, 0.3)] * 9 + [probs(HR, 0.3)])  # only 10% queryable
+    own_drive = stub_learner(rows).predict
+    info = algo.begin_iteration(1, None, SELECTIVE_VALIDATION, lambda: own_drive(None))
+    assert info["threshold"] == 0.0
+    nearly_safe = np.zeros(7)
+    nearly_safe[[SAFE, HR]] = 0.99, 0.01
+    assert algo.decide(view(nearly_safe)).query is True  # every queryable state is queried
+    nearly_safe[[HR, LL]] = 0.0, 0.01
+    assert algo.decide(view(nearly_safe)).query is False
 
 
 # ------------------------------------------------------------------------------ ensembledagger
@@ -245,8 +316,7 @@ class StubPolicy:
 def ensemble(params: dict | None = None):
     """An EnsembleDAgger with a fixed doubt threshold (0.25 unless given), ready to decide."""
     algo = make("ensembledagger", {"doubt_threshold": 0.25, **(params or {})})
-    assert algo.begin_iteration(1, None, {}) == {
-        "doubt_threshold": algo.params.doubt_threshold}
+    assert algo.begin_iteration(1, None, {}) == {"threshold": algo.params.doubt_threshold}
     return algo
 
 
@@ -263,8 +333,8 @@ def test_ensembledagger_doubt_threshold(doubt, hands_over):
 
 
 def test_ensembledagger_threshold_from_the_validation_doubt_quantile():
-    """With no fixed threshold, it is the doubt_quantile of the ensemble's doubt on the
-    validation samples, recomputed before each iteration."""
+    """With no fixed threshold, it is the 1 - query_rate quantile of the ensemble's doubt over
+    its own drive, recomputed before each iteration."""
     labels = LabelsConfig()
     speeds = np.array([10.0, 10.0, 10.0, 10.0, 10.0])
     spread = np.array([0.0, 0.2, 0.4, 1.0, 2.0])  # speed std in m/s -> doubt = 0.5 * std
@@ -274,15 +344,15 @@ def test_ensembledagger_threshold_from_the_validation_doubt_quantile():
     ]
     learner = EnsemblePolicy(members, labels)
     np.testing.assert_allclose(learner.predict(None).doubt, 0.5 * spread)
-    algo = make("ensembledagger", {"doubt_quantile": 0.5})
+    algo = make("ensembledagger", {"query_rate": 0.5})
     assert algo.params.doubt_threshold is None  # the shipped default
-    info = algo.begin_iteration(1, learner, {}, validation_set="samples")
-    assert info == {"doubt_threshold": pytest.approx(0.2)}  # the median of 0.5 * spread
+    info = algo.begin_iteration(1, None, {}, lambda: learner.predict(None))
+    assert info == {"threshold": pytest.approx(0.2)}  # the median of 0.5 * spread
     assert algo.decide(view(doubt=0.21)).query is True
     assert algo.decide(view(doubt=0.2)).query is False
-    high = make("ensembledagger", {"doubt_quantile": 0.75})
-    assert high.begin_iteration(1, learner, {}, validation_set="samples") == {
-        "doubt_threshold": pytest.approx(np.quantile(0.5 * spread, 0.75))}
+    high = make("ensembledagger", {"query_rate": 0.25})
+    assert high.begin_iteration(1, None, {}, lambda: learner.predict(None)) == {
+        "threshold": pytest.approx(np.quantile(0.5 * spread, 0.75))}
     assert high.decide(view(doubt=0.45)).query is False
     assert high.decide(view(doubt=0.55)).query is True
 
@@ -412,7 +482,10 @@ def test_unknown_algorithm_names_the_available_ones():
     ("safedagger", {"unsafe_threshold": 0.0}, "unsafe_threshold"),
     ("ensembledagger", {"members": 1}, "members"),
     ("ensembledagger", {"doubt_threshold": 0.0}, "doubt_threshold"),
-    ("ensembledagger", {"doubt_quantile": 1.0}, "doubt_quantile"),
+    ("ensembledagger", {"query_rate": 1.0}, "query_rate"),
+    ("safedagger", {"query_rate": 0.0}, "query_rate"),
+    ("selective", {"query_rate": 1.5}, "query_rate"),
+    ("selective", {"unsafe_threshold": 1.0}, "unsafe_threshold"),
     ("ensembledagger", {"discrepancy_l2": -0.5}, "discrepancy_l2"),
     ("ensembledagger", {"discrepancy": "maybe"}, "maybe"),
     ("dagger", {"beta_schedule": "cubic"}, "beta_schedule"),
@@ -481,9 +554,13 @@ def test_adding_an_algorithm_is_one_file(tmp_path, monkeypatch):
 # ------------------------------------------------------------------------------ collect
 
 
+def single_car_config():
+    """The smoke config with one rollout car: the step-by-step rules below follow one car."""
+    return config_for("selective", "loop.rollout_cars=1")
+
 @pytest.fixture(scope="module")
 def env():
-    return make_env("train", config_for("selective"))
+    return make_env("train", single_car_config())
 
 
 class ExpertLikeLearner:
@@ -492,7 +569,7 @@ class ExpertLikeLearner:
 
     def __init__(self, env, cls: int = SAFE, offset: float = 0.0):
         self.env = env
-        self.expert = Expert(env.track, config_for("selective").expert)
+        self.expert = Expert(env.track, single_car_config().expert)
         self.cls = cls
         self.offset = offset
         self.device = "cpu"
@@ -539,7 +616,7 @@ def collect(algo, env, learner, budget, max_steps, seed=0):
 
 @pytest.mark.parametrize("expert_drives", [True, False])
 def test_collect_stops_at_exactly_the_budget(env, counted_expert, expert_drives):
-    config = config_for("selective")
+    config = single_car_config()
     algo = Scripted(config, lambda n, s: Decision(expert_drives=expert_drives, query=True))
     learner = ExpertLikeLearner(env)
     samples, stats = collect(algo, env, learner, budget=7, max_steps=1000)
@@ -555,12 +632,13 @@ def test_collect_stops_at_exactly_the_budget(env, counted_expert, expert_drives)
 
 def test_collect_with_a_real_algorithm_stops_at_exactly_the_budget(env):
     # SafeDAgger with a learner that always says unsafe: every state is a query.
-    algo = make("safedagger")
+    algo = make("safedagger", {"unsafe_threshold": 0.5}, "loop.rollout_cars=1")
+    algo.begin_iteration(1, None, {})
     samples, stats = collect(algo, env, ExpertLikeLearner(env, cls=HR), budget=16,
                              max_steps=400)
     assert stats.queries == 16 == len(samples) == stats.steps
     # selective: a dominant predicted class is queried with its trigger class recorded
-    algo = make("selective")
+    algo = make("selective", {"unsafe_threshold": 0.5}, "loop.rollout_cars=1")
     algo.begin_iteration(1, None, {"per_class": per_class({"LS": 1.0, "HS": 0.5}, {})})
     samples, stats = collect(algo, env, ExpertLikeLearner(env, cls=LS), budget=5, max_steps=400)
     assert stats.queries == 5 == len(samples)
@@ -570,13 +648,13 @@ def test_collect_with_a_real_algorithm_stops_at_exactly_the_budget(env):
 
 def test_collect_labels_queried_states_with_the_expert(env):
     offset = math.radians(3.0)  # far beyond tau_safe: every state is unsafe
-    algo = Scripted(config_for("selective"), lambda n, s: Decision(False, True))
+    algo = Scripted(single_car_config(), lambda n, s: Decision(False, True))
     samples, stats = collect(algo, env, ExpertLikeLearner(env, offset=offset), 6, 1000)
     assert stats.true_classes[SAFE] == 0 and sum(stats.true_classes) == 6
     # no trigger class: queries are counted by the true class, in the unsafe classes
     assert stats.queries_by_class == stats.true_classes
     # the labels are the expert's, not the learner's (which is offset by 3 degrees)
-    config = config_for("selective")
+    config = single_car_config()
     expert = Expert(env.track, config.expert)
     fresh = make_env("train", config)
     random_place(fresh, config, np.random.default_rng(0), config.env.start_speed)
@@ -585,7 +663,7 @@ def test_collect_labels_queried_states_with_the_expert(env):
 
 
 def test_collect_without_queries_stops_at_max_steps(env, counted_expert):
-    algo = Scripted(config_for("selective"), lambda n, s: Decision(False, False))
+    algo = Scripted(single_car_config(), lambda n, s: Decision(False, False))
     samples, stats = collect(algo, env, ExpertLikeLearner(env), budget=16, max_steps=25)
     assert stats.queries == 0 and len(samples) == 0 and stats.steps == 25
     assert stats.expert_calls == 0 and stats.handovers == 0 and stats.expert_steps == 0
@@ -603,7 +681,7 @@ def test_collect_counts_expert_calls_only_when_not_queried(env, counted_expert):
             return Decision(expert_drives=False, query=True)
         return Decision(expert_drives=False, query=False)
 
-    algo = Scripted(config_for("selective"), rule)
+    algo = Scripted(single_car_config(), rule)
     samples, stats = collect(algo, env, ExpertLikeLearner(env), budget=100, max_steps=30)
     assert stats.steps == 30 and stats.queries == 10 == len(samples)
     assert stats.expert_calls == 10
@@ -611,7 +689,7 @@ def test_collect_counts_expert_calls_only_when_not_queried(env, counted_expert):
 
 
 def test_collect_expert_driving_without_query_is_an_expert_call(env):
-    algo = Scripted(config_for("selective"), lambda n, s: Decision(True, False))
+    algo = Scripted(single_car_config(), lambda n, s: Decision(True, False))
     _, stats = collect(algo, env, ExpertLikeLearner(env), budget=10, max_steps=12)
     assert stats.queries == 0 and stats.expert_calls == 12 and stats.expert_steps == 12
     assert stats.handovers == 0
@@ -620,21 +698,21 @@ def test_collect_expert_driving_without_query_is_an_expert_call(env):
 def test_collect_counts_handovers_when_the_driver_changes(env):
     # expert for 3 steps, policy for 3, expert for 3, policy for 3: 3 hand-overs
     pattern = [True] * 3 + [False] * 3 + [True] * 3 + [False] * 3
-    algo = Scripted(config_for("selective"),
+    algo = Scripted(single_car_config(),
                     lambda n, s: Decision(expert_drives=pattern[n], query=pattern[n]))
     samples, stats = collect(algo, env, ExpertLikeLearner(env), budget=100, max_steps=12)
     assert stats.offroad_events == 0
     assert stats.steps == 12 and stats.queries == 6 == len(samples)
     assert stats.handovers == 3 and stats.expert_steps == 6
     # alternating every step: 11 hand-overs in 12 steps
-    algo = Scripted(config_for("selective"), lambda n, s: Decision(n % 2 == 0, False))
+    algo = Scripted(single_car_config(), lambda n, s: Decision(n % 2 == 0, False))
     _, stats = collect(algo, env, ExpertLikeLearner(env), budget=100, max_steps=12)
     assert stats.handovers == 11
 
 
 def test_collect_is_reproducible_for_a_seed(env):
     def run(seed):
-        algo = Scripted(config_for("selective"), lambda n, s: Decision(n % 4 == 0, True))
+        algo = Scripted(single_car_config(), lambda n, s: Decision(n % 4 == 0, True))
         return collect(algo, env, ExpertLikeLearner(env), 8, 100, seed=seed)
 
     (a, sa), (b, sb), (c, _) = run(3), run(3), run(4)
@@ -645,10 +723,54 @@ def test_collect_is_reproducible_for_a_seed(env):
 
 
 def test_bc_collects_exactly_the_budget_from_the_expert(env):
-    algo = make("bc")
+    algo = make("bc", {}, "loop.rollout_cars=1")
     samples, stats = algo.collect(env, None, 20, 1, np.random.default_rng(0), 400)
     assert len(samples) == 20 == stats.queries == sum(stats.queries_by_class)
     assert stats.queries_by_class == stats.true_classes
     assert stats.expert_calls == 0 and stats.handovers == 0
     with pytest.raises(AssertionError):
         algo.decide(view())
+
+
+class ConstantLearner:
+    """Any number of cars; drives gently straight on and says safe. Counts batched calls."""
+
+    device = "cpu"
+
+    def __init__(self):
+        self.batches: list[int] = []
+
+    def act(self, frames, speeds):
+        self.batches.append(len(frames))
+        n = len(frames)
+        return PolicyOutput(np.zeros(n), np.full(n, 8.0), np.tile(probs(SAFE), (n, 1)))
+
+
+def test_collect_with_several_cars_batches_inference_and_stops_at_exactly_the_budget(env):
+    """loop.rollout_cars cars in lockstep, one inference per step for all of them; the query
+    that reaches the budget ends the iteration mid-step."""
+    config = config_for("selective", "loop.rollout_cars=4")
+    algo = Scripted(config, lambda n, s: Decision(expert_drives=False, query=True))
+    learner = ConstantLearner()
+    samples, stats = collect(algo, env, learner, budget=7, max_steps=1000)
+    assert stats.queries == 7 == len(samples) == stats.steps
+    assert learner.batches == [4, 4]
+    # each car's hand-overs are its own: alternating cars never count as a hand-over
+    algo = Scripted(config, lambda n, s: Decision(expert_drives=(n % 4) < 2, query=False))
+    _, stats = collect(algo, env, ConstantLearner(), budget=10, max_steps=40)
+    assert stats.steps == 40 and stats.handovers == 0 and stats.expert_steps == 20
+    # reproducible, and the cars start at different poses
+    first = collect(Scripted(config, lambda n, s: Decision(False, True)), env,
+                    ConstantLearner(), 8, 100, seed=5)[0]
+    again = collect(Scripted(config, lambda n, s: Decision(False, True)), env,
+                    ConstantLearner(), 8, 100, seed=5)[0]
+    np.testing.assert_array_equal(first.images, again.images)
+    assert len(set(np.round(first.s[:4], 3).tolist())) == 4
+
+
+def test_drive_alone_returns_the_learners_outputs_without_the_expert(env, counted_expert):
+    config = config_for("selective", "loop.rollout_cars=4")
+    learner = ConstantLearner()
+    drive = algorithms_base.drive_alone(env, learner, config, np.random.default_rng(0), 10)
+    assert drive.class_probs.shape == (10, 7) and drive.doubt is None
+    assert learner.batches == [4, 4, 2] and len(counted_expert) == 0

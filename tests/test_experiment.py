@@ -120,8 +120,9 @@ def test_done_is_written_last(grid, algo):
     assert others and all(p.stat().st_mtime_ns <= done for p in others)
 
 
-@pytest.mark.parametrize("algo", ["bc", "dagger"])
-def test_budget_is_exact_for_bc_and_dagger(grid, algo):
+@pytest.mark.parametrize("algo", ALGOS)
+def test_budget_is_exact_for_every_algorithm(grid, algo):
+    """With calibrated hand-over thresholds every iteration spends exactly T queries."""
     result = summary(run_dir_for(grid, algo, 0))
     assert result["queries_per_iteration"] == [T] * N
     assert result["queries_total"] == N * T
@@ -156,8 +157,10 @@ def test_algorithm_specific_columns(grid):
     for algo in ("bc", "safedagger", "ensembledagger"):
         rows = read_rows(run_dir_for(grid, algo, 0) / "iterations.csv")
         assert all(r["dominant"] == r["beta"] == "" for r in rows)
-    ensemble = read_rows(run_dir_for(grid, "ensembledagger", 0) / "iterations.csv")
-    assert all(float(r["doubt_threshold"]) >= 0 for r in ensemble[1:])  # calibrated each time
+    for algo in ("safedagger", "ensembledagger", "selective"):  # calibrated each iteration
+        rows = read_rows(run_dir_for(grid, algo, 0) / "iterations.csv")
+        assert rows[0]["threshold"] == ""
+        assert all(float(r["threshold"]) >= 0 for r in rows[1:])
     bc = read_rows(run_dir_for(grid, "bc", 0) / "iterations.csv")
     assert all(int(r["expert_calls"]) == int(r["handovers"]) == 0 for r in bc)
 
@@ -369,6 +372,17 @@ def test_resume_after_sigkill_during_the_shared_start(uninterrupted, tmp_path):
 
 def done_mtimes(results: Path, algos) -> dict:
     return {a: (run_dir_for(results, a, 0) / "DONE").stat().st_mtime_ns for a in algos}
+
+
+def test_compare_plans_the_costliest_algorithm_first(tmp_path):
+    """The ensemble trains K policies per iteration: started first, it does not finish last
+    alone while the other workers idle."""
+    from sdagger_cli.compare import plan
+
+    jobs = plan(ALGOS, [0, 1], SMOKE, tmp_path, workers=2)
+    assert [(j.algo, j.seed) for j in jobs[:2]] == [("ensembledagger", 0), ("ensembledagger", 1)]
+    assert [j.algo for j in jobs[2::2]] == [a for a in ALGOS if a != "ensembledagger"]
+    assert not any(tmp_path.iterdir())  # planning writes nothing
 
 
 def test_compare_local_rerun_skips_done_jobs(grid):

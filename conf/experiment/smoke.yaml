@@ -22,6 +22,7 @@ loop:
   validation_samples: 60
   retrain_epochs: 1
   max_rollout_steps: 400
+  calibration_steps: 100
   test_tracks: [test1]
 eval:
   samples: 100

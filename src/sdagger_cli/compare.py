@@ -57,15 +57,18 @@ def is_done(job: Job) -> bool:
 
 def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path,
          workers: int) -> list[Job]:
-    """All jobs of the grid; the configs, and each algorithm's parameters, are loaded (and so
-    checked) here, before any runs."""
+    """All jobs of the grid, the costliest algorithms first; the configs, and each algorithm's
+    parameters, are loaded (and so checked) here, before any runs."""
     from sdagger_cli.experiment import build_algorithm
 
     threads = max(1, (os.cpu_count() or 1) // max(workers, 1))
-    jobs = [Job(a, s, tuple(overrides), str(results), threads) for a in algos for s in seeds]
-    for algo in algos:
-        build_algorithm(job_config(Job(algo, seeds[0], tuple(overrides), str(results))))
-    return jobs
+    cost = {
+        algo: build_algorithm(job_config(Job(algo, seeds[0], tuple(overrides), str(results))))
+        .relative_cost()
+        for algo in algos
+    }
+    ordered = sorted(algos, key=lambda algo: -cost[algo])  # longest first: shortest makespan
+    return [Job(a, s, tuple(overrides), str(results), threads) for a in ordered for s in seeds]
 
 
 def run_local(jobs: list[Job], workers: int, progress: bool = True) -> list[dict]:

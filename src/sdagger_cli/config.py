@@ -153,6 +153,8 @@ class LoopConfig:
     warm_start: bool = True
     retrain_epochs: int = 8
     max_rollout_steps: int = 20000
+    rollout_cars: int = 4
+    calibration_steps: int = 1000
     query_cameras: list[str] = field(default_factory=lambda: ["front"])
 
 
@@ -243,7 +245,8 @@ class Config:
     def _validate_loop(self) -> None:
         loop = self.loop
         for key in ("iterations", "queries_per_iteration", "validation_samples",
-                    "retrain_epochs", "max_rollout_steps"):
+                    "retrain_epochs", "max_rollout_steps", "rollout_cars",
+                    "calibration_steps"):
             value = getattr(loop, key)
             if value < 1:
                 raise UserInputError(f"config: loop.{key} must be at least 1, got {value}")

@@ -25,13 +25,14 @@ import json
 import shutil
 import time
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from sdagger_cli.algorithms import get_algorithm
-from sdagger_cli.algorithms.base import Algorithm
+from sdagger_cli.algorithms.base import Algorithm, drive_alone
 from sdagger_cli.algorithms.ensembledagger import EnsemblePolicy
 from sdagger_cli.config import Config, save_config
 from sdagger_cli.dataset import Dataset, Samples, collect_expert_data, make_env
@@ -43,7 +44,8 @@ from sdagger_cli.train import load_checkpoint, save_checkpoint, train_policy
 
 SHARED_START_MODULES = ("track", "camera", "env", "expert", "labels", "dataset", "model", "train",
                         "evaluate", "config")
-STREAMS = ("d0", "validation", "pi0", "eval0", "collect", "fit", "eval", "test", "init")
+STREAMS = ("d0", "validation", "pi0", "eval0", "collect", "fit", "eval", "test", "init",
+           "calibrate")
 
 
 def seed_stream(seed: int, name: str, iteration: int = 0) -> np.random.SeedSequence:
@@ -169,7 +171,7 @@ def csv_columns() -> list[str]:
         + ["val_mean_l2", "eval_mean_l2", "eval_offroad_per_km", "eval_mean_abs_lateral_m",
            "eval_distance_m", "expert_calls", "handovers", "rollout_steps",
            "rollout_offroad_events", "dataset_size", "wall_s", "dominant", "allowable", "beta",
-           "doubt_threshold"]
+           "threshold"]
     )
 
 
@@ -199,7 +201,7 @@ def _row(iteration, stats, info, validation, evaluation, dataset_size, wall_s) -
         "dominant": info.get("dominant", ""),
         "allowable": info.get("allowable", ""),
         "beta": info.get("beta", ""),
-        "doubt_threshold": info.get("doubt_threshold", ""),
+        "threshold": info.get("threshold", ""),
     })
     return row
 
@@ -341,7 +343,10 @@ def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, 
                    disable=not progress, initial=completed, total=loop.iterations)
         for iteration in bar:
             began = time.perf_counter()
-            info = algorithm.begin_iteration(iteration, learner, validation, validation_set)
+            info = algorithm.begin_iteration(
+                iteration, learner, validation,
+                partial(drive_alone, env, learner, config,
+                        numpy_rng(seed, "calibrate", iteration), loop.calibration_steps))
             new, stats = algorithm.collect(env, learner, loop.queries_per_iteration, iteration,
                                            numpy_rng(seed, "collect", iteration),
                                            loop.max_rollout_steps)

@@ -101,6 +101,11 @@ class PolicyOutput:
         """(B, 2) of (steering, speed), the layout labels.scaled_l2 takes."""
         return np.stack([self.steering, self.speed], axis=1)
 
+    def row(self, k: int) -> PolicyOutput:
+        """Sample ``k`` alone, as a batch of one."""
+        rows = slice(k, k + 1)
+        return PolicyOutput(self.steering[rows], self.speed[rows], self.class_probs[rows])
+
 
 class Policy:
     """pi_i: a trained network plus its normalisation; inference only, no augmentation."""
@@ -256,8 +261,7 @@ def _train_class_head(result: TrainResult, held: Samples, config: Config, genera
     classes = torch.from_numpy(trajectory_class(predicted, held.actions, config.labels))
     counts = np.bincount(classes.numpy(), minlength=len(CLASS_NAMES)).tolist()
     result.holdout_class_counts = dict(zip(CLASS_NAMES, counts, strict=True))
-    images = torch.from_numpy(held.images)
-    speeds = norm.speeds(held.speeds)
+    joint = _frozen_features(model, held, norm, device, train.batch_size)
     optimizer = torch.optim.NAdam(
         model.class_head.parameters(), lr=train.class_lr, betas=(train.beta1, train.beta2)
     )
@@ -265,10 +269,7 @@ def _train_class_head(result: TrainResult, held: Samples, config: Config, genera
     for epoch in range(train.class_epochs):
         total = 0.0
         for idx in _batches(np.arange(len(held)), train.batch_size, generator):
-            x = image_batch(images[idx], device, train.brightness, generator)
-            with torch.no_grad():
-                joint = model.features(x, speeds[idx].to(device))
-            loss = F.cross_entropy(model.class_head(joint), classes[idx].to(device))
+            loss = F.cross_entropy(model.class_head(joint[idx]), classes[idx].to(device))
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -278,6 +279,21 @@ def _train_class_head(result: TrainResult, held: Samples, config: Config, genera
         if progress:
             progress("class", epoch, logs)
     model.eval()
+
+
+@torch.no_grad()
+def _frozen_features(model: MultiTaskNet, held: Samples, norm: Normalisation,
+                     device: torch.device, batch_size: int) -> torch.Tensor:
+    """The frozen trunk's [visual, speed] features of the held-out split, computed once: the
+    class head's epochs then cost almost nothing (no augmentation, as at inference)."""
+    model.eval()
+    images, speeds = torch.from_numpy(held.images), norm.speeds(held.speeds)
+    chunks = [
+        model.features(image_batch(images[i : i + 4 * batch_size], device),
+                       speeds[i : i + 4 * batch_size].to(device))
+        for i in range(0, len(held), 4 * batch_size)
+    ]
+    return torch.cat(chunks)
 
 
 def _clone(policy: Policy) -> MultiTaskNet:

@@ -11,6 +11,7 @@ an iteration (:meth:`Algorithm.begin_iteration`), or how it collects data altoge
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -18,7 +19,7 @@ import numpy as np
 import torch
 
 from sdagger_cli.config import Config
-from sdagger_cli.dataset import Samples, random_place, record_state, roi_image
+from sdagger_cli.dataset import Samples, make_env, random_place, record_state, roi_image
 from sdagger_cli.env import TrackEnv
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.expert import Expert
@@ -115,6 +116,10 @@ class Algorithm:
             check()
         return params
 
+    def relative_cost(self) -> float:
+        """Its run's cost relative to one policy's (compare starts the costliest jobs first)."""
+        return 1.0
+
     # -- learning ----------------------------------------------------------------------------
     def fit(self, samples: Samples, generator: torch.Generator, init, epochs: int | None,
             progress=None):
@@ -134,9 +139,10 @@ class Algorithm:
         return pi0
 
     def begin_iteration(self, iteration: int, learner, validation: dict,
-                        validation_set: Samples | None = None) -> dict[str, Any]:
-        """Prepare iteration ``iteration`` from the learner's validation report (and the
-        validation samples themselves); what is returned is logged in the iteration's row."""
+                        own_drive: Callable[[], OwnDrive] | None = None) -> dict[str, Any]:
+        """Prepare iteration ``iteration`` from the learner's validation report and, on request,
+        ``own_drive()``: its outputs over ``loop.calibration_steps`` states it drives to alone
+        (:func:`drive_alone`). What is returned is logged in the iteration's row."""
         return {}
 
     def decide(self, step: StepView) -> Decision:
@@ -145,58 +151,123 @@ class Algorithm:
     # -- data --------------------------------------------------------------------------------
     def collect(self, env: TrackEnv, learner, budget: int, iteration: int,
                 rng: np.random.Generator, max_steps: int) -> tuple[Samples, CollectStats]:
-        """Drive until ``budget`` states are queried (or ``max_steps``): the learner or the
-        expert drives as :meth:`decide` says; queried states are labelled by the expert."""
+        """Drive until ``budget`` states are queried (or ``max_steps`` car-steps in all): the
+        learner or the expert drives as :meth:`decide` says; queried states are labelled by the
+        expert. ``loop.rollout_cars`` cars drive side by side (one batched inference per step)
+        and are decided in a fixed order, so the query that reaches ``budget`` ends the
+        iteration on the spot."""
         config = self.config
         cameras = config.loop.query_cameras
         expert = Expert(env.track, config.expert)
+        envs = rollout_cars(env, config, rng)
         stats = CollectStats()
         parts: list[Samples] = []
-        random_place(env, config, rng, config.env.start_speed)
-        previous_driver = None
+        previous_driver: list[str | None] = [None] * len(envs)
         while stats.queries < budget and stats.steps < max_steps:
-            frame = roi_image(env, "front")
-            output = learner.act(frame[None], env.speed_profile[None])
+            frames = np.stack([roi_image(car, "front") for car in envs])
+            output = learner.act(frames, np.stack([car.speed_profile for car in envs]))
             doubt = getattr(output, "doubt", None)
-            step = StepView(output, None if doubt is None else float(doubt[0]),
-                            lambda: expert.act(env.state), iteration, rng)
-            decision = self.decide(step)
-            if decision.expert_drives or decision.query:
-                expert_action = step.expert_action()
-            if decision.query:
-                parts.append(record_state(env, expert_action, config, cameras))
-                true_class = int(trajectory_class(step.action, expert_action, config.labels))
-                stats.queries += 1
-                stats.true_classes[true_class] += 1
-                trigger = decision.trigger_class if decision.trigger_class >= 0 else true_class
-                stats.queries_by_class[trigger] += 1
-            elif step.expert_consulted:
-                stats.expert_calls += 1
-            driver = "expert" if decision.expert_drives else "policy"
-            if previous_driver is not None and driver != previous_driver:
-                stats.handovers += 1
-            previous_driver = driver
-            stats.expert_steps += decision.expert_drives
-            env.step(expert_action if decision.expert_drives else step.action)
-            stats.steps += 1
-            if env.off_road:
-                stats.offroad_events += 1
-                random_place(env, config, rng, config.env.start_speed)
-                previous_driver = None
+            for k, car in enumerate(envs):
+                if stats.queries >= budget or stats.steps >= max_steps:
+                    break
+                step = StepView(output.row(k), None if doubt is None else float(doubt[k]),
+                                lambda car=car: expert.act(car.state), iteration, rng)
+                decision = self.decide(step)
+                if decision.expert_drives or decision.query:
+                    expert_action = step.expert_action()
+                if decision.query:
+                    parts.append(record_state(car, expert_action, config, cameras))
+                    true_class = int(trajectory_class(step.action, expert_action, config.labels))
+                    stats.queries += 1
+                    stats.true_classes[true_class] += 1
+                    trigger = decision.trigger_class if decision.trigger_class >= 0 else true_class
+                    stats.queries_by_class[trigger] += 1
+                elif step.expert_consulted:
+                    stats.expert_calls += 1
+                driver = "expert" if decision.expert_drives else "policy"
+                if previous_driver[k] is not None and driver != previous_driver[k]:
+                    stats.handovers += 1
+                previous_driver[k] = driver
+                stats.expert_steps += decision.expert_drives
+                car.step(expert_action if decision.expert_drives else step.action)
+                stats.steps += 1
+                if car.off_road:
+                    stats.offroad_events += 1
+                    random_place(car, config, rng, config.env.start_speed)
+                    previous_driver[k] = None
         roi = config.camera.roi_height, config.camera.roi_width
         samples = Samples.concat(parts) if parts else Samples.empty(roi, config.env.speed_history)
         return samples, stats
 
 
-def predicted_class(class_probs: np.ndarray) -> int:
-    """SAFE when P(safe) >= 0.5, else the most probable unsafe class (index into CLASS_NAMES)."""
-    if class_probs[SAFE] >= 0.5:
+def rollout_cars(env: TrackEnv, config: Config, rng: np.random.Generator) -> list[TrackEnv]:
+    """``env`` and ``loop.rollout_cars - 1`` more on its track, each at a random start pose."""
+    envs = [env] + [make_env(env.track, config, like=env)
+                    for _ in range(config.loop.rollout_cars - 1)]
+    for car in envs:
+        random_place(car, config, rng, config.env.start_speed)
+    return envs
+
+
+@dataclass
+class OwnDrive:
+    """The learner's outputs over the states it reaches driving alone (:func:`drive_alone`)."""
+
+    class_probs: np.ndarray
+    doubt: np.ndarray | None
+
+
+def drive_alone(env: TrackEnv, learner, config: Config, rng: np.random.Generator,
+                steps: int) -> OwnDrive:
+    """Let the learner drive ``steps`` car-steps alone (``loop.rollout_cars`` cars, restarted
+    at a random pose on leaving the road) and keep its class probabilities and doubt: the
+    states its aggregation rollout will meet, without asking the expert anything."""
+    envs = rollout_cars(env, config, rng)
+    probs, doubts = [], []
+    done = 0
+    while done < steps:
+        cars = envs[: min(len(envs), steps - done)]
+        output = learner.act(np.stack([roi_image(car, "front") for car in cars]),
+                             np.stack([car.speed_profile for car in cars]))
+        probs.append(output.class_probs)
+        doubts.append(getattr(output, "doubt", None))
+        for k, car in enumerate(cars):
+            car.step(output.actions[k])
+            if car.off_road:
+                random_place(car, config, rng, config.env.start_speed)
+        done += len(cars)
+    doubt = None if doubts[0] is None else np.concatenate(doubts)
+    return OwnDrive(np.concatenate(probs), doubt)
+
+
+def calibrated_threshold(scores: np.ndarray, query_rate: float) -> float:
+    """The threshold that ``query_rate`` of ``scores`` exceed (their 1 - rate quantile): how the
+    interactive algorithms set their hand-over rule before an iteration, on the learner's own
+    drive (:func:`drive_alone`), so that a policy that is rarely unsafe still spends its
+    budget of T queries."""
+    return float(np.quantile(np.asarray(scores, np.float64), 1.0 - query_rate))
+
+
+def predicted_class(class_probs: np.ndarray, unsafe_threshold: float = 0.5) -> int:
+    """SAFE when P(unsafe) = 1 - P(safe) <= ``unsafe_threshold`` (0.5: P(safe) >= 0.5), else the
+    most probable unsafe class (index into CLASS_NAMES)."""
+    if unsafe_probability(class_probs) <= unsafe_threshold:
         return SAFE
+    return int(likeliest_unsafe_class(np.asarray(class_probs)[None])[0])
+
+
+def likeliest_unsafe_class(class_probs: np.ndarray) -> np.ndarray:
+    """(B,) the most probable unsafe class of each row of (B, 7) class probabilities."""
     unsafe = np.asarray(class_probs, np.float64).copy()
-    unsafe[SAFE] = -1.0
-    return int(np.argmax(unsafe))
+    unsafe[:, SAFE] = -1.0
+    return np.argmax(unsafe, axis=1)
 
 
-def unsafe_probability(class_probs: np.ndarray) -> float:
-    """P(unsafe) from the 7-way class head: 1 - P(safe)."""
-    return 1.0 - float(class_probs[SAFE])
+def unsafe_probability(class_probs: np.ndarray) -> np.ndarray:
+    """P(unsafe) from the 7-way class head: 1 - P(safe), for one row or a (B, 7) batch."""
+    return 1.0 - np.asarray(class_probs, np.float64)[..., SAFE]
+
+
+def check_query_rate(query_rate: float) -> None:
+    if not 0.0 < query_rate < 1.0:
+        raise UserInputError(f"config: algo.query_rate must be in (0, 1), got {query_rate}")

@@ -1,10 +1,11 @@
 """EnsembleDAgger (Menda et al. 2019): K policies; their mean drives. When the ensemble's doubt
 (the spread of its members' actions) exceeds a threshold, the expert takes control and the
 state is queried. The threshold is ``algo.doubt_threshold`` or, when that is null (the default),
-the ``algo.doubt_quantile`` quantile of the ensemble's doubt on the validation set, recomputed
-before every iteration (a fixed threshold either never or always fires as the members agree
-more with training). With ``algo.discrepancy: true`` the expert is also consulted at every
-step (counted as a decision call) and takes over when ||mean - pi*|| > ``algo.discrepancy_l2``.
+calibrated before every iteration so that ``algo.query_rate`` of the states the ensemble
+reaches driving alone would be flagged (base.calibrated_threshold), as SafeDAgger's and
+Selective SafeDAgger's are: a fixed threshold either never or always fires as the members agree
+more with training. With ``algo.discrepancy: true`` the expert is also consulted at every step
+(counted as a decision call) and takes over when ||mean - pi*|| > ``algo.discrepancy_l2``.
 
 Doubt is the norm of the members' per-action standard deviation in the scaled units of the l2
 metric (labels.action_scale), so it is comparable with tau_safe. Member 0 is the shared pi_0;
@@ -19,7 +20,13 @@ import numpy as np
 import torch
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Algorithm, Decision, StepView
+from sdagger_cli.algorithms.base import (
+    Algorithm,
+    Decision,
+    StepView,
+    calibrated_threshold,
+    check_query_rate,
+)
 from sdagger_cli.config import LabelsConfig
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import action_scale, scaled_l2
@@ -30,7 +37,7 @@ from sdagger_cli.train import Policy, PolicyOutput, train_policy
 class EnsembleParams:
     members: int = 5
     doubt_threshold: float | None = None
-    doubt_quantile: float = 0.5
+    query_rate: float = 0.1
     discrepancy: bool = False
     discrepancy_l2: float = 0.5
 
@@ -39,8 +46,7 @@ class EnsembleParams:
             raise UserInputError("config: algo.members must be at least 2")
         if self.doubt_threshold is not None and not self.doubt_threshold > 0:
             raise UserInputError("config: algo.doubt_threshold must be > 0 (or null)")
-        if not 0.0 < self.doubt_quantile < 1.0:
-            raise UserInputError("config: algo.doubt_quantile must be in (0, 1)")
+        check_query_rate(self.query_rate)
         if not self.discrepancy_l2 > 0:
             raise UserInputError("config: algo.discrepancy_l2 must be > 0")
 
@@ -86,6 +92,9 @@ def member_generators(generator: torch.Generator, count: int) -> list[torch.Gene
 class EnsembleDagger(Algorithm):
     Params = EnsembleParams
 
+    def relative_cost(self) -> float:
+        return float(self.params.members)
+
     def initial_learner(self, pi0, d0, generator, progress=None):
         others = [
             train_policy(d0, self.config, g, None, progress).policy
@@ -103,12 +112,12 @@ class EnsembleDagger(Algorithm):
         ]
         return EnsemblePolicy(members, config.labels)
 
-    def begin_iteration(self, iteration, learner, validation, validation_set=None):
+    def begin_iteration(self, iteration, learner, validation, own_drive=None):
         self._threshold = self.params.doubt_threshold
         if self._threshold is None:
-            doubt = learner.predict(validation_set).doubt
-            self._threshold = float(np.quantile(doubt, self.params.doubt_quantile))
-        return {"doubt_threshold": round(self._threshold, 6)}
+            doubt = own_drive().doubt
+            self._threshold = calibrated_threshold(doubt, self.params.query_rate)
+        return {"threshold": round(self._threshold, 6)}
 
     def decide(self, step: StepView) -> Decision:
         hand_over = step.doubt is not None and step.doubt > self._threshold

@@ -4,19 +4,36 @@ Before each iteration, the weakness coefficients c_i = N_L2,i / N_i * mu_L2,i (E
 of the current policy on the pre-collected validation set pick the two most dominant unsafe
 classes; unsafe classes with mean l2 below ``algo.allowable_l2`` (1) are allowable. The policy
 drives; its 7-way classifier names the class of each state, in the paper's sequential order
-(safe if P(safe) >= 0.5, else the likeliest unsafe class: StepView.predicted_class):
+(safe if P(unsafe) = 1 - P(safe) <= the threshold, else the likeliest unsafe class):
 - a dominant class: the expert takes control and the state is queried;
 - safe, or an allowable unsafe class (not dominant): the policy continues;
 - any other unsafe class: the expert takes control and the state is queried.
 All queries count against the same per-iteration limit T (the paper's "10 batch-size").
+
+The safe/unsafe threshold is ``algo.unsafe_threshold`` (0.5 is the paper's P(safe) >= 0.5) or,
+when null (the default), calibrated before every iteration, as SafeDAgger's is, so that
+``algo.query_rate`` of the states pi_i reaches driving alone would be queried by the rule
+above. Without it the
+classifier of a good pi_i almost never says unsafe and the budget goes unspent.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Algorithm, Decision, StepView
+from sdagger_cli.algorithms.base import (
+    Algorithm,
+    Decision,
+    StepView,
+    calibrated_threshold,
+    check_query_rate,
+    likeliest_unsafe_class,
+    predicted_class,
+    unsafe_probability,
+)
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import CLASS_NAMES, SAFE, UNSAFE_CLASS_NAMES
 
@@ -25,6 +42,8 @@ from sdagger_cli.labels import CLASS_NAMES, SAFE, UNSAFE_CLASS_NAMES
 class SelectiveParams:
     dominant_classes: int = 2
     allowable_l2: float = 1.0
+    unsafe_threshold: float | None = None
+    query_rate: float = 0.1
 
     def validate(self) -> None:
         if not 1 <= self.dominant_classes <= len(UNSAFE_CLASS_NAMES):
@@ -33,6 +52,9 @@ class SelectiveParams:
             )
         if not self.allowable_l2 > 0:
             raise UserInputError("config: algo.allowable_l2 must be positive")
+        if self.unsafe_threshold is not None and not 0.0 < self.unsafe_threshold < 1.0:
+            raise UserInputError("config: algo.unsafe_threshold must be in (0, 1) (or null)")
+        check_query_rate(self.query_rate)
 
 
 def choose_classes(per_class: dict, dominant_count: int, allowable_l2: float):
@@ -57,16 +79,34 @@ def choose_classes(per_class: dict, dominant_count: int, allowable_l2: float):
 class SelectiveSafeDagger(Algorithm):
     Params = SelectiveParams
 
-    def begin_iteration(self, iteration, learner, validation, validation_set=None):
+    def begin_iteration(self, iteration, learner, validation, own_drive=None):
         dominant, allowable = choose_classes(
             validation["per_class"], self.params.dominant_classes, self.params.allowable_l2
         )
         self._dominant = {CLASS_NAMES.index(name) for name in dominant}
         self._allowable = {CLASS_NAMES.index(name) for name in allowable}
-        return {"dominant": ";".join(dominant), "allowable": ";".join(allowable)}
+        self._threshold = self.params.unsafe_threshold
+        if self._threshold is None:
+            self._threshold = self.calibrate(own_drive().class_probs)
+        return {"dominant": ";".join(dominant), "allowable": ";".join(allowable),
+                "threshold": round(self._threshold, 6)}
+
+    def queried(self, unsafe_class: int) -> bool:
+        """Whether a state predicted unsafe with this class is queried: dominant, or not
+        allowable."""
+        return unsafe_class in self._dominant or unsafe_class not in self._allowable
+
+    def calibrate(self, class_probs: np.ndarray) -> float:
+        """The threshold at which ``query_rate`` of these states would be queried. A state whose
+        likeliest unsafe class would pass scores 0 (never queried); if fewer than that rate
+        can be queried at all, every one that can is (the threshold floors at 0)."""
+        classes = likeliest_unsafe_class(class_probs)
+        scores = np.where([self.queried(int(c)) for c in classes],
+                          unsafe_probability(class_probs), 0.0)
+        return max(calibrated_threshold(scores, self.params.query_rate), 0.0)
 
     def decide(self, step: StepView) -> Decision:
-        predicted = step.predicted_class
+        predicted = predicted_class(step.class_probs, self._threshold)
         if predicted in self._dominant:
             return Decision(expert_drives=True, query=True, trigger_class=predicted)
         if predicted == SAFE or predicted in self._allowable:
