@@ -17,7 +17,7 @@ from sdagger_cli.algorithms.base import Algorithm, Decision, StepView
 from sdagger_cli.algorithms.ensembledagger import EnsembleOutput, EnsemblePolicy
 from sdagger_cli.algorithms.selective import choose_classes
 from sdagger_cli.config import LabelsConfig, load_config
-from sdagger_cli.dataset import make_env, random_place
+from sdagger_cli.dataset import make_env
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.expert import Expert
 from sdagger_cli.labels import CLASS_NAMES, SAFE, UNSAFE_CLASS_NAMES, scaled_l2
@@ -657,7 +657,7 @@ def test_collect_labels_queried_states_with_the_expert(env):
     config = single_car_config()
     expert = Expert(env.track, config.expert)
     fresh = make_env("train", config)
-    random_place(fresh, config, np.random.default_rng(0), config.env.start_speed)
+    fresh.place_at_random(np.random.default_rng(0), config.env.start_speed)
     np.testing.assert_allclose(samples.actions[0], expert.act(fresh.state), atol=1e-5)
     assert abs(samples.actions[0, 0] - (expert.act(fresh.state)[0] + offset)) > 0.04
 

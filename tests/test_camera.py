@@ -240,3 +240,12 @@ def test_roi_crop(rig, track):
     assert (~is_grass(roi)).mean() > 0.2  # the road is in view
     batch = np.stack([frame, rig.render(*car_pose(track, 500.0))])
     assert rig.roi(batch).shape == (2, 59, 255, 3)
+
+
+@pytest.mark.parametrize("camera", ["front", "left", "right"])
+def test_render_roi_is_the_crop_of_the_full_frame(rig, track, camera):
+    """Rendering only the ROI window gives the very pixels of the full frame's crop."""
+    for s in (0.0, 30.0, 250.0, 500.0):
+        pose = car_pose(track, s)
+        np.testing.assert_array_equal(rig.render_roi(*pose, camera=camera),
+                                      rig.roi(rig.render(*pose, camera=camera)))

@@ -385,6 +385,18 @@ def test_compare_plans_the_costliest_algorithm_first(tmp_path):
     assert not any(tmp_path.iterdir())  # planning writes nothing
 
 
+def test_compare_refuses_finished_runs_made_with_another_config(grid, tmp_path):
+    """A rerun skips done jobs only when they were made with the same config; otherwise it
+    stops before running anything and says which setting differs."""
+    results = tmp_path / "smoke"
+    shutil.copytree(grid, results)
+    before = done_mtimes(results, ["bc"])
+    with pytest.raises(UserInputError, match=r"loop.retrain_epochs: 1 -> 2.*another --results"):
+        compare(["bc"], 1, [*SMOKE, "loop.retrain_epochs=2"], results, workers=1,
+                progress=False)
+    assert done_mtimes(results, ["bc"]) == before
+
+
 def test_compare_local_rerun_skips_done_jobs(grid):
     before = done_mtimes(grid, ALGOS)
     assert compare(["bc", "dagger"], 1, SMOKE, grid, executor="local", workers=2,

@@ -175,7 +175,7 @@ def test_policy_inference_is_deterministic_and_unaugmented(trained, data):
     assert np.array_equal(first.actions, second.actions)
     one = policy.act(data.images[0], data.speeds[0])
     assert isinstance(one, PolicyOutput) and one.class_probs.shape == (1, 7)
-    np.testing.assert_allclose(one.class_probs.sum(), 1.0)
+    np.testing.assert_allclose(one.class_probs.sum(), 1.0, rtol=1e-6)  # a float32 softmax
     np.testing.assert_allclose(one.actions[0], first.actions[0], rtol=1e-5, atol=1e-6)
 
 

@@ -133,20 +133,34 @@ class CameraRig:
     def render(self, x: float, y: float, heading: float, camera: str = "front") -> np.ndarray:
         """One height x width x 3 uint8 RGB frame from the car at (x, y, heading)."""
         cfg = self.cfg
+        row0 = self.first_ground_row
+        frame = np.empty((cfg.height, cfg.width, 3), np.uint8)
+        frame[:row0] = self._sky[:row0]
+        frame[row0:] = self._warp_ground(x, y, heading, camera, 0, row0, cfg.width,
+                                         cfg.height - row0)
+        return frame
+
+    def render_roi(self, x: float, y: float, heading: float, camera: str = "front") -> np.ndarray:
+        """``roi(render(...))`` without rendering the rest of the frame (all of the ROI lies
+        below the horizon): the policy's input at 2.5x fewer pixels."""
+        left = (self.cfg.width - self.cfg.roi_width) // 2
+        rows = self.roi_rows()
+        return self._warp_ground(x, y, heading, camera, left, rows.start, self.cfg.roi_width,
+                                 rows.stop - rows.start)
+
+    def _warp_ground(self, x: float, y: float, heading: float, camera: str, left: int, top: int,
+                     width: int, height: int) -> np.ndarray:
+        """The ground seen in the pixel window (left, top, width, height): one homography."""
         c, s = math.cos(heading), math.sin(heading)
         car_to_world = np.array([[c, -s, x], [s, c, y], [0, 0, 1.0]])
         world_to_texture = np.vstack([self.world_to_texture, [0, 0, 1.0]])
-        row0 = self.first_ground_row
-        offset = np.array([[1, 0, 0], [0, 1, row0], [0, 0, 1.0]])
+        offset = np.array([[1, 0, left], [0, 1, top], [0, 0, 1.0]])
         homography = world_to_texture @ car_to_world @ self._pixel_to_ground[camera] @ offset
-        frame = np.empty((cfg.height, cfg.width, 3), np.uint8)
-        frame[:row0] = self._sky[:row0]
-        frame[row0:] = cv2.warpPerspective(
+        return cv2.warpPerspective(
             self.texture,
             homography,
-            (cfg.width, cfg.height - row0),
+            (width, height),
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=GRASS,
         )
-        return frame

@@ -57,18 +57,22 @@ def is_done(job: Job) -> bool:
 
 def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path,
          workers: int) -> list[Job]:
-    """All jobs of the grid, the costliest algorithms first; the configs, and each algorithm's
-    parameters, are loaded (and so checked) here, before any runs."""
-    from sdagger_cli.experiment import build_algorithm
+    """All jobs of the grid, the costliest algorithms first; the configs, each algorithm's
+    parameters, and the configs of runs already on disk are checked here, before any runs."""
+
+    from sdagger_cli.experiment import build_algorithm, check_same_config, run_dir_for
 
     threads = max(1, (os.cpu_count() or 1) // max(workers, 1))
-    cost = {
-        algo: build_algorithm(job_config(Job(algo, seeds[0], tuple(overrides), str(results))))
-        .relative_cost()
-        for algo in algos
-    }
+    configs = {algo: job_config(Job(algo, seeds[0], tuple(overrides), str(results)))
+               for algo in algos}
+    cost = {algo: build_algorithm(config).relative_cost() for algo, config in configs.items()}
     ordered = sorted(algos, key=lambda algo: -cost[algo])  # longest first: shortest makespan
-    return [Job(a, s, tuple(overrides), str(results), threads) for a in ordered for s in seeds]
+    jobs = [Job(a, s, tuple(overrides), str(results), threads) for a in ordered for s in seeds]
+    for job in jobs:  # a finished or half-done run is reused only under the same config
+        check_same_config(configs[job.algo],
+                          run_dir_for(Path(job.results), job.algo, job.seed) / "config.yaml",
+                          "rerun with the same overrides, or give another --results")
+    return jobs
 
 
 def run_local(jobs: list[Job], workers: int, progress: bool = True) -> list[dict]:

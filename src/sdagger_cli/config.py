@@ -151,7 +151,7 @@ class LoopConfig:
     validation_samples: int = 1000
     test_tracks: list[str] = field(default_factory=lambda: ["test1", "test2", "test3"])
     warm_start: bool = True
-    retrain_epochs: int = 4
+    retrain_epochs: int = 3
     max_rollout_steps: int = 20000
     rollout_cars: int = 4
     calibration_steps: int = 1000

@@ -161,14 +161,11 @@ def make_env(track, config: Config, like: TrackEnv | None = None) -> TrackEnv:
 
 
 def roi_image(env: TrackEnv, camera: str = "front") -> np.ndarray:
-    """The 59 x 255 ROI of one camera at the car's current pose (a view of a fresh frame)."""
-    frame = env.render_camera(camera)
-    return env.rig.roi(frame)
-
-
-def random_place(env: TrackEnv, config: Config, rng: np.random.Generator, speed: float) -> None:
-    """Put the car at a uniform arc length with the env's start jitter (lateral, heading)."""
-    env.place_at_random(rng, speed)
+    """The 59 x 255 ROI of one camera at the car's current pose (only the ROI is rendered)."""
+    env.rig = env.rig or CameraRig(env.track, env.cfg.camera)
+    v = env.vehicle
+    assert v is not None, "call reset() first"
+    return env.rig.render_roi(float(v.position[0]), float(v.position[1]), float(v.heading), camera)
 
 
 def collect_expert_data(
@@ -190,7 +187,7 @@ def collect_expert_data(
     while count < n_samples:
         if steps >= data.episode_steps or env.off_road:
             speed = float(rng.uniform(data.start_speed_min, data.start_speed_max))
-            random_place(env, config, rng, speed)
+            env.place_at_random(rng, speed)
             noise = rng.normal(size=2) * np.array([data.steering_noise, data.speed_noise])
             steps = 0
         action = expert.act(env.state)

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from sdagger_cli.config import Config, LabelsConfig
-from sdagger_cli.dataset import Samples, make_env, random_place, roi_image
+from sdagger_cli.dataset import Samples, make_env, roi_image
 from sdagger_cli.expert import Expert
 from sdagger_cli.labels import CLASS_NAMES, scaled_l2, trajectory_class
 from sdagger_cli.train import Policy
@@ -106,7 +106,7 @@ def evaluate_closed_loop(
     lap = envs[0].track.length
     start = time.perf_counter()
     for env in envs:
-        random_place(env, config, rng, config.env.start_speed)
+        env.place_at_random(rng, config.env.start_speed)
     policy_actions = np.empty((n, 2))
     expert_actions = np.empty((n, 2))
     lateral = np.empty(n)
@@ -132,7 +132,7 @@ def evaluate_closed_loop(
                     events += 1
                     longest[i] = max(longest[i], stretch[i])
                     stretch[i] = 0.0
-                    random_place(env, config, rng, config.env.start_speed)
+                    env.place_at_random(rng, config.env.start_speed)
             k += len(cars)
             if progress:
                 progress(k, n)

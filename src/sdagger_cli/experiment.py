@@ -253,7 +253,8 @@ def _flatten(tree, prefix: str = "") -> dict:
     return flat
 
 
-def check_same_config(config: Config, saved: Path) -> None:
+def check_same_config(config: Config, saved: Path,
+                      remedy: str = "resume with the same overrides or use --force") -> None:
     """A resumed run must continue with the configuration it started with."""
     import yaml
 
@@ -266,7 +267,7 @@ def check_same_config(config: Config, saved: Path) -> None:
         key = changed[0].rstrip(".")
         raise UserInputError(
             f"{saved}: --resume with a different config ({key}: {before.get(changed[0])!r} "
-            f"-> {now.get(changed[0])!r}); resume with the same overrides or use --force"
+            f"-> {now.get(changed[0])!r}); {remedy}"
         )
 
 
@@ -338,6 +339,7 @@ def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, 
                                                          "iteration": 0})
             rows = [_row(0, None, {}, validation, evaluation, len(d0), 0.0)]
             write_rows(run_dir / "iterations.csv", rows)
+        samples = Samples.concat([d0, dataset.samples]) if len(dataset) else d0  # D_i, in memory
         env = make_env("train", config)
         bar = tqdm(range(completed + 1, loop.iterations + 1), desc=f"{algorithm.name} s{seed}",
                    disable=not progress, initial=completed, total=loop.iterations)
@@ -351,7 +353,7 @@ def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, 
                                            numpy_rng(seed, "collect", iteration),
                                            loop.max_rollout_steps)
             dataset.append(new, f"iteration_{iteration}")
-            samples = Samples.concat([d0, dataset.samples]) if len(dataset) else d0
+            samples = Samples.concat([samples, new]) if len(new) else samples
             if loop.warm_start:
                 learner = algorithm.fit(samples, torch_rng(seed, "fit", iteration), learner,
                                         loop.retrain_epochs)

@@ -40,7 +40,8 @@ def reference_samples_per_s(samples, config: Config, epochs: int, generator) -> 
     steering, speed = (t.to(device) for t in norm.targets(samples.actions))
     train = config.train
     params = [p for name, p in model.named_parameters() if not name.startswith("class_head")]
-    optimizer = torch.optim.NAdam(params, lr=train.lr, betas=(train.beta1, train.beta2))
+    optimizer = torch.optim.NAdam(params, lr=train.lr, betas=(train.beta1, train.beta2),
+                                  foreach=True)
     start = time.perf_counter()
     for _ in range(epochs):
         order = torch.randperm(len(samples), generator=generator).to(device)

@@ -211,7 +211,8 @@ def train_policy(
     target_steering, target_speed = norm.targets(samples.actions)
 
     regression = [p for name, p in model.named_parameters() if not name.startswith("class_head")]
-    optimizer = torch.optim.NAdam(regression, lr=train.lr, betas=(train.beta1, train.beta2))
+    optimizer = torch.optim.NAdam(regression, lr=train.lr, betas=(train.beta1, train.beta2),
+                                  foreach=True)
     history = []
     seen, busy = 0, 0.0
     for epoch in range(train.epochs):
@@ -263,7 +264,8 @@ def _train_class_head(result: TrainResult, held: Samples, config: Config, genera
     result.holdout_class_counts = dict(zip(CLASS_NAMES, counts, strict=True))
     joint = _frozen_features(model, held, norm, device, train.batch_size)
     optimizer = torch.optim.NAdam(
-        model.class_head.parameters(), lr=train.class_lr, betas=(train.beta1, train.beta2)
+        model.class_head.parameters(), lr=train.class_lr, betas=(train.beta1, train.beta2),
+        foreach=True,
     )
     model.train()
     for epoch in range(train.class_epochs):

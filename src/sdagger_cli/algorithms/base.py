@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from sdagger_cli.config import Config
-from sdagger_cli.dataset import Samples, make_env, random_place, record_state, roi_image
+from sdagger_cli.dataset import Samples, make_env, record_state, roi_image
 from sdagger_cli.env import TrackEnv
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.expert import Expert
@@ -193,7 +193,7 @@ class Algorithm:
                 stats.steps += 1
                 if car.off_road:
                     stats.offroad_events += 1
-                    random_place(car, config, rng, config.env.start_speed)
+                    car.place_at_random(rng, config.env.start_speed)
                     previous_driver[k] = None
         roi = config.camera.roi_height, config.camera.roi_width
         samples = Samples.concat(parts) if parts else Samples.empty(roi, config.env.speed_history)
@@ -205,7 +205,7 @@ def rollout_cars(env: TrackEnv, config: Config, rng: np.random.Generator) -> lis
     envs = [env] + [make_env(env.track, config, like=env)
                     for _ in range(config.loop.rollout_cars - 1)]
     for car in envs:
-        random_place(car, config, rng, config.env.start_speed)
+        car.place_at_random(rng, config.env.start_speed)
     return envs
 
 
@@ -234,7 +234,7 @@ def drive_alone(env: TrackEnv, learner, config: Config, rng: np.random.Generator
         for k, car in enumerate(cars):
             car.step(output.actions[k])
             if car.off_road:
-                random_place(car, config, rng, config.env.start_speed)
+                car.place_at_random(rng, config.env.start_speed)
         done += len(cars)
     doubt = None if doubts[0] is None else np.concatenate(doubts)
     return OwnDrive(np.concatenate(probs), doubt)
