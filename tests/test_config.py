@@ -88,6 +88,9 @@ def test_ill_typed_override():
         ("expert.k_speed=-1", "expert.k_speed"),
         ("env.cameras=[front,top]", "env.cameras"),
         ("camera.roi_width=300", "camera.roi_width"),
+        ("train.threads=0", "train.threads"),
+        ("loop.rollout_cars=0", "loop.rollout_cars"),
+        ("loop.calibration_steps=0", "loop.calibration_steps"),
     ],
 )
 def test_out_of_range_override(override, key):

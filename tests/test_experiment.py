@@ -385,6 +385,24 @@ def test_compare_plans_the_costliest_algorithm_first(tmp_path):
     assert not any(tmp_path.iterdir())  # planning writes nothing
 
 
+def test_train_threads_pins_the_thread_count_of_run_and_compare(tmp_path, monkeypatch):
+    """train.threads: the same torch thread count (so the same bits) for `run` and for every
+    `compare` job; unset, compare splits the cores between its workers."""
+    import sdagger_cli.experiment as experiment
+    from sdagger_cli.compare import plan
+
+    assert {j.threads for j in plan(["bc"], [0], [*SMOKE, "train.threads=3"], tmp_path, 2)} == {3}
+    cores = os.cpu_count() or 1
+    assert {j.threads for j in plan(["bc"], [0], SMOKE, tmp_path, 1)} == {cores}
+    seen = []
+    monkeypatch.setattr(experiment, "_run_locked",
+                        lambda *args: seen.append(torch.get_num_threads()) or {})
+    before = torch.get_num_threads()
+    run_experiment(config("bc", "train.threads=3"), 0, tmp_path)
+    run_experiment(config("bc"), 1, tmp_path)
+    assert seen == [3, before] and torch.get_num_threads() == before
+
+
 def test_compare_refuses_finished_runs_made_with_another_config(grid, tmp_path):
     """A rerun skips done jobs only when they were made with the same config; otherwise it
     stops before running anything and says which setting differs."""

@@ -67,7 +67,8 @@ def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path
                for algo in algos}
     cost = {algo: build_algorithm(config).relative_cost() for algo, config in configs.items()}
     ordered = sorted(algos, key=lambda algo: -cost[algo])  # longest first: shortest makespan
-    jobs = [Job(a, s, tuple(overrides), str(results), threads) for a in ordered for s in seeds]
+    jobs = [Job(a, s, tuple(overrides), str(results), configs[a].train.threads or threads)
+            for a in ordered for s in seeds]
     for job in jobs:  # a finished or half-done run is reused only under the same config
         check_same_config(configs[job.algo],
                           run_dir_for(Path(job.results), job.algo, job.seed) / "config.yaml",

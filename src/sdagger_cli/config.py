@@ -131,6 +131,9 @@ class TrainConfig:
     class_epochs: int = 20
     class_lr: float = 1e-3
     device: str = "auto"
+    threads: int | None = None
+    """torch's CPU threads for a run; null: torch's default for `run`, cpus / workers for each
+    `compare` job. Results are bit-identical only at the same thread count."""
 
 
 @dataclass
@@ -312,6 +315,9 @@ class Config:
                 "config: data.side_camera_labels must be eq3cam or expert, got "
                 f"{data.side_camera_labels!r}"
             )
+        if train.threads is not None and train.threads < 1:
+            raise UserInputError(f"config: train.threads must be at least 1 (or null), got "
+                                 f"{train.threads}")
         if data.start_speed_min > data.start_speed_max:
             raise UserInputError("config: data.start_speed_min must not exceed start_speed_max")
         layers = (len(model.conv_channels), len(model.conv_kernels), len(model.conv_strides))

@@ -24,7 +24,7 @@ import io
 import json
 import shutil
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from functools import partial
 from pathlib import Path
 
@@ -37,7 +37,7 @@ from sdagger_cli.algorithms.ensembledagger import EnsemblePolicy
 from sdagger_cli.config import Config, save_config
 from sdagger_cli.dataset import Dataset, Samples, collect_expert_data, make_env
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.evaluate import evaluate_closed_loop, validation_report
+from sdagger_cli.evaluate import evaluate_closed_loop, torch_threads, validation_report
 from sdagger_cli.io import atomic_write_json, atomic_write_text
 from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
 from sdagger_cli.train import load_checkpoint, save_checkpoint, train_policy
@@ -277,7 +277,8 @@ def run_experiment(config: Config, seed: int, results: Path, resume: bool = Fals
     algorithm = build_algorithm(config)
     run_dir = run_dir_for(results, algorithm.name, seed)
     check_run_dir(run_dir, resume, force)
-    with _exclusive(run_dir):
+    threads = config.train.threads
+    with _exclusive(run_dir), torch_threads(threads) if threads else nullcontext():
         return _run_locked(config, algorithm, seed, Path(results), run_dir, resume, force,
                            progress)
 
