@@ -255,7 +255,8 @@ def _flatten(tree, prefix: str = "") -> dict:
 
 def check_same_config(config: Config, saved: Path,
                       remedy: str = "resume with the same overrides or use --force") -> None:
-    """A resumed run must continue with the configuration it started with."""
+    """A resumed (or, in compare, reused) run must go on with the configuration it started
+    with."""
     import yaml
 
     if not saved.exists():
@@ -266,7 +267,7 @@ def check_same_config(config: Config, saved: Path,
     if changed:
         key = changed[0].rstrip(".")
         raise UserInputError(
-            f"{saved}: --resume with a different config ({key}: {before.get(changed[0])!r} "
+            f"{saved}: made with a different config ({key}: {before.get(changed[0])!r} "
             f"-> {now.get(changed[0])!r}); {remedy}"
         )
 

@@ -1,10 +1,10 @@
 """Training (section Training), the Policy wrapper, and checkpoints.
 
-Preprocessing (section Data Preprocessing): the stored ROI is divided by 255; at training time
-only, each image's brightness is scaled by a factor drawn uniformly in [1 - b, 1 + b] with
-b = ``train.brightness`` (0.4), then clipped to [0, 1]. Steering and speed targets (and the
-speed profile input) are standardised with the fitted data's mean and std; the normalisation is
-stored in the checkpoint and undone by :class:`Policy`.
+Preprocessing (section Data Preprocessing): the stored ROI is divided by 255; when fitting the
+regression heads only, each image's brightness is scaled by a factor drawn uniformly in
+[1 - b, 1 + b] with b = ``train.brightness`` (0.4), then clipped to [0, 1]. Steering and speed
+targets (and the speed profile input) are standardised with the fitted data's mean and std; the
+normalisation is stored in the checkpoint and undone by :class:`Policy`.
 
 Class labels without leakage: the class label (Eq. multi-class) depends on the policy's own
 error, so it cannot be computed on data the regression heads were fitted on (their error there
@@ -66,6 +66,13 @@ class Normalisation:
 
     def speeds(self, speeds) -> torch.Tensor:
         return (torch.as_tensor(speeds, dtype=torch.float32) - self.speed_mean) / self.speed_std
+
+    def undo(self, steering: torch.Tensor, speed: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """Standardised network outputs -> steering (rad) and speed (m/s), as float64 arrays."""
+        return (
+            (steering * self.steering_std + self.steering_mean).double().cpu().numpy(),
+            (speed * self.speed_std + self.speed_mean).double().cpu().numpy(),
+        )
 
     def targets(self, actions: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         a = torch.as_tensor(actions, dtype=torch.float32)
@@ -135,12 +142,8 @@ class Policy:
             frames, speeds = frames[None], speeds[None]
         images = image_batch(torch.from_numpy(np.ascontiguousarray(frames)), self.device)
         steering, speed, logits = self.model(images, self.norm.speeds(speeds).to(self.device))
-        n = self.norm
-        return PolicyOutput(
-            steering=(steering * n.steering_std + n.steering_mean).double().cpu().numpy(),
-            speed=(speed * n.speed_std + n.speed_mean).double().cpu().numpy(),
-            class_probs=torch.softmax(logits, dim=1).double().cpu().numpy(),
-        )
+        steering, speed = self.norm.undo(steering, speed)
+        return PolicyOutput(steering, speed, torch.softmax(logits, dim=1).double().cpu().numpy())
 
     def predict(self, samples: Samples, batch_size: int = 256) -> PolicyOutput:
         """Batched act over a stored set of samples."""
@@ -258,11 +261,13 @@ def _train_class_head(result: TrainResult, held: Samples, config: Config, genera
     """Label the held-out split with the fitted regression heads, then fit the class head."""
     policy, train = result.policy, config.train
     model, norm, device = policy.model, policy.norm, policy.device
-    predicted = policy.predict(held).actions
+    joint = _frozen_features(model, held, norm, device, train.batch_size)
+    with torch.no_grad():
+        steering, speed, _ = model.heads(joint, model.steering.in_features)
+    predicted = np.stack(norm.undo(steering, speed), axis=1)
     classes = torch.from_numpy(trajectory_class(predicted, held.actions, config.labels))
     counts = np.bincount(classes.numpy(), minlength=len(CLASS_NAMES)).tolist()
     result.holdout_class_counts = dict(zip(CLASS_NAMES, counts, strict=True))
-    joint = _frozen_features(model, held, norm, device, train.batch_size)
     optimizer = torch.optim.NAdam(
         model.class_head.parameters(), lr=train.class_lr, betas=(train.beta1, train.beta2),
         foreach=True,
@@ -286,8 +291,9 @@ def _train_class_head(result: TrainResult, held: Samples, config: Config, genera
 @torch.no_grad()
 def _frozen_features(model: MultiTaskNet, held: Samples, norm: Normalisation,
                      device: torch.device, batch_size: int) -> torch.Tensor:
-    """The frozen trunk's [visual, speed] features of the held-out split, computed once: the
-    class head's epochs then cost almost nothing (no augmentation, as at inference)."""
+    """The frozen trunk's [visual, speed] features of the held-out split, computed once: they
+    give the regression heads' predictions (the class labels) and the class head's inputs for
+    all its epochs (no augmentation, as at inference)."""
     model.eval()
     images, speeds = torch.from_numpy(held.images), norm.speeds(held.speeds)
     chunks = [
