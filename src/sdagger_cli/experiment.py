@@ -332,6 +332,7 @@ def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, 
             validation = validation_report(learner, validation_set, config.labels)
             log(f"resuming after iteration {completed}")
         else:
+            log("the initial learner: pi_0, or what the algorithm builds from it and D0")
             learner = algorithm.initial_learner(pi0, d0, torch_rng(seed, "init"))
             validation = (pi0_val if learner is pi0 else
                           validation_report(learner, validation_set, config.labels))
