@@ -724,9 +724,24 @@ def test_collect_is_reproducible_for_a_seed(env):
 
 def test_bc_collects_exactly_the_budget_from_the_expert(env):
     algo = make("bc", {}, "loop.rollout_cars=1")
-    samples, stats = algo.collect(env, None, 20, 1, np.random.default_rng(0), 400)
+
+    class Shifted:
+        """Predicts the expert's label plus a fixed steering offset."""
+
+        def __init__(self, offset):
+            self.offset = offset
+
+        def predict(self, samples):
+            return PolicyOutput(samples.actions[:, 0] + self.offset, samples.actions[:, 1],
+                                np.tile(probs(SAFE), (len(samples), 1)))
+
+    samples, stats = algo.collect(env, Shifted(math.radians(3.0)), 20, 1,
+                                  np.random.default_rng(0), 400)
     assert len(samples) == 20 == stats.queries == sum(stats.queries_by_class)
-    assert stats.queries_by_class == stats.true_classes
+    assert stats.queries_by_class == stats.true_classes  # the learner's class at each sample
+    assert stats.true_classes[SAFE] == 0  # 3 degrees off: every state is unsafe
+    _, stats = algo.collect(env, Shifted(0.0), 20, 1, np.random.default_rng(0), 400)
+    assert stats.true_classes[SAFE] == 20  # a learner that acts as the expert: all safe
     assert stats.expert_calls == 0 and stats.handovers == 0
     with pytest.raises(AssertionError):
         algo.decide(view())

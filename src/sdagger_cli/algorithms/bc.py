@@ -1,13 +1,17 @@
 """Behaviour cloning: the baseline without interaction. Each iteration adds T expert-driven
 samples, collected exactly as D0 is (dataset.collect_expert_data), so after N iterations it has
-seen as many expert labels as the interactive algorithms (D0 plus N x T)."""
+seen as many expert labels as the interactive algorithms (D0 plus N x T). The learner never
+drives; each sample's class is the learner's trajectory class there (Eq. multi-class: its
+action against the expert's label), as for DAgger's queries."""
 
 from __future__ import annotations
+
+import numpy as np
 
 from sdagger_cli.algorithms import register
 from sdagger_cli.algorithms.base import Algorithm, CollectStats
 from sdagger_cli.dataset import collect_expert_data
-from sdagger_cli.labels import CLASS_NAMES
+from sdagger_cli.labels import CLASS_NAMES, trajectory_class
 
 
 @register("bc")
@@ -15,7 +19,9 @@ class BehaviourCloning(Algorithm):
     def collect(self, env, learner, budget, iteration, rng, max_steps):
         samples = collect_expert_data(self.config, budget, rng, env=env)
         stats = CollectStats(queries=len(samples))
-        counts = [int((samples.classes == i).sum()) for i in range(len(CLASS_NAMES))]
+        predicted = learner.predict(samples).actions
+        classes = trajectory_class(predicted, samples.actions, self.config.labels)
+        counts = np.bincount(classes, minlength=len(CLASS_NAMES)).tolist()
         stats.queries_by_class = counts
         stats.true_classes = list(counts)
         return samples, stats
