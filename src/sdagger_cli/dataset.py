@@ -162,10 +162,7 @@ def make_env(track, config: Config, like: TrackEnv | None = None) -> TrackEnv:
 
 def roi_image(env: TrackEnv, camera: str = "front") -> np.ndarray:
     """The 59 x 255 ROI of one camera at the car's current pose (only the ROI is rendered)."""
-    env.rig = env.rig or CameraRig(env.track, env.cfg.camera)
-    v = env.vehicle
-    assert v is not None, "call reset() first"
-    return env.rig.render_roi(float(v.position[0]), float(v.position[1]), float(v.heading), camera)
+    return env.render_roi(camera)
 
 
 def collect_expert_data(

@@ -184,11 +184,20 @@ class TrackEnv(gym.Env):
         return abs(self.vehicle.lateral) > self.track.width / 2
 
     def render_camera(self, camera: str = "front") -> np.ndarray:
-        rig = self.rig or CameraRig(self.track, self.cfg.camera)
-        self.rig = rig
+        return self._rig().render(*self._pose(), camera)
+
+    def render_roi(self, camera: str = "front") -> np.ndarray:
+        """The 59 x 255 ROI of ``camera`` alone (CameraRig.render_roi)."""
+        return self._rig().render_roi(*self._pose(), camera)
+
+    def _rig(self) -> CameraRig:
+        self.rig = self.rig or CameraRig(self.track, self.cfg.camera)
+        return self.rig
+
+    def _pose(self) -> tuple[float, float, float]:
         v = self.vehicle
         assert v is not None, "call reset() first"
-        return rig.render(float(v.position[0]), float(v.position[1]), float(v.heading), camera)
+        return float(v.position[0]), float(v.position[1]), float(v.heading)
 
     def render(self):
         if self.render_mode == "rgb_array":

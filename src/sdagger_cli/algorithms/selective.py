@@ -13,8 +13,8 @@ All queries count against the same per-iteration limit T (the paper's "10 batch-
 The safe/unsafe threshold is ``algo.unsafe_threshold`` (0.5 is the paper's P(safe) >= 0.5) or,
 when null (the default), calibrated before every iteration, as SafeDAgger's is, so that
 ``algo.query_rate`` of the states pi_i reaches driving alone would be queried by the rule
-above. Without it the
-classifier of a good pi_i almost never says unsafe and the budget goes unspent.
+above. Without it the classifier of a good pi_i almost never says unsafe and the budget goes
+unspent.
 """
 
 from __future__ import annotations
