@@ -1,4 +1,4 @@
-# Root config. Each group below is one typed dataclass in src/sdagger_cli/config.py.
+# Root config. Each group below is one typed dataclass in src/sdagger_cli/config/schema.py.
 # Override anything from the command line, e.g. `sdagger drive --track test2 expert.v_cruise=12`.
 defaults:
   - vehicle: default

@@ -12,16 +12,21 @@ import pytest
 
 import sdagger_cli.algorithms as algorithms
 from sdagger_cli.algorithms import available, get_algorithm, register
-from sdagger_cli.algorithms import base as algorithms_base
-from sdagger_cli.algorithms.base import Algorithm, Decision, StepView
-from sdagger_cli.algorithms.ensembledagger import EnsembleOutput, EnsemblePolicy
+from sdagger_cli.algorithms.base import (
+    Algorithm,
+    Decision,
+    StepView,
+    calibrated_threshold,
+    drive_alone,
+)
 from sdagger_cli.algorithms.selective import choose_classes
-from sdagger_cli.config import LabelsConfig, load_config
-from sdagger_cli.dataset import make_env
+from sdagger_cli.config.load import load_config, parse_params
+from sdagger_cli.config.schema import LabelsConfig
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.expert import Expert
 from sdagger_cli.labels import CLASS_NAMES, SAFE, UNSAFE_CLASS_NAMES, scaled_l2
-from sdagger_cli.train import PolicyOutput
+from sdagger_cli.learning.policy import EnsemblePolicy, PolicyOutput
+from sdagger_cli.sim.expert import Expert
+from sdagger_cli.sim.fleet import make_env
 
 ALGOS = ["bc", "dagger", "ensembledagger", "safedagger", "selective"]
 LL, HL, LR, HR, LS, HS = (CLASS_NAMES.index(n) for n in UNSAFE_CLASS_NAMES)
@@ -30,6 +35,11 @@ LL, HL, LR, HR, LS, HS = (CLASS_NAMES.index(n) for n in UNSAFE_CLASS_NAMES)
 # ------------------------------------------------------------------------------ helpers
 
 
+
+def params_of(cls, raw):
+    """An algorithm's typed parameters, as the runner parses them."""
+    return parse_params(cls.Params, raw, cls.name)
+
 def probs(cls: int, p: float = 0.9) -> np.ndarray:
     """A 7-way distribution whose argmax is ``cls`` with probability ``p``."""
     out = np.full(len(CLASS_NAMES), (1.0 - p) / (len(CLASS_NAMES) - 1))
@@ -37,10 +47,11 @@ def probs(cls: int, p: float = 0.9) -> np.ndarray:
     return out
 
 
-def output(class_probs=None, steering=0.0, speed=10.0) -> PolicyOutput:
+def output(class_probs=None, steering=0.0, speed=10.0, doubt=None) -> PolicyOutput:
     class_probs = probs(SAFE) if class_probs is None else np.asarray(class_probs, float)
     return PolicyOutput(steering=np.array([steering]), speed=np.array([speed]),
-                        class_probs=class_probs[None])
+                        class_probs=class_probs[None],
+                        doubt=None if doubt is None else np.array([doubt]))
 
 
 class CountingExpert:
@@ -55,10 +66,10 @@ class CountingExpert:
         return self.action
 
 
-def view(class_probs=None, doubt=None, expert=None, steering=0.0, speed=10.0, iteration=1,
+def view(class_probs=None, doubt=None, expert=None, steering=0.0, speed=10.0,
          seed=0) -> StepView:
     expert = expert or CountingExpert()
-    return StepView(output(class_probs, steering, speed), doubt, expert, iteration,
+    return StepView(output(class_probs, steering, speed, doubt), expert,
                     np.random.default_rng(seed))
 
 
@@ -74,7 +85,7 @@ def config_for(algo: str, *overrides: str):
 
 def make(algo: str, params: dict | None = None, *overrides: str):
     cls = get_algorithm(algo)
-    return cls(config_for(algo, *overrides), cls.parse_params(params or {}))
+    return cls(config_for(algo, *overrides), parse_params(cls.Params, params or {}, cls.name))
 
 
 def per_class(weakness: dict[str, float], mean_l2: dict[str, float | None]) -> dict:
@@ -125,7 +136,7 @@ SELECTIVE_VALIDATION = {"per_class": per_class({"HL": 2.0, "HR": 1.0, "LL": 0.5,
 def selective():
     """Selective SafeDAgger at the paper's operating point, P(safe) >= 0.5."""
     algo = make("selective", {"unsafe_threshold": 0.5})
-    info = algo.begin_iteration(1, None, SELECTIVE_VALIDATION)
+    info = algo.begin_iteration(1, SELECTIVE_VALIDATION)
     assert info == {"dominant": "HL;HR", "allowable": "LL;HL;LS", "threshold": 0.5}
     return algo
 
@@ -177,11 +188,11 @@ def test_selective_predicted_class_is_safe_first_then_the_likeliest_unsafe(selec
 def test_selective_recomputes_its_classes_each_iteration():
     algo = make("selective", {"dominant_classes": 1, "allowable_l2": 0.5,
                               "unsafe_threshold": 0.5})
-    algo.begin_iteration(1, None, {"per_class": per_class({"LS": 1.0}, {"HS": 0.4})})
+    algo.begin_iteration(1, {"per_class": per_class({"LS": 1.0}, {"HS": 0.4})})
     assert algo.decide(view(probs(LS))).trigger_class == LS
     assert algo.decide(view(probs(HS))).query is False
     assert algo.decide(view(probs(LL))).query is True
-    info = algo.begin_iteration(2, None, {"per_class": per_class({"LL": 1.0}, {"LS": 0.1})})
+    info = algo.begin_iteration(2, {"per_class": per_class({"LL": 1.0}, {"LS": 0.1})})
     assert info == {"dominant": "LL", "allowable": "LS", "threshold": 0.5}
     assert algo.decide(view(probs(LS))).query is False
     assert algo.decide(view(probs(HS))).trigger_class == HS
@@ -193,7 +204,7 @@ def test_selective_recomputes_its_classes_each_iteration():
 def fixed_safedagger(threshold: float = 0.5):
     """SafeDAgger with a fixed threshold (0.5: Zhang and Cho's P(safe) >= 0.5), ready to decide."""
     algo = make("safedagger", {"unsafe_threshold": threshold})
-    assert algo.begin_iteration(1, None, {}) == {"threshold": threshold}
+    assert algo.begin_iteration(1, {}) == {"threshold": threshold}
     return algo
 
 
@@ -242,7 +253,7 @@ def stub_learner(class_probs: np.ndarray) -> StubPolicy:
 def test_calibrated_threshold_flags_the_query_rate_of_the_scores():
     scores = np.linspace(0.0, 1.0, 1001)
     for rate in (0.05, 0.1, 0.5):
-        threshold = algorithms_base.calibrated_threshold(scores, rate)
+        threshold = calibrated_threshold(scores, rate)
         assert np.mean(scores > threshold) == pytest.approx(rate, abs=1e-3)
 
 
@@ -262,14 +273,14 @@ def test_the_paper_protocol_is_the_default_and_never_drives_alone_to_calibrate()
     for name, threshold in (("safedagger", 0.5), ("selective", 0.5), ("ensembledagger", 0.05)):
         algo = make(name)
         validation = SELECTIVE_VALIDATION if name == "selective" else {}
-        assert algo.begin_iteration(1, None, validation, never)["threshold"] == threshold
+        assert algo.begin_iteration(1, validation, never)["threshold"] == threshold
 
 
 def test_paper_protocol_safedagger_must_and_must_not_query():
     """A state the classifier calls unsafe (P(unsafe) 0.51) must be queried; one it calls safe
     (P(unsafe) 0.49) must not, however rarely it says unsafe."""
     algo = make("safedagger")
-    algo.begin_iteration(1, None, {})
+    algo.begin_iteration(1, {})
     assert algo.decide(view(safe_probs(0.49))) == Decision(expert_drives=True, query=True)
     assert algo.decide(view(safe_probs(0.51))) == Decision(expert_drives=False, query=False)
 
@@ -281,7 +292,7 @@ def test_calibrated_protocol_queries_a_state_the_paper_rule_would_not():
     learner = stub_learner(np.array([safe_probs(1.0 - p) for p in p_unsafe]))
     state = view(safe_probs(1.0 - 0.02))
     for algo, queried in ((make("safedagger"), False), (calibrated("safedagger", 0.2), True)):
-        algo.begin_iteration(1, None, {}, lambda: learner.predict(None))
+        algo.begin_iteration(1, {}, lambda: learner.predict(None))
         assert algo.decide(state).query is queried
 
 
@@ -292,7 +303,7 @@ def test_safedagger_calibrates_its_threshold_on_the_learners_own_drive():
     p_unsafe = np.linspace(0.001, 0.02, 100)  # a classifier that never says unsafe at 0.5
     learner = stub_learner(np.array([safe_probs(1.0 - p) for p in p_unsafe]))
     algo = calibrated("safedagger", 0.2)
-    info = algo.begin_iteration(1, None, {}, lambda: learner.predict(None))
+    info = algo.begin_iteration(1, {}, lambda: learner.predict(None))
     assert info["threshold"] == pytest.approx(np.quantile(p_unsafe, 0.8), abs=1e-6)
     flagged = [algo.decide(view(safe_probs(1.0 - p))).query for p in p_unsafe]
     assert np.mean(flagged) == pytest.approx(0.2, abs=0.011)
@@ -312,7 +323,7 @@ def test_selective_calibration_counts_only_states_it_would_query():
         rows.append(row)
     rows = np.array(rows)
     own_drive = stub_learner(rows).predict
-    info = algo.begin_iteration(1, None, SELECTIVE_VALIDATION, lambda: own_drive(None))
+    info = algo.begin_iteration(1, SELECTIVE_VALIDATION, lambda: own_drive(None))
     decisions = [algo.decide(view(row)) for row in rows]
     queried = [d.query for d in decisions]
     assert np.mean(queried) == pytest.approx(0.25, abs=0.03)
@@ -325,7 +336,7 @@ def test_selective_calibration_floors_at_zero_when_few_states_can_be_queried():
     algo = calibrated("selective", 0.5)
     rows = np.array([probs(LL, 0.3)] * 9 + [probs(HR, 0.3)])  # only 10% queryable
     own_drive = stub_learner(rows).predict
-    info = algo.begin_iteration(1, None, SELECTIVE_VALIDATION, lambda: own_drive(None))
+    info = algo.begin_iteration(1, SELECTIVE_VALIDATION, lambda: own_drive(None))
     assert info["threshold"] == 0.0
     nearly_safe = np.zeros(7)
     nearly_safe[[SAFE, HR]] = 0.99, 0.01
@@ -356,7 +367,7 @@ def ensemble(params: dict | None = None):
     hand-over states labelled, unless ``params`` say otherwise; ready to decide."""
     algo = make("ensembledagger", {"doubt_threshold": 0.25, "discrepancy": False,
                                    "query_states": "handover", **(params or {})})
-    assert algo.begin_iteration(1, None, {}) == {"threshold": algo.params.doubt_threshold}
+    assert algo.begin_iteration(1, {}) == {"threshold": algo.params.doubt_threshold}
     return algo
 
 
@@ -377,7 +388,7 @@ def test_ensembledagger_paper_rule_labels_every_visited_state():
     and every visited state is labelled (the expert is consulted at every step)."""
     algo = make("ensembledagger")
     assert (algo.params.doubt_threshold, algo.params.discrepancy_l2) == (0.05, 0.5)
-    algo.begin_iteration(1, None, {})
+    algo.begin_iteration(1, {})
     close = CountingExpert((math.radians(0.2), 10.0))  # scaled l2 0.4 <= tau
     assert algo.decide(view(doubt=0.05, expert=close)) == Decision(False, True)
     assert algo.decide(view(doubt=0.0501, expert=close)) == Decision(True, True)
@@ -401,12 +412,12 @@ def test_ensembledagger_threshold_from_the_validation_doubt_quantile():
     doubt = (0.5 * spread) ** 2 / 2
     np.testing.assert_allclose(learner.predict(None).doubt, doubt)
     algo = calibrated("ensembledagger", 0.5)
-    info = algo.begin_iteration(1, None, {}, lambda: learner.predict(None))
+    info = algo.begin_iteration(1, {}, lambda: learner.predict(None))
     assert info == {"threshold": pytest.approx(0.02)}  # the median of the doubt
     assert algo.decide(view(doubt=0.021)) == Decision(expert_drives=True, query=True)
     assert algo.decide(view(doubt=0.02)) == Decision(expert_drives=False, query=False)
     high = calibrated("ensembledagger", 0.25)
-    assert high.begin_iteration(1, None, {}, lambda: learner.predict(None)) == {
+    assert high.begin_iteration(1, {}, lambda: learner.predict(None)) == {
         "threshold": pytest.approx(np.quantile(doubt, 0.75))}
     assert high.decide(view(doubt=0.1)).query is False
     assert high.decide(view(doubt=0.16)).query is True
@@ -454,7 +465,7 @@ def test_ensemble_combine_doubt_is_the_mean_scaled_variance():
                      np.array([probs(LL, 1.0), probs(LL, 1.0)]))
     ensemble = EnsemblePolicy([StubPolicy(a), StubPolicy(b)], labels)
     out = ensemble.act(None, None)
-    assert isinstance(out, EnsembleOutput)
+    assert isinstance(out, PolicyOutput) and out.doubt is not None
     # sample 0: std steering 0.1 deg -> 0.2 scaled; std speed 1 m/s -> 0.5 scaled
     np.testing.assert_allclose(out.doubt, [(0.2**2 + 0.5**2) / 2, 0.0], atol=1e-12)
     np.testing.assert_allclose(out.steering, [math.radians(0.1), 0.0])
@@ -477,24 +488,24 @@ def test_dagger_linear_beta_schedule():
     assert algo.params.beta_schedule == "linear"
     assert [algo.beta(i) for i in range(11)] == pytest.approx([1 - i / 10 for i in range(11)])
     assert algo.beta(12) == 0.0  # floored at 0
-    assert algo.begin_iteration(3, None, {}) == {"beta": 0.7}
+    assert algo.begin_iteration(3, {}) == {"beta": 0.7}
 
 
 def test_dagger_exponential_beta_schedule():
     algo = make("dagger", {"beta_schedule": "exponential", "beta_decay": 0.6})
     assert [algo.beta(i) for i in range(6)] == pytest.approx([0.6**i for i in range(6)])
-    assert algo.begin_iteration(2, None, {}) == {"beta": 0.36}
+    assert algo.begin_iteration(2, {}) == {"beta": 0.36}
 
 
 def test_dagger_beta_one_expert_always_drives_beta_zero_never():
     algo = make("dagger", {}, "loop.iterations=4")
-    algo.begin_iteration(0, None, {})  # beta 1
+    algo.begin_iteration(0, {})  # beta 1
     rng = np.random.default_rng(1)
     expert = CountingExpert()
-    decisions = [algo.decide(StepView(output(), None, expert, 0, rng)) for _ in range(500)]
+    decisions = [algo.decide(StepView(output(), expert, rng)) for _ in range(500)]
     assert all(d.expert_drives and d.query for d in decisions)
-    algo.begin_iteration(4, None, {})  # beta 0
-    decisions = [algo.decide(StepView(output(), None, expert, 4, rng)) for _ in range(500)]
+    algo.begin_iteration(4, {})  # beta 0
+    decisions = [algo.decide(StepView(output(), expert, rng)) for _ in range(500)]
     assert not any(d.expert_drives for d in decisions)
     assert all(d.query for d in decisions)  # every visited state is labelled
     assert expert.calls == 0
@@ -502,9 +513,9 @@ def test_dagger_beta_one_expert_always_drives_beta_zero_never():
 
 def test_dagger_mixture_fraction_follows_beta():
     algo = make("dagger", {}, "loop.iterations=4")
-    algo.begin_iteration(1, None, {})  # beta 0.75
+    algo.begin_iteration(1, {})  # beta 0.75
     rng = np.random.default_rng(2)
-    drives = [algo.decide(StepView(output(), None, CountingExpert(), 1, rng)).expert_drives
+    drives = [algo.decide(StepView(output(), CountingExpert(), rng)).expert_drives
               for _ in range(4000)]
     assert np.mean(drives) == pytest.approx(0.75, abs=0.03)
 
@@ -549,16 +560,16 @@ def test_unknown_algorithm_names_the_available_ones():
 ])
 def test_parse_params_rejects_unknown_keys_and_bad_values(algo, raw, message):
     with pytest.raises(UserInputError, match=message) as error:
-        get_algorithm(algo).parse_params(raw)
+        params_of(get_algorithm(algo), raw)
     assert "\n" not in str(error.value)
 
 
 def test_parse_params_reads_the_shipped_defaults():
     for name in ALGOS:
         cls = get_algorithm(name)
-        params = cls.parse_params(config_for(name).algo)
-        assert params == cls.parse_params({})  # conf/algo/<name>.yaml = the dataclass defaults
-    params = get_algorithm("ensembledagger").parse_params({"members": 3, "discrepancy": True})
+        params = params_of(cls, config_for(name).algo)
+        assert params == params_of(cls, {})  # conf/algo/<name>.yaml = the dataclass defaults
+    params = params_of(get_algorithm("ensembledagger"), {"members": 3, "discrepancy": True})
     assert params.members == 3 and params.discrepancy is True
 
 
@@ -598,7 +609,7 @@ def test_adding_an_algorithm_is_one_file(tmp_path, monkeypatch):
     try:
         assert "plugin" in available()
         cls = get_algorithm("plugin")
-        algo = cls(load_config(["experiment=smoke"], algo="plugin"), cls.parse_params({}))
+        algo = cls(load_config(["experiment=smoke"], algo="plugin"), params_of(cls, {}))
         assert algo.decide(view()) == Decision(expert_drives=False, query=False)
     finally:
         algorithms._REGISTRY.pop("plugin", None)
@@ -650,34 +661,37 @@ class Scripted(Algorithm):
         return decision
 
 
+class CountedExpert(Expert):
+    """The expert, counting every act call the collection loop makes."""
+
+    def __init__(self, env):
+        super().__init__(env.track, single_car_config().expert)
+        self.calls = 0
+
+    def act(self, state):
+        self.calls += 1
+        return super().act(state)
+
+
 @pytest.fixture
-def counted_expert(monkeypatch):
-    """Count every expert.act call the collection loop makes."""
-    calls = []
-
-    class Counting(Expert):
-        def act(self, state):
-            calls.append(1)
-            return super().act(state)
-
-    monkeypatch.setattr(algorithms_base, "Expert", Counting)
-    return calls
+def expert(env):
+    return CountedExpert(env)
 
 
-def collect(algo, env, learner, budget, max_steps, seed=0):
-    return algo.collect(env, learner, budget, 1, np.random.default_rng(seed), max_steps)
+def collect(algo, env, learner, budget, max_steps, seed=0, expert=None):
+    expert = expert or CountedExpert(env)
+    return algo.collect(env, learner, expert, budget, np.random.default_rng(seed), max_steps)
 
 
 @pytest.mark.parametrize("expert_drives", [True, False])
-def test_collect_stops_at_exactly_the_budget(env, counted_expert, expert_drives):
+def test_collect_stops_at_exactly_the_budget(env, expert, expert_drives):
     config = single_car_config()
     algo = Scripted(config, lambda n, s: Decision(expert_drives=expert_drives, query=True))
     learner = ExpertLikeLearner(env)
-    samples, stats = collect(algo, env, learner, budget=7, max_steps=1000)
+    samples, stats = collect(algo, env, learner, budget=7, max_steps=1000, expert=expert)
     assert stats.queries == 7 and len(samples) == 7 and stats.steps == 7
-    assert learner.calls == 7 and len(counted_expert) == 7
+    assert learner.calls == 7 and expert.calls == 7  # one call a step, driving or not
     assert stats.expert_calls == 0 and stats.handovers == 0
-    assert stats.expert_steps == (7 if expert_drives else 0)
     assert sum(stats.queries_by_class) == 7 and sum(stats.true_classes) == 7
     assert stats.true_classes[SAFE] == 7  # the learner acts as the expert: all safe
     assert stats.query_unsafe_share == 0.0 and stats.steps_per_query == 1.0 and not stats.capped
@@ -688,13 +702,13 @@ def test_collect_stops_at_exactly_the_budget(env, counted_expert, expert_drives)
 def test_collect_with_a_real_algorithm_stops_at_exactly_the_budget(env):
     # SafeDAgger with a learner that always says unsafe: every state is a query.
     algo = make("safedagger", {"unsafe_threshold": 0.5}, "loop.rollout_cars=1")
-    algo.begin_iteration(1, None, {})
+    algo.begin_iteration(1, {})
     samples, stats = collect(algo, env, ExpertLikeLearner(env, cls=HR), budget=16,
                              max_steps=400)
     assert stats.queries == 16 == len(samples) == stats.steps
     # selective: a dominant predicted class is queried with its trigger class recorded
     algo = make("selective", {"unsafe_threshold": 0.5}, "loop.rollout_cars=1")
-    algo.begin_iteration(1, None, {"per_class": per_class({"LS": 1.0, "HS": 0.5}, {})})
+    algo.begin_iteration(1, {"per_class": per_class({"LS": 1.0, "HS": 0.5}, {})})
     samples, stats = collect(algo, env, ExpertLikeLearner(env, cls=LS), budget=5, max_steps=400)
     assert stats.queries == 5 == len(samples)
     assert stats.queries_by_class == [0, 0, 0, 0, 0, 5, 0]
@@ -717,17 +731,18 @@ def test_collect_labels_queried_states_with_the_expert(env):
     assert abs(samples.actions[0, 0] - (expert.act(fresh.state)[0] + offset)) > 0.04
 
 
-def test_collect_without_queries_stops_at_max_steps(env, counted_expert):
+def test_collect_without_queries_stops_at_max_steps(env, expert):
     algo = Scripted(single_car_config(), lambda n, s: Decision(False, False))
-    samples, stats = collect(algo, env, ExpertLikeLearner(env), budget=16, max_steps=25)
+    samples, stats = collect(algo, env, ExpertLikeLearner(env), budget=16, max_steps=25,
+                             expert=expert)
     assert stats.queries == 0 and len(samples) == 0 and stats.steps == 25 and stats.capped
     assert stats.query_unsafe_share is None and stats.steps_per_query is None
-    assert stats.expert_calls == 0 and stats.handovers == 0 and stats.expert_steps == 0
-    assert len(counted_expert) == 0
+    assert stats.expert_calls == 0 and stats.handovers == 0
+    assert expert.calls == 0
     assert samples.images.shape[1:] == (59, 255, 3)
 
 
-def test_collect_counts_expert_calls_only_when_not_queried(env, counted_expert):
+def test_collect_counts_expert_calls_only_when_not_queried(env, expert):
     def rule(n, step):
         if n % 3 == 0:
             step.expert_action()  # a decision-only call (a discrepancy check)
@@ -738,28 +753,31 @@ def test_collect_counts_expert_calls_only_when_not_queried(env, counted_expert):
         return Decision(expert_drives=False, query=False)
 
     algo = Scripted(single_car_config(), rule)
-    samples, stats = collect(algo, env, ExpertLikeLearner(env), budget=100, max_steps=30)
+    samples, stats = collect(algo, env, ExpertLikeLearner(env), budget=100, max_steps=30,
+                             expert=expert)
     assert stats.steps == 30 and stats.queries == 10 == len(samples)
     assert stats.expert_calls == 10
-    assert len(counted_expert) == 20  # one expert evaluation per consulted step
+    assert expert.calls == 20  # one expert evaluation per consulted step
 
 
-def test_collect_expert_driving_without_query_is_an_expert_call(env):
+def test_collect_expert_driving_without_query_is_an_expert_call(env, expert):
     algo = Scripted(single_car_config(), lambda n, s: Decision(True, False))
-    _, stats = collect(algo, env, ExpertLikeLearner(env), budget=10, max_steps=12)
-    assert stats.queries == 0 and stats.expert_calls == 12 and stats.expert_steps == 12
+    _, stats = collect(algo, env, ExpertLikeLearner(env), budget=10, max_steps=12,
+                       expert=expert)
+    assert stats.queries == 0 and stats.expert_calls == 12 == expert.calls
     assert stats.handovers == 0
 
 
-def test_collect_counts_handovers_when_the_driver_changes(env):
+def test_collect_counts_handovers_when_the_driver_changes(env, expert):
     # expert for 3 steps, policy for 3, expert for 3, policy for 3: 3 hand-overs
     pattern = [True] * 3 + [False] * 3 + [True] * 3 + [False] * 3
     algo = Scripted(single_car_config(),
                     lambda n, s: Decision(expert_drives=pattern[n], query=pattern[n]))
-    samples, stats = collect(algo, env, ExpertLikeLearner(env), budget=100, max_steps=12)
+    samples, stats = collect(algo, env, ExpertLikeLearner(env), budget=100, max_steps=12,
+                             expert=expert)
     assert stats.offroad_events == 0
     assert stats.steps == 12 and stats.queries == 6 == len(samples)
-    assert stats.handovers == 3 and stats.expert_steps == 6
+    assert stats.handovers == 3 and expert.calls == 6
     # alternating every step: 11 hand-overs in 12 steps
     algo = Scripted(single_car_config(), lambda n, s: Decision(n % 2 == 0, False))
     _, stats = collect(algo, env, ExpertLikeLearner(env), budget=100, max_steps=12)
@@ -791,12 +809,13 @@ def test_bc_collects_exactly_the_budget_from_the_expert(env):
             return PolicyOutput(samples.actions[:, 0] + self.offset, samples.actions[:, 1],
                                 np.tile(probs(SAFE), (len(samples), 1)))
 
-    samples, stats = algo.collect(env, Shifted(math.radians(3.0)), 20, 1,
+    expert = CountedExpert(env)
+    samples, stats = algo.collect(env, Shifted(math.radians(3.0)), expert, 20,
                                   np.random.default_rng(0), 400)
     assert len(samples) == 20 == stats.queries == sum(stats.queries_by_class)
     assert stats.queries_by_class == stats.true_classes  # the learner's class at each sample
     assert stats.true_classes[SAFE] == 0  # 3 degrees off: every state is unsafe
-    _, stats = algo.collect(env, Shifted(0.0), 20, 1, np.random.default_rng(0), 400)
+    _, stats = algo.collect(env, Shifted(0.0), expert, 20, np.random.default_rng(0), 400)
     assert stats.true_classes[SAFE] == 20  # a learner that acts as the expert: all safe
     assert stats.expert_calls == 0 and stats.handovers == 0
     with pytest.raises(AssertionError):
@@ -828,8 +847,9 @@ def test_collect_with_several_cars_batches_inference_and_stops_at_exactly_the_bu
     assert learner.batches == [4, 4]
     # each car's hand-overs are its own: alternating cars never count as a hand-over
     algo = Scripted(config, lambda n, s: Decision(expert_drives=(n % 4) < 2, query=False))
-    _, stats = collect(algo, env, ConstantLearner(), budget=10, max_steps=40)
-    assert stats.steps == 40 and stats.handovers == 0 and stats.expert_steps == 20
+    expert = CountedExpert(env)
+    _, stats = collect(algo, env, ConstantLearner(), budget=10, max_steps=40, expert=expert)
+    assert stats.steps == 40 and stats.handovers == 0 and expert.calls == 20
     # reproducible, and the cars start at different poses
     first = collect(Scripted(config, lambda n, s: Decision(False, True)), env,
                     ConstantLearner(), 8, 100, seed=5)[0]
@@ -839,9 +859,9 @@ def test_collect_with_several_cars_batches_inference_and_stops_at_exactly_the_bu
     assert len(set(np.round(first.s[:4], 3).tolist())) == 4
 
 
-def test_drive_alone_returns_the_learners_outputs_without_the_expert(env, counted_expert):
+def test_drive_alone_returns_the_learners_outputs(env):
     config = config_for("selective", "loop.rollout_cars=4")
     learner = ConstantLearner()
-    drive = algorithms_base.drive_alone(env, learner, config, np.random.default_rng(0), 10)
+    drive = drive_alone(env, learner, config, np.random.default_rng(0), 10)
     assert drive.class_probs.shape == (10, 7) and drive.doubt is None
-    assert learner.batches == [4, 4, 2] and len(counted_expert) == 0
+    assert learner.batches == [4, 4, 2]

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from sdagger_cli.experiment import run_dir_for
+from sdagger_cli.runs.rundir import RunDir
 
 ALGOS = ["selective", "safedagger", "ensembledagger", "dagger", "bc"]
 TABLES = ("query_table", "weakness_table", "test_tracks_table")
@@ -70,7 +70,7 @@ def test_compare_and_report_all_algorithms_within_two_minutes(smoke):
     assert f"sdagger report {smoke['results']}" in smoke["compare"].stdout
     assert smoke["elapsed"] < BUDGET_S, f"compare + report took {smoke['elapsed']:.0f} s"
     for algo in ALGOS:
-        run = run_dir_for(smoke["results"], algo, 0)
+        run = RunDir.of(smoke["results"], algo, 0).path
         assert (run / "DONE").is_file() and (run / "summary.json").is_file()
     report = smoke["results"] / "report"
     assert f"report: {report}" in smoke["report"].stdout
@@ -89,7 +89,7 @@ def test_compare_and_report_all_algorithms_within_two_minutes(smoke):
 def test_partial_results_report_what_exists_and_name_what_is_missing(smoke, tmp_path):
     partial = tmp_path / "smoke"
     shutil.copytree(smoke["results"], partial, ignore=shutil.ignore_patterns("report"))
-    (run_dir_for(partial, "dagger", 0) / "DONE").unlink()
+    (RunDir.of(partial, "dagger", 0).path / "DONE").unlink()
     result = run_cli("report", str(partial))
     assert result.returncode == 2, result.stderr
     errors = [line for line in result.stderr.splitlines() if "error" in line]
@@ -111,7 +111,7 @@ def test_partial_results_report_what_exists_and_name_what_is_missing(smoke, tmp_
 
 
 def test_eval_and_drive_a_runs_checkpoint(smoke):
-    run = run_dir_for(smoke["results"], "selective", 0)
+    run = RunDir.of(smoke["results"], "selective", 0).path
     results = run_many({
         "eval": ["eval", "--checkpoint", str(run / "iter_001"), "--json", "--samples", "60",
                  "experiment=smoke"],
@@ -135,7 +135,7 @@ def test_eval_and_drive_a_runs_checkpoint(smoke):
 
 
 def test_eval_text_output_of_the_best_checkpoint(smoke, monkeypatch, capsys):
-    best = run_dir_for(smoke["results"], "selective", 0) / "best" / "policy_0.pt"
+    best = RunDir.of(smoke["results"], "selective", 0).path / "best" / "policy_0.pt"
     code, out, _ = call_main(monkeypatch, capsys, "eval", "--checkpoint", str(best), "--track",
                              "test1", "--samples", "20", "experiment=smoke")
     assert code == 0

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from sdagger_cli.config import Config, load_config
+from sdagger_cli.config.load import load_config
+from sdagger_cli.config.schema import Config
 from sdagger_cli.errors import UserInputError
 
 

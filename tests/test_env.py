@@ -14,10 +14,10 @@ from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
 
 import sdagger_cli  # noqa: F401  (registers sdagger/Track-v0)
-from sdagger_cli.config import load_config
-from sdagger_cli.env import TrackEnv, min_turn_radius
-from sdagger_cli.expert import Expert
-from sdagger_cli.track import shipped_track_names
+from sdagger_cli.config.load import load_config
+from sdagger_cli.sim.env import TrackEnv, min_turn_radius
+from sdagger_cli.sim.expert import Expert
+from sdagger_cli.sim.track import shipped_track_names
 
 ENV_ID = "sdagger/Track-v0"
 SHIPPED = ["test1", "test2", "test3", "train"]
@@ -204,3 +204,37 @@ def test_steering_is_in_alpha_units():
     turned = headings[-1] - headings[9]
     travelled = np.sum(np.linalg.norm(np.diff(np.array(positions[9:]), axis=0), axis=1))
     assert turned / travelled == pytest.approx(alpha / cfg.expert.l_ref, rel=0.02)
+
+
+# ------------------------------------------------------------------------------ the fleet
+
+
+def test_fleet_places_in_order_batches_and_restarts_a_car_that_leaves_the_road():
+    from sdagger_cli.sim.fleet import Fleet
+
+    config = load_config(["experiment=smoke"])
+    fleet = Fleet.on_track("train", config, 3, np.random.default_rng(4))
+    assert len({car.rig for car in fleet.cars}) == 1  # one shared ground texture
+    replay = np.random.default_rng(4)  # the same draws, car 0 first
+    for car in fleet.cars:
+        twin = TrackEnv(fleet.track, NO_CAMERAS)
+        twin.place_at_random(replay, config.env.start_speed)
+        assert (car.state.x, car.state.y) == (twin.state.x, twin.state.y)
+    frames, speeds = fleet.observe(2)
+    assert frames.shape == (2, 59, 255, 3) and frames.dtype == np.uint8
+    assert speeds.shape == (2, config.env.speed_history)
+    assert list(fleet.batches(8)) == [3, 3, 2] and list(fleet.batches(0)) == []
+    hard_left = (fleet.cars[0].max_steering, 10.0)
+    left_road = [fleet.step(0, hard_left)[1] for _ in range(200)]
+    assert any(left_road) and not fleet.cars[0].off_road  # restarted on the spot
+    fixed = Fleet(fleet.cars[1:2], restart_off_road=False)
+    left_road = [fixed.step(0, hard_left)[1] for _ in range(200)]
+    assert left_road[-1] and fixed.cars[0].off_road  # not restarted: the client decides
+
+
+def test_the_simulator_never_imports_torch():
+    import subprocess
+    import sys
+
+    code = "import sys, sdagger_cli.sim.fleet; assert 'torch' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True)

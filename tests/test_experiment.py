@@ -22,12 +22,14 @@ import pytest
 import torch
 import yaml
 
-from sdagger_cli.compare import compare
-from sdagger_cli.config import load_config
+from sdagger_cli.config.load import load_config
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.experiment import csv_columns, run_dir_for, run_experiment, summary_metrics
 from sdagger_cli.labels import CLASS_NAMES
-from sdagger_cli.train import load_checkpoint
+from sdagger_cli.learning.checkpoint import load_checkpoint
+from sdagger_cli.runs.grid import compare
+from sdagger_cli.runs.loop import run_experiment
+from sdagger_cli.runs.records import columns, summary_metrics
+from sdagger_cli.runs.rundir import RunDir
 
 ALGOS = ["selective", "safedagger", "ensembledagger", "dagger", "bc"]
 SMOKE = ["experiment=smoke"]
@@ -75,14 +77,14 @@ def grid(tmp_path_factory) -> Path:
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_run_directory_layout(grid, algo):
-    run = run_dir_for(grid, algo, 0)
+    run = RunDir.of(grid, algo, 0).path
     for name in ("config.yaml", "iterations.csv", "summary.json", "DONE", "log.txt"):
         assert (run / name).is_file(), name
     saved = yaml.safe_load((run / "config.yaml").read_text())
     assert saved["loop"]["algo"] == algo and saved["experiment"] == "smoke"
     assert saved["loop"]["queries_per_iteration"] == T
     rows = read_rows(run / "iterations.csv")
-    assert list(rows[0]) == csv_columns()
+    assert list(rows[0]) == columns()
     assert [int(r["iteration"]) for r in rows] == list(range(N + 1))
     for i in range(N + 1):
         assert list((run / f"iter_{i:03d}").glob("policy_*.pt"))
@@ -95,7 +97,7 @@ def test_run_directory_layout(grid, algo):
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_summary_contents(grid, algo):
-    run = run_dir_for(grid, algo, 0)
+    run = RunDir.of(grid, algo, 0).path
     result = summary(run)
     assert SUMMARY_KEYS <= set(result)
     assert result["algo"] == algo and result["seed"] == 0
@@ -114,7 +116,7 @@ def test_summary_contents(grid, algo):
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_done_is_written_last(grid, algo):
-    run = run_dir_for(grid, algo, 0)
+    run = RunDir.of(grid, algo, 0).path
     done = (run / "DONE").stat().st_mtime_ns
     # (the log's last line, "done: ...", may follow it)
     others = [p for p in run.rglob("*") if p.is_file() and p.name not in ("DONE", "log.txt")]
@@ -125,7 +127,7 @@ def test_done_is_written_last(grid, algo):
 def test_budget_is_exact_or_the_iteration_says_it_was_capped(grid, algo):
     """Every iteration spends exactly T queries, or ends on the step cap and is logged as
     capped in iterations.csv, summary.json and log.txt: equal budgets never fail silently."""
-    run = run_dir_for(grid, algo, 0)
+    run = RunDir.of(grid, algo, 0).path
     result = summary(run)
     rows = read_rows(run / "iterations.csv")[1:]
     short = [int(r["iteration"]) for r in rows if int(r["queries"]) != T]
@@ -141,7 +143,7 @@ def test_budget_is_exact_or_the_iteration_says_it_was_capped(grid, algo):
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_queries_per_iteration_within_budget_and_counted_by_class(grid, algo):
-    rows = read_rows(run_dir_for(grid, algo, 0) / "iterations.csv")
+    rows = read_rows(RunDir.of(grid, algo, 0).path / "iterations.csv")
     assert int(rows[0]["queries"]) == 0 and int(rows[0]["dataset_size"]) == D0
     size = D0
     for row in rows[1:]:
@@ -159,20 +161,20 @@ def test_queries_per_iteration_within_budget_and_counted_by_class(grid, algo):
 
 
 def test_algorithm_specific_columns(grid):
-    selective = read_rows(run_dir_for(grid, "selective", 0) / "iterations.csv")
+    selective = read_rows(RunDir.of(grid, "selective", 0).path / "iterations.csv")
     for row in selective[1:]:
         assert len(row["dominant"].split(";")) == 2
         assert set(row["dominant"].split(";")) <= set(CLASS_NAMES[1:])
-    dagger = read_rows(run_dir_for(grid, "dagger", 0) / "iterations.csv")
+    dagger = read_rows(RunDir.of(grid, "dagger", 0).path / "iterations.csv")
     assert [r["beta"] for r in dagger[1:]] == ["0.5", "0.0"]  # linear: 1 - i/N
     for algo in ("bc", "safedagger", "ensembledagger"):
-        rows = read_rows(run_dir_for(grid, algo, 0) / "iterations.csv")
+        rows = read_rows(RunDir.of(grid, algo, 0).path / "iterations.csv")
         assert all(r["dominant"] == r["beta"] == "" for r in rows)
     for algo in ("safedagger", "ensembledagger", "selective"):  # calibrated each iteration
-        rows = read_rows(run_dir_for(grid, algo, 0) / "iterations.csv")
+        rows = read_rows(RunDir.of(grid, algo, 0).path / "iterations.csv")
         assert rows[0]["threshold"] == ""
         assert all(float(r["threshold"]) >= 0 for r in rows[1:])
-    bc = read_rows(run_dir_for(grid, "bc", 0) / "iterations.csv")
+    bc = read_rows(RunDir.of(grid, "bc", 0).path / "iterations.csv")
     assert all(int(r["expert_calls"]) == int(r["handovers"]) == 0 for r in bc)
 
 
@@ -180,7 +182,7 @@ def test_all_algorithms_share_d0_and_pi0(grid):
     shared = [p for p in (grid / "_shared").iterdir() if p.is_dir()]
     assert len(shared) == 1  # one shared start for every algorithm
     assert (shared[0] / "seed_0" / "DONE").is_file()
-    first = {algo: read_rows(run_dir_for(grid, algo, 0) / "iterations.csv")[0]
+    first = {algo: read_rows(RunDir.of(grid, algo, 0).path / "iterations.csv")[0]
              for algo in ALGOS}
     pi0 = ("selective", "safedagger", "dagger", "bc")
     for column in ("val_mean_l2", "eval_mean_l2", "weakness_HL", "val_l2_safe"):
@@ -191,7 +193,7 @@ def test_all_algorithms_share_d0_and_pi0(grid):
     for algo in ALGOS:
         assert int(first[algo]["dataset_size"]) == D0
     # the ensemble's member 0 is pi_0 itself
-    member = load_checkpoint(run_dir_for(grid, "ensembledagger", 0) / "iter_000" / "policy_0.pt",
+    member = load_checkpoint(RunDir.of(grid, "ensembledagger", 0).path / "iter_000" / "policy_0.pt",
                              "cpu")
     pi0 = load_checkpoint(shared[0] / "seed_0" / "pi0.pt", "cpu")
     a, b = member.model.state_dict(), pi0.model.state_dict()
@@ -202,7 +204,7 @@ def test_all_algorithms_share_d0_and_pi0(grid):
 
 
 def test_existing_run_dir_needs_resume_or_force(grid):
-    run = run_dir_for(grid, "bc", 0)
+    run = RunDir.of(grid, "bc", 0).path
     before = {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()}
     with pytest.raises(UserInputError, match="--resume.*--force") as error:
         run_experiment(config("bc"), 0, grid, progress=False)
@@ -214,7 +216,7 @@ def test_existing_run_dir_needs_resume_or_force(grid):
 
 
 def test_unfinished_run_dir_is_not_overwritten_either(tmp_path):
-    run = run_dir_for(tmp_path, "dagger", 0)
+    run = RunDir.of(tmp_path, "dagger", 0).path
     run.mkdir(parents=True)
     (run / "iterations.csv").write_text("partial\n")
     with pytest.raises(UserInputError, match="unfinished"):
@@ -225,7 +227,7 @@ def test_unfinished_run_dir_is_not_overwritten_either(tmp_path):
 
 
 def test_resume_of_a_done_run_returns_its_summary(grid):
-    run = run_dir_for(grid, "selective", 0)
+    run = RunDir.of(grid, "selective", 0).path
     done = (run / "DONE").stat().st_mtime_ns
     assert run_experiment(config("selective"), 0, grid, resume=True,
                           progress=False) == summary(run)
@@ -235,13 +237,13 @@ def test_resume_of_a_done_run_returns_its_summary(grid):
 def test_force_restarts_a_finished_run(grid, tmp_path):
     results = tmp_path / "smoke"
     shutil.copytree(grid, results)
-    run = run_dir_for(results, "bc", 0)
+    run = RunDir.of(results, "bc", 0).path
     (run / "stale.txt").write_text("from an earlier run")
     before = (run / "DONE").stat().st_mtime_ns
     result = run_experiment(config("bc"), 0, results, force=True, progress=False)
     assert not (run / "stale.txt").exists()
     assert (run / "DONE").stat().st_mtime_ns > before
-    assert summary_metrics(result) == summary_metrics(summary(run_dir_for(grid, "bc", 0)))
+    assert summary_metrics(result) == summary_metrics(summary(RunDir.of(grid, "bc", 0).path))
 
 
 def test_a_capped_iteration_is_logged_loudly(grid, tmp_path):
@@ -251,7 +253,7 @@ def test_a_capped_iteration_is_logged_loudly(grid, tmp_path):
     copy_shared(grid, results)
     result = run_experiment(config("safedagger", "algo.unsafe_threshold=0.999",
                                    "loop.max_rollout_steps=40"), 0, results, progress=False)
-    run = run_dir_for(results, "safedagger", 0)
+    run = RunDir.of(results, "safedagger", 0).path
     rows = read_rows(run / "iterations.csv")[1:]
     assert [r["capped"] for r in rows] == ["1"] * N
     assert [int(r["rollout_steps"]) for r in rows] == [40] * N
@@ -265,7 +267,7 @@ def test_a_capped_iteration_is_logged_loudly(grid, tmp_path):
 def test_each_iteration_keeps_its_evaluation_states(grid, algo):
     """iter_<i>/eval_states.npz: pi_i's closed-loop states on the train track, one per
     evaluation sample, whose unsafe share is the row's eval_unsafe_share."""
-    run = run_dir_for(grid, algo, 0)
+    run = RunDir.of(grid, algo, 0).path
     samples = config(algo).eval.samples
     for row in read_rows(run / "iterations.csv")[1:]:
         with np.load(run / f"iter_{int(row['iteration']):03d}" / "eval_states.npz") as states:
@@ -285,9 +287,9 @@ def test_same_seed_same_results(grid, tmp_path):
     results = tmp_path / "smoke"
     for algo in ("selective", "dagger"):
         fresh = run_experiment(config(algo), 0, results, progress=False)
-        reference = run_dir_for(grid, algo, 0)
+        reference = RunDir.of(grid, algo, 0).path
         assert summary_metrics(fresh) == summary_metrics(summary(reference))
-        assert without_wall(read_rows(run_dir_for(results, algo, 0) / "iterations.csv")) == \
+        assert without_wall(read_rows(RunDir.of(results, algo, 0).path / "iterations.csv")) == \
             without_wall(read_rows(reference / "iterations.csv"))
     shared_fresh = next(p for p in (results / "_shared").iterdir() if p.is_dir())
     shared_grid = next(p for p in (grid / "_shared").iterdir() if p.is_dir())
@@ -311,7 +313,7 @@ def test_other_seed_other_results(grid, tmp_path):
     other = run_experiment(config("bc"), 1, results, progress=False)
     assert (results / "_shared").is_dir()
     assert len(list((results / "_shared").glob("*/seed_1/DONE"))) == 1
-    assert summary_metrics(other) != summary_metrics(summary(run_dir_for(grid, "bc", 0)))
+    assert summary_metrics(other) != summary_metrics(summary(RunDir.of(grid, "bc", 0).path))
 
 
 # ------------------------------------------------------------------------ resume after a kill
@@ -334,7 +336,7 @@ def uninterrupted(grid, tmp_path_factory) -> Path:
     results = tmp_path_factory.mktemp("uninterrupted") / "smoke"
     copy_shared(grid, results)
     run_experiment(config("selective", KILL_ITERATIONS), 0, results, progress=False)
-    return run_dir_for(results, "selective", 0)
+    return RunDir.of(results, "selective", 0).path
 
 
 def kill_when(base: Path, ready, timeout: float = 120.0) -> subprocess.Popen:
@@ -361,7 +363,7 @@ def kill_when(base: Path, ready, timeout: float = 120.0) -> subprocess.Popen:
 
 def resume_and_compare(base: Path, reference: Path, via_cli: bool) -> None:
     results = base / "smoke"
-    run = run_dir_for(results, "selective", 0)
+    run = RunDir.of(results, "selective", 0).path
     killed_config = config("selective", KILL_ITERATIONS)
     assert not (run / "DONE").exists()
     with pytest.raises(UserInputError, match="unfinished"):  # no silent overwrite after a kill
@@ -393,7 +395,7 @@ def data_rows(path: Path) -> int:
 def test_resume_after_sigkill_mid_iterations(grid, uninterrupted, tmp_path):
     base = tmp_path / "killed"
     copy_shared(grid, base / "smoke")
-    csv_path = run_dir_for(base / "smoke", "selective", 0) / "iterations.csv"
+    csv_path = RunDir.of(base / "smoke", "selective", 0).path / "iterations.csv"
     kill_when(base, lambda: data_rows(csv_path) >= 2)  # iterations 0 and 1 done
     assert 2 <= data_rows(csv_path) <= 3
     resume_and_compare(base, uninterrupted, via_cli=True)
@@ -406,7 +408,7 @@ def test_resume_after_sigkill_during_the_shared_start(uninterrupted, tmp_path):
     # D0 is on disk; the validation set or pi_0 is being made
     kill_when(base, lambda: any(shared.glob("*/seed_0/d0/index.json")))
     assert not any(shared.glob("*/seed_0/DONE"))
-    assert data_rows(run_dir_for(base / "smoke", "selective", 0) / "iterations.csv") == 0
+    assert data_rows(RunDir.of(base / "smoke", "selective", 0).path / "iterations.csv") == 0
     resume_and_compare(base, uninterrupted, via_cli=False)
 
 
@@ -414,13 +416,13 @@ def test_resume_after_sigkill_during_the_shared_start(uninterrupted, tmp_path):
 
 
 def done_mtimes(results: Path, algos) -> dict:
-    return {a: (run_dir_for(results, a, 0) / "DONE").stat().st_mtime_ns for a in algos}
+    return {a: (RunDir.of(results, a, 0).path / "DONE").stat().st_mtime_ns for a in algos}
 
 
 def test_compare_plans_the_costliest_algorithm_first(tmp_path):
     """The ensemble trains K policies per iteration: started first, it does not finish last
     alone while the other workers idle."""
-    from sdagger_cli.compare import plan
+    from sdagger_cli.runs.grid import plan
 
     jobs = plan(ALGOS, [0, 1], SMOKE, tmp_path, workers=2)
     assert [(j.algo, j.seed) for j in jobs[:2]] == [("ensembledagger", 0), ("ensembledagger", 1)]
@@ -431,8 +433,8 @@ def test_compare_plans_the_costliest_algorithm_first(tmp_path):
 def test_train_threads_pins_the_thread_count_of_run_and_compare(tmp_path, monkeypatch):
     """train.threads: the same torch thread count (so the same bits) for `run` and for every
     `compare` job; unset, compare splits the cores between its workers."""
-    import sdagger_cli.experiment as experiment
-    from sdagger_cli.compare import plan
+    import sdagger_cli.runs.loop as experiment
+    from sdagger_cli.runs.grid import plan
 
     assert {j.threads for j in plan(["bc"], [0], [*SMOKE, "train.threads=3"], tmp_path, 2)} == {3}
     cores = os.cpu_count() or 1
@@ -469,7 +471,7 @@ def test_compare_local_rerun_skips_done_jobs(grid):
 def test_compare_local_runs_only_what_is_missing(grid, tmp_path):
     results = tmp_path / "smoke"
     shutil.copytree(grid, results)
-    shutil.rmtree(run_dir_for(results, "bc", 0))
+    shutil.rmtree(RunDir.of(results, "bc", 0).path)
     before = done_mtimes(results, ["dagger"])
     # workers=2: jobs in worker processes with one torch thread each, as in the grid (training
     # results depend on torch's thread count in the last digits)
@@ -477,7 +479,7 @@ def test_compare_local_runs_only_what_is_missing(grid, tmp_path):
                    progress=False)
     assert [s["algo"] for s in done] == ["bc"]
     assert done_mtimes(results, ["dagger"]) == before
-    assert summary_metrics(done[0]) == summary_metrics(summary(run_dir_for(grid, "bc", 0)))
+    assert summary_metrics(done[0]) == summary_metrics(summary(RunDir.of(grid, "bc", 0).path))
 
 
 def test_compare_ray_local_instance(grid, tmp_path):
@@ -486,15 +488,15 @@ def test_compare_ray_local_instance(grid, tmp_path):
     ray = pytest.importorskip("ray")
     results = tmp_path / "smoke"
     copy_shared(grid, results)
-    shutil.copytree(run_dir_for(grid, "bc", 0), run_dir_for(results, "bc", 0))
+    shutil.copytree(RunDir.of(grid, "bc", 0).path, RunDir.of(results, "bc", 0).path)
     before = done_mtimes(results, ["bc"])
     done = compare(["bc", "dagger"], 1, SMOKE, results, executor="ray", workers=2,
                    progress=False)
     assert [s["algo"] for s in done] == ["dagger"]
     assert done_mtimes(results, ["bc"]) == before
-    reference = summary(run_dir_for(grid, "dagger", 0))
+    reference = summary(RunDir.of(grid, "dagger", 0).path)
     assert summary_metrics(done[0]) == summary_metrics(reference)
-    assert summary(run_dir_for(results, "dagger", 0)) == done[0]
+    assert summary(RunDir.of(results, "dagger", 0).path) == done[0]
     assert done[0]["queries_total"] == N * T
     assert not ray.is_initialized()  # the instance it started is shut down
 
@@ -512,7 +514,7 @@ def test_compare_ray_local_instance(grid, tmp_path):
 ])
 def test_compare_bad_input_writes_nothing(tmp_path, monkeypatch, kwargs, message):
     """Everything, algorithm parameters included, is checked before any job starts."""
-    import sdagger_cli.compare as compare_module
+    import sdagger_cli.runs.grid as compare_module
 
     def no_run(*args, **kwargs):
         raise AssertionError("a job was started despite bad input")
@@ -527,13 +529,11 @@ def test_compare_bad_input_writes_nothing(tmp_path, monkeypatch, kwargs, message
 
 
 def test_a_run_directory_in_use_is_refused(tmp_path):
-    from sdagger_cli.experiment import _exclusive
-
-    run = run_dir_for(tmp_path, "dagger", 0)
-    with _exclusive(run):
+    run = RunDir.of(tmp_path, "dagger", 0)
+    with run.exclusive():
         with pytest.raises(UserInputError, match="in use by another sdagger process"):
             run_experiment(config("dagger"), 0, tmp_path, progress=False)
-    assert not run.exists()
+    assert not run.path.exists()
 
 
 def test_resume_with_a_different_config_is_refused(grid, tmp_path):

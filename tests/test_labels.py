@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from sdagger_cli.config import LabelsConfig, load_config
+from sdagger_cli.config.load import load_config
+from sdagger_cli.config.schema import LabelsConfig
 from sdagger_cli.labels import (
     CLASS_NAMES,
     SAFE,
@@ -146,7 +147,8 @@ def test_trajectory_class_all_seven_classes_in_one_batch():
 @pytest.fixture(scope="module")
 def d0():
     """A D0 of 1500 samples (front camera), with its track."""
-    from sdagger_cli.dataset import collect_expert_data, make_env
+    from sdagger_cli.data.collect import collect_expert_data
+    from sdagger_cli.sim.fleet import make_env
 
     config = load_config([])
     return collect_expert_data(config, 1500, np.random.default_rng(0)), make_env("train", config)
@@ -173,8 +175,8 @@ def test_samples_on_straight_pieces_are_straight_but_for_the_last_l_ref(d0):
 def test_an_arc_is_classed_by_its_alpha_against_tau_turn(radius, side):
     """On an arc alpha = l_ref / R: a turn when above tau_turn (0.25 deg), else straight
     (R = 300 m gives 0.19 deg), whatever the car's offset and heading error."""
-    from sdagger_cli.expert import CarState, Expert
-    from sdagger_cli.track import Track, parse_track_spec
+    from sdagger_cli.sim.expert import CarState, Expert
+    from sdagger_cli.sim.track import Track, parse_track_spec
 
     spec = parse_track_spec({"name": "arc", "width": 7.0,
                              "start": {"x": 0.0, "y": 0.0, "heading_deg": 0.0},

@@ -10,39 +10,28 @@ import numpy as np
 import pytest
 import torch
 
-from sdagger_cli.config import load_config
-from sdagger_cli.dataset import (
-    Dataset,
-    Samples,
-    camera_labels,
-    collect_expert_data,
-    make_env,
-    record_state,
-)
+from sdagger_cli.config.load import load_config
+from sdagger_cli.data.collect import collect_expert_data
+from sdagger_cli.data.samples import Samples, camera_labels, record_state
+from sdagger_cli.data.store import Dataset
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.evaluate import (
+from sdagger_cli.labels import CLASS_NAMES
+from sdagger_cli.learning.checkpoint import load_checkpoint, save_checkpoint
+from sdagger_cli.learning.evaluate import (
     class_statistics,
     detector_metrics,
     evaluate_closed_loop,
     lap_test,
     validation_report,
 )
-from sdagger_cli.expert import Expert
-from sdagger_cli.labels import CLASS_NAMES
-from sdagger_cli.model import build_model, multitask_loss
-from sdagger_cli.train import (
-    PolicyOutput,
-    holdout_split,
-    image_batch,
-    load_checkpoint,
-    save_checkpoint,
-    train_policy,
-    untrained_policy,
-)
+from sdagger_cli.learning.model import build_model, multitask_loss
+from sdagger_cli.learning.policy import PolicyOutput, image_batch
+from sdagger_cli.learning.train import holdout_split, train_policy, untrained_policy
+from sdagger_cli.sim.expert import Expert
+from sdagger_cli.sim.fleet import make_env
 
 TINY = [
     "data.d0_samples=120",
-    "data.bc_extra_samples=30",
     "data.episode_steps=60",
     "data.cameras=[front,left,right]",
     "train.epochs=2",
@@ -343,7 +332,7 @@ def test_samples_concat_and_take(data):
 @pytest.mark.slow
 def test_bc_on_d0_learns_to_drive():
     """Honest thresholds of the learning check (README): BC on D0 far below an untrained net."""
-    from sdagger_cli.learning_bench import check_learning
+    from sdagger_cli.tools.learning_bench import check_learning
 
     out = check_learning(load_config([]))
     assert out["trained_mean_l2"] < 0.6 * out["untrained_mean_l2"]
@@ -358,10 +347,11 @@ def test_paper_training_values_are_a_config():
 
 
 def test_learned_driver_drives_the_env(trained, config):
-    from sdagger_cli.env import TrackEnv
-    from sdagger_cli.evaluate import LearnedDriver
+    from sdagger_cli.sim.env import TrackEnv
+    from sdagger_cli.sim.fleet import Fleet
+    from sdagger_cli.tools.drive import LearnedDriver
 
     env = TrackEnv("train", config)
-    observation, _ = env.reset(seed=0)
-    steering, speed = LearnedDriver(trained.policy).act(env, observation)
-    assert math.isfinite(steering) and math.isfinite(speed)
+    env.reset(seed=0)
+    actions = LearnedDriver(trained.policy).act(Fleet([env]))
+    assert actions.shape == (1, 2) and np.isfinite(actions).all()

@@ -2,149 +2,164 @@
 
 from __future__ import annotations
 
+import ast
 import csv
-import json
+import dataclasses
 import math
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from matplotlib.colors import to_hex
+from scipy import stats
 
-from sdagger_cli import paper_values
+import sdagger_cli.report
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
-from sdagger_cli.report import (
+from sdagger_cli.report import paper_values
+from sdagger_cli.report.build import write_report
+from sdagger_cli.report.figures import (
     SAFE_STATE_COLOR,
     UNSAFE_STATE_COLOR,
-    discover_runs,
-    mean_ci,
     queries_per_class_figure,
-    t_ppf,
     unsafe_map_figure,
-    weakness_table,
-    write_report,
 )
+from sdagger_cli.report.read import discover_runs
+from sdagger_cli.report.stats import mean_ci
+from sdagger_cli.report.tables import weakness_table
+from sdagger_cli.runs import records
+from sdagger_cli.runs.records import IterationRow
+from sdagger_cli.runs.rundir import RunDir
 
 ALGOS = ("selective", "safedagger", "dagger", "ensembledagger", "bc")
 SEEDS = (0, 1)
 ITERATIONS = 3
 QUERIES = 32
+D0 = 100
 TRACKS = ("test1", "test2", "test3")
-LEGACY_COLUMNS = (
-    ["iteration", "queries", *(f"queries_{c}" for c in CLASS_NAMES)]
-    + [f"weakness_{c}" for c in UNSAFE_CLASS_NAMES]
-    + [f"val_l2_{c}" for c in CLASS_NAMES]
-    + ["val_mean_l2", "eval_mean_l2", "eval_offroad_per_km", "eval_mean_abs_lateral_m",
-       "eval_distance_m", "expert_calls", "handovers", "wall_s", "dominant", "allowable"]
-)
-"""An iterations.csv of before the protocol issue: no true classes, caps or shares."""
-COLUMNS = LEGACY_COLUMNS + (
-    [f"queries_true_{c}" for c in CLASS_NAMES]
-    + ["rollout_steps", "rollout_offroad_events", "dataset_size", "beta", "threshold",
-       "capped", "query_unsafe_share", "steps_per_query", "detector_precision",
-       "detector_recall", "detector_auroc", "eval_unsafe_share", "val_unsafe_share"]
-)
+NEW_FIELDS = ("queries_true", "rollout_steps", "rollout_offroad_events", "dataset_size",
+              "beta", "threshold", "capped", "query_unsafe_share", "steps_per_query",
+              "detector_precision", "detector_recall", "detector_auroc", "eval_unsafe_share",
+              "val_unsafe_share")
+"""The IterationRow fields an iterations file of before the protocol issue lacks."""
 CAPPED = {("ensembledagger", 1): (1, 3)}
 """Iterations that end on the step cap, with 5 queries short of QUERIES."""
-TABLES = ("query_table", "weakness_table", "test_tracks_table", "summary_table")
+TABLES = ("query_table", "weakness_table", "test_tracks_table", "iterations_table",
+          "summary_table")
 FIGURES = ("per_class_l2", "convergence", "queries_per_class", "unsafe_map")
 STATES = 40
-"""Closed-loop evaluation states per iter_<iii>/eval_states.npz."""
+"""Closed-loop evaluation states per iteration."""
 STATE_ALGOS = ("selective", "bc")
-"""The algorithms whose runs have eval_states.npz files (unsafe_map draws few, so fast)."""
+"""The algorithms whose runs have evaluation states (unsafe_map draws few, so fast)."""
 
 
-def write_states(run: Path, iteration: int, x, y, unsafe) -> None:
-    """An iter_<iii>/eval_states.npz as the runner writes it."""
-    directory = run / f"iter_{iteration:03d}"
-    directory.mkdir(exist_ok=True)
-    np.savez(directory / "eval_states.npz", x=np.asarray(x, np.float32),
-             y=np.asarray(y, np.float32), unsafe=np.asarray(unsafe, bool),
-             l2=np.where(unsafe, 0.9, 0.1).astype(np.float32))
+def write_states(run: RunDir, iteration: int, x, y, unsafe) -> None:
+    """pi_i's closed-loop evaluation states, as the runner writes them."""
+    path = run.eval_states(iteration)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, x=np.asarray(x, np.float32), y=np.asarray(y, np.float32),
+             unsafe=np.asarray(unsafe, bool), l2=np.where(unsafe, 0.9, 0.1).astype(np.float32))
 
 
-def write_csv(path: Path, rows: list[dict], columns: list[str]) -> None:
-    with path.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=columns, lineterminator="\n",
-                                extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
+def make_row(algo: str, iteration: int, rng: np.random.Generator, capped: bool,
+             dominant: str, queries: int) -> IterationRow:
+    """Row ``iteration`` of a plausible run: row 0 is pi_0's (no labels), rows >= 1 rounds."""
+    spent = (queries - 5 if capped else queries) if iteration > 0 else 0
+    true_counts = rng.multinomial(spent, [0.2, 0.1, 0.2, 0.1, 0.3, 0.05, 0.05])
+    if algo == "selective":  # the class its classifier predicted: never safe
+        counts = rng.multinomial(spent, [0.0, 0.1, 0.3, 0.1, 0.4, 0.05, 0.05])
+    else:  # an algorithm that does not classify counts the true class
+        counts = true_counts
+    steps = 0 if algo == "bc" or not spent else int(rng.integers(100, 1000))
+    weakness = np.round(rng.uniform(0, 1, 6), 3)
+    val_l2 = np.round(rng.uniform(0.2, 2.0, 7), 4)
+    val_l2[3] = np.nan if iteration == 1 else val_l2[3]
+    return IterationRow(
+        iteration=iteration, queries=spent,
+        queries_by_class=dict(zip(CLASS_NAMES, counts.tolist(), strict=True)),
+        queries_true=dict(zip(CLASS_NAMES, true_counts.tolist(), strict=True)),
+        weakness=dict(zip(UNSAFE_CLASS_NAMES, weakness.tolist(), strict=True)),
+        val_l2={c: None if math.isnan(v) else v
+                for c, v in zip(CLASS_NAMES, val_l2.tolist(), strict=True)},
+        val_mean_l2=round(float(np.nanmean(val_l2)), 4),
+        eval_mean_l2=round(1.5 / (1 + iteration) + rng.uniform(0, 0.1), 4),
+        eval_offroad_per_km=round(rng.uniform(0, 2), 3),
+        eval_mean_abs_lateral_m=round(rng.uniform(0, 1), 3), eval_distance_m=1000.0,
+        val_unsafe_share=round(rng.uniform(0, 0.5), 4),
+        detector_precision=round(rng.uniform(0.3, 1), 4),
+        detector_recall=round(rng.uniform(0.3, 1), 4),
+        detector_auroc=round(rng.uniform(0.5, 1), 4),
+        expert_calls=0 if algo == "bc" else int(rng.integers(0, 100)),
+        handovers=0 if algo == "bc" else int(rng.integers(0, 20)),
+        rollout_steps=steps, rollout_offroad_events=0, capped=capped,
+        query_unsafe_share=1 - true_counts[0] / spent if spent else None,
+        steps_per_query=steps / spent if spent else None,
+        dataset_size=D0 + QUERIES * iteration, wall_s=round(rng.uniform(1, 5), 2),
+        # the runner logs in row k the dominant classes used in aggregation k, from the
+        # weakness of pi_{k-1} (row k-1)
+        dominant=dominant if algo == "selective" and iteration > 0 else "",
+        allowable="LS;HS" if algo == "selective" and iteration > 0 else "",
+        beta=1 - iteration / ITERATIONS if algo == "dagger" and iteration > 0 else None,
+        threshold=0.5 if algo in ("selective", "safedagger") and iteration > 0 else None,
+    )
 
 
 def write_run(root: Path, algo: str, seed: int, rng: np.random.Generator,
-              last: int = ITERATIONS) -> dict:
-    """One plausible run directory; returns what the tests check against."""
-    run = root / algo / f"seed_{seed}"
-    run.mkdir(parents=True)
-    (run / "config.yaml").write_text(f"algo: {algo}\nseed: {seed}\n")
-    iterations = [last] if algo == "bc" else list(range(last + 1))
-    rows, states = [], {}
-    previous_top = ""
-    for iteration in iterations:
-        interactive = algo != "bc" and iteration > 0
+              last: int = ITERATIONS, queries: int = QUERIES) -> dict:
+    """One finished run directory as the runner leaves it (rows 0..last, every algorithm
+    bc included); returns what the tests check against: rows as read back, summary, states."""
+    run = RunDir.of(root, algo, seed)
+    run.path.mkdir(parents=True)
+    run.config.write_text(f"algo: {algo}\nseed: {seed}\n")
+    rows, states, previous_top = [], {}, ""
+    for iteration in range(last + 1):
         capped = iteration in CAPPED.get((algo, seed), ())
-        spent = QUERIES - 5 if capped else QUERIES
-        counts, true_counts = (
-            (rng.multinomial(spent, [0.0, 0.1, 0.3, 0.1, 0.4, 0.05, 0.05]),
-             rng.multinomial(spent, [0.2, 0.1, 0.2, 0.1, 0.3, 0.05, 0.05]))
-            if interactive else (np.zeros(7, dtype=int), np.zeros(7, dtype=int)))
-        steps = int(rng.integers(100, 1000)) if interactive else 0
-        weakness = np.round(rng.uniform(0, 1, 6), 3)
-        val_l2 = np.round(rng.uniform(0.2, 2.0, 7), 4)
-        val_l2[3] = np.nan if iteration == 1 else val_l2[3]
+        row = make_row(algo, iteration, rng, capped, previous_top, queries)
+        top = sorted(np.argsort(-np.array(list(row.weakness.values())))[:2])
+        previous_top = ";".join(UNSAFE_CLASS_NAMES[i] for i in top)
         unsafe = rng.random(STATES) < rng.uniform(0.1, 0.6)
+        row.eval_unsafe_share = float(unsafe.mean())
         states[iteration] = (rng.uniform(-60, 160, STATES), rng.uniform(-20, 200, STATES),
                              unsafe)
         if algo in STATE_ALGOS:
             write_states(run, iteration, *states[iteration])
-        row = {
-            "iteration": iteration, "queries": int(counts.sum()),
-            **{f"queries_{c}": int(n) for c, n in zip(CLASS_NAMES, counts, strict=True)},
-            **{f"queries_true_{c}": int(n)
-               for c, n in zip(CLASS_NAMES, true_counts, strict=True)},
-            **{f"weakness_{c}": w for c, w in zip(UNSAFE_CLASS_NAMES, weakness, strict=True)},
-            **{f"val_l2_{c}": v for c, v in zip(CLASS_NAMES, val_l2, strict=True)},
-            "val_mean_l2": round(float(np.nanmean(val_l2)), 4),
-            "eval_mean_l2": round(1.5 / (1 + iteration) + rng.uniform(0, 0.1), 4),
-            "eval_offroad_per_km": round(rng.uniform(0, 2), 3),
-            "eval_mean_abs_lateral_m": round(rng.uniform(0, 1), 3),
-            "eval_distance_m": 1000.0, "expert_calls": int(rng.integers(0, 100)),
-            "handovers": int(rng.integers(0, 20)), "wall_s": round(rng.uniform(1, 5), 2),
-            # the runner logs in row k the dominant classes used in aggregation k, from the
-            # weakness of pi_{k-1} (row k-1)
-            "dominant": previous_top if algo == "selective" else "",
-            "allowable": "LS;HS" if algo == "selective" else "",
-            "rollout_steps": steps, "rollout_offroad_events": 0,
-            "dataset_size": 100 + QUERIES * iteration, "beta": "", "threshold": 0.5,
-            "capped": int(capped),
-            "query_unsafe_share": 1 - true_counts[0] / spent if interactive else "",
-            "steps_per_query": steps / spent if interactive else "",
-            "detector_precision": round(rng.uniform(0.3, 1), 4),
-            "detector_recall": round(rng.uniform(0.3, 1), 4),
-            "detector_auroc": round(rng.uniform(0.5, 1), 4),
-            "eval_unsafe_share": float(unsafe.mean()),
-            "val_unsafe_share": round(rng.uniform(0, 0.5), 4),
-        }
-        top = sorted(np.argsort(-weakness)[:2])
-        previous_top = ";".join(UNSAFE_CLASS_NAMES[i] for i in top)
-        rows.append(row)
-    write_csv(run / "iterations.csv", rows, COLUMNS)
-    summary = {
-        "algo": algo, "seed": seed, "queries_total": sum(r["queries"] for r in rows),
-        "queries_per_iteration": [r["queries"] for r in rows],
-        "test_mean_l2": {t: round(rng.uniform(0.3, 0.6), 4) for t in TRACKS},
-        "best_iteration": iterations[-1], "wall_s": 12.5, "extra_key": [1, 2],
-    }
-    (run / "summary.json").write_text(json.dumps(summary))
-    (run / "DONE").write_text("")
+        rows.append(row.rounded())
+    records.write_iterations(run.iterations, rows)
+    best = min(rows, key=lambda row: (row.val_mean_l2, row.iteration))
+    tests = {t: {"mean_l2": round(rng.uniform(0.3, 0.6), 4), "unsafe_share": 0.5,
+                 "detector": {"auroc": 0.7}, "offroad_per_km": 0.0, "mean_abs_lateral_m": 0.1,
+                 "distance_m": 900.0, "per_class": {}} for t in TRACKS}
+    summary = records.build_summary(algo, seed, "paper", rows, best, tests, 12.5)
+    summary["extra_key"] = [1, 2]  # keys the report does not know are left alone
+    records.write_summary(run.summary, summary)
+    run.mark_done()
+    assert records.read_iterations(run.iterations) == rows
     return {"rows": rows, "summary": summary, "states": states}
 
 
 def make_tree(root: Path) -> dict:
     rng = np.random.default_rng(0)
     return {(a, s): write_run(root, a, s, rng) for a in ALGOS for s in SEEDS}
+
+
+def drop_fields(path: Path, names: tuple[str, ...]) -> None:
+    """Rewrite an iterations file without the columns of the IterationRow fields ``names``,
+    as an older runner wrote it."""
+    dropped = set()
+    for f in dataclasses.fields(IterationRow):
+        if f.name in names:
+            classes = f.metadata.get("classes")
+            dropped |= ({f.metadata["prefix"] + c for c in classes} if classes else {f.name})
+    with path.open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    kept = [c for c in rows[0] if c not in dropped]
+    with path.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=kept, extrasaction="ignore",
+                                lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
 
 
 @pytest.fixture(scope="module")
@@ -157,6 +172,20 @@ def report(tmp_path_factory):
 def read_csv(path: Path) -> list[dict[str, str]]:
     with path.open(newline="") as handle:
         return list(csv.DictReader(handle))
+
+
+def md_table(path: Path) -> tuple[list[str], list[list[str]]]:
+    """(header, rows) of the pipe table of a markdown file, cells stripped."""
+    lines = [line for line in path.read_text().splitlines() if line.startswith("|")]
+    cells = [[cell.strip() for cell in line.strip().strip("|").split("|")] for line in lines]
+    assert set(lines[1]) <= set("|:- "), "no alignment row under the header"
+    return cells[0], cells[2:]
+
+
+def md_row(path: Path, first: str) -> dict[str, str]:
+    """The markdown row whose first cell is ``first``, header -> cell."""
+    header, rows = md_table(path)
+    return dict(zip(header, next(row for row in rows if row[0] == first), strict=True))
 
 
 def test_every_table_and_figure_is_written(report):
@@ -178,21 +207,23 @@ def test_query_table_totals_and_paper_values(report):
     root, truth, _ = report
     rows = {row["iteration"]: row for row in read_csv(root / "report" / "query_table.csv")}
     for name in UNSAFE_CLASS_NAMES:
-        total = np.mean([sum(r[f"queries_{name}"] for r in truth["selective", s]["rows"])
+        total = np.mean([sum(r.queries_by_class[name] for r in truth["selective", s]["rows"])
                          for s in SEEDS])
         assert float(rows["total"][f"selective_{name}"]) == pytest.approx(total)
     assert float(rows["total"]["selective_all"]) == QUERIES * ITERATIONS
     assert float(rows["total"]["safedagger"]) == QUERIES * ITERATIONS
-    first = np.mean([truth["selective", s]["rows"][1]["queries_HR"] for s in SEEDS])
+    first = np.mean([truth["selective", s]["rows"][1].queries_by_class["HR"] for s in SEEDS])
     assert float(rows["1"]["selective_HR"]) == pytest.approx(first)
     assert rows["total"]["paper_selective_all"] == "3200"
     assert rows["total"]["paper_safedagger"] == "3200"
     assert rows["1"]["paper_selective_HL"] == "127" and rows["10"]["paper_selective_HL"] == "205"
     assert rows["4"]["selective_HL"] == ""  # our runs stop at 3, the paper's go on to 10
-    markdown = (root / "report" / "query_table.md").read_text()
-    assert "| Total |" in markdown and "3200" in markdown
+    total = md_row(root / "report" / "query_table.md", "Total")
+    assert total["paper Selective all"] == "3200"
+    assert total["Selective all"] == str(QUERIES * ITERATIONS)
     tex = (root / "report" / "query_table.tex").read_text()
     assert "\\hline\\hline" in tex and "\\begin{tabular}" in tex and "3200" in tex
+    assert "\\hline\nTotal & " in tex  # a rule above the totals
 
 
 def test_weakness_table_marks_dominant_classes(report):
@@ -200,21 +231,23 @@ def test_weakness_table_marks_dominant_classes(report):
     rows = read_csv(root / "report" / "weakness_table.csv")
     first = rows[0]
     assert first["iteration"] == "1" and first["policy_iteration"] == "0"
-    mean_ll = np.mean([truth["selective", s]["rows"][0]["weakness_LL"] for s in SEEDS])
+    mean_ll = np.mean([truth["selective", s]["rows"][0].weakness["LL"] for s in SEEDS])
     assert first["LL"] == f"{mean_ll:.3f}"
     assert first["paper_HL"] == "0.321" and first["paper_dominant"] == "HL;HR"
     assert len(first["dominant"].split(";")) == 2
     for row in rows:  # row k: what the runs logged in their row k, used in aggregation k
         k = int(row["iteration"])
-        logged = [truth["selective", s]["rows"][k]["dominant"] for s in SEEDS
+        logged = [truth["selective", s]["rows"][k].dominant for s in SEEDS
                   if k < len(truth["selective", s]["rows"])]
         assert row["dominant_logged"] == " | ".join(logged), k
-    markdown = (root / "report" / "weakness_table.md").read_text().splitlines()
-    paper_row = next(line for line in markdown if line.startswith("| 1 |"))
-    assert "**0.321**" in paper_row and "**0.694**" in paper_row and "**0.004**" not in paper_row
-    ours_bold = [line.count("**") // 2 for line in markdown if line.startswith("| ")][1:]
+    path = root / "report" / "weakness_table.md"
+    paper_row = md_row(path, "1")
+    assert paper_row["paper HL"] == "**0.321**" and paper_row["paper HR"] == "**0.694**"
+    assert paper_row["paper LL"] == "0.004"
+    ours_bold = [sum(cell.startswith("**") for cell in row) for row in md_table(path)[1]]
     assert ours_bold[: ITERATIONS + 1] == [4] * (ITERATIONS + 1)  # two ours, two paper's
-    assert "\\textbf{0.321}" in (root / "report" / "weakness_table.tex").read_text()
+    tex = (root / "report" / "weakness_table.tex").read_text()
+    assert "\\textbf{0.321}" in tex and "$\\pi_{0}$" in tex
 
 
 def test_test_tracks_table_has_ci_and_paper_values(report):
@@ -231,20 +264,28 @@ def test_test_tracks_table_has_ci_and_paper_values(report):
     assert f"{np.mean(values):.4f} ± {half:.4f}" in markdown
     assert "$\\pm$" in (root / "report" / "test_tracks_table.tex").read_text()
     summary = {row["algo"]: row for row in read_csv(root / "report" / "summary_table.csv")}
-    assert summary["bc"]["queries_total"] == "0"
-    assert summary["dagger"]["queries_total"] == str(QUERIES * ITERATIONS)
+    for algo in ("selective", "dagger", "bc"):  # bc's expert-driven samples are labels too
+        assert summary[algo]["queries_total"] == str(QUERIES * ITERATIONS), algo
 
 
-def test_mean_ci_on_a_hand_made_example():
-    assert t_ppf(0.975, 1) == pytest.approx(12.706204736, rel=1e-9)
-    assert t_ppf(0.975, 4) == pytest.approx(2.776445105, rel=1e-9)
-    assert t_ppf(0.975, 29) == pytest.approx(2.045229642, rel=1e-9)
-    mean, half, n = mean_ci([1.0, 2.0, 3.0, 4.0, 5.0, float("nan")])
+def test_mean_ci_matches_scipy_t_interval():
+    values = [1.0, 2.0, 3.0, 4.0, 5.0, float("nan"), float("inf")]
+    mean, half, n = mean_ci(values)
     assert (mean, n) == (3.0, 5)
+    low, high = stats.t.interval(0.95, 4, loc=3.0, scale=stats.sem([1, 2, 3, 4, 5]))
+    assert half == pytest.approx((high - low) / 2, rel=1e-12)
     assert half == pytest.approx(2.776445105 * math.sqrt(2.5) / math.sqrt(5), rel=1e-9)
-    mean, half, n = mean_ci([0.7])
+    sample = np.random.default_rng(4).normal(0.5, 0.2, 30)
+    mean, half, n = mean_ci(sample.tolist(), confidence=0.9)
+    low, high = stats.t.interval(0.9, 29, loc=sample.mean(), scale=stats.sem(sample))
+    assert n == 30 and mean == pytest.approx(sample.mean(), rel=1e-12)
+    assert half == pytest.approx((high - low) / 2, rel=1e-12)
+    _, half, _ = mean_ci([0.3, 0.5])  # df 1: t = 12.706
+    assert half == pytest.approx(12.706204736 * 0.1, rel=1e-9)
+    mean, half, n = mean_ci([0.7, float("nan")])
     assert mean == 0.7 and math.isnan(half) and n == 1
-    assert math.isnan(mean_ci([])[0])
+    mean, half, n = mean_ci([])
+    assert math.isnan(mean) and math.isnan(half) and n == 0
 
 
 def test_rerun_gives_byte_identical_tables(report, tmp_path):
@@ -263,9 +304,9 @@ def test_rerun_gives_byte_identical_tables(report, tmp_path):
 def test_partial_results_report_the_rest_and_name_what_is_missing(tmp_path):
     root = tmp_path / "partial"
     make_tree(root)
-    (root / "dagger" / "seed_1" / "DONE").unlink()
-    (root / "bc" / "seed_0" / "summary.json").unlink()
-    shutil.rmtree(root / "ensembledagger" / "seed_1")
+    RunDir.of(root, "dagger", 1).done.unlink()
+    RunDir.of(root, "bc", 0).summary.unlink()
+    shutil.rmtree(RunDir.of(root, "ensembledagger", 1).path)
     (root / "_cache").mkdir()
     result = write_report(root, progress=False)
     assert result.missing == [
@@ -291,7 +332,10 @@ def test_tables_needing_an_absent_algorithm_are_skipped(tmp_path):
     assert result.missing == []
     assert not (root / "report" / "query_table.md").exists(), "stale table left behind"
     assert (root / "report" / "test_tracks_table.md").is_file()
+    assert (root / "report" / "iterations_table.md").is_file()
     assert "Selective SafeDAgger" not in read_csv(root / "report" / "summary_table.csv")[0]
+    assert "selective" not in {row["algo"] for row in
+                               read_csv(root / "report" / "iterations_table.csv")}
 
 
 def test_missing_or_empty_results_dir_is_a_user_error(tmp_path):
@@ -300,28 +344,27 @@ def test_missing_or_empty_results_dir_is_a_user_error(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(UserInputError, match="no runs"):
         write_report(tmp_path / "empty", progress=False)
-    run = tmp_path / "unfinished" / "selective" / "seed_0"
-    run.mkdir(parents=True)
+    RunDir.of(tmp_path / "unfinished", "selective", 0).path.mkdir(parents=True)
     with pytest.raises(UserInputError, match="no complete runs"):
         write_report(tmp_path / "unfinished", progress=False)
 
 
 @pytest.mark.parametrize(
-    ("name", "text", "fragment"),
+    ("which", "text", "fragment"),
     [
-        ("iterations.csv", "iteration,queries\n0,0\n1,abc\n", "not a number"),
-        ("iterations.csv", "iteration,eval_mean_l2\n0,0.5\n", "no column queries"),
-        ("iterations.csv", "iteration,queries\n0,0\n0,5\n", "appears twice"),
-        ("iterations.csv", "iteration,queries\n0,0,7\n", "wrong number of fields"),
-        ("iterations.csv", "", "empty CSV"),
-        ("summary.json", "{not json", "not valid JSON"),
-        ("summary.json", '{"test_mean_l2": [1, 2]}', "test_mean_l2"),
+        ("iterations", "iteration,queries\n0,0\n1,abc\n", "not a number"),
+        ("iterations", "iteration,eval_mean_l2\n0,0.5\n", "no column queries"),
+        ("iterations", "iteration,queries\n0,0\n0,5\n", "appears twice"),
+        ("iterations", "iteration,queries\n0,0,7\n", "wrong number of fields"),
+        ("iterations", "", "empty CSV"),
+        ("summary", "{not json", "not valid JSON"),
+        ("summary", '{"test_mean_l2": [1, 2]}', "test_mean_l2"),
     ],
 )
-def test_corrupt_files_are_user_errors_naming_the_file(tmp_path, name, text, fragment):
+def test_corrupt_files_are_user_errors_naming_the_file(tmp_path, which, text, fragment):
     root = tmp_path / "corrupt"
     make_tree(root)
-    bad = root / "safedagger" / "seed_1" / name
+    bad = getattr(RunDir.of(root, "safedagger", 1), which)
     bad.write_text(text)
     with pytest.raises(UserInputError, match=fragment) as caught:
         write_report(root, progress=False)
@@ -344,15 +387,14 @@ def test_paper_values_match_the_published_tables():
 def test_weakness_table_shows_the_dominant_classes_each_aggregation_used(tmp_path):
     root = tmp_path / "dominant"
     write_run(root, "selective", 0, np.random.default_rng(1))
-    path = root / "selective" / "seed_0" / "iterations.csv"
-    rows = read_csv(path)
+    path = RunDir.of(root, "selective", 0).iterations
+    rows = records.read_iterations(path)
     tops = (("HR", "HL"), ("LL", "HR"), ("LL", "HL"), ("LS", "HS"))  # pi_0..pi_3's weakest
     for row, top in zip(rows, tops, strict=True):
-        row.update({f"weakness_{c}": "0.1" for c in UNSAFE_CLASS_NAMES})
-        row.update({f"weakness_{top[0]}": "0.9", f"weakness_{top[1]}": "0.8"})
+        row.weakness = dict.fromkeys(UNSAFE_CLASS_NAMES, 0.1) | {top[0]: 0.9, top[1]: 0.8}
     for row, logged in zip(rows, ("", "HL;HR", "LL;HR", "LL;HL"), strict=True):
-        row["dominant"] = logged  # row k logs the classes aggregation k used: pi_{k-1}'s
-    write_csv(path, rows, COLUMNS)
+        row.dominant = logged  # row k logs the classes aggregation k used: pi_{k-1}'s
+    records.write_iterations(path, rows)
     runs, _ = discover_runs(root)
     table = {row["iteration"]: row for row in csv.DictReader(weakness_table(runs).csv()
                                                                 .splitlines())}
@@ -369,38 +411,78 @@ def _fmt(value: float, digits: int) -> str:
 def test_summary_table_counts_capped_iterations_and_what_the_queries_bought(report):
     root, truth, result = report
     summary = {row["algo"]: row for row in read_csv(root / "report" / "summary_table.csv")}
-    for algo in ("selective", "safedagger", "ensembledagger", "dagger"):
+    for algo in ALGOS:
         runs = [truth[algo, s]["rows"] for s in SEEDS]
-        queries = [sum(r["queries"] for r in rows[1:]) for rows in runs]
-        truly_safe = [sum(r["queries_true_safe"] for r in rows[1:]) for rows in runs]
-        steps = [sum(r["rollout_steps"] for r in rows[1:]) for rows in runs]
+        queries = [sum(r.queries for r in rows[1:]) for rows in runs]
+        truly_safe = [sum(r.queries_true["safe"] for r in rows[1:]) for rows in runs]
+        steps = [sum(r.rollout_steps for r in rows[1:]) for rows in runs]
         row = summary[algo]
         assert row["query_unsafe_share"] == _fmt(
             np.mean([1 - s / q for s, q in zip(truly_safe, queries, strict=True)]), 3)
         assert row["steps_per_query"] == _fmt(
             np.mean([s / q for s, q in zip(steps, queries, strict=True)]), 1)
+        assert row["rollout_steps_total"] == f"{np.mean(steps):g}"
+        assert row["dataset_size_final"] == str(D0 + QUERIES * ITERATIONS)
         assert row["detector_auroc_mean"] == _fmt(np.mean(
-            [np.mean([r["detector_auroc"] for r in rows[:ITERATIONS]]) for rows in runs]), 3)
+            [np.mean([r.detector_auroc for r in rows[:ITERATIONS]]) for rows in runs]), 3)
         assert row["pi0_val_unsafe_share"] == _fmt(
-            np.mean([rows[0]["val_unsafe_share"] for rows in runs]), 3)
+            np.mean([rows[0].val_unsafe_share for rows in runs]), 3)
         assert row["pi0_eval_unsafe_share"] == _fmt(
-            np.mean([rows[0]["eval_unsafe_share"] for rows in runs]), 3)
+            np.mean([rows[0].eval_unsafe_share for rows in runs]), 3)
         capped = algo == "ensembledagger"
         assert (row["capped_count"], row["capped_iterations"]) == (
             ("1", "s1:1;3") if capped else ("0", ""))  # seeds 0 and 1 capped 0 and 2 times
-    bc = summary["bc"]  # no queries, no pi_0 row, no policy before its last
-    assert [bc[c] for c in ("query_unsafe_share", "steps_per_query", "detector_auroc_mean",
-                            "pi0_val_unsafe_share", "capped_count")] == ["", "", "", "", "0"]
+    assert summary["bc"]["rollout_steps_total"] == "0"  # the expert drives bc's samples
+    assert summary["bc"]["steps_per_query"] == "0.0"
     warning = ("WARNING: ensembledagger seed 1 ended iterations 1, 3 on the step cap "
                "(loop.max_rollout_steps); its budget was not spent")
     assert result.warnings == [warning]
     assert f"- {warning}" in (root / "report" / "index.md").read_text()
-    markdown = (root / "report" / "summary_table.md").read_text()
-    assert warning in markdown
-    ensemble_line = next(line for line in markdown.splitlines()
-                         if line.startswith("| EnsembleDAgger |"))
-    assert "| **1** | **s1:1;3** |" in ensemble_line
+    path = root / "report" / "summary_table.md"
+    assert warning in path.read_text()
+    ensemble = md_row(path, "EnsembleDAgger")
+    assert (ensemble["capped"], ensemble["capped iterations"]) == ("**1**", "**s1:1;3**")
+    assert md_row(path, "DAgger")["capped"] == "0"
+    assert ensemble["rollout steps"] == summary["ensembledagger"]["rollout_steps_total"]
+    assert ensemble["final dataset size"] == str(D0 + QUERIES * ITERATIONS)
     assert "WARNING: ensembledagger seed 1" in (root / "report" / "summary_table.tex").read_text()
+
+
+def test_iterations_table_shows_true_classes_rollout_steps_dataset_beta_threshold(report):
+    root, truth, _ = report
+    table = {(row["algo"], int(row["iteration"])): row
+             for row in read_csv(root / "report" / "iterations_table.csv")}
+    assert sorted(table) == sorted((a, i) for a in ALGOS for i in range(ITERATIONS + 1))
+    for (algo, iteration), row in table.items():
+        ours = [truth[algo, s]["rows"][iteration] for s in SEEDS]
+        for name in CLASS_NAMES:
+            true = np.mean([r.queries_true[name] for r in ours])
+            assert row[f"queries_true_{name}"] == f"{true:g}", (algo, iteration, name)
+        assert row["queries"] == f"{np.mean([r.queries for r in ours]):g}"
+        assert row["rollout_steps"] == f"{np.mean([r.rollout_steps for r in ours]):g}"
+        assert row["dataset_size"] == str(D0 + QUERIES * iteration)
+        beta = ours[0].beta
+        assert row["beta"] == ("" if beta is None else _fmt(beta, 3)), (algo, iteration)
+        threshold = ours[0].threshold
+        assert row["threshold"] == ("" if threshold is None else _fmt(threshold, 3))
+        capped = sum(iteration in CAPPED.get((algo, s), ()) for s in SEEDS)
+        assert row["capped_seeds"] == str(capped)
+    assert table["dagger", 1]["beta"] == "0.667" and table["dagger", 0]["beta"] == ""
+    assert table["selective", 2]["threshold"] == "0.500"
+    assert table["bc", 1]["rollout_steps"] == "0" and table["bc", 1]["queries"] == "32"
+    assert table["ensembledagger", 1]["queries"] == f"{QUERIES - 2.5:.1f}"  # seed 1 capped
+    path = root / "report" / "iterations_table.md"
+    header, rows = md_table(path)
+    assert header[:4] == ["Algorithm", "Iter.", "queries", "true safe"]
+    assert {"rollout steps", "dataset size", "β", "threshold", "capped"} <= set(header)
+    assert [row[0] for row in rows if row[0]] == [
+        "Selective SafeDAgger", "SafeDAgger", "EnsembleDAgger", "DAgger", "BC"]
+    ensemble = next(i for i, row in enumerate(rows) if row[0] == "EnsembleDAgger")
+    cells = dict(zip(header, rows[ensemble + 1], strict=True))
+    assert (cells["Iter."], cells["capped"]) == ("1", "**1**")
+    assert cells["true safe"] == table["ensembledagger", 1]["queries_true_safe"]
+    tex = (root / "report" / "iterations_table.tex").read_text()
+    assert "$\\beta$" in tex and "true safe" in tex and "\\hline\nSafeDAgger & 0 &" in tex
 
 
 def _bar_panels(fig) -> dict[str, list[list[float]]]:
@@ -413,7 +495,7 @@ def _bar_panels(fig) -> dict[str, list[list[float]]]:
 
 
 def _expected_bars(truth, algo: str, prefix: str) -> list[list[float]]:
-    return [[float(np.mean([truth[algo, s]["rows"][i][f"{prefix}{c}"] for s in SEEDS]))
+    return [[float(np.mean([truth[algo, s]["rows"][i].value(f"{prefix}{c}") for s in SEEDS]))
              for i in range(1, ITERATIONS + 1)] for c in CLASS_NAMES]
 
 
@@ -433,34 +515,44 @@ def test_queries_per_class_shows_selective_by_predicted_and_by_true_class(report
         **{f"{name}: {_total(truth, algo)} queries, by true class":
            _expected_bars(truth, algo, "queries_true_")
            for algo, name in (("safedagger", "SafeDAgger"), ("ensembledagger", "EnsembleDAgger"),
-                              ("dagger", "DAgger"))},
+                              ("dagger", "DAgger"), ("bc", "BC"))},
     }
-    assert panels == expected  # bc queried nothing: no panel
+    assert panels == expected
     assert expected[f"Selective SafeDAgger: 96 queries, {predicted}"] != expected[
         "Selective SafeDAgger: 96 queries, by true class"]
+
+
+def test_an_algorithm_without_queries_gets_no_panel(tmp_path):
+    root = tmp_path / "silent"
+    rng = np.random.default_rng(5)
+    write_run(root, "selective", 0, rng)
+    write_run(root, "dagger", 0, rng, queries=0)
+    panels = _bar_panels(queries_per_class_figure(discover_runs(root)[0]))
+    assert [title.split(":")[0] for title in panels] == ["Selective SafeDAgger"] * 2
 
 
 def test_unsafe_map_plots_exactly_the_unsafe_states(tmp_path):
     root = tmp_path / "maps"
     rng = np.random.default_rng(2)
     truth = {(a, s): write_run(root, a, s, rng, last=4) for a in ("selective", "bc") for s in SEEDS}
-    selective = root / "selective" / "seed_0"
+    selective = RunDir.of(root, "selective", 0)
     write_states(selective, 1, [0, 10, 20, 30], [0, 0, 5, 5], [True, False, True, False])
     write_states(selective, 4, [1, 2, 3, 4, 5], [9, 8, 7, 6, 5], [False] * 4 + [True])
-    (selective / "iter_002" / "eval_states.npz").unlink()  # pi_2, N//2: no panel
+    selective.eval_states(2).unlink()  # pi_2, N//2: no panel
     result = write_report(root, progress=False)
     for suffix in (".png", ".pdf"):
         assert root / "report" / f"unsafe_map{suffix}" in result.written
         assert (root / "report" / f"unsafe_map{suffix}").is_file()
     fig = unsafe_map_figure(discover_runs(root)[0])
-    bc_x, bc_y, bc_unsafe = truth["bc", 0]["states"][4]
     expected = [  # (title, safe states, unsafe states): the first seed of each algorithm
         ("$\\pi_{1}$: 50.0% unsafe", [[10, 0], [30, 5]], [[0, 0], [20, 5]]),
         ("$\\pi_{4}$: 20.0% unsafe", [[1, 9], [2, 8], [3, 7], [4, 6]], [[5, 5]]),
-        (f"$\\pi_{{4}}$: {100 * bc_unsafe.mean():.1f}% unsafe",
-         np.column_stack([bc_x, bc_y])[~bc_unsafe].astype(np.float32),
-         np.column_stack([bc_x, bc_y])[bc_unsafe].astype(np.float32)),
     ]
+    for iteration in (1, 2, 4):  # bc: pi_1, pi_{N//2} and pi_N
+        x, y, unsafe = truth["bc", 0]["states"][iteration]
+        positions = np.column_stack([x, y]).astype(np.float32)
+        expected.append((f"$\\pi_{{{iteration}}}$: {100 * unsafe.mean():.1f}% unsafe",
+                         positions[~unsafe], positions[unsafe]))
     panels = [ax for ax in fig.axes if ax.get_title()]
     assert [ax.get_title() for ax in panels] == [title for title, _, _ in expected]
     for ax, (title, safe, unsafe) in zip(panels, expected, strict=True):
@@ -476,7 +568,7 @@ def test_unsafe_map_plots_exactly_the_unsafe_states(tmp_path):
 def test_a_corrupt_eval_states_file_is_a_user_error_naming_it(tmp_path):
     root = tmp_path / "corrupt_states"
     write_run(root, "selective", 0, np.random.default_rng(3))
-    bad = root / "selective" / "seed_0" / "iter_001" / "eval_states.npz"
+    bad = RunDir.of(root, "selective", 0).eval_states(1)
     bad.write_bytes(b"not a zip")
     with pytest.raises(UserInputError, match="not a readable eval_states.npz") as caught:
         unsafe_map_figure(discover_runs(root)[0])
@@ -486,24 +578,59 @@ def test_a_corrupt_eval_states_file_is_a_user_error_naming_it(tmp_path):
 def test_runs_without_the_new_columns_or_states_still_report(tmp_path):
     root = tmp_path / "legacy"
     truth = make_tree(root)
-    for (algo, seed), run in truth.items():
-        directory = root / algo / f"seed_{seed}"
-        write_csv(directory / "iterations.csv", run["rows"], LEGACY_COLUMNS)
-        for states in directory.glob("iter_*/eval_states.npz"):
-            states.unlink()
+    for algo, seed in truth:
+        run = RunDir.of(root, algo, seed)
+        drop_fields(run.iterations, NEW_FIELDS)
+        for iteration in range(ITERATIONS + 1):
+            run.eval_states(iteration).unlink(missing_ok=True)
     result = write_report(root, progress=False)
     assert [item.split(" ")[0] for item in result.skipped] == ["unsafe_map"]
     assert result.missing == [] and result.warnings == []
-    new = ("capped_count", "capped_iterations", "query_unsafe_share", "steps_per_query",
-           "detector_auroc_mean", "pi0_val_unsafe_share", "pi0_eval_unsafe_share")
+    new = ("rollout_steps_total", "capped_count", "capped_iterations", "query_unsafe_share",
+           "steps_per_query", "detector_auroc_mean", "pi0_val_unsafe_share",
+           "pi0_eval_unsafe_share", "dataset_size_final")
     for row in read_csv(root / "report" / "summary_table.csv"):
         assert [row[c] for c in new] == [""] * len(new), row["algo"]
+    for row in read_csv(root / "report" / "iterations_table.csv"):
+        assert row["queries_true_safe"] == row["dataset_size"] == row["capped_seeds"] == ""
+        assert row["queries"] != ""
     panels = _bar_panels(queries_per_class_figure(discover_runs(root)[0]))
     # no true classes logged: selective by its predicted class only, the others from queries_*
     assert list(panels) == [
         "Selective SafeDAgger: 96 queries, by predicted class (what triggered the query)",
         "SafeDAgger: 96 queries, by true class",
         f"EnsembleDAgger: {_total(truth, 'ensembledagger')} queries, by true class",
-        "DAgger: 96 queries, by true class"]
+        "DAgger: 96 queries, by true class",
+        "BC: 96 queries, by true class"]
     assert panels["DAgger: 96 queries, by true class"] == _expected_bars(truth, "dagger",
                                                                          "queries_")
+
+
+REPORT_DIR = Path(sdagger_cli.report.__file__).parent
+THIRD_PARTY = ("numpy", "pandas", "scipy", "matplotlib", "tqdm")
+"""What report/ may import besides the standard library and the package (whose own imports
+tests/test_layers.py checks)."""
+
+
+def test_report_imports_only_plotting_and_tables_libraries():
+    for path in sorted(REPORT_DIR.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                names = [node.module]
+            else:
+                continue
+            for top in (name.split(".")[0] for name in names):
+                ok = (top in sys.stdlib_module_names or top in ("__future__", "sdagger_cli")
+                      or top in THIRD_PARTY)
+                assert ok, f"{path.name} imports {top}"
+
+
+def test_report_leaves_the_layout_to_rundir():
+    """File and folder names are runs.rundir's: no string in report/ spells one."""
+    for path in sorted(REPORT_DIR.glob("*.py")):
+        strings = [node.value for node in ast.walk(ast.parse(path.read_text()))
+                   if isinstance(node, ast.Constant) and isinstance(node.value, str)]
+        for name in ("iterations.csv", "summary.json", "DONE", "seed_", "eval_states.npz"):
+            assert not any(name in text for text in strings), f"{path.name} spells {name!r}"

@@ -12,10 +12,11 @@ import math
 import numpy as np
 import pytest
 
-from sdagger_cli.config import load_config
-from sdagger_cli.dataset import camera_labels, expert_view_labels, make_env, record_state
+from sdagger_cli.config.load import load_config
+from sdagger_cli.data.samples import camera_labels, expert_view_labels, record_state
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.expert import Expert
+from sdagger_cli.sim.expert import Expert
+from sdagger_cli.sim.fleet import make_env
 
 SIDES = ("front", "left", "right")
 
@@ -86,8 +87,9 @@ def test_offset_must_be_finite_and_non_negative(value):
 
 
 def test_learning_bench_seeds_option():
-    """``--seeds 0,1,2`` of ``python -m sdagger_cli.learning_bench --learning`` (no training)."""
-    from sdagger_cli.learning_bench import main, parse_seeds
+    """``--seeds 0,1,2`` of ``python -m sdagger_cli.tools.learning_bench --learning``
+    (no training)."""
+    from sdagger_cli.tools.learning_bench import main, parse_seeds
 
     assert parse_seeds("0,1,2") == [0, 1, 2] and parse_seeds("7") == [7]
     for bad in ("", "0,x", "1.5"):

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 import yaml
 
-from sdagger_cli.config import Config
-from sdagger_cli.env import min_turn_radius
+from sdagger_cli.config.schema import Config
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.paths import tracks_dir
-from sdagger_cli.track import (
+from sdagger_cli.sim.env import min_turn_radius
+from sdagger_cli.sim.track import (
     CLOSURE_TOLERANCE_M,
     MAX_PIECE_RAD,
     Track,

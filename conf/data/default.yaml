@@ -1,6 +1,5 @@
-# Expert datasets (src/sdagger_cli/dataset.py). A sample is one ROI image and its label.
+# Expert datasets (src/sdagger_cli/data/collect.py). A sample is one ROI image and its label.
 d0_samples: 2800              # the paper's D0: 2800 images (section Training)
-bc_extra_samples: 3200        # behaviour cloning gets D0 plus the DAgger query budget (10 x 320)
 # Every recorded state gives one sample per camera. [front, left, right] is the paper's three-camera
 # set-up with Eq. 3cam labels; it is not the default: its mean l2 measured 3.5-7x front-only's
 # (seeds 0-2), from the p_speed speed offset, not the steering (README, "Cameras").

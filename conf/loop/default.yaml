@@ -1,4 +1,4 @@
-# Algorithm 1's loop, the same for every algorithm (src/sdagger_cli/experiment.py).
+# Algorithm 1's loop, the same for every algorithm (src/sdagger_cli/runs/loop.py).
 algo: selective              # set by `sdagger run --algo NAME`
 iterations: 10               # N
 queries_per_iteration: 320   # T: 10 batches of 32

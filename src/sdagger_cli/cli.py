@@ -31,7 +31,7 @@ Overrides = Annotated[
 
 
 def _config(overrides: list[str] | None):
-    from sdagger_cli.config import load_config
+    from sdagger_cli.config.load import load_config
 
     return load_config(overrides or [])
 
@@ -51,7 +51,7 @@ def _output_path(path: Path, suffixes: tuple[str, ...], option: str) -> Path:
 
 
 def _make_env(track: str, overrides: list[str] | None, cameras: list[str] | None = None):
-    from sdagger_cli.env import TrackEnv
+    from sdagger_cli.sim.env import TrackEnv
 
     config = _config(overrides)
     if cameras is not None:
@@ -67,14 +67,13 @@ def _check_policy(name: str) -> None:
 
 
 def _load_learner(path: Path, config):
-    from sdagger_cli.experiment import load_learner
+    from sdagger_cli.learning.checkpoint import load_learner
 
     return load_learner(path, config)
 
 
 def _policy(name: str, env):
-    from sdagger_cli.drive import ExpertPolicy
-    from sdagger_cli.evaluate import LearnedDriver
+    from sdagger_cli.tools.drive import ExpertPolicy, LearnedDriver
 
     _check_policy(name)
     if name == "expert":
@@ -85,8 +84,8 @@ def _policy(name: str, env):
 @tracks_app.command("list")
 def tracks_list(as_json: Annotated[bool, typer.Option("--json")] = False) -> None:
     """The shipped tracks with their length and turn mix."""
-    from sdagger_cli.env import load_track_for
-    from sdagger_cli.track import shipped_track_names
+    from sdagger_cli.sim.env import load_track_for
+    from sdagger_cli.sim.track import shipped_track_names
 
     vehicle = _config([]).vehicle
     rows = []
@@ -119,7 +118,7 @@ def tracks_show(
     overrides: Overrides = None,
 ) -> None:
     """A top-down map coloured by maneuver class (the road's), with a camera strip."""
-    from sdagger_cli.viz import save_track_figure
+    from sdagger_cli.tools.viz import save_track_figure
 
     out = _output_path(out, (".png", ".pdf"), "--out")
     env = _make_env(track, overrides, cameras=[])
@@ -140,7 +139,7 @@ def drive(
     overrides: Overrides = None,
 ) -> None:
     """Drive a track and report distance, laps, off-road events and mean |lateral offset|."""
-    from sdagger_cli.drive import drive as run_drive
+    from sdagger_cli.tools.drive import drive as run_drive
 
     _check_policy(policy)
     if video is not None:
@@ -169,8 +168,8 @@ def bench(
     overrides: Overrides = None,
 ) -> None:
     """Measure env, camera and training speed, with highway-env's racetrack-v0 as baseline."""
-    from sdagger_cli.bench import run_bench
-    from sdagger_cli.learning_bench import bench_learning
+    from sdagger_cli.tools.bench import run_bench
+    from sdagger_cli.tools.learning_bench import bench_learning
 
     config = _config(overrides)
     result = run_bench(config, seconds=seconds)
@@ -203,8 +202,8 @@ def evaluate(
     """Closed-loop evaluation: the policy drives alone; the expert labels but never acts."""
     import numpy as np
 
-    from sdagger_cli.evaluate import evaluate_closed_loop
-    from sdagger_cli.track import resolve_track_path
+    from sdagger_cli.learning.evaluate import evaluate_closed_loop
+    from sdagger_cli.sim.track import resolve_track_path
 
     if not checkpoint.exists():
         raise UserInputError(f"--checkpoint {checkpoint}: no such file or folder")
@@ -242,14 +241,15 @@ def run(
     overrides: Overrides = None,
 ) -> None:
     """One algorithm, one seed: D0, pi_0, N aggregation iterations, the best pi_i on the tests."""
-    from sdagger_cli.config import load_config
-    from sdagger_cli.experiment import run_dir_for, run_experiment
+    from sdagger_cli.config.load import load_config
+    from sdagger_cli.runs.loop import run_experiment
+    from sdagger_cli.runs.rundir import RunDir
 
     base = _results_base(results)
     config = load_config(overrides or [], algo=_algorithm_name(algo))
     out = base / config.experiment
     summary = run_experiment(config, seed, out, resume=resume, force=force)
-    run_dir = run_dir_for(out, summary["algo"], seed)
+    run_dir = RunDir.of(out, summary["algo"], seed).path
     tests = ", ".join(f"{k} {v:.4f}" for k, v in summary["test_mean_l2"].items())
     print(f"{summary['algo']} seed {seed}: {summary['queries_total']} queries, best iteration "
           f"{summary['best_iteration']}, test mean l2: {tests}  ({summary['wall_s']:.0f} s)")
@@ -290,7 +290,7 @@ def compare(
     overrides: Overrides = None,
 ) -> None:
     """Run the grid of algorithms x seeds as independent jobs; finished jobs are skipped."""
-    from sdagger_cli.compare import compare as run_compare
+    from sdagger_cli.runs.grid import compare as run_compare
 
     base = _results_base(results)
     names = [_algorithm_name(a.strip()) for a in algos.split(",") if a.strip()]
@@ -307,7 +307,7 @@ def report(
     = Path("results/default"),
 ) -> None:
     """Regenerate the paper's tables and figures from the files of a results folder."""
-    from sdagger_cli.report import write_report
+    from sdagger_cli.report.build import write_report
 
     result = write_report(directory)
     print(f"report: {result.report_dir}  ({len(result.written)} files)")
@@ -327,42 +327,9 @@ def demo(
     overrides: Overrides = None,
 ) -> None:
     """The main job: every algorithm on the demo preset, the report, track maps and videos."""
-    from sdagger_cli.compare import compare as run_compare
-    from sdagger_cli.drive import ExpertPolicy
-    from sdagger_cli.drive import drive as run_drive
-    from sdagger_cli.env import TrackEnv
-    from sdagger_cli.evaluate import LearnedDriver
-    from sdagger_cli.experiment import load_learner, run_dir_for
-    from sdagger_cli.report import write_report
-    from sdagger_cli.track import shipped_track_names
-    from sdagger_cli.viz import save_track_figure
+    from sdagger_cli.tools.demo import run_demo
 
-    base = _results_base(results)
-    overrides = ["experiment=demo", *(overrides or [])]
-    config = _config(overrides)
-    out = base / config.experiment
-    names = [n.strip() for n in DEFAULT_ALGOS.split(",")]
-    print(f"[1/3] {len(names)} algorithms on the '{config.experiment}' preset -> {out}")
-    run_compare(names, 1, overrides, out, "local", None, workers)
-    print("[2/3] report")
-    report = write_report(out)
-    print("[3/3] track maps and videos")
-    for name in shipped_track_names():
-        save_track_figure(TrackEnv(track=name, config=config), out / "tracks" / f"{name}.png")
-    train_env = TrackEnv(track="train", config=config)
-    expert_video = out / "videos" / "expert_train.mp4"
-    run_drive(train_env, ExpertPolicy(train_env), 60.0, video_path=expert_video)
-    test_env = TrackEnv(track="test1", config=config)
-    learner = load_learner(run_dir_for(out, "selective", 0) / "best", config)
-    policy_video = out / "videos" / "selective_test1.mp4"
-    summary = run_drive(test_env, LearnedDriver(learner), 60.0, video_path=policy_video)
-    print(f"\ntables and figures: {report.report_dir}/  (query_table.md, weakness_table.md, "
-          "test_tracks_table.md, summary_table.md, convergence.png, per_class_l2.png, ...)")
-    print((report.report_dir / "test_tracks_table.md").read_text().strip())
-    print(f"\ntrack maps: {out / 'tracks'}/")
-    print(f"videos: {expert_video} (expert), {policy_video} (Selective SafeDAgger's best "
-          f"policy on unseen test1: {summary.distance_m:.0f} m in 60 s, "
-          f"{summary.offroad_events} off-road)")
+    run_demo(_results_base(results), workers, overrides or [])
 
 
 def main() -> None:

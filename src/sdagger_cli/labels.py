@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdagger_cli.config import LabelsConfig
+from sdagger_cli.config.schema import LabelsConfig
 
 CLASS_NAMES = ("safe", "LL", "HL", "LR", "HR", "LS", "HS")
 """Index i is the paper's class i + 1: Safe, unsafe Low/High-speed Left, Right, Straight."""

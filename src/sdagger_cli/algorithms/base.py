@@ -18,13 +18,15 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from sdagger_cli.config import Config
-from sdagger_cli.dataset import Samples, make_env, record_state, roi_image
-from sdagger_cli.env import TrackEnv
+from sdagger_cli.config.schema import Config
+from sdagger_cli.data.samples import Samples, record_state
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.expert import Expert
 from sdagger_cli.labels import CLASS_NAMES, SAFE, trajectory_class
-from sdagger_cli.train import Policy, PolicyOutput, train_policy
+from sdagger_cli.learning.policy import Policy, PolicyOutput
+from sdagger_cli.learning.train import train_policy
+from sdagger_cli.sim.env import TrackEnv
+from sdagger_cli.sim.expert import Expert
+from sdagger_cli.sim.fleet import Fleet
 
 
 @dataclass(frozen=True)
@@ -39,14 +41,13 @@ class Decision:
 
 class StepView:
     """What an algorithm sees at one step: the learner's output for the car's current
-    observation and, on request, the expert's action (a call the loop counts)."""
+    observation (a batch of one) and, on request, the expert's action (a call the loop
+    counts)."""
 
-    def __init__(self, output: PolicyOutput, doubt: float | None, expert_fn, iteration: int,
-                 rng: np.random.Generator):
+    def __init__(self, output: PolicyOutput, expert_fn, rng: np.random.Generator):
         self.action = output.actions[0]
         self.class_probs = output.class_probs[0]
-        self.doubt = doubt
-        self.iteration = iteration
+        self.doubt = None if output.doubt is None else float(output.doubt[0])
         self.rng = rng
         self._expert_fn = expert_fn
         self._expert_action: np.ndarray | None = None
@@ -81,7 +82,6 @@ class CollectStats:
     handovers: int = 0
     steps: int = 0
     offroad_events: int = 0
-    expert_steps: int = 0
     capped: bool = False
     """The iteration ended on the step cap (``loop.max_rollout_steps``) with queries unspent."""
 
@@ -110,32 +110,14 @@ class Algorithm:
         self.config = config
         self.params = params
 
-    @classmethod
-    def parse_params(cls, raw: dict[str, Any]) -> Any:
-        """The typed parameters from ``config.algo`` (checked before anything runs)."""
-        from omegaconf import OmegaConf
-        from omegaconf.errors import OmegaConfBaseException
-
-        try:
-            merged = OmegaConf.merge(OmegaConf.structured(cls.Params), raw or {})
-            params = OmegaConf.to_object(merged)
-        except OmegaConfBaseException as error:
-            first = str(error).strip().splitlines()[0]
-            raise UserInputError(f"config: algo ({cls.name}): {first}") from None
-        check = getattr(params, "validate", None)
-        if check is not None:
-            check()
-        return params
-
     def relative_cost(self) -> float:
         """Its run's cost relative to one policy's (compare starts the costliest jobs first)."""
         return 1.0
 
     # -- learning ----------------------------------------------------------------------------
-    def fit(self, samples: Samples, generator: torch.Generator, init, epochs: int | None,
-            progress=None):
+    def fit(self, samples: Samples, generator: torch.Generator, init, epochs: int | None):
         """pi_i = argmin l_supervised(pi, pi*, D_i) (Eq. primary); warm-started from ``init``."""
-        return train_policy(samples, self.config_for(epochs), generator, init, progress).policy
+        return train_policy(samples, self.config_for(epochs), generator, init).policy
 
     def config_for(self, epochs: int | None) -> Config:
         """The config, with ``train.epochs`` replaced when retraining for ``epochs``."""
@@ -144,12 +126,11 @@ class Algorithm:
         train = dataclasses.replace(self.config.train, epochs=epochs)
         return dataclasses.replace(self.config, train=train)
 
-    def initial_learner(self, pi0: Policy, d0: Samples, generator: torch.Generator,
-                        progress=None):
+    def initial_learner(self, pi0: Policy, d0: Samples, generator: torch.Generator):
         """The learner the iterations start from; by default the shared pi_0 itself."""
         return pi0
 
-    def begin_iteration(self, iteration: int, learner, validation: dict,
+    def begin_iteration(self, iteration: int, validation: dict,
                         own_drive: Callable[[], OwnDrive] | None = None) -> dict[str, Any]:
         """Prepare iteration ``iteration`` from the learner's validation report and, on request,
         ``own_drive()``: its outputs over ``loop.calibration_steps`` states it drives to alone
@@ -174,34 +155,33 @@ class Algorithm:
         return calibrated_threshold(own_scores(), self.config.loop.query_rate)
 
     # -- data --------------------------------------------------------------------------------
-    def collect(self, env: TrackEnv, learner, budget: int, iteration: int,
+    def collect(self, env: TrackEnv, learner, expert: Expert, budget: int,
                 rng: np.random.Generator, max_steps: int) -> tuple[Samples, CollectStats]:
         """Drive until ``budget`` states are queried (or ``max_steps`` car-steps in all): the
-        learner or the expert drives as :meth:`decide` says; queried states are labelled by the
-        expert. ``loop.rollout_cars`` cars drive side by side (one batched inference per step)
-        and are decided in a fixed order, so the query that reaches ``budget`` ends the
-        iteration on the spot."""
+        learner or ``expert`` drives as :meth:`decide` says; queried states are labelled by
+        ``expert``. ``loop.rollout_cars`` cars (``env`` the first) drive side by side, all
+        observed in every round and decided in order, so the query that reaches ``budget``
+        ends the iteration on the spot."""
         config = self.config
-        cameras = config.loop.query_cameras
-        expert = Expert(env.track, config.expert)
-        envs = rollout_cars(env, config, rng)
+        fleet = Fleet.on_track(env.track, config, config.loop.rollout_cars, rng, first=env)
         stats = CollectStats()
         parts: list[Samples] = []
-        previous_driver: list[str | None] = [None] * len(envs)
-        while stats.queries < budget and stats.steps < max_steps:
-            frames = np.stack([roi_image(car, "front") for car in envs])
-            output = learner.act(frames, np.stack([car.speed_profile for car in envs]))
-            doubt = getattr(output, "doubt", None)
-            for k, car in enumerate(envs):
-                if stats.queries >= budget or stats.steps >= max_steps:
+        previous_driver: list[str | None] = [None] * len(fleet)
+
+        def done() -> bool:
+            return stats.queries >= budget or stats.steps >= max_steps
+
+        while not done():
+            output = fleet.act(learner)
+            for k, car in enumerate(fleet.cars):
+                if done():
                     break
-                step = StepView(output.row(k), None if doubt is None else float(doubt[k]),
-                                lambda car=car: expert.act(car.state), iteration, rng)
+                step = StepView(output.row(k), lambda car=car: expert.act(car.state), rng)
                 decision = self.decide(step)
-                if decision.expert_drives or decision.query:
-                    expert_action = step.expert_action()
                 if decision.query:
-                    parts.append(record_state(car, expert_action, config, cameras))
+                    expert_action = step.expert_action()
+                    parts.append(record_state(car, expert_action, config,
+                                              config.loop.query_cameras))
                     true_class = int(trajectory_class(
                         step.action, expert_action, expert.maneuver(car.state, config.labels),
                         config.labels))
@@ -209,32 +189,22 @@ class Algorithm:
                     stats.true_classes[true_class] += 1
                     trigger = decision.trigger_class if decision.trigger_class >= 0 else true_class
                     stats.queries_by_class[trigger] += 1
-                elif step.expert_consulted:
+                elif decision.expert_drives or step.expert_consulted:
                     stats.expert_calls += 1
                 driver = "expert" if decision.expert_drives else "policy"
                 if previous_driver[k] is not None and driver != previous_driver[k]:
                     stats.handovers += 1
                 previous_driver[k] = driver
-                stats.expert_steps += decision.expert_drives
-                car.step(expert_action if decision.expert_drives else step.action)
+                _, left_road = fleet.step(
+                    k, step.expert_action() if decision.expert_drives else step.action)
                 stats.steps += 1
-                if car.off_road:
+                if left_road:
                     stats.offroad_events += 1
-                    car.place_at_random(rng, config.env.start_speed)
                     previous_driver[k] = None
         stats.capped = stats.queries < budget
         roi = config.camera.roi_height, config.camera.roi_width
         samples = Samples.concat(parts) if parts else Samples.empty(roi, config.env.speed_history)
         return samples, stats
-
-
-def rollout_cars(env: TrackEnv, config: Config, rng: np.random.Generator) -> list[TrackEnv]:
-    """``env`` and ``loop.rollout_cars - 1`` more on its track, each at a random start pose."""
-    envs = [env] + [make_env(env.track, config, like=env)
-                    for _ in range(config.loop.rollout_cars - 1)]
-    for car in envs:
-        car.place_at_random(rng, config.env.start_speed)
-    return envs
 
 
 @dataclass
@@ -247,25 +217,17 @@ class OwnDrive:
 
 def drive_alone(env: TrackEnv, learner, config: Config, rng: np.random.Generator,
                 steps: int) -> OwnDrive:
-    """Let the learner drive ``steps`` car-steps alone (``loop.rollout_cars`` cars, restarted
-    at a random pose on leaving the road) and keep its class probabilities and doubt: the
-    states its aggregation rollout will meet, without asking the expert anything."""
-    envs = rollout_cars(env, config, rng)
-    probs, doubts = [], []
-    done = 0
-    while done < steps:
-        cars = envs[: min(len(envs), steps - done)]
-        output = learner.act(np.stack([roi_image(car, "front") for car in cars]),
-                             np.stack([car.speed_profile for car in cars]))
-        probs.append(output.class_probs)
-        doubts.append(getattr(output, "doubt", None))
-        for k, car in enumerate(cars):
-            car.step(output.actions[k])
-            if car.off_road:
-                car.place_at_random(rng, config.env.start_speed)
-        done += len(cars)
-    doubt = None if doubts[0] is None else np.concatenate(doubts)
-    return OwnDrive(np.concatenate(probs), doubt)
+    """Let the learner drive ``steps`` car-steps alone (``loop.rollout_cars`` cars, ``env`` the
+    first) and keep its class probabilities and doubt: the states its aggregation rollout will
+    meet, without asking the expert anything."""
+    fleet = Fleet.on_track(env.track, config, config.loop.rollout_cars, rng, first=env)
+    outputs = []
+    for count in fleet.batches(steps):
+        outputs.append(fleet.act(learner, count))
+        for k in range(count):
+            fleet.step(k, outputs[-1].actions[k])
+    doubt = None if outputs[0].doubt is None else np.concatenate([o.doubt for o in outputs])
+    return OwnDrive(np.concatenate([o.class_probs for o in outputs]), doubt)
 
 
 def calibrated_threshold(scores: np.ndarray, query_rate: float) -> float:

@@ -1,5 +1,5 @@
 """Behaviour cloning: the baseline without interaction. Each iteration adds T expert-driven
-samples, collected exactly as D0 is (dataset.collect_expert_data), so after N iterations it has
+samples, collected exactly as D0 is (data.collect.collect_expert_data), so after N iterations it has
 seen as many expert labels as the interactive algorithms (D0 plus N x T). The learner never
 drives; each sample's class is the learner's trajectory class there (Eq. multi-class: its
 action against the expert's label), as for DAgger's queries."""
@@ -10,14 +10,14 @@ import numpy as np
 
 from sdagger_cli.algorithms import register
 from sdagger_cli.algorithms.base import Algorithm, CollectStats
-from sdagger_cli.dataset import collect_expert_data
+from sdagger_cli.data.collect import collect_expert_data
 from sdagger_cli.labels import CLASS_NAMES, trajectory_class
 
 
 @register("bc")
 class BehaviourCloning(Algorithm):
-    def collect(self, env, learner, budget, iteration, rng, max_steps):
-        samples = collect_expert_data(self.config, budget, rng, env=env)
+    def collect(self, env, learner, expert, budget, rng, max_steps):
+        samples = collect_expert_data(self.config, budget, rng, env=env, expert=expert)
         stats = CollectStats(queries=len(samples))
         predicted = learner.predict(samples).actions
         classes = trajectory_class(predicted, samples.actions, samples.classes,

@@ -38,7 +38,7 @@ class Dagger(Algorithm):
             return max(0.0, 1.0 - iteration / self.config.loop.iterations)
         return self.params.beta_decay**iteration
 
-    def begin_iteration(self, iteration, learner, validation, own_drive=None):
+    def begin_iteration(self, iteration, validation, own_drive=None):
         self._beta = self.beta(iteration)
         return {"beta": round(self._beta, 6)}
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
 from sdagger_cli.algorithms import register
@@ -31,10 +30,10 @@ from sdagger_cli.algorithms.base import (
     Decision,
     StepView,
 )
-from sdagger_cli.config import LabelsConfig
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.labels import action_scale, scaled_l2
-from sdagger_cli.train import Policy, PolicyOutput, train_policy
+from sdagger_cli.labels import scaled_l2
+from sdagger_cli.learning.policy import EnsemblePolicy
+from sdagger_cli.learning.train import train_policy
 
 QUERY_STATES = ("visited", "handover")
 
@@ -65,38 +64,6 @@ class EnsembleParams:
                                  f"{', '.join(QUERY_STATES)}, got {self.query_states!r}")
 
 
-class EnsembleOutput(PolicyOutput):
-    """The members' mean action and class probabilities, plus their doubt per sample."""
-
-    def __init__(self, steering, speed, class_probs, doubt):
-        super().__init__(steering, speed, class_probs)
-        self.doubt = doubt
-
-
-class EnsemblePolicy:
-    """K policies acting as one: mean action, mean class probabilities, and doubt."""
-
-    def __init__(self, members: list[Policy], labels: LabelsConfig):
-        self.members = members
-        self.labels = labels
-        self.device = members[0].device
-
-    def _combine(self, outputs: list[PolicyOutput]) -> EnsembleOutput:
-        actions = np.stack([o.actions for o in outputs])
-        spread = actions.std(axis=0)
-        spread[:, 0] = np.degrees(spread[:, 0])
-        doubt = np.mean((spread * action_scale(self.labels)) ** 2, axis=1)
-        mean = actions.mean(axis=0)
-        probs = np.mean([o.class_probs for o in outputs], axis=0)
-        return EnsembleOutput(mean[:, 0], mean[:, 1], probs, doubt)
-
-    def act(self, frames, speeds) -> EnsembleOutput:
-        return self._combine([m.act(frames, speeds) for m in self.members])
-
-    def predict(self, samples, batch_size: int = 256) -> EnsembleOutput:
-        return self._combine([m.predict(samples, batch_size) for m in self.members])
-
-
 def member_generators(generator: torch.Generator, count: int) -> list[torch.Generator]:
     seeds = torch.randint(0, 2**62, (count,), generator=generator).tolist()
     return [torch.Generator().manual_seed(int(s)) for s in seeds]
@@ -109,24 +76,24 @@ class EnsembleDagger(Algorithm):
     def relative_cost(self) -> float:
         return float(self.params.members)
 
-    def initial_learner(self, pi0, d0, generator, progress=None):
+    def initial_learner(self, pi0, d0, generator):
         others = [
-            train_policy(d0, self.config, g, None, progress).policy
+            train_policy(d0, self.config, g).policy
             for g in member_generators(generator, self.params.members - 1)
         ]
         return EnsemblePolicy([pi0, *others], self.config.labels)
 
-    def fit(self, samples, generator, init, epochs, progress=None):
+    def fit(self, samples, generator, init, epochs):
         config = self.config_for(epochs)
         previous = init.members if init is not None else [None] * self.params.members
         members = [
-            train_policy(samples, config, g, member, progress).policy
+            train_policy(samples, config, g, member).policy
             for g, member in zip(member_generators(generator, len(previous)), previous,
                                  strict=True)
         ]
         return EnsemblePolicy(members, config.labels)
 
-    def begin_iteration(self, iteration, learner, validation, own_drive=None):
+    def begin_iteration(self, iteration, validation, own_drive=None):
         self._threshold = self.hand_over_threshold(self.params.doubt_threshold,
                                                    lambda: own_drive().doubt)
         return {"threshold": round(self._threshold, 6)}

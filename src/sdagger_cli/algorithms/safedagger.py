@@ -36,7 +36,7 @@ class SafeDaggerParams:
 class SafeDagger(Algorithm):
     Params = SafeDaggerParams
 
-    def begin_iteration(self, iteration, learner, validation, own_drive=None):
+    def begin_iteration(self, iteration, validation, own_drive=None):
         self._threshold = self.hand_over_threshold(
             self.params.unsafe_threshold, lambda: unsafe_probability(own_drive().class_probs))
         return {"threshold": round(self._threshold, 6)}

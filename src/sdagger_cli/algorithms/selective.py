@@ -83,7 +83,7 @@ def choose_classes(per_class: dict, dominant_count: int, allowable_l2: float):
 class SelectiveSafeDagger(Algorithm):
     Params = SelectiveParams
 
-    def begin_iteration(self, iteration, learner, validation, own_drive=None):
+    def begin_iteration(self, iteration, validation, own_drive=None):
         dominant, allowable = choose_classes(
             validation["per_class"], self.params.dominant_classes, self.params.allowable_l2
         )

@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sdagger_cli.config import ExpertConfig, LabelsConfig
+from sdagger_cli.config.schema import ExpertConfig, LabelsConfig
 from sdagger_cli.labels import maneuver_class
-from sdagger_cli.track import Track
+from sdagger_cli.sim.track import Track
 
 
 def wrap_angle(angle: float) -> float:

@@ -19,7 +19,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from sdagger_cli.config import ModelConfig
+from sdagger_cli.config.schema import ModelConfig
 from sdagger_cli.labels import CLASS_NAMES
 
 

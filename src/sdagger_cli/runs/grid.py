@@ -1,6 +1,6 @@
 """`sdagger compare`: the grid of algorithms x seeds as independent jobs, local or on Ray.
 
-Each job is one :func:`~sdagger_cli.experiment.run_experiment` that writes only its own run
+Each job is one :func:`~sdagger_cli.runs.loop.run_experiment` that writes only its own run
 directory; a job whose directory holds DONE is skipped, and an interrupted one resumes. The
 local executor runs jobs in parallel processes and needs nothing running; ``--executor ray``
 submits the same function as Ray tasks (``pip install 'sdagger[ray]'``).
@@ -29,7 +29,7 @@ class Job:
 
 
 def job_config(job: Job):
-    from sdagger_cli.config import load_config
+    from sdagger_cli.config.load import load_config
 
     return load_config([*job.overrides], algo=job.algo)
 
@@ -38,7 +38,7 @@ def run_job(job: Job) -> dict:
     """Run one (algorithm, seed) to completion, resuming whatever an earlier attempt left."""
     import torch
 
-    from sdagger_cli.experiment import run_experiment
+    from sdagger_cli.runs.loop import run_experiment
 
     before = torch.get_num_threads()
     torch.set_num_threads(job.threads)
@@ -50,9 +50,9 @@ def run_job(job: Job) -> dict:
 
 
 def is_done(job: Job) -> bool:
-    from sdagger_cli.experiment import run_dir_for
+    from sdagger_cli.runs.rundir import RunDir
 
-    return (run_dir_for(Path(job.results), job.algo, job.seed) / "DONE").exists()
+    return RunDir.of(Path(job.results), job.algo, job.seed).finished
 
 
 def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path,
@@ -60,7 +60,9 @@ def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path
     """All jobs of the grid, the costliest algorithms first; the configs, each algorithm's
     parameters, and the configs of runs already on disk are checked here, before any runs."""
 
-    from sdagger_cli.experiment import build_algorithm, check_same_config, run_dir_for
+    from sdagger_cli.config.load import check_same_config
+    from sdagger_cli.runs.loop import build_algorithm
+    from sdagger_cli.runs.rundir import RunDir
 
     threads = max(1, (os.cpu_count() or 1) // max(workers, 1))
     configs = {algo: job_config(Job(algo, seeds[0], tuple(overrides), str(results)))
@@ -71,7 +73,7 @@ def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path
             for a in ordered for s in seeds]
     for job in jobs:  # a finished or half-done run is reused only under the same config
         check_same_config(configs[job.algo],
-                          run_dir_for(Path(job.results), job.algo, job.seed) / "config.yaml",
+                          RunDir.of(Path(job.results), job.algo, job.seed).config,
                           "rerun with the same overrides, or give another --results")
     return jobs
 

@@ -8,9 +8,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sdagger_cli.env import TrackEnv
-from sdagger_cli.expert import Expert
 from sdagger_cli.labels import UNSAFE_CLASS_NAMES
+from sdagger_cli.sim.env import TrackEnv
+from sdagger_cli.sim.expert import Expert
+from sdagger_cli.sim.fleet import Fleet
 
 CLASS_COLORS = {
     "LL": "#1f77b4", "HL": "#17becf", "LR": "#d62728", "HR": "#ff9896",
@@ -23,7 +24,7 @@ class TrackMap:
 
     def __init__(self, env: TrackEnv, size: int):
         if env.rig is None:
-            from sdagger_cli.camera import CameraRig
+            from sdagger_cli.sim.camera import CameraRig
 
             env.rig = CameraRig(env.track, env.cfg.camera)
         texture = env.rig.texture
@@ -75,12 +76,13 @@ def expert_lap(env: TrackEnv) -> tuple[np.ndarray, np.ndarray]:
     expert = Expert(env.track, env.cfg.expert)
     env.reset(seed=0)
     env.place(0.0, 0.0, 0.0, env.cfg.expert.v_cruise)
+    fleet = Fleet([env], restart_off_road=False)
     positions, classes = [], []
     while env.progress < env.track.length:
-        action = expert.act(env.state)
+        action, maneuver = expert.act_and_maneuver(env.state, env.cfg.labels)
         positions.append((env.state.x, env.state.y))
-        classes.append(expert.maneuver(env.state, env.cfg.labels))
-        env.step(np.asarray(action, np.float32))
+        classes.append(maneuver)
+        fleet.step(0, np.asarray(action, np.float32))
     return np.array(positions), np.array(classes, np.int64)
 
 

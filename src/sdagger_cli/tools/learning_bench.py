@@ -12,9 +12,10 @@ evaluate.lap_test: one full lap from the start line without leaving the road.
 ``seeds_table(config, seeds)``: check_learning for each seed, one compact row per seed (mean l2,
 off-road events per km, full lap, ...) and their mean: front-only against three cameras is
 
-    python -m sdagger_cli.learning_bench --learning --seeds 0,1,2 "data.cameras=[front,left,right]"
+    python -m sdagger_cli.tools.learning_bench --learning --seeds 0,1,2 \
+        "data.cameras=[front,left,right]"
 
-    python -m sdagger_cli.learning_bench [--learning [--seeds 0,1,2]] [overrides...]
+    python -m sdagger_cli.tools.learning_bench [--learning [--seeds 0,1,2]] [overrides...]
 
 Training runs on ``train.threads`` torch threads, or min(2, cpus) when it is null.
 """
@@ -30,12 +31,14 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from sdagger_cli.config import Config, load_config
-from sdagger_cli.dataset import collect_expert_data
+from sdagger_cli.config.load import load_config
+from sdagger_cli.config.schema import Config
+from sdagger_cli.data.collect import collect_expert_data
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.evaluate import evaluate_closed_loop, lap_test, torch_threads
-from sdagger_cli.model import build_model, multitask_loss
-from sdagger_cli.train import Normalisation, resolve_device, train_policy, untrained_policy
+from sdagger_cli.learning.evaluate import evaluate_closed_loop, lap_test, torch_threads
+from sdagger_cli.learning.model import build_model, multitask_loss
+from sdagger_cli.learning.policy import Normalisation, resolve_device
+from sdagger_cli.learning.train import train_policy, untrained_policy
 
 
 def reference_samples_per_s(samples, config: Config, epochs: int, generator) -> float:
@@ -89,7 +92,7 @@ def bench_learning(config: Config, samples: int = 1600, repeats: int = 2) -> dic
 def check_learning(config: Config, seed: int | None = None) -> dict:
     """BC on D0 (data.d0_samples): trained vs untrained mean l2 on the train track."""
     seed = config.seed if seed is None else seed
-    from sdagger_cli.experiment import numpy_rng, torch_rng
+    from sdagger_cli.runs.seeds import numpy_rng, torch_rng
 
     data = collect_expert_data(config, config.data.d0_samples, numpy_rng(seed, "d0"))
     generator = torch_rng(seed, "pi0")

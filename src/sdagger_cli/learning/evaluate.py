@@ -21,11 +21,12 @@ from contextlib import contextmanager, nullcontext
 import numpy as np
 import torch
 
-from sdagger_cli.config import Config, LabelsConfig
-from sdagger_cli.dataset import Samples, make_env, roi_image
-from sdagger_cli.expert import Expert
+from sdagger_cli.config.schema import Config, LabelsConfig
+from sdagger_cli.data.samples import Samples
 from sdagger_cli.labels import CLASS_NAMES, SAFE, scaled_l2
-from sdagger_cli.train import Policy
+from sdagger_cli.learning.policy import Policy
+from sdagger_cli.sim.expert import Expert
+from sdagger_cli.sim.fleet import Fleet, make_env
 
 
 def class_statistics(l2: np.ndarray, maneuver: np.ndarray, unsafe: np.ndarray) -> dict[str, dict]:
@@ -112,12 +113,11 @@ def evaluate_closed_loop(
     rng: np.random.Generator,
     track="train",
     samples: int | None = None,
-    progress=None,
     keep_states: bool = False,
 ) -> dict:
     """The policy drives ``samples`` steps in all (default ``eval.samples``) alone on ``track``.
 
-    ``eval.cars`` cars drive side by side (independent envs, one batched inference per step),
+    ``eval.cars`` cars drive side by side (a Fleet, one batched inference per step),
     samples / cars steps each; with one car this is the paper's single run. The expert's
     action at every visited state also measures the class head as an unsafe detector
     (:func:`detector_metrics`), at no extra cost. ``keep_states`` adds ``"states"``: per step
@@ -125,13 +125,9 @@ def evaluate_closed_loop(
     """
     n = config.eval.samples if samples is None else samples
     n_cars = max(1, min(config.eval.cars, n))
-    envs = [make_env(track, config)]
-    envs += [make_env(track, config, like=envs[0]) for _ in range(n_cars - 1)]
-    expert = Expert(envs[0].track, config.expert)
-    lap = envs[0].track.length
+    fleet = Fleet.on_track(track, config, n_cars, rng)
+    expert = Expert(fleet.track, config.expert)
     start = time.perf_counter()
-    for env in envs:
-        env.place_at_random(rng, config.env.start_speed)
     policy_actions = np.empty((n, 2))
     expert_actions = np.empty((n, 2))
     lateral = np.empty(n)
@@ -143,39 +139,33 @@ def evaluate_closed_loop(
     longest = np.zeros(n_cars)
     k = 0
     with torch_threads(1) if policy.device.type == "cpu" else nullcontext():
-        while k < n:
-            cars = envs[: min(n_cars, n - k)]
-            rows = slice(k, k + len(cars))
-            states = [env.state for env in cars]
+        for count in fleet.batches(n):
+            rows = slice(k, k + count)
+            states = [car.state for car in fleet.cars[:count]]
             labelled = [expert.act_and_maneuver(state, config.labels) for state in states]
             expert_actions[rows] = [action for action, _ in labelled]
             maneuver[rows] = [m for _, m in labelled]
             lateral[rows] = [state.lateral for state in states]
             position[rows] = [(state.x, state.y) for state in states]
-            frames = np.stack([roi_image(env, "front") for env in cars])
-            speeds = np.stack([env.speed_profile for env in cars])
-            output = policy.act(frames, speeds)
+            output = fleet.act(policy, count)
             policy_actions[rows] = output.actions
             p_unsafe[rows] = 1.0 - output.class_probs[:, SAFE]
-            for i, env in enumerate(cars):
-                _, ds, _, _, _ = env.step(policy_actions[k + i])
+            for i in range(count):
+                ds, left_road = fleet.step(i, policy_actions[k + i])
                 distance += ds
                 stretch[i] += ds
-                if env.off_road:
+                if left_road:
                     events += 1
                     longest[i] = max(longest[i], stretch[i])
                     stretch[i] = 0.0
-                    env.place_at_random(rng, config.env.start_speed)
-            k += len(cars)
-            if progress:
-                progress(k, n)
+            k += count
     longest = np.maximum(longest, stretch)
     l2 = scaled_l2(policy_actions, expert_actions, config.labels)
     unsafe = l2 > config.labels.tau_safe
     error = policy_actions - expert_actions
     km = distance / 1000.0
     result = {
-        "track": envs[0].track.name,
+        "track": fleet.track.name,
         "samples": n,
         "cars": n_cars,
         "mean_l2": float(l2.mean()),
@@ -190,7 +180,7 @@ def evaluate_closed_loop(
         "mean_abs_lateral_m": float(np.abs(lateral).mean()),
         "distance_m": float(distance),
         "longest_stretch_m": float(longest.max()),
-        "full_laps": int(longest.max() // lap),
+        "full_laps": int(longest.max() // fleet.track.length),
         "wall_s": time.perf_counter() - start,
     }
     if keep_states:
@@ -200,30 +190,15 @@ def evaluate_closed_loop(
     return result
 
 
-class LearnedDriver:
-    """A Policy behind drive.DrivingPolicy's ``act(env, observation)`` (``sdagger drive``)."""
-
-    def __init__(self, policy: Policy):
-        self.policy = policy
-
-    def act(self, env, observation: dict) -> tuple[float, float]:
-        if "front" in observation and env.rig is not None:
-            roi = env.rig.roi(observation["front"])
-        else:
-            roi = roi_image(env, "front")
-        out = self.policy.act(roi, observation.get("speeds", env.speed_profile))
-        return float(out.steering[0]), float(out.speed[0])
-
-
 def lap_test(policy: Policy, config: Config, track="train", max_steps: int = 20000) -> dict:
     """One car from the start line (no jitter): does the policy drive a full lap on the road?"""
-    env = make_env(track, config)
+    fleet = Fleet([make_env(track, config)], restart_off_road=False)
+    env = fleet.cars[0]
     env.place(0.0, 0.0, 0.0, config.env.start_speed)
     progress, steps, lateral = 0.0, 0, 0.0
     with torch_threads(1) if policy.device.type == "cpu" else nullcontext():
         while progress < env.track.length and steps < max_steps and not env.off_road:
-            out = policy.act(roi_image(env, "front"), env.speed_profile)
-            _, ds, _, _, _ = env.step((out.steering[0], out.speed[0]))
+            ds, _ = fleet.step(0, fleet.act(policy).actions[0])
             progress += ds
             steps += 1
             lateral = max(lateral, abs(env.state.lateral))

@@ -20,10 +20,10 @@ import numpy as np
 from highway_env.road.road import Road
 from highway_env.vehicle.kinematics import Vehicle
 
-from sdagger_cli.camera import CameraRig
-from sdagger_cli.config import Config, VehicleConfig
-from sdagger_cli.expert import CarState, wrap_angle
-from sdagger_cli.track import Track, load_track
+from sdagger_cli.config.schema import Config, VehicleConfig
+from sdagger_cli.sim.camera import CameraRig
+from sdagger_cli.sim.expert import CarState, wrap_angle
+from sdagger_cli.sim.track import Track, load_track
 
 
 def min_turn_radius(length_m: float, max_wheel_angle_deg: float) -> float:

@@ -9,7 +9,7 @@ import warnings
 
 import numpy as np
 
-from sdagger_cli.config import Config
+from sdagger_cli.config.schema import Config
 
 
 def _rate(work, seconds: float) -> float:
@@ -29,7 +29,7 @@ def bench_env(config: Config, track: str, seconds: float) -> float:
     import gymnasium as gym
 
     import sdagger_cli  # noqa: F401  (registers the env)
-    from sdagger_cli.expert import Expert
+    from sdagger_cli.sim.expert import Expert
 
     config = copy.deepcopy(config)
     config.env.cameras = []
@@ -58,8 +58,8 @@ def bench_env(config: Config, track: str, seconds: float) -> float:
 
 
 def bench_camera(config: Config, track: str, seconds: float) -> float:
-    from sdagger_cli.camera import CameraRig
-    from sdagger_cli.env import load_track_for
+    from sdagger_cli.sim.camera import CameraRig
+    from sdagger_cli.sim.env import load_track_for
 
     loaded = load_track_for(track, config.vehicle)
     rig = CameraRig(loaded, config.camera)

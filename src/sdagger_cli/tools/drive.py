@@ -5,19 +5,23 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from tqdm import tqdm
 
-from sdagger_cli.env import TrackEnv
-from sdagger_cli.expert import Expert
+from sdagger_cli.sim.env import TrackEnv
+from sdagger_cli.sim.expert import Expert
+from sdagger_cli.sim.fleet import Fleet
+
+if TYPE_CHECKING:
+    from sdagger_cli.learning.policy import Learner
 
 
 class DrivingPolicy(Protocol):
-    """Anything that picks (steering, target speed) for the env's current observation."""
+    """Anything that picks (steering, target speed) for each car of a fleet: (B, 2)."""
 
-    def act(self, env: TrackEnv, observation: dict[str, np.ndarray]) -> tuple[float, float]: ...
+    def act(self, fleet: Fleet) -> np.ndarray: ...
 
 
 class ExpertPolicy:
@@ -26,8 +30,18 @@ class ExpertPolicy:
     def __init__(self, env: TrackEnv):
         self.expert = Expert(env.track, env.cfg.expert)
 
-    def act(self, env: TrackEnv, observation: dict[str, np.ndarray]) -> tuple[float, float]:
-        return self.expert.act(env.state)
+    def act(self, fleet: Fleet) -> np.ndarray:
+        return np.array([self.expert.act(car.state) for car in fleet.cars], np.float64)
+
+
+class LearnedDriver:
+    """A learner (Policy or EnsemblePolicy) driving from the fleet's observations."""
+
+    def __init__(self, policy: Learner):
+        self.policy = policy
+
+    def act(self, fleet: Fleet) -> np.ndarray:
+        return fleet.act(self.policy).actions
 
 
 @dataclass
@@ -50,10 +64,12 @@ def drive(
     video_path: Path | None = None,
     progress: bool = True,
 ) -> DriveSummary:
-    """Drive for ``seconds`` of simulated time. Leaving the road counts an off-road event and
-    restarts the car at a random position; laps count whole laps of progress along the road."""
+    """Drive for ``seconds`` of simulated time (a fleet of one, ``env``). Leaving the road counts
+    an off-road event; then, or after ``env.max_seconds``, the env is reset at a random position
+    (seeded from its own rng, as gymnasium's reset). Laps count whole laps of progress."""
     steps = max(1, int(round(seconds / env.cfg.env.dt)))
-    observation, _ = env.reset(seed=seed)
+    env.reset(seed=seed)
+    fleet = Fleet([env], restart_off_road=False)
     recorder = VideoRecorder(env, video_path) if video_path else None
     distance = 0.0
     progress_m = 0.0
@@ -61,16 +77,16 @@ def drive(
     abs_lateral = 0.0
     try:
         for _ in tqdm(range(steps), desc=f"driving {env.track.name}", disable=not progress):
-            action = policy.act(env, observation)
-            observation, ds, terminated, truncated, info = env.step(np.asarray(action, np.float32))
+            action = policy.act(fleet)[0]
+            ds, left_road = fleet.step(0, np.asarray(action, np.float32))
             distance += abs(ds)
             progress_m += ds
-            abs_lateral += abs(info["lateral"])
+            abs_lateral += abs(env.state.lateral)
             if recorder:
                 recorder.add(action, offroad)
-            if terminated or truncated:
-                offroad += int(terminated)
-                observation, _ = env.reset(seed=int(env.np_random.integers(2**31)))
+            if left_road or env.time >= env.cfg.env.max_seconds - 1e-9:
+                offroad += int(left_road)
+                env.reset(seed=int(env.np_random.integers(2**31)))
     finally:
         if recorder:
             recorder.close()
@@ -89,7 +105,7 @@ class VideoRecorder:
     def __init__(self, env: TrackEnv, path: Path):
         import imageio.v2 as imageio
 
-        from sdagger_cli.viz import TrackMap
+        from sdagger_cli.tools.viz import TrackMap
 
         self.env = env
         self.path = Path(path)
@@ -104,7 +120,7 @@ class VideoRecorder:
         self.ok = False
 
     def add(self, action, offroad_events: int) -> None:
-        from sdagger_cli.viz import compose_video_frame
+        from sdagger_cli.tools.viz import compose_video_frame
 
         self.writer.append_data(compose_video_frame(self.env, self.map, action, offroad_events))
 

@@ -15,8 +15,8 @@ import zlib
 import cv2
 import numpy as np
 
-from sdagger_cli.config import CameraConfig
-from sdagger_cli.track import Track
+from sdagger_cli.config.schema import CameraConfig
+from sdagger_cli.sim.track import Track
 
 SKY_TOP = np.array([110, 160, 225], np.uint8)
 SKY_HORIZON = np.array([200, 220, 240], np.uint8)

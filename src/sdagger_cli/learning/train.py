@@ -1,10 +1,8 @@
-"""Training (section Training), the Policy wrapper, and checkpoints.
+"""Training (section Training): the regression heads on the fit split, then the class head.
 
-Preprocessing (section Data Preprocessing): the stored ROI is divided by 255; when fitting the
-regression heads only, each image's brightness is scaled by a factor drawn uniformly in
-[1 - b, 1 + b] with b = ``train.brightness`` (0.4), then clipped to [0, 1]. Steering and speed
-targets (and the speed profile input) are standardised with the fitted data's mean and std; the
-normalisation is stored in the checkpoint and undone by :class:`Policy`.
+Augmentation (section Data Preprocessing): when fitting the regression heads only, each image's
+brightness is scaled by a factor drawn uniformly in [1 - b, 1 + b] with b = ``train.brightness``
+(0.4), then clipped to [0, 1].
 
 Class labels without leakage: the class label (Eq. multi-class) depends on the policy's own
 error, so it cannot be computed on data the regression heads were fitted on (their error there
@@ -14,145 +12,22 @@ fit, a held-out split (``train.class_holdout`` of the samples, as whole blocks o
 is kept out of the regression fit, in every iteration (:func:`holdout_split`). After the fit,
 the held-out samples are labelled with labels.trajectory_class(prediction, label, maneuver),
 and the class head alone (trunk frozen) is trained on them with cross-entropy.
-
-Checkpoints are plain dicts (state_dict of tensors plus metadata: resolved config, model config,
-normalisation, versions) written with torch.save and read with ``weights_only=True``.
 """
 
 from __future__ import annotations
 
-import platform
 import time
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 from torch.nn import functional as F
 
-from sdagger_cli import __version__
-from sdagger_cli.config import Config, ModelConfig
-from sdagger_cli.dataset import Samples
-from sdagger_cli.errors import UserInputError
-from sdagger_cli.io import atomic_write
+from sdagger_cli.config.schema import Config
+from sdagger_cli.data.samples import Samples
 from sdagger_cli.labels import CLASS_NAMES, trajectory_class
-from sdagger_cli.model import MultiTaskNet, build_model, multitask_loss
-
-CHECKPOINT_FORMAT = "sdagger-policy-v1"
-
-
-def resolve_device(name: str = "auto") -> torch.device:
-    """``auto``: CUDA when available, else CPU."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
-
-
-@dataclass
-class Normalisation:
-    """Standardisation of the regression targets; the speed profile uses the speed's."""
-
-    steering_mean: float
-    steering_std: float
-    speed_mean: float
-    speed_std: float
-
-    @staticmethod
-    def fit(actions: np.ndarray) -> Normalisation:
-        std = np.maximum(actions.std(axis=0), 1e-6)
-        mean = actions.mean(axis=0)
-        return Normalisation(float(mean[0]), float(std[0]), float(mean[1]), float(std[1]))
-
-    def speeds(self, speeds) -> torch.Tensor:
-        return (torch.as_tensor(speeds, dtype=torch.float32) - self.speed_mean) / self.speed_std
-
-    def undo(self, steering: torch.Tensor, speed: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
-        """Standardised network outputs -> steering (rad) and speed (m/s), as float64 arrays."""
-        return (
-            (steering * self.steering_std + self.steering_mean).double().cpu().numpy(),
-            (speed * self.speed_std + self.speed_mean).double().cpu().numpy(),
-        )
-
-    def targets(self, actions: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        a = torch.as_tensor(actions, dtype=torch.float32)
-        return (
-            (a[:, 0] - self.steering_mean) / self.steering_std,
-            (a[:, 1] - self.speed_mean) / self.speed_std,
-        )
-
-
-def image_batch(
-    images: torch.Tensor,
-    device: torch.device,
-    brightness: float = 0.0,
-    generator: torch.Generator | None = None,
-) -> torch.Tensor:
-    """uint8 (B, H, W, 3) -> float (B, 3, H, W) in [0, 1], channels_last; augmented iff a
-    generator is given (training)."""
-    x = images.to(device, non_blocking=True).permute(0, 3, 1, 2).float().div_(255.0)
-    if generator is not None and brightness > 0:
-        u = torch.rand(len(x), generator=generator) * 2 - 1
-        x = x.mul_((1 + brightness * u).to(device).view(-1, 1, 1, 1)).clamp_(0.0, 1.0)
-    return x
-
-
-@dataclass
-class PolicyOutput:
-    steering: np.ndarray
-    speed: np.ndarray
-    class_probs: np.ndarray
-
-    @property
-    def actions(self) -> np.ndarray:
-        """(B, 2) of (steering, speed), the layout labels.scaled_l2 takes."""
-        return np.stack([self.steering, self.speed], axis=1)
-
-    def row(self, k: int) -> PolicyOutput:
-        """Sample ``k`` alone, as a batch of one."""
-        rows = slice(k, k + 1)
-        return PolicyOutput(self.steering[rows], self.speed[rows], self.class_probs[rows])
-
-
-class Policy:
-    """pi_i: a trained network plus its normalisation; inference only, no augmentation."""
-
-    def __init__(
-        self,
-        model: MultiTaskNet,
-        norm: Normalisation,
-        model_config: ModelConfig,
-        config: dict | None = None,
-        device: torch.device | None = None,
-        meta: dict | None = None,
-    ):
-        self.device = device or torch.device("cpu")
-        self.model = model.to(self.device).eval()
-        self.norm = norm
-        self.model_config = model_config
-        self.config = config or {}
-        self.meta = meta or {}
-
-    @torch.inference_mode()
-    def act(self, frames, speeds) -> PolicyOutput:
-        """frames: uint8 ROI (B, 59, 255, 3) or one (59, 255, 3); speeds: (B, H) or (H,)."""
-        frames = np.asarray(frames)
-        speeds = np.asarray(speeds, np.float32)
-        if frames.ndim == 3:
-            frames, speeds = frames[None], speeds[None]
-        images = image_batch(torch.from_numpy(np.ascontiguousarray(frames)), self.device)
-        steering, speed, logits = self.model(images, self.norm.speeds(speeds).to(self.device))
-        steering, speed = self.norm.undo(steering, speed)
-        return PolicyOutput(steering, speed, torch.softmax(logits, dim=1).double().cpu().numpy())
-
-    def predict(self, samples: Samples, batch_size: int = 256) -> PolicyOutput:
-        """Batched act over a stored set of samples."""
-        outs = [
-            self.act(samples.images[i : i + batch_size], samples.speeds[i : i + batch_size])
-            for i in range(0, len(samples), batch_size)
-        ]
-        return PolicyOutput(
-            *(np.concatenate([getattr(o, k) for o in outs]) for k in PolicyOutput.__annotations__)
-        )
+from sdagger_cli.learning.model import MultiTaskNet, build_model, multitask_loss
+from sdagger_cli.learning.policy import Normalisation, Policy, image_batch, resolve_device
 
 
 @dataclass
@@ -322,44 +197,3 @@ def untrained_policy(config: Config, generator: torch.Generator, samples: Sample
     device = resolve_device(config.train.device)
     norm = Normalisation.fit(samples.actions)
     return Policy(model, norm, config.model, config.to_dict(), device)
-
-
-def save_checkpoint(policy: Policy, path: Path, meta: dict | None = None) -> None:
-    """state_dict + metadata as a plain dict, written atomically."""
-    payload = {
-        "format": CHECKPOINT_FORMAT,
-        "state_dict": {k: v.detach().cpu() for k, v in policy.model.state_dict().items()},
-        "model_config": asdict(policy.model_config),
-        "normalisation": asdict(policy.norm),
-        "config": policy.config,
-        "roi_shape": list(policy.model.roi_shape),
-        "versions": {
-            "sdagger": __version__,
-            "torch": str(torch.__version__),
-            "numpy": np.__version__,
-            "python": platform.python_version(),
-        },
-        "meta": meta or {},
-    }
-    atomic_write(Path(path), lambda tmp: torch.save(payload, tmp))
-
-
-def load_checkpoint(path: Path, device: str = "auto") -> Policy:
-    """The Policy saved by :func:`save_checkpoint` (``weights_only=True``: no pickled code)."""
-    path = Path(path)
-    if not path.is_file():
-        raise UserInputError(f"checkpoint {path} does not exist")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:
-        raise UserInputError(f"checkpoint {path} cannot be read: {error}") from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise UserInputError(f"checkpoint {path} is not an sdagger policy ({CHECKPOINT_FORMAT})")
-    model_config = ModelConfig(**payload["model_config"])
-    model = MultiTaskNet(model_config, tuple(payload["roi_shape"]))
-    model.load_state_dict(payload["state_dict"])
-    model = model.to(memory_format=torch.channels_last)
-    norm = Normalisation(**payload["normalisation"])
-    return Policy(
-        model, norm, model_config, payload["config"], resolve_device(device), payload["meta"]
-    )

@@ -1,0 +1,1 @@
+"""Typed configuration: the schema (config.schema) and its only loader (config.load)."""

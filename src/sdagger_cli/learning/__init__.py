@@ -1,0 +1,1 @@
+"""The learner: the multi-task network, policies, training, checkpoints and evaluation."""

@@ -1,0 +1,196 @@
+"""``sdagger report``: the paper's tables and figures, regenerated from a results tree on disk.
+
+Input: one experiment's results tree (:mod:`sdagger_cli.runs.rundir`), each finished run's
+rows and summary (:mod:`sdagger_cli.runs.records`) and, optionally, the closed-loop
+evaluation states of its iterations. Output, in its report folder
+(:func:`sdagger_cli.runs.rundir.report_dir`):
+
+- tables (:mod:`sdagger_cli.report.tables`) as .md, .csv and .tex: ``query_table`` (paper
+  table "Query to expert"), ``weakness_table`` ("Coefficient of weakness for each class"),
+  ``test_tracks_table`` ("Mean l2-Norm on Unseen Test Track"), with the paper's published
+  values (:mod:`sdagger_cli.report.paper_values`) beside ours, ``iterations_table`` (every
+  algorithm's rounds: labels by true class, rollout steps, |D_i|, beta and threshold) and
+  ``summary_table`` (budget and cost per algorithm);
+- figures (:mod:`sdagger_cli.report.figures`) as .png and .pdf: ``per_class_l2``,
+  ``convergence``, ``queries_per_class`` and ``unsafe_map``;
+- ``index.md``: what was written, skipped and missing, and warnings (iterations that ended
+  on the step cap before spending their queries).
+
+The per-class validation columns (``val_l2_<class>``, ``weakness_<class>``) are over
+maneuver classes: every validation sample counts in its maneuver class, safe or not (paper
+Eq. class_weak); ``val_l2_safe`` is the mean over the truly safe samples. Columns absent from
+an older file read as NaN.
+
+Only finished runs are read; the others are named in :attr:`ReportResult.missing`. Tables
+are byte-identical for identical inputs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from sdagger_cli.io import atomic_write, atomic_write_text
+from sdagger_cli.report.figures import (
+    convergence_figure,
+    per_class_l2_figure,
+    queried,
+    queries_per_class_figure,
+    unsafe_map_figure,
+    unsafe_map_iterations,
+)
+from sdagger_cli.report.names import display_name
+from sdagger_cli.report.read import Run, discover_runs
+from sdagger_cli.report.table import Table
+from sdagger_cli.report.tables import (
+    capped_warnings,
+    iterations_table,
+    query_table,
+    summary_table,
+    unseen_tracks_table,
+    weakness_table,
+)
+from sdagger_cli.runs.rundir import report_dir as report_dir_of
+
+TABLES = ("query_table", "weakness_table", "test_tracks_table", "iterations_table",
+          "summary_table")
+FIGURES = ("per_class_l2", "convergence", "queries_per_class", "unsafe_map")
+TABLE_SUFFIXES = (".md", ".csv", ".tex")
+FIGURE_SUFFIXES = (".png", ".pdf")
+
+
+@dataclass
+class ReportResult:
+    """What :func:`write_report` did: files written, inputs missing, artifacts skipped."""
+
+    results_dir: Path
+    report_dir: Path
+    written: list[Path] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+    """Runs that could not be read, as ``"<algo>/<seed dir> (why)"``."""
+    skipped: list[str] = field(default_factory=list)
+    """Tables and figures not made, as ``"<name> (why)"``."""
+    runs: dict[str, list[int]] = field(default_factory=dict)
+    """The complete runs that went into the report: algorithm -> seeds."""
+    warnings: list[str] = field(default_factory=list)
+    """Runs whose numbers need care, one line each (see :func:`tables.capped_warnings`)."""
+
+    @property
+    def complete(self) -> bool:
+        return not self.missing
+
+    def missing_line(self) -> str:
+        """One line naming everything missing (empty when nothing is)."""
+        if not self.missing:
+            return ""
+        return f"partial results in {self.results_dir}: missing " + "; ".join(self.missing)
+
+
+def _save_figure(fig, stem: Path) -> list[Path]:
+    paths = []
+    for suffix in FIGURE_SUFFIXES:
+        path = stem.with_suffix(suffix)
+        fmt = suffix[1:]
+        metadata = {"CreationDate": None} if fmt == "pdf" else {"Software": None}
+        atomic_write(path, lambda tmp, fmt=fmt, metadata=metadata: fig.savefig(
+            tmp, format=fmt, dpi=150, metadata=metadata))
+        paths.append(path)
+    return paths
+
+
+def _save_table(table: Table, stem: Path) -> list[Path]:
+    paths = []
+    for suffix, text in zip(TABLE_SUFFIXES, (table.markdown(), table.csv(), table.latex()),
+                            strict=True):
+        path = stem.with_suffix(suffix)
+        atomic_write_text(path, text)
+        paths.append(path)
+    return paths
+
+
+def _artifacts(runs: dict[str, list[Run]]) -> list[tuple[str, str, Callable | None, str]]:
+    """(name, kind, builder or None, why skipped) for every table and figure, in order."""
+    has_selective = "selective" in runs
+    has_tracks = any(run.summary["test_mean_l2"] for rs in runs.values() for run in rs)
+    has_eval = any(math.isfinite(run.value(i, "eval_mean_l2"))
+                   for rs in runs.values() for run in rs for i in run.iterations)
+
+    def need(ok: bool, builder: Callable, why: str) -> tuple[Callable | None, str]:
+        return (builder, "") if ok else (None, why)
+
+    has_queries = any(queried(rs) for rs in runs.values())
+    has_states = any(unsafe_map_iterations(rs[0]) for rs in runs.values())
+    no_selective = "no complete selective runs"
+    return [
+        ("query_table", "table", *need(has_selective, query_table, no_selective)),
+        ("weakness_table", "table", *need(has_selective, weakness_table, no_selective)),
+        ("test_tracks_table", "table",
+         *need(has_tracks, unseen_tracks_table, "no test_mean_l2 in any run's summary")),
+        ("iterations_table", "table", iterations_table, ""),
+        ("summary_table", "table", summary_table, ""),
+        ("per_class_l2", "figure", *need(has_selective, per_class_l2_figure, no_selective)),
+        ("convergence", "figure",
+         *need(has_eval, convergence_figure, "no eval_mean_l2 values in any run")),
+        ("queries_per_class", "figure",
+         *need(has_queries, queries_per_class_figure, "no queries in any run")),
+        ("unsafe_map", "figure",
+         *need(has_states, unsafe_map_figure, "no closed-loop evaluation states of "
+               "iterations 1, N//2 or N in any algorithm's first seed")),
+    ]
+
+
+def _index(result: ReportResult) -> str:
+    lines = ["# Report", "", "Regenerated by `sdagger report` from the runs on disk.", "",
+             "## Runs", ""]
+    lines += [f"- {display_name(algo)} ({algo}): seeds {', '.join(map(str, seeds))}"
+              for algo, seeds in result.runs.items()]
+    if result.warnings:
+        lines += ["", "## Warnings", "", *(f"- {item}" for item in result.warnings)]
+    lines += ["", "## Files", ""]
+    lines += [f"- [{path.name}]({path.name})" for path in result.written]
+    for heading, items in (("Skipped", result.skipped), ("Missing", result.missing)):
+        if items:
+            lines += ["", f"## {heading}", "", *(f"- {item}" for item in items)]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(
+    results_dir: Path, progress: bool = True, require_full_grid: bool = True
+) -> ReportResult:
+    """Regenerate every table and figure of ``results_dir`` into its report folder.
+
+    Reads only finished runs; the others are listed in ``ReportResult.missing``. Tables or
+    figures that need an absent algorithm are skipped (listed in ``ReportResult.skipped``,
+    their stale files removed). Raises :class:`UserInputError` when the directory is missing,
+    holds no complete run, or a finished run's rows, summary or evaluation states are corrupt
+    (the message names the file). With ``require_full_grid``, an (algorithm, seed) pair of
+    the grid with no directory is missing. Runs with iterations that ended on the step cap
+    are named in ``ReportResult.warnings``.
+    """
+    results_dir = Path(results_dir)
+    runs, missing = discover_runs(results_dir, progress, require_full_grid)
+    out = report_dir_of(results_dir)
+    result = ReportResult(results_dir, out, missing=missing,
+                          runs={algo: [run.seed for run in rs] for algo, rs in runs.items()},
+                          warnings=capped_warnings(runs))
+    artifacts = _artifacts(runs)
+    for name, kind, builder, why in tqdm(artifacts, desc="report", unit="artifact",
+                                         disable=not progress):
+        stem = out / name
+        suffixes = TABLE_SUFFIXES if kind == "table" else FIGURE_SUFFIXES
+        if builder is None:
+            result.skipped.append(f"{name} ({why})")
+            for suffix in suffixes:
+                stem.with_suffix(suffix).unlink(missing_ok=True)
+            continue
+        built = builder(runs)
+        result.written += (_save_table(built, stem) if kind == "table"
+                           else _save_figure(built, stem))
+    index = out / "index.md"
+    atomic_write_text(index, _index(result))
+    result.written.append(index)
+    return result

@@ -1,0 +1,208 @@
+"""The report's figures, each a matplotlib Figure of the runs (no pyplot state).
+
+- :func:`per_class_l2_figure`: the paper's per-class l2 per iteration (Selective SafeDAgger);
+- :func:`convergence_figure`: its mean l2 over the evaluation samples per iteration, every
+  algorithm, mean and 95% t-interval over seeds;
+- :func:`queries_per_class_figure`: stacked bars of the labels per class per iteration
+  (Selective SafeDAgger by predicted and by true class);
+- :func:`unsafe_map_figure`: its Fig. 3 "Convergence rate of the proposed model": the states
+  pi_i reaches on the train track, unsafe in red.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
+
+from sdagger_cli.labels import CLASS_NAMES
+from sdagger_cli.report.fmt import fmt_count, fmt_float
+from sdagger_cli.report.names import display_name
+from sdagger_cli.report.read import Run, mean_over_seeds, read_eval_states
+from sdagger_cli.report.stats import NAN, mean, mean_ci
+from sdagger_cli.sim.track import Track, load_track
+
+CLASS_COLORS = {
+    "safe": "#bcbd22", "LL": "#1f77b4", "HL": "#17becf", "LR": "#d62728", "HR": "#ff9896",
+    "LS": "#7f7f7f", "HS": "#2ca02c",
+}
+# The closed-loop evaluation states of ``unsafe_map``: truly safe, truly unsafe.
+SAFE_STATE_COLOR = "#1f77b4"
+UNSAFE_STATE_COLOR = "#d62728"
+ALLOWABLE_L2 = 1.0
+"""The paper's allowable threshold: classes with mean l2 below 1 are allowable."""
+
+
+def _figure(width: float, height: float) -> Figure:
+    return Figure(figsize=(width, height), layout="constrained")
+
+
+def per_class_l2_figure(runs: dict[str, list[Run]]) -> Figure:
+    """The paper's figure "(a) Performance of the Selective SafeDAgger for all classes".
+
+    Each unsafe-class line is the mean l2 over all validation samples of that maneuver class
+    (safe and unsafe); the 'safe' line is the mean over the truly safe samples.
+    """
+    selective = runs["selective"]
+    means = mean_over_seeds(selective, [f"val_l2_{name}" for name in CLASS_NAMES])
+    iterations = list(means.index)
+    fig = _figure(6.4, 4.4)
+    ax = fig.subplots()
+    for name in CLASS_NAMES:
+        values = means[f"val_l2_{name}"].tolist()
+        if any(math.isfinite(v) for v in values):
+            label = "safe (truly safe samples)" if name == "safe" else name
+            ax.plot(iterations, values, marker="o", color=CLASS_COLORS[name], label=label)
+    ax.axhline(ALLOWABLE_L2, color="black", linestyle="--", linewidth=1,
+               label="allowable threshold (l2 = 1)")
+    ax.set_xlabel("iteration (policy π_i)")
+    ax.set_ylabel("mean l2 over all validation samples\nof the maneuver class (safe and unsafe)")
+    ax.set_title("Selective SafeDAgger: l2 per maneuver class"
+                 + (f" (mean of {len(selective)} seeds)" if len(selective) > 1 else ""))
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small", ncols=2)
+    return fig
+
+
+def convergence_figure(runs: dict[str, list[Run]]) -> Figure:
+    """The paper's figure "(b) l2-Norm ... over 10000 samples at each iteration", all algos."""
+    fig = _figure(6.4, 4.0)
+    ax = fig.subplots()
+    for index, (algo, algo_runs) in enumerate(runs.items()):
+        iterations = sorted({i for run in algo_runs for i in run.iterations
+                             if math.isfinite(run.value(i, "eval_mean_l2"))})
+        if not iterations:
+            continue
+        stats = [mean_ci(run.value(i, "eval_mean_l2") for run in algo_runs) for i in iterations]
+        means = [s[0] for s in stats]
+        color = f"C{index}"
+        label = display_name(algo) + (f" (n={len(algo_runs)})" if len(algo_runs) > 1 else "")
+        if len(iterations) == 1:
+            ax.axhline(means[0], color=color, linestyle=":", label=label + ", no interaction")
+            continue
+        ax.plot(iterations, means, marker="o", color=color, label=label)
+        if any(math.isfinite(s[1]) for s in stats):
+            low = [m - (h if math.isfinite(h) else 0.0) for m, h, _ in stats]
+            high = [m + (h if math.isfinite(h) else 0.0) for m, h, _ in stats]
+            ax.fill_between(iterations, low, high, color=color, alpha=0.2, linewidth=0)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("mean l2 over the evaluation samples")
+    ax.set_title("Convergence on the train track (mean and 95% CI over seeds)")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small")
+    return fig
+
+
+def _query_panels(algo: str, algo_runs: Sequence[Run]) -> list[tuple[str, str]]:
+    """(column prefix, caption) of each queries_per_class panel of one algorithm.
+
+    Selective SafeDAgger gets the class its classifier predicted and the true class; the
+    others the true class, from ``queries_<class>`` in runs older than ``queries_true_*``
+    (for them the two are the same).
+    """
+    has_true = any(math.isfinite(run.total(f"queries_true_{c}"))
+                   for run in algo_runs for c in CLASS_NAMES)
+    true_panel = ("queries_true_" if has_true else "queries_", "by true class")
+    if algo == "selective":
+        predicted = ("queries_", "by predicted class (what triggered the query)")
+        return [predicted, true_panel] if has_true else [predicted]
+    return [true_panel]
+
+
+def queried(algo_runs: Sequence[Run]) -> bool:
+    """Whether any of the runs added a label."""
+    return any(run.total("queries") > 0 for run in algo_runs)
+
+
+def queries_per_class_figure(runs: dict[str, list[Run]]) -> Figure:
+    """Stacked bars of the labels added per class per iteration (table "Query to expert")."""
+    panels = [(algo, prefix, caption) for algo in runs if queried(runs[algo])
+              for prefix, caption in _query_panels(algo, runs[algo])]
+    fig = _figure(6.4, 1.0 + 1.9 * len(panels))
+    axes = fig.subplots(len(panels), 1, squeeze=False, sharex=True)[:, 0]
+    for ax, (algo, prefix, caption) in zip(axes, panels, strict=True):
+        algo_runs = runs[algo]
+        means = mean_over_seeds(algo_runs, [f"{prefix}{name}" for name in CLASS_NAMES])
+        means = means[means.index >= 1]
+        iterations = list(means.index)
+        bottom = np.zeros(len(iterations))
+        for name in CLASS_NAMES:
+            values = np.nan_to_num(means[f"{prefix}{name}"].to_numpy(float), nan=0.0)
+            ax.bar(iterations, values.tolist(), bottom=bottom.tolist(),
+                   color=CLASS_COLORS[name], label=name)
+            bottom = bottom + values
+        total = mean(run.total("queries") for run in algo_runs)
+        ax.set_title(f"{display_name(algo)}: {fmt_count(total)} queries, {caption}",
+                     fontsize="medium")
+        ax.set_ylabel("queries")
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize="small", ncols=7, loc="lower left", bbox_to_anchor=(0, 1.2))
+    axes[-1].set_xlabel("iteration")
+    axes[-1].xaxis.set_major_locator(MaxNLocator(integer=True))
+    return fig
+
+
+def unsafe_map_iterations(run: Run) -> list[int]:
+    """Of iterations 1, N//2 and N (N: the run's last), those with closed-loop states."""
+    last = run.final_iteration
+    return [i for i in sorted({1, last // 2, last})
+            if i <= last and run.run_dir.eval_states(i).is_file()]
+
+
+def _draw_road(ax, track: Track) -> None:
+    """The road's two edges in grey, in world coordinates [m]."""
+    poses = track.sample(1.0)
+    poses = np.vstack([poses, poses[:1]])
+    normal = np.column_stack([-np.sin(poses[:, 2]), np.cos(poses[:, 2])]) * track.width / 2
+    for side in (1.0, -1.0):
+        edge = poses[:, :2] + side * normal
+        ax.plot(edge[:, 0], edge[:, 1], color="0.6", linewidth=0.8)
+
+
+def unsafe_map_figure(runs: dict[str, list[Run]]) -> Figure:
+    """The paper's Fig. 3, "Convergence rate of the proposed model", for every algorithm.
+
+    One row per algorithm (its first seed), panels pi_1, pi_{N//2} and pi_N: the states pi_i
+    reaches driving alone on the train track in its closed-loop evaluation, red where truly
+    unsafe (scaled l2 > tau_safe).
+    """
+    track = load_track("train")
+    shown = [(algo, rs[0], unsafe_map_iterations(rs[0])) for algo, rs in runs.items()]
+    shown = [item for item in shown if item[2]]
+    columns = max(len(iterations) for _, _, iterations in shown)
+    fig = _figure(3.0 * columns + 0.6, 0.8 + 2.7 * len(shown))
+    axes = fig.subplots(len(shown), columns, squeeze=False)
+    for row_axes, (algo, run, iterations) in zip(axes, shown, strict=True):
+        for ax in row_axes[len(iterations):]:
+            ax.set_axis_off()
+        for ax, iteration in zip(row_axes, iterations, strict=False):
+            positions, unsafe = read_eval_states(run.run_dir.eval_states(iteration))
+            _draw_road(ax, track)
+            ax.scatter(*positions[~unsafe].T, s=1.5, color=SAFE_STATE_COLOR, linewidths=0,
+                       label="safe", rasterized=True)
+            ax.scatter(*positions[unsafe].T, s=3, color=UNSAFE_STATE_COLOR, linewidths=0,
+                       label="unsafe", rasterized=True)
+            share = float(unsafe.mean()) if unsafe.size else NAN
+            ax.set_title(f"$\\pi_{{{iteration}}}$: {fmt_float(100 * share, 1)}% unsafe",
+                         fontsize="medium")
+            ax.set_aspect("equal")
+            ax.tick_params(labelsize="small")
+        ax = row_axes[0]
+        seeds = len(runs[algo])
+        ax.set_ylabel(display_name(algo)
+                      + (f"\nseed {run.seed}, first of {seeds}" if seeds > 1 else "")
+                      + "\ny [m]")
+    for ax in axes[-1]:
+        ax.set_xlabel("x [m]")
+    several = any(len(rs) > 1 for rs in runs.values())
+    fig.suptitle("Convergence (paper Fig. 3): the states $\\pi_i$ reaches driving alone\n"
+                 "on the train track, red where unsafe (scaled $\\ell_2 > \\tau_{safe}$)"
+                 + ("; first seed only" if several else ""), fontsize="medium")
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center", ncols=2,
+               fontsize="small", markerscale=6)
+    return fig

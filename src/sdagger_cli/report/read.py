@@ -1,0 +1,150 @@
+"""Reading a results tree for the report: its finished runs and what is missing.
+
+The layout is :mod:`sdagger_cli.runs.rundir`'s and the files are
+:mod:`sdagger_cli.runs.records`'; this module only adds the report's view of a run
+(:class:`Run`: its rows as a DataFrame by iteration, NaN where undefined) and the list of
+runs that could not be read (:func:`discover_runs`).
+"""
+
+from __future__ import annotations
+
+import zipfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from tqdm import tqdm
+
+from sdagger_cli.errors import UserInputError
+from sdagger_cli.report.names import algo_order
+from sdagger_cli.runs.records import COLUMN_KINDS, IterationRow, read_iterations, read_summary
+from sdagger_cli.runs.records import rows_frame as records_frame
+from sdagger_cli.runs.rundir import RunDir, find_runs
+
+NAN = float("nan")
+STRING_COLUMNS = tuple(c for c, (kind, _) in COLUMN_KINDS.items() if kind == "str")
+
+
+@dataclass
+class Run:
+    """One finished run: its rows (by iteration), its summary, its directory.
+
+    ``frame`` is the rows as a DataFrame indexed by iteration: numbers as floats (NaN where
+    undefined or absent from an older file), text columns as str ('' where absent).
+    """
+
+    run_dir: RunDir
+    rows: list[IterationRow]
+    summary: dict[str, Any]
+    frame: pd.DataFrame = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        frame = records_frame(self.rows).set_index("iteration", drop=False)
+        numeric = [c for c in frame.columns if c not in STRING_COLUMNS]
+        frame[numeric] = frame[numeric].astype(float)
+        for column in STRING_COLUMNS:
+            frame[column] = frame[column].fillna("").astype(object)
+        self.frame = frame
+
+    @property
+    def algo(self) -> str:
+        return self.run_dir.algo
+
+    @property
+    def seed(self) -> int:
+        return self.run_dir.seed
+
+    @property
+    def iterations(self) -> list[int]:
+        return [row.iteration for row in self.rows]
+
+    @property
+    def final_iteration(self) -> int:
+        return self.rows[-1].iteration
+
+    def value(self, iteration: int, column: str) -> float:
+        """One number of row ``iteration``; NaN where undefined or there is no such row."""
+        if iteration not in self.frame.index:
+            return NAN
+        return float(self.frame.at[iteration, column])
+
+    def text(self, iteration: int, column: str) -> str:
+        """One text column of row ``iteration``; '' where there is no such row."""
+        return self.frame.at[iteration, column] if iteration in self.frame.index else ""
+
+    def total(self, column: str, first: int = 0) -> float:
+        """The sum of ``column`` over the rows from ``first`` on; NaN when none has a value."""
+        values = self.frame.loc[self.frame.index >= first, column]
+        return float(values.sum(min_count=1))
+
+
+def mean_over_seeds(runs: Sequence[Run], columns: Sequence[str]) -> pd.DataFrame:
+    """Per iteration (index) the mean over the seeds that have a value of each column."""
+    frames = [run.frame[list(columns)] for run in runs]
+    if not frames:
+        return pd.DataFrame(columns=list(columns), dtype=float)
+    return pd.concat(frames).groupby(level=0).mean()
+
+
+def discover_runs(
+    results_dir: Path, progress: bool = False, require_full_grid: bool = True
+) -> tuple[dict[str, list[Run]], list[str]]:
+    """Read every finished run under ``results_dir``: (algo -> runs by seed, missing items).
+
+    A run directory (:func:`sdagger_cli.runs.rundir.find_runs`) that is unfinished, or lacks
+    its rows or summary, is missing; with ``require_full_grid``, so is every (algorithm,
+    seed) pair of the grid that has no directory at all. Each item is ``"<run> (why)"``.
+    """
+    results_dir = Path(results_dir)
+    if not results_dir.exists():
+        raise UserInputError(f"results directory {results_dir} does not exist")
+    if not results_dir.is_dir():
+        raise UserInputError(f"results directory {results_dir} is a file, not a directory")
+    candidates = find_runs(results_dir)
+    if not candidates:
+        pattern = RunDir.of(Path(), "<algo>", "<S>").name  # "<algo>/<its seed folder>"
+        raise UserInputError(
+            f"no runs in {results_dir}: expected {pattern}/ directories "
+            "(written by `sdagger run` or `sdagger compare`)"
+        )
+    order = algo_order(run.algo for run in candidates)
+    candidates.sort(key=lambda run: (order.index(run.algo), run.seed))
+    runs: dict[str, list[Run]] = {}
+    missing: list[str] = []
+    for run_dir in tqdm(candidates, desc="reading runs", unit="run", disable=not progress):
+        if not run_dir.finished:
+            missing.append(f"{run_dir.name} (no {run_dir.done.name}: unfinished run)")
+            continue
+        absent = [p.name for p in (run_dir.iterations, run_dir.summary) if not p.is_file()]
+        if absent:
+            missing.append(f"{run_dir.name} (no {' or '.join(absent)})")
+            continue
+        run = Run(run_dir, read_iterations(run_dir.iterations), read_summary(run_dir.summary))
+        runs.setdefault(run.algo, []).append(run)
+    if require_full_grid:
+        seeds = sorted({run.seed for run in candidates})
+        present = {(run.algo, run.seed) for run in candidates}
+        for algo in order:
+            missing += [f"{RunDir.of(results_dir, algo, seed).name} (not run)" for seed in seeds
+                        if (algo, seed) not in present]
+    if not runs:
+        raise UserInputError(
+            f"no complete runs in {results_dir}: missing " + "; ".join(missing)
+        )
+    return {algo: runs[algo] for algo in algo_order(runs)}, missing
+
+
+def read_eval_states(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(positions (n, 2) [m], unsafe (n,) bool) of pi_i's closed-loop evaluation states
+    (:meth:`sdagger_cli.runs.rundir.RunDir.eval_states`)."""
+    try:
+        with np.load(path) as data:
+            x, y, unsafe = (np.asarray(data[key]) for key in ("x", "y", "unsafe"))
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
+        raise UserInputError(f"{path}: not a readable {path.name} ({error})") from None
+    if x.ndim != 1 or not x.shape == y.shape == unsafe.shape:
+        raise UserInputError(f"{path}: x, y and unsafe are not 1-d arrays of one length")
+    return np.column_stack([x, y]).astype(np.float64), unsafe.astype(bool)

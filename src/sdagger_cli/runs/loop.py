@@ -1,0 +1,192 @@
+"""One run of one algorithm for one seed: Algorithm 1's loop, shared by every algorithm.
+
+1. the shared start (runs.shared): D0, the validation set and pi_0, the same for every
+   algorithm of the seed;
+2. N iterations, each aggregating T queries (D_i = D_{i-1} + D') and retraining;
+3. the best pi_i over the validation set, evaluated on the test tracks.
+
+Everything is written into one RunDir (runs.rundir): a row of iterations.csv is the commit
+point of its iteration, and DONE is written last. A killed run resumes from its last
+completed iteration with the same results, since every draw comes from a named seed stream
+(runs.seeds).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+
+from sdagger_cli.algorithms import get_algorithm
+from sdagger_cli.algorithms.base import Algorithm, drive_alone
+from sdagger_cli.config.load import check_same_config, parse_params, save_config
+from sdagger_cli.config.schema import Config
+from sdagger_cli.data.samples import Samples
+from sdagger_cli.data.store import Dataset
+from sdagger_cli.io import atomic_write_npz
+from sdagger_cli.learning.checkpoint import load_learner, save_learner
+from sdagger_cli.learning.evaluate import evaluate_closed_loop, torch_threads, validation_report
+from sdagger_cli.learning.policy import Learner
+from sdagger_cli.runs.records import (
+    IterationRow,
+    build_summary,
+    read_iterations,
+    write_iterations,
+    write_summary,
+)
+from sdagger_cli.runs.rundir import RunDir
+from sdagger_cli.runs.seeds import numpy_rng, torch_rng
+from sdagger_cli.runs.shared import shared_start
+from sdagger_cli.sim.expert import Expert
+from sdagger_cli.sim.fleet import make_env
+
+
+def build_algorithm(config: Config) -> Algorithm:
+    """The algorithm named by ``config.loop.algo``, its parameters checked up front."""
+    cls = get_algorithm(config.loop.algo)
+    return cls(config, parse_params(cls.Params, config.algo, cls.name))
+
+
+def run_experiment(config: Config, seed: int, results: Path, resume: bool = False,
+                   force: bool = False, progress: bool = True) -> dict:
+    """Run ``config.loop.algo`` for ``seed``; returns summary.json's contents."""
+    algorithm = build_algorithm(config)
+    run = RunDir.of(results, algorithm.name, seed)
+    run.check(resume, force)
+    threads = config.train.threads
+    with run.exclusive(), torch_threads(threads) if threads else nullcontext():
+        return _run_locked(config, algorithm, seed, Path(results), run, resume, force,
+                           progress)
+
+
+@dataclass
+class _State:
+    """Where the loop stands: the rows so far, D_i, and the current learner and its report."""
+
+    rows: list[IterationRow]
+    dataset: Dataset
+    samples: Samples
+    learner: Learner
+    validation: dict
+    earlier_wall_s: float
+
+
+def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, run: RunDir,
+                resume: bool, force: bool, progress: bool) -> dict:
+    if resume:
+        check_same_config(config, run.config)
+        if run.finished:
+            return json.loads(run.summary.read_text())
+    run.prepare(resume, force)
+    save_config(config, run.config)
+    with open(run.log, "a") as log_file:
+        def log(message: str) -> None:
+            log_file.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {message}\n")
+            log_file.flush()
+
+        start = time.perf_counter()
+        d0, validation_set, pi0, pi0_val, pi0_eval = shared_start(config, seed, results,
+                                                                  log=log)
+        state = _start(config, algorithm, seed, run, d0, validation_set, pi0, pi0_val,
+                       pi0_eval, log)
+        _iterate(config, algorithm, seed, run, state, validation_set, progress, log)
+        return _finish(config, algorithm.name, seed, run, state, start, log)
+
+
+def _start(config, algorithm, seed, run: RunDir, d0, validation_set, pi0, pi0_val, pi0_eval,
+           log) -> _State:
+    """Resume after the last completed iteration, or write row 0 for the initial learner."""
+    rows = read_iterations(run.iterations) if run.iterations.exists() else []
+    dataset = Dataset(run.data)
+    completed = max(len(rows) - 1, 0)
+    dataset.truncate(completed)
+    if rows:
+        learner = load_learner(run.iteration_dir(completed), config)
+        validation = validation_report(learner, validation_set, config.labels)
+        log(f"resuming after iteration {completed}")
+    else:
+        log("the initial learner: pi_0, or what the algorithm builds from it and D0")
+        learner = algorithm.initial_learner(pi0, d0, torch_rng(seed, "init"))
+        validation = (pi0_val if learner is pi0 else
+                      validation_report(learner, validation_set, config.labels))
+        evaluation = pi0_eval if learner is pi0 else evaluate_closed_loop(
+            learner, config, numpy_rng(seed, "eval0"), "train")
+        save_learner(learner, run.iteration_dir(0),
+                     {"algo": algorithm.name, "seed": seed, "iteration": 0})
+        rows = [IterationRow.build(0, None, {}, validation, evaluation, len(d0), 0.0)]
+        write_iterations(run.iterations, rows)
+    samples = Samples.concat([d0, dataset.samples]) if len(dataset) else d0  # D_i, in memory
+    earlier = sum(row.wall_s for row in rows)
+    return _State(rows, dataset, samples, learner, validation, earlier)
+
+
+def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state: _State,
+             validation_set: Samples, progress: bool, log) -> None:
+    """Algorithm 1's "for i = 1..N": aggregate T queries, retrain, validate, evaluate, commit."""
+    from tqdm import tqdm
+
+    loop = config.loop
+    completed = len(state.rows) - 1
+    env = make_env("train", config)
+    expert = Expert(env.track, config.expert)
+    bar = tqdm(range(completed + 1, loop.iterations + 1), desc=f"{algorithm.name} s{seed}",
+               disable=not progress, initial=completed, total=loop.iterations)
+    for iteration in bar:
+        began = time.perf_counter()
+        info = algorithm.begin_iteration(
+            iteration, state.validation,
+            partial(drive_alone, env, state.learner, config,
+                    numpy_rng(seed, "calibrate", iteration), loop.calibration_steps))
+        new, stats = algorithm.collect(env, state.learner, expert, loop.queries_per_iteration,
+                                       numpy_rng(seed, "collect", iteration),
+                                       loop.max_rollout_steps)
+        state.dataset.append(new, f"iteration_{iteration}")
+        state.samples = Samples.concat([state.samples, new]) if len(new) else state.samples
+        fit_rng = torch_rng(seed, "fit", iteration)
+        if loop.warm_start:
+            state.learner = algorithm.fit(state.samples, fit_rng, state.learner,
+                                          loop.retrain_epochs)
+        else:
+            state.learner = algorithm.fit(state.samples, fit_rng, None, None)
+        state.validation = validation_report(state.learner, validation_set, config.labels)
+        evaluation = evaluate_closed_loop(state.learner, config,
+                                          numpy_rng(seed, "eval", iteration), "train",
+                                          keep_states=True)
+        save_learner(state.learner, run.iteration_dir(iteration),
+                     {"algo": algorithm.name, "seed": seed, "iteration": iteration})
+        atomic_write_npz(run.eval_states(iteration), evaluation.pop("states"))
+        state.rows.append(IterationRow.build(iteration, stats, info, state.validation,
+                                             evaluation, len(state.samples),
+                                             time.perf_counter() - began))
+        write_iterations(run.iterations, state.rows)
+        log(f"iteration {iteration}: {stats.queries} queries in {stats.steps} steps, val l2 "
+            f"{state.validation['mean_l2']:.4f}, eval l2 {evaluation['mean_l2']:.4f} {info}")
+        if stats.capped:
+            log(f"WARNING: iteration {iteration} ended on loop.max_rollout_steps "
+                f"({loop.max_rollout_steps}) with {stats.queries} of "
+                f"{loop.queries_per_iteration} queries spent")
+        bar.set_postfix(val_l2=f"{state.validation['mean_l2']:.3f}")
+
+
+def _finish(config: Config, algo: str, seed: int, run: RunDir, state: _State, start: float,
+            log) -> dict:
+    """Pick the best pi_i over the validation set, test it, write summary.json and DONE."""
+    rows = state.rows
+    best = min(rows, key=lambda row: (row.val_mean_l2, row.iteration))
+    learner = load_learner(run.iteration_dir(best.iteration), config)
+    run.keep_best(best.iteration)
+    tests = {track: evaluate_closed_loop(learner, config, numpy_rng(seed, "test", k), track)
+             for k, track in enumerate(config.loop.test_tracks)}
+    wall_s = state.earlier_wall_s + time.perf_counter() - start
+    summary = build_summary(algo, seed, config.loop.protocol, rows, best, tests, wall_s)
+    write_summary(run.summary, summary)
+    log(f"done: best iteration {best.iteration}, test l2 {summary['test_mean_l2']}")
+    if summary["capped_iterations"]:
+        log(f"WARNING: iterations {summary['capped_iterations']} ended on the step cap: "
+            f"{summary['queries_total']} of "
+            f"{config.loop.iterations * config.loop.queries_per_iteration} queries spent")
+    run.mark_done()
+    return summary

@@ -1,0 +1,79 @@
+"""The shared start of one seed (Algorithm 1's first lines): D0 collected by the expert, a
+separate front-camera validation set (the paper's "pre-collected dataset") and pi_0 trained on
+D0. They are computed once per seed and configuration, whichever algorithm asks first, and
+shared by every algorithm of a compare (runs.rundir.SharedDir), so that all start alike.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+from sdagger_cli.config.schema import Config
+from sdagger_cli.data.collect import collect_expert_data
+from sdagger_cli.data.store import Dataset
+from sdagger_cli.io import atomic_write_json
+from sdagger_cli.learning.checkpoint import load_checkpoint, save_checkpoint
+from sdagger_cli.learning.evaluate import evaluate_closed_loop, validation_report
+from sdagger_cli.learning.train import train_policy
+from sdagger_cli.runs.rundir import SharedDir
+from sdagger_cli.runs.seeds import numpy_rng, torch_rng
+
+SHARED_START_PACKAGES = ("config", "sim", "data", "learning")
+"""The subpackages that make D0, the validation set and pi_0 (with labels.py): their source is
+part of the shared start's key, so a code change there never reuses a stale cache."""
+
+
+def shared_key(config: Config) -> str:
+    """What the shared start depends on: the config (less the loop and the algorithm) and the
+    source of :data:`SHARED_START_PACKAGES` and ``labels.py``."""
+    parts = {k: v for k, v in config.to_dict().items() if k not in ("loop", "algo", "seed")}
+    parts["loop"] = {"validation_samples": config.loop.validation_samples}
+    digest = hashlib.sha256(json.dumps(parts, sort_keys=True).encode())
+    package = Path(__file__).resolve().parent.parent
+    sources = [package / "labels.py"]
+    for name in SHARED_START_PACKAGES:
+        sources += sorted((package / name).rglob("*.py"))
+    for path in sources:
+        digest.update(path.relative_to(package).as_posix().encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
+def _front_camera_only(config: Config) -> Config:
+    """The validation set holds what the policy sees when it drives: front-camera frames
+    labelled by the expert (no Eq. 3cam side-camera labels)."""
+    return dataclasses.replace(config, data=dataclasses.replace(config.data, cameras=["front"]))
+
+
+def shared_start(config: Config, seed: int, results: Path, log=print):
+    """(D0, validation set, pi_0, pi_0's validation report, pi_0's evaluation), computed once
+    per seed and configuration, whichever algorithm asks first (a file lock serialises them)."""
+    shared = SharedDir.of(results, shared_key(config), seed)
+    with shared.locked():
+        if not shared.finished:
+            if shared.path.exists():
+                shutil.rmtree(shared.path)
+            log(f"shared start for seed {seed}: collecting D0 and the validation set")
+            d0 = collect_expert_data(config, config.data.d0_samples, numpy_rng(seed, "d0"))
+            Dataset(shared.d0).append(d0, "d0")
+            validation = collect_expert_data(_front_camera_only(config),
+                                             config.loop.validation_samples,
+                                             numpy_rng(seed, "validation"))
+            Dataset(shared.validation).append(validation, "validation")
+            log("training pi_0 on D0")
+            pi0 = train_policy(d0, config, torch_rng(seed, "pi0")).policy
+            save_checkpoint(pi0, shared.pi0, {"seed": seed})
+            report = validation_report(pi0, validation, config.labels)
+            evaluation = evaluate_closed_loop(pi0, config, numpy_rng(seed, "eval0"), "train")
+            atomic_write_json(shared.pi0_metrics, {"validation": report,
+                                                   "evaluation": evaluation})
+            shared.mark_done()
+    d0 = Dataset(shared.d0).samples
+    validation = Dataset(shared.validation).samples
+    pi0 = load_checkpoint(shared.pi0, config.train.device)
+    metrics = json.loads(shared.pi0_metrics.read_text())
+    return d0, validation, pi0, metrics["validation"], metrics["evaluation"]

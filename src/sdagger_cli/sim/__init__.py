@@ -1,0 +1,3 @@
+"""The simulator: tracks, cameras, the expert, the gymnasium env and the fleet of cars. Never
+imports torch.
+"""

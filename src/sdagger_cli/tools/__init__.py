@@ -1,0 +1,1 @@
+"""Commands beyond the loop: driving and video, pictures, benchmarks and the demo."""

@@ -1,0 +1,109 @@
+"""The package's layers, enforced: every import of every module (function-local ones too) goes
+down the dependency order, never up.
+
+    errors io paths  <  config  <  labels  <  sim  <  data  <  learning  <  algorithms
+                     <  runs  <  report  <  tools  <  cli
+
+and, within that order:
+- ``sim/`` never imports torch (the simulator runs without it);
+- ``report/`` reads a results tree only through ``runs.records`` and ``runs.rundir`` (plus the
+  shared vocabulary, and ``sim.track`` to draw the road), never torch;
+- ``runs.records`` and ``runs.rundir`` never import torch (the report imports them);
+- only ``config/load.py`` imports Hydra or OmegaConf; only ``cli.py`` imports Typer.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "src" / "sdagger_cli"
+LAYERS = {
+    "errors": 0, "io": 0, "paths": 0, "config": 1, "labels": 2, "sim": 3, "data": 4,
+    "learning": 5, "algorithms": 6, "runs": 7, "report": 8, "tools": 9, "cli": 10,
+    "__main__": 10, "__init__": 0,
+}
+REPORT_MAY_IMPORT = ("sdagger_cli.runs.records", "sdagger_cli.runs.rundir",
+                     "sdagger_cli.labels", "sdagger_cli.io", "sdagger_cli.errors",
+                     "sdagger_cli.sim.track", "sdagger_cli.report")
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imports(path: Path) -> set[str]:
+    """Every module ``path`` imports, at any depth of its code."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module)
+            if node.module == "sdagger_cli":  # from sdagger_cli import x
+                found.update(f"sdagger_cli.{alias.name}" for alias in node.names)
+    return found
+
+
+def layer(module: str) -> int:
+    parts = module.split(".")
+    return LAYERS[parts[1]] if len(parts) > 1 else 0
+
+
+MODULES = {module_name(p): imports(p) for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def test_every_module_belongs_to_a_layer():
+    unknown = [m for m in MODULES if m != "sdagger_cli" and m.split(".")[1] not in LAYERS]
+    assert not unknown, f"modules outside the layers: {unknown}"
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_imports_go_down_the_layers(module):
+    upward = [target for target in MODULES[module] if target.startswith("sdagger_cli.")
+              and target.split(".")[1] in LAYERS and layer(target) > layer(module)]
+    assert not upward, f"{module} imports a higher layer: {upward}"
+
+
+def _top(target: str) -> str:
+    return target.split(".")[0]
+
+
+def test_the_simulator_never_imports_torch():
+    offenders = {m: sorted(t for t in targets if _top(t) == "torch")
+                 for m, targets in MODULES.items() if m.startswith("sdagger_cli.sim")}
+    assert not any(offenders.values()), offenders
+
+
+def test_the_report_reads_only_the_run_records():
+    for module, targets in MODULES.items():
+        if not module.startswith("sdagger_cli.report"):
+            continue
+        ours = [t for t in targets if t.startswith("sdagger_cli")]
+        stray = [t for t in ours if not t.startswith(REPORT_MAY_IMPORT)]
+        assert not stray, f"{module} imports {stray}"
+        assert not any(_top(t) == "torch" for t in targets), module
+
+
+@pytest.mark.parametrize("module", ["sdagger_cli.runs.records", "sdagger_cli.runs.rundir"])
+def test_the_run_record_needs_no_torch(module):
+    assert not any(_top(t) == "torch" for t in MODULES[module])
+
+
+@pytest.mark.parametrize("library, owner", [("hydra", "sdagger_cli.config.load"),
+                                            ("omegaconf", "sdagger_cli.config.load"),
+                                            ("typer", "sdagger_cli.cli")])
+def test_one_owner_per_framework(library, owner):
+    users = sorted(m for m, targets in MODULES.items()
+                   if any(_top(t) == library for t in targets))
+    assert users == [owner]
+
+
+def test_the_walker_sees_function_local_imports(tmp_path):
+    """The rule test itself: an import inside a function counts."""
+    source = tmp_path / "x.py"
+    source.write_text("def f():\n    from sdagger_cli.cli import main\n    import torch.nn\n")
+    assert imports(source) == {"sdagger_cli.cli", "torch.nn"}

@@ -1,0 +1,50 @@
+"""The restructuring into subpackages changed no number: every algorithm's summary.json and
+iterations.csv (less wall_s) of ``experiment=smoke`` and ``experiment=demo`` at seed 0 equal the
+records the flat layout wrote (commit 39e5e83, 2 workers of 1 torch thread each, this repo's
+pinned torch; tests/fixtures/metrics/).
+
+Bit-identical floats need the same torch build and CPU kernels, so this is ``slow`` (CI's
+machine may differ): run it with ``pytest -m slow tests/test_same_metrics.py`` (demo: ~5 min).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from sdagger_cli.runs.grid import compare
+from sdagger_cli.runs.records import read_summary, summary_metrics
+from sdagger_cli.runs.rundir import find_runs
+
+FIXTURES = Path(__file__).parent / "fixtures" / "metrics"
+ALGOS = ["selective", "safedagger", "ensembledagger", "dagger", "bc"]
+
+
+def recorded(preset: str, algo: str) -> dict:
+    return json.loads((FIXTURES / preset / f"{algo}.json").read_text())
+
+
+def csv_rows(path: Path) -> list[dict]:
+    import csv
+
+    with open(path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    for row in rows:
+        row.pop("wall_s")
+    return rows
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["smoke", "demo"])
+def test_metrics_equal_the_flat_layouts_records(tmp_path, preset):
+    compare(ALGOS, 1, [f"experiment={preset}"], tmp_path, workers=2, progress=False)
+    runs = {run.algo: run for run in find_runs(tmp_path)}
+    assert sorted(runs) == sorted(ALGOS)
+    for algo, run in runs.items():
+        before = recorded(preset, algo)
+        summary = summary_metrics(json.loads(run.summary.read_text()))
+        assert summary == before["summary"], algo
+        assert csv_rows(run.iterations) == before["iterations"], algo
+        assert read_summary(run.summary)["algo"] == algo
