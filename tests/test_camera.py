@@ -11,7 +11,7 @@ import pytest
 from sdagger_cli.config.load import load_config
 from sdagger_cli.sim.camera import CameraRig
 from sdagger_cli.sim.env import min_turn_radius
-from sdagger_cli.sim.track import load_track
+from sdagger_cli.sim.track_file import load_track
 
 CFG = load_config()
 MIN_RADIUS = min_turn_radius(CFG.vehicle.length_m, CFG.vehicle.max_wheel_angle_deg)

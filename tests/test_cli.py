@@ -30,7 +30,9 @@ def test_tracks_list_shows_every_shipped_track():
     result = sdagger("tracks", "list", "--json")
     assert result.returncode == 0, result.stderr
     rows = {row["name"]: row for row in json.loads(result.stdout)}
-    assert set(rows) >= {"train", "test1", "test2", "test3"}
+    assert set(rows) >= {"train", "test1", "test2", "test3"}  # the paper's protocol
+    stress = {"stress_chicane", "stress_clockwise", "stress_mix", "stress_narrow", "stress_tight"}
+    assert set(rows) >= stress  # ours, beyond the paper (tracks/README.md)
     for row in rows.values():
         assert row["length_m"] > 500
         total = row["left_m"] + row["right_m"] + row["straight_m"]

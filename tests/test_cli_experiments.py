@@ -64,6 +64,16 @@ def smoke(tmp_path_factory):
             "elapsed": elapsed}
 
 
+def test_off_a_terminal_progress_is_plain_lines(smoke):
+    """Captured output is not a terminal: no carriage-return bar frames, one plain line per
+    finished job (compare) and per artifact (report)."""
+    for step in ("compare", "report"):
+        assert "\r" not in smoke[step].stderr, step
+    lines = smoke["compare"].stderr.splitlines()
+    assert [line for line in lines if line.startswith("compare: ") and "/5 jobs" in line][-1] \
+        .startswith("compare: 5/5 jobs")
+
+
 def test_compare_and_report_all_algorithms_within_two_minutes(smoke):
     assert smoke["compare"].returncode == 0, smoke["compare"].stderr
     assert smoke["report"].returncode == 0, smoke["report"].stderr
@@ -81,7 +91,11 @@ def test_compare_and_report_all_algorithms_within_two_minutes(smoke):
         for suffix in (".png", ".pdf"):
             assert (report / f"{name}{suffix}").stat().st_size > 0, name + suffix
     index = (report / "index.md").read_text()
-    assert "Missing" not in index and "Skipped" not in index
+    assert "Missing" not in index
+    skipped = index.split("## Skipped", 1)[1].strip().splitlines() if "## Skipped" in index else []
+    # the smoke preset has no stress suite (loop.stress_tracks=[]): only its table and figure
+    assert skipped == ["- stress_table (no stress tracks in any run's summary)",
+                       "- stress (no stress tracks in any run's summary)"]
     query_table = (report / "query_table.md").read_text()
     assert "Selective" in query_table
 
@@ -161,9 +175,12 @@ def bad(tmp_path_factory):
         directory.mkdir()
     commands = {name: [*args[:1], "--results", str(dirs[name]), *args[1:]]
                 for name, args in cases.items()}
-    commands["missing_results"] = ["run", "--algo", "selective", "--results", "/does/not/exist"]
+    blocker = root / "a_file"  # --results through a file: cannot be created
+    blocker.write_text("")
+    commands["unusable_results"] = ["run", "--algo", "selective", "--results",
+                                    str(blocker / "sub")]
     commands["report_missing"] = ["report", "/does/not/exist"]
-    return {"results": run_many(commands), "dirs": dirs}
+    return {"results": run_many(commands), "dirs": dirs, "blocker": blocker}
 
 
 @pytest.mark.parametrize("case, words", [
@@ -180,14 +197,15 @@ def test_bad_input_one_line_exit_2_nothing_written(bad, case, words):
 
 
 @pytest.mark.parametrize("case, words", [
-    ("missing_results", ["--results", "/does/not/exist"]),
+    ("unusable_results", ["--results", "a_file"]),
     ("report_missing", ["/does/not/exist"]),
 ])
-def test_missing_paths_one_line_exit_2(bad, case, words):
+def test_missing_or_unusable_paths_one_line_exit_2(bad, case, words):
     line = assert_one_line_error(bad["results"][case])
     for word in words:
         assert word in line
     assert not Path("/does/not/exist").exists()
+    assert bad["blocker"].is_file() and bad["blocker"].read_text() == ""
 
 
 def call_main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
@@ -229,11 +247,13 @@ def test_more_bad_input_one_line_exit_2_nothing_written(tmp_path, monkeypatch, c
 
 
 @pytest.mark.parametrize("args, words", [
-    (["compare", "--results", "/does/not/exist"], ["--results", "/does/not/exist"]),
+    (["compare", "--results", "{file}/sub"], ["--results", "a_file"]),
     (["eval", "--checkpoint", "/does/not/exist.pt"], ["/does/not/exist.pt"]),
     (["drive", "--policy", "/does/not/exist.pt", "--seconds", "1"], ["/does/not/exist.pt"]),
 ])
-def test_more_missing_paths_one_line_exit_2(monkeypatch, capsys, args, words):
+def test_more_missing_paths_one_line_exit_2(monkeypatch, capsys, tmp_path, args, words):
+    (tmp_path / "a_file").write_text("")
+    args = [arg.format(file=tmp_path / "a_file") for arg in args]
     code, out, err = call_main(monkeypatch, capsys, *args)
     assert code == 2
     line = err.strip()

@@ -17,10 +17,10 @@ import sdagger_cli  # noqa: F401  (registers sdagger/Track-v0)
 from sdagger_cli.config.load import load_config
 from sdagger_cli.sim.env import TrackEnv, min_turn_radius
 from sdagger_cli.sim.expert import Expert
-from sdagger_cli.sim.track import shipped_track_names
+from sdagger_cli.sim.track_file import shipped_track_names
 
 ENV_ID = "sdagger/Track-v0"
-SHIPPED = ["test1", "test2", "test3", "train"]
+SHIPPED = shipped_track_names()  # every tracks/*.yaml: the paper's four and the stress suite
 NO_CAMERAS = load_config(["env.cameras=[]"])
 
 # gymnasium's checker recommends a symmetric, normalised Box action space. Ours is physical on
@@ -115,7 +115,8 @@ def test_reset_observation_is_in_the_space(env):
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_expert_drives_three_laps_from_20_random_starts(name):
-    assert name in shipped_track_names()
+    """Every shipped track, the stress suite (tracks/stress_*.yaml) included: a track the
+    expert cannot lap is no test of a learned policy."""
     env = gymnasium.make(ENV_ID, track=name, config=NO_CAMERAS).unwrapped
     expert = Expert(env.track, env.cfg.expert)
     half_width = env.track.width / 2

@@ -67,7 +67,8 @@ def copy_shared(source: Path, target: Path) -> None:
 def grid(tmp_path_factory) -> Path:
     """Every algorithm, seed 0, on the smoke preset, through compare's local executor."""
     results = tmp_path_factory.mktemp("grid") / "smoke"
-    done = compare(ALGOS, 1, SMOKE, results, executor="local", workers=2, progress=False)
+    done = compare(ALGOS, 1, SMOKE, results, executor="local", workers=2,
+                   progress=False).summaries
     assert sorted(s["algo"] for s in done) == sorted(ALGOS)
     return results
 
@@ -462,9 +463,14 @@ def test_compare_refuses_finished_runs_made_with_another_config(grid, tmp_path):
 
 def test_compare_local_rerun_skips_done_jobs(grid):
     before = done_mtimes(grid, ALGOS)
-    assert compare(["bc", "dagger"], 1, SMOKE, grid, executor="local", workers=2,
-                   progress=False) == []
-    assert compare(ALGOS, 1, SMOKE, grid, executor="local", workers=1, progress=False) == []
+    lines = []
+    outcome = compare(["bc", "dagger"], 1, SMOKE, grid, executor="local", workers=2,
+                      progress=False, log=lines.append)
+    assert outcome.summaries == [] and [job.name for job in outcome.finished] == \
+        ["bc/seed_0", "dagger/seed_0"]
+    assert lines == ["skipped 2 finished job(s): bc/seed_0, dagger/seed_0"]
+    assert compare(ALGOS, 1, SMOKE, grid, executor="local", workers=1,
+                   progress=False).summaries == []
     assert done_mtimes(grid, ALGOS) == before
 
 
@@ -476,7 +482,7 @@ def test_compare_local_runs_only_what_is_missing(grid, tmp_path):
     # workers=2: jobs in worker processes with one torch thread each, as in the grid (training
     # results depend on torch's thread count in the last digits)
     done = compare(["bc", "dagger"], 1, SMOKE, results, executor="local", workers=2,
-                   progress=False)
+                   progress=False).summaries
     assert [s["algo"] for s in done] == ["bc"]
     assert done_mtimes(results, ["dagger"]) == before
     assert summary_metrics(done[0]) == summary_metrics(summary(RunDir.of(grid, "bc", 0).path))
@@ -491,7 +497,7 @@ def test_compare_ray_local_instance(grid, tmp_path):
     shutil.copytree(RunDir.of(grid, "bc", 0).path, RunDir.of(results, "bc", 0).path)
     before = done_mtimes(results, ["bc"])
     done = compare(["bc", "dagger"], 1, SMOKE, results, executor="ray", workers=2,
-                   progress=False)
+                   progress=False).summaries
     assert [s["algo"] for s in done] == ["dagger"]
     assert done_mtimes(results, ["bc"]) == before
     reference = summary(RunDir.of(grid, "dagger", 0).path)
@@ -499,6 +505,108 @@ def test_compare_ray_local_instance(grid, tmp_path):
     assert summary(RunDir.of(results, "dagger", 0).path) == done[0]
     assert done[0]["queries_total"] == N * T
     assert not ray.is_initialized()  # the instance it started is shut down
+
+
+def kill_ray_worker_in(run: RunDir, found: list) -> None:
+    """SIGKILL the Ray worker of ``run`` (its task is named after the run) once it has written
+    its first row, with both aggregation iterations still to go."""
+    import psutil
+
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline:
+        if run.iterations.exists():
+            for process in psutil.process_iter(["cmdline"]):
+                if run.name in " ".join(process.info["cmdline"] or []):
+                    process.kill()
+                    found.append(process.pid)
+                    return
+        time.sleep(0.01)
+
+
+@pytest.mark.slow
+def test_a_killed_ray_worker_fails_its_job_only_and_the_same_compare_resumes_it(grid, tmp_path):
+    """A worker killed mid-job is that job's failure: the other job finishes, compare raises
+    naming the killed one, and rerunning it resumes to the uninterrupted run's metrics.
+    ``slow`` (25 s, two Ray starts): ``pytest -m slow -k killed_ray``."""
+    pytest.importorskip("ray")
+    import threading
+
+    from sdagger_cli.runs.grid import JobsFailed
+
+    results = tmp_path / "smoke"
+    copy_shared(grid, results)
+    dagger = RunDir.of(results, "dagger", 0)
+    killed: list[int] = []
+    killer = threading.Thread(target=kill_ray_worker_in, args=(dagger, killed))
+    killer.start()
+    with pytest.raises(JobsFailed, match=r"1 job\(s\) failed: dagger/seed_0 .*rerun") as caught:
+        compare(["bc", "dagger"], 1, SMOKE, results, executor="ray", workers=2, progress=False)
+    killer.join()
+    assert killed, "the dagger worker was never found to kill"
+    outcome = caught.value.outcome
+    assert [s["algo"] for s in outcome.summaries] == ["bc"]
+    assert not dagger.finished and dagger.iterations.exists()
+    done = compare(["bc", "dagger"], 1, SMOKE, results, executor="ray", workers=2,
+                   progress=False)
+    assert [job.name for job in done.finished] == ["bc/seed_0"]
+    reference = RunDir.of(grid, "dagger", 0)
+    assert summary_metrics(done.summaries[0]) == summary_metrics(summary(reference.path))
+    assert without_wall(read_rows(dagger.iterations)) == without_wall(
+        read_rows(reference.iterations))
+
+
+def test_a_full_disk_mid_run_keeps_earlier_files_and_resume_continues(grid, tmp_path,
+                                                                      monkeypatch):
+    """OSError(ENOSPC) on committing iteration 2: rows 0-1 and every file before stay intact,
+    no temporary file is left, and --resume ends with the uninterrupted run's metrics."""
+    import errno
+
+    import sdagger_cli.io as io_module
+
+    results = tmp_path / "smoke"
+    copy_shared(grid, results)
+    run = RunDir.of(results, "dagger", 0)
+    real = io_module.atomic_write
+    writes = []
+
+    def full_disk(path, write):
+        if Path(path).name == "iterations.csv":
+            writes.append(path)
+            if len(writes) == 3:  # row 0, iteration 1, then iteration 2 fails
+                def fail(tmp):
+                    write(tmp)
+                    raise OSError(errno.ENOSPC, "No space left on device", str(tmp))
+                return real(path, fail)
+        return real(path, write)
+
+    monkeypatch.setattr(io_module, "atomic_write", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        run_experiment(config("dagger"), 0, results, progress=False)
+    monkeypatch.setattr(io_module, "atomic_write", real)
+    rows = read_rows(run.iterations)
+    assert [row["iteration"] for row in rows] == ["0", "1"]
+    assert not run.finished
+    assert not [p for p in run.path.iterdir() if p.name.startswith(".")]
+    reference = RunDir.of(grid, "dagger", 0)
+    assert without_wall(rows) == without_wall(read_rows(reference.iterations))[:2]
+    resumed = run_experiment(config("dagger"), 0, results, resume=True, progress=False)
+    assert summary_metrics(resumed) == summary_metrics(summary(reference.path))
+
+
+def test_a_second_compare_skips_the_jobs_another_holds_and_says_so(grid, tmp_path):
+    """Each run directory stays single-writer: a job that another process holds is skipped,
+    named, and the rest of the grid runs."""
+    results = tmp_path / "smoke"
+    copy_shared(grid, results)
+    lines = []
+    with RunDir.of(results, "dagger", 0).exclusive():
+        outcome = compare(["bc", "dagger"], 1, SMOKE, results, workers=1, progress=False,
+                          log=lines.append)
+    assert [s["algo"] for s in outcome.summaries] == ["bc"]
+    assert [job.name for job in outcome.in_use] == ["dagger/seed_0"]
+    assert lines == ["skipped 1 job(s) in use by another sdagger process: dagger/seed_0; "
+                     "rerun this compare once it ends to check them"]
+    assert not RunDir.of(results, "dagger", 0).path.exists()
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -542,3 +650,30 @@ def test_resume_with_a_different_config_is_refused(grid, tmp_path):
     with pytest.raises(UserInputError, match="different config.*loop.retrain_epochs"):
         run_experiment(config("dagger", "loop.retrain_epochs=3"), 0, results, resume=True,
                        progress=False)
+
+
+def test_stress_tracks_are_evaluated_at_the_end_with_their_own_stream(grid, tmp_path):
+    """loop.stress_tracks: the returned policy drives each stress track at the end; summary.json
+    keeps the safety figures; the paper's test tracks and every iteration are unchanged."""
+    from sdagger_cli.runs.records import STRESS_KEYS
+    from sdagger_cli.sim.track_file import load_track
+
+    results = tmp_path / "smoke"
+    copy_shared(grid, results)
+    overrides = ("loop.stress_tracks=[stress_tight,stress_narrow]", "loop.stress_samples=400")
+    done = run_experiment(config("dagger", *overrides), 0, results, progress=False)
+    reference = summary(RunDir.of(grid, "dagger", 0).path)
+    assert summary_metrics({k: v for k, v in done.items() if k != "stress"}) == \
+        summary_metrics(reference)
+    assert without_wall(read_rows(RunDir.of(results, "dagger", 0).iterations)) == \
+        without_wall(read_rows(RunDir.of(grid, "dagger", 0).iterations))
+    assert list(done["stress"]) == ["stress_tight", "stress_narrow"]
+    for track, result in done["stress"].items():
+        assert set(result) == set(STRESS_KEYS)
+        km = result["distance_m"] / 1000
+        assert result["offroad_events"] == pytest.approx(result["offroad_per_km"] * km)
+        laps_driven = result["distance_m"] / load_track(track).length
+        assert result["clean_laps"] <= laps_driven
+        attempts = result["clean_laps"] + result["offroad_events"]
+        assert result["full_lap_share"] == (result["clean_laps"] / attempts if attempts else None)
+    assert done["stress"]["stress_tight"] != done["stress"]["stress_narrow"]

@@ -176,7 +176,8 @@ def test_an_arc_is_classed_by_its_alpha_against_tau_turn(radius, side):
     """On an arc alpha = l_ref / R: a turn when above tau_turn (0.25 deg), else straight
     (R = 300 m gives 0.19 deg), whatever the car's offset and heading error."""
     from sdagger_cli.sim.expert import CarState, Expert
-    from sdagger_cli.sim.track import Track, parse_track_spec
+    from sdagger_cli.sim.track import Track
+    from sdagger_cli.sim.track_file import parse_track_spec
 
     spec = parse_track_spec({"name": "arc", "width": 7.0,
                              "start": {"x": 0.0, "y": 0.0, "heading_deg": 0.0},

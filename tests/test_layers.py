@@ -1,13 +1,13 @@
 """The package's layers, enforced: every import of every module (function-local ones too) goes
 down the dependency order, never up.
 
-    errors io paths  <  config  <  labels  <  sim  <  data  <  learning  <  algorithms
+    errors io paths progress  <  config  <  labels  <  sim  <  data  <  learning  <  algorithms
                      <  runs  <  report  <  tools  <  cli
 
 and, within that order:
 - ``sim/`` never imports torch (the simulator runs without it);
 - ``report/`` reads a results tree only through ``runs.records`` and ``runs.rundir`` (plus the
-  shared vocabulary, and ``sim.track`` to draw the road), never torch;
+  shared vocabulary, and ``sim.track``/``sim.track_file`` to draw the road), never torch;
 - ``runs.records`` and ``runs.rundir`` never import torch (the report imports them);
 - only ``config/load.py`` imports Hydra or OmegaConf; only ``cli.py`` imports Typer.
 """
@@ -21,13 +21,14 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "sdagger_cli"
 LAYERS = {
-    "errors": 0, "io": 0, "paths": 0, "config": 1, "labels": 2, "sim": 3, "data": 4,
+    "errors": 0, "io": 0, "paths": 0, "progress": 0, "config": 1, "labels": 2, "sim": 3, "data": 4,
     "learning": 5, "algorithms": 6, "runs": 7, "report": 8, "tools": 9, "cli": 10,
     "__main__": 10, "__init__": 0,
 }
 REPORT_MAY_IMPORT = ("sdagger_cli.runs.records", "sdagger_cli.runs.rundir",
                      "sdagger_cli.labels", "sdagger_cli.io", "sdagger_cli.errors",
-                     "sdagger_cli.sim.track", "sdagger_cli.report")
+                     "sdagger_cli.progress",
+                     "sdagger_cli.sim.track", "sdagger_cli.sim.track_file", "sdagger_cli.report")
 
 
 def module_name(path: Path) -> str:
@@ -83,7 +84,8 @@ def test_the_report_reads_only_the_run_records():
         if not module.startswith("sdagger_cli.report"):
             continue
         ours = [t for t in targets if t.startswith("sdagger_cli")]
-        stray = [t for t in ours if not t.startswith(REPORT_MAY_IMPORT)]
+        stray = [t for t in ours if not any(t == allowed or t.startswith(f"{allowed}.")
+                                            for allowed in REPORT_MAY_IMPORT)]
         assert not stray, f"{module} imports {stray}"
         assert not any(_top(t) == "torch" for t in targets), module
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 import csv
 import dataclasses
+import json
 import math
 import shutil
 import sys
@@ -39,6 +40,7 @@ ITERATIONS = 3
 QUERIES = 32
 D0 = 100
 TRACKS = ("test1", "test2", "test3")
+STRESS_TRACKS = ("stress_tight", "stress_narrow")
 NEW_FIELDS = ("queries_true", "rollout_steps", "rollout_offroad_events", "dataset_size",
               "beta", "threshold", "capped", "query_unsafe_share", "steps_per_query",
               "detector_precision", "detector_recall", "detector_auroc", "eval_unsafe_share",
@@ -47,8 +49,8 @@ NEW_FIELDS = ("queries_true", "rollout_steps", "rollout_offroad_events", "datase
 CAPPED = {("ensembledagger", 1): (1, 3)}
 """Iterations that end on the step cap, with 5 queries short of QUERIES."""
 TABLES = ("query_table", "weakness_table", "test_tracks_table", "iterations_table",
-          "summary_table")
-FIGURES = ("per_class_l2", "convergence", "queries_per_class", "unsafe_map")
+          "summary_table", "stress_table")
+FIGURES = ("per_class_l2", "convergence", "queries_per_class", "unsafe_map", "stress")
 STATES = 40
 """Closed-loop evaluation states per iteration."""
 STATE_ALGOS = ("selective", "bc")
@@ -131,7 +133,13 @@ def write_run(root: Path, algo: str, seed: int, rng: np.random.Generator,
     tests = {t: {"mean_l2": round(rng.uniform(0.3, 0.6), 4), "unsafe_share": 0.5,
                  "detector": {"auroc": 0.7}, "offroad_per_km": 0.0, "mean_abs_lateral_m": 0.1,
                  "distance_m": 900.0, "per_class": {}} for t in TRACKS}
-    summary = records.build_summary(algo, seed, "paper", rows, best, tests, 12.5)
+    stress = {t: {"mean_l2": round(rng.uniform(0.5, 2.0), 4), "unsafe_share": 0.6,
+                  "offroad_events": int(rng.integers(0, 5)),
+                  "offroad_per_km": round(rng.uniform(0.0, 4.0), 4),
+                  "mean_abs_lateral_m": round(rng.uniform(0.1, 1.0), 4), "distance_m": 800.0,
+                  "clean_laps": int(rng.integers(0, 4)),
+                  "full_lap_share": round(rng.uniform(0.0, 1.0), 4)} for t in STRESS_TRACKS}
+    summary = records.build_summary(algo, seed, "paper", rows, best, tests, 12.5, stress)
     summary["extra_key"] = [1, 2]  # keys the report does not know are left alone
     records.write_summary(run.summary, summary)
     run.mark_done()
@@ -581,10 +589,14 @@ def test_runs_without_the_new_columns_or_states_still_report(tmp_path):
     for algo, seed in truth:
         run = RunDir.of(root, algo, seed)
         drop_fields(run.iterations, NEW_FIELDS)
+        summary = json.loads(run.summary.read_text())
+        del summary["stress"]  # written before the stress suite
+        run.summary.write_text(json.dumps(summary))
         for iteration in range(ITERATIONS + 1):
             run.eval_states(iteration).unlink(missing_ok=True)
     result = write_report(root, progress=False)
-    assert [item.split(" ")[0] for item in result.skipped] == ["unsafe_map"]
+    assert [item.split(" ")[0] for item in result.skipped] == ["unsafe_map", "stress_table",
+                                                               "stress"]
     assert result.missing == [] and result.warnings == []
     new = ("rollout_steps_total", "capped_count", "capped_iterations", "query_unsafe_share",
            "steps_per_query", "detector_auroc_mean", "pi0_val_unsafe_share",
@@ -634,3 +646,29 @@ def test_report_leaves_the_layout_to_rundir():
                    if isinstance(node, ast.Constant) and isinstance(node.value, str)]
         for name in ("iterations.csv", "summary.json", "DONE", "seed_", "eval_states.npz"):
             assert not any(name in text for text in strings), f"{path.name} spells {name!r}"
+
+
+def test_stress_table_gives_each_track_and_all_of_them_over_seeds(report):
+    """Per stress track the mean over seeds of each run's figure; 'all' the mean over seeds of
+    each run's mean over the tracks; one seed gives the mean alone."""
+    root, truth, _ = report
+    rows = {(row["track"], row["algo"]): row
+            for row in read_csv(root / "report" / "stress_table.csv")}
+    assert {track for track, _ in rows} == {*STRESS_TRACKS, "all"}
+    for algo in ALGOS:
+        seeds = [s for a, s in truth if a == algo]
+        for key in ("mean_l2", "offroad_per_km", "mean_abs_lateral_m", "full_lap_share"):
+            for track in STRESS_TRACKS:
+                values = [truth[(algo, s)]["summary"]["stress"][track][key] for s in seeds]
+                assert float(rows[(track, algo)][f"{key}_mean"]) == pytest.approx(
+                    np.mean(values), abs=1e-3)
+                assert rows[(track, algo)][f"{key}_n"] == str(len(seeds))
+            per_seed = [np.mean([truth[(algo, s)]["summary"]["stress"][t][key]
+                                 for t in STRESS_TRACKS]) for s in seeds]
+            assert float(rows[("all", algo)][f"{key}_mean"]) == pytest.approx(
+                np.mean(per_seed), abs=1e-3)
+            half = rows[("all", algo)][f"{key}_ci95"]
+            assert (half == "") == (len(seeds) == 1)
+    header, _ = md_table(root / "report" / "stress_table.md")
+    assert header == ["Track", "Algorithm", "mean l2", "off-road / km", "abs lateral (m)",
+                      "full laps"]

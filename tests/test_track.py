@@ -15,19 +15,13 @@ from sdagger_cli.config.schema import Config
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.paths import tracks_dir
 from sdagger_cli.sim.env import min_turn_radius
-from sdagger_cli.sim.track import (
-    CLOSURE_TOLERANCE_M,
-    MAX_PIECE_RAD,
-    Track,
-    check_closure,
-    load_track,
-    parse_track_spec,
-    shipped_track_names,
-)
+from sdagger_cli.sim.track import CLOSURE_TOLERANCE_M, MAX_PIECE_RAD, Track, check_closure
+from sdagger_cli.sim.track_file import load_track, parse_track_spec, shipped_track_names
 
 VEHICLE = Config().vehicle
 MIN_RADIUS = min_turn_radius(VEHICLE.length_m, VEHICLE.max_wheel_angle_deg)
-SHIPPED = ["test1", "test2", "test3", "train"]
+SHIPPED = ["test1", "test2", "test3", "train"]  # the paper's protocol
+STRESS = ["stress_chicane", "stress_clockwise", "stress_mix", "stress_narrow", "stress_tight"]
 
 
 def wrap(angle):
@@ -67,6 +61,31 @@ def load_error(path_or_name, *fragments) -> str:
 
 def test_the_four_tracks_are_shipped():
     assert set(SHIPPED) <= set(shipped_track_names())
+
+
+def test_the_stress_suite_is_shipped_and_probes_what_it_says():
+    """tracks/stress_*.yaml (ours, beyond the paper; tracks/README.md): short enough to
+    evaluate cheaply, and each harder than the training track in the way its name says."""
+    assert {n for n in shipped_track_names() if n.startswith("stress_")} == set(STRESS)
+    train = load_track("train", MIN_RADIUS)
+    train_min_radius = min(p.radius for p in train.pieces if p.is_arc)
+    tracks = {name: load_track(name, MIN_RADIUS) for name in STRESS}
+    for name, track in tracks.items():
+        assert 600 <= track.length <= 1200, name
+        assert yaml.safe_load((tracks_dir() / f"{name}.yaml").read_text())["description"]
+    radii = {name: [p.radius for p in t.pieces if p.is_arc] for name, t in tracks.items()}
+    assert min(radii["stress_tight"]) < train_min_radius
+    assert tracks["stress_narrow"].width < train.width
+    assert tracks["stress_mix"].width < train.width and min(radii["stress_mix"]) < train_min_radius
+    net = {name: round(math.degrees(sum(p.curvature * p.length for p in t.pieces)))
+           for name, t in tracks.items()}
+    assert net["stress_clockwise"] == -360 and net["stress_mix"] == -360
+    # The chicane track swaps direction at least six times with at most 10 m between turns.
+    pieces = tracks["stress_chicane"].pieces
+    swaps = sum(1 for i, p in enumerate(pieces) if p.is_arc and any(
+        q.is_arc and q.curvature * p.curvature < 0 and q.s0 - (p.s0 + p.length) <= 10.0
+        for q in pieces[i + 1:i + 3]))
+    assert swaps >= 6
 
 
 @pytest.mark.parametrize("name", SHIPPED)

@@ -3,7 +3,9 @@ algo: selective              # set by `sdagger run --algo NAME`
 iterations: 10               # N
 queries_per_iteration: 320   # T: 10 batches of 32
 validation_samples: 1000     # the pre-collected expert set for weakness coefficients and "best pi_i"
-test_tracks: [test1, test2, test3]
+test_tracks: [test1, test2, test3]   # the paper's unseen tracks
+stress_tracks: []            # ours: harder unseen tracks (tracks/README.md); the paper preset lists them
+stress_samples: 8000         # steps on each stress track, all cars: ~1.5-2 laps per car
 warm_start: true             # retrain pi_i from pi_{i-1} for retrain_epochs instead of from scratch
 retrain_epochs: 3            # warm-started epochs over D_i per iteration (pi_0 gets train.epochs)
 max_rollout_steps: 32000     # per iteration, car-steps of all cars: a guard (10x what calibrated needs); an iteration ending on it is logged as capped

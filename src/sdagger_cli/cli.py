@@ -6,14 +6,17 @@ Bad input of any kind prints one line on stderr and exits with code 2.
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import math
+import os
 import sys
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from sdagger_cli.errors import UserInputError
+from sdagger_cli.errors import RunFailed, UserInputError
 
 app = typer.Typer(
     add_completion=False,
@@ -36,18 +39,35 @@ def _config(overrides: list[str] | None):
     return load_config(overrides or [])
 
 
+def _creatable(folder: Path, option: str, given: Path, what: str) -> None:
+    """``folder``'s nearest existing ancestor is a writable directory, so ``folder`` (and the
+    ones above it) can be created later, once everything else has been checked. Errors name
+    ``option`` and the path as ``given``."""
+    existing = next((p for p in (folder, *folder.parents) if p.exists()), None)
+    if existing is None:
+        return
+    if not existing.is_dir():
+        raise UserInputError(f"{option} {given}: {existing} is a file, not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UserInputError(f"{option} {given}: cannot write {what} there ({existing} is "
+                             "not writable)")
+
+
 def _output_path(path: Path, suffixes: tuple[str, ...], option: str) -> Path:
-    """Check an output path up front: right suffix, not a directory, parent creatable."""
+    """Check an output path up front: right suffix, not a directory, its folder creatable and
+    writable. Nothing is created here: the writer makes the folder when it writes."""
     if path.suffix.lower() not in suffixes:
         raise UserInputError(f"{option} {path}: expected a file ending in {' or '.join(suffixes)}")
     if path.is_dir():
         raise UserInputError(f"{option} {path}: is a directory")
-    parent = path.parent
-    existing = next((p for p in (parent, *parent.parents) if p.exists()), None)
-    if existing is not None and not existing.is_dir():
-        raise UserInputError(f"{option} {path}: {existing} is a file, not a directory")
-    parent.mkdir(parents=True, exist_ok=True)
+    _creatable(path.parent, option, path, "a file")
     return path
+
+
+def _finite_seconds(seconds: float) -> float:
+    if not math.isfinite(seconds):
+        raise UserInputError(f"--seconds must be a finite number, got {seconds}")
+    return seconds
 
 
 def _make_env(track: str, overrides: list[str] | None, cameras: list[str] | None = None):
@@ -62,7 +82,8 @@ def _make_env(track: str, overrides: list[str] | None, cameras: list[str] | None
 def _check_policy(name: str) -> None:
     if name != "expert" and not Path(name).exists():
         raise UserInputError(
-            f"--policy {name}: give 'expert', a checkpoint (.pt) or a run's iter_*/best folder"
+            f"--policy {name}: no such file or folder; give 'expert', a checkpoint (.pt) or a "
+            "run's iter_*/best folder"
         )
 
 
@@ -85,7 +106,7 @@ def _policy(name: str, env):
 def tracks_list(as_json: Annotated[bool, typer.Option("--json")] = False) -> None:
     """The shipped tracks with their length and turn mix."""
     from sdagger_cli.sim.env import load_track_for
-    from sdagger_cli.sim.track import shipped_track_names
+    from sdagger_cli.sim.track_file import shipped_track_names
 
     vehicle = _config([]).vehicle
     rows = []
@@ -102,12 +123,14 @@ def tracks_list(as_json: Annotated[bool, typer.Option("--json")] = False) -> Non
     if as_json:
         print(json.dumps(rows))
         return
-    header = f"{'track':<8} {'length':>8} {'left':>7} {'right':>7} {'straight':>9} {'min R':>6}"
-    print(header)
+    wide = max(len("track"), *(len(r["name"]) for r in rows))
+    print(f"{'track':<{wide}} {'length':>8} {'width':>6} {'left':>7} {'right':>7} "
+          f"{'straight':>9} {'min R':>6}")
     for r in rows:
         print(
-            f"{r['name']:<8} {r['length_m']:>7.0f}m {r['left_m']:>6.0f}m {r['right_m']:>6.0f}m "
-            f"{r['straight_m']:>8.0f}m {r['min_radius_m'] or 0:>5.0f}m"
+            f"{r['name']:<{wide}} {r['length_m']:>7.0f}m {r['width_m']:>5.1f}m "
+            f"{r['left_m']:>6.0f}m {r['right_m']:>6.0f}m {r['straight_m']:>8.0f}m "
+            f"{r['min_radius_m'] or 0:>5.0f}m"
         )
 
 
@@ -133,7 +156,7 @@ def drive(
         "expert"
     ),
     seconds: Annotated[float, typer.Option("--seconds", min=0.1)] = 60.0,
-    seed: Annotated[int, typer.Option("--seed")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0)] = 0,
     video: Annotated[Path | None, typer.Option("--video", help="Write an .mp4.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="One JSON line on stdout.")] = False,
     overrides: Overrides = None,
@@ -141,11 +164,12 @@ def drive(
     """Drive a track and report distance, laps, off-road events and mean |lateral offset|."""
     from sdagger_cli.tools.drive import drive as run_drive
 
+    _finite_seconds(seconds)
     _check_policy(policy)
     if video is not None:
         video = _output_path(video, (".mp4",), "--video")
     env = _make_env(track, overrides)
-    driver = _policy(policy, env)
+    driver = _policy(policy, env)  # a checkpoint is loaded and checked before driving starts
     summary = run_drive(env, driver, seconds, seed=seed, video_path=video, progress=not as_json)
     result = summary.to_dict()
     if as_json:
@@ -182,11 +206,41 @@ def bench(
 
 
 def _results_base(results: Path | None) -> Path:
-    if results is None:
-        return Path("results")
-    if not results.is_dir():
-        raise UserInputError(f"--results {results}: no such directory (create it first)")
-    return results
+    """The --results folder, checked but not created: an existing folder, or one that can be
+    made (no file in the way, a writable ancestor). Call :func:`_make_results` once every
+    other check has passed."""
+    base = Path("results") if results is None else results
+    if base.exists() and not base.is_dir():
+        raise UserInputError(f"--results {base}: is a file, not a directory")
+    _creatable(base, "--results", base, "results")
+    return base
+
+
+def _make_results(base: Path) -> Path:
+    """Create the --results folder (and its parents), now that everything else is checked."""
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise UserInputError(
+            f"--results {base}: cannot be created ({error.strerror or error})"
+        ) from None
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise UserInputError(f"--results {base}: not writable")
+    return base
+
+
+def _preflight_grid(algos: list[str], overrides: list[str]):
+    """What compare and demo will run, checked before their results folder is made: each
+    algorithm's config, parameters and tracks (runs.loop.preflight). Returns the last
+    config (the experiment's name is the same for all)."""
+    from sdagger_cli.config.load import load_config
+    from sdagger_cli.runs.loop import preflight
+
+    config = None
+    for name in algos:
+        config = load_config(overrides, algo=_algorithm_name(name))
+        preflight(config)
+    return config
 
 
 @app.command("eval")
@@ -195,7 +249,7 @@ def evaluate(
                                              "iter_*/ or best/ folder.")],
     track: Annotated[str, typer.Option("--track", help="Track name or YAML path.")] = "train",
     samples: Annotated[int | None, typer.Option("--samples", min=1)] = None,
-    seed: Annotated[int, typer.Option("--seed")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0)] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="One JSON line on stdout.")] = False,
     overrides: Overrides = None,
 ) -> None:
@@ -203,12 +257,12 @@ def evaluate(
     import numpy as np
 
     from sdagger_cli.learning.evaluate import evaluate_closed_loop
-    from sdagger_cli.sim.track import resolve_track_path
+    from sdagger_cli.sim.env import load_track_for
 
     if not checkpoint.exists():
         raise UserInputError(f"--checkpoint {checkpoint}: no such file or folder")
     config = _config(overrides)
-    resolve_track_path(track)
+    load_track_for(track, config.vehicle)
     learner = _load_learner(checkpoint, config)
     result = evaluate_closed_loop(learner, config, np.random.default_rng(seed), track, samples)
     if as_json:
@@ -233,7 +287,7 @@ def evaluate(
 @app.command()
 def run(
     algo: Annotated[str, typer.Option("--algo", help="Algorithm name (see `sdagger algos`).")],
-    seed: Annotated[int, typer.Option("--seed")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0)] = 0,
     results: Annotated[Path | None, typer.Option("--results", help="Base folder (results/).")]
     = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue an unfinished run.")] = False,
@@ -242,12 +296,15 @@ def run(
 ) -> None:
     """One algorithm, one seed: D0, pi_0, N aggregation iterations, the best pi_i on the tests."""
     from sdagger_cli.config.load import load_config
-    from sdagger_cli.runs.loop import run_experiment
+    from sdagger_cli.runs.loop import preflight, run_experiment
     from sdagger_cli.runs.rundir import RunDir
 
-    base = _results_base(results)
     config = load_config(overrides or [], algo=_algorithm_name(algo))
+    algorithm = preflight(config)
+    base = _results_base(results)
     out = base / config.experiment
+    RunDir.of(out, algorithm.name, seed).check(resume, force)
+    _make_results(base)
     summary = run_experiment(config, seed, out, resume=resume, force=force)
     run_dir = RunDir.of(out, summary["algo"], seed).path
     tests = ", ".join(f"{k} {v:.4f}" for k, v in summary["test_mean_l2"].items())
@@ -292,11 +349,17 @@ def compare(
     """Run the grid of algorithms x seeds as independent jobs; finished jobs are skipped."""
     from sdagger_cli.runs.grid import compare as run_compare
 
-    base = _results_base(results)
     names = [_algorithm_name(a.strip()) for a in algos.split(",") if a.strip()]
     if not names:
         raise UserInputError("--algos: give at least one algorithm")
-    experiment = _config(overrides).experiment
+    experiment = _preflight_grid(names, overrides or []).experiment
+    if executor not in ("local", "ray"):
+        raise UserInputError(f"--executor must be local or ray, got {executor!r}")
+    if executor == "ray" and importlib.util.find_spec("ray") is None:
+        raise UserInputError(
+            "--executor ray needs Ray: pip install 'sdagger[ray]' (or 'ray>=2.9')"
+        )
+    base = _make_results(_results_base(results))
     run_compare(names, seeds, overrides or [], base / experiment, executor, address, workers)
     print(f"results: {base / experiment}  (next: sdagger report {base / experiment})")
 
@@ -308,8 +371,10 @@ def report(
 ) -> None:
     """Regenerate the paper's tables and figures from the files of a results folder."""
     from sdagger_cli.report.build import write_report
+    from sdagger_cli.report.read import discover_runs
 
-    result = write_report(directory)
+    discover_runs(directory)  # every run read and checked first: a damaged file is one
+    result = write_report(directory)  # line, before any progress output or report file
     print(f"report: {result.report_dir}  ({len(result.written)} files)")
     for item in result.skipped:
         print(f"  skipped {item}")
@@ -327,19 +392,45 @@ def demo(
     overrides: Overrides = None,
 ) -> None:
     """The main job: every algorithm on the demo preset, the report, track maps and videos."""
-    from sdagger_cli.tools.demo import run_demo
+    from sdagger_cli.tools.demo import DEMO_ALGOS, run_demo
 
-    run_demo(_results_base(results), workers, overrides or [])
+    _preflight_grid(list(DEMO_ALGOS), ["experiment=demo", *(overrides or [])])  # as run_demo
+    run_demo(_make_results(_results_base(results)), workers, overrides or [])
+
+
+def _usage_line(error) -> str:
+    """A command-line usage error (an unknown option, a bad value, a missing argument) as one
+    line: the command, Click's message and where the help is."""
+    message = " ".join(line.strip() for line in error.format_message().splitlines()
+                       if line.strip())
+    ctx = getattr(error, "ctx", None)
+    if ctx is None:
+        return message
+    command = ctx.command_path.split(" ", 1)[1] if " " in ctx.command_path else ""
+    hint = f" (see {ctx.command_path} --help)"
+    return f"{command}: {message}{hint}" if command else f"{message}{hint}"
 
 
 def main() -> None:
     """Entry point: one line and exit code 2 for any bad input, never a traceback."""
     try:
-        app()
+        code = app(standalone_mode=False)
+    except typer.TyperException as error:  # Click's usage errors: bad options and arguments
+        if type(error).__name__ == "NoArgsIsHelpError":
+            sys.exit(2)  # no arguments: Typer printed the help
+        print(f"sdagger: error: {_usage_line(error)}", file=sys.stderr)
+        sys.exit(error.exit_code)
+    except typer.Abort:
+        print("sdagger: error: aborted", file=sys.stderr)
+        sys.exit(1)
     except UserInputError as error:
         print(f"sdagger: error: {error}", file=sys.stderr)
         sys.exit(UserInputError.exit_code)
+    except RunFailed as error:
+        print(f"sdagger: error: {error}", file=sys.stderr)
+        sys.exit(RunFailed.exit_code)
     except OSError as error:
-        print(f"sdagger: error: {error.strerror or error}: {error.filename or ''}".rstrip(": "),
-              file=sys.stderr)
+        where = f"{error.filename}: " if error.filename else ""
+        print(f"sdagger: error: {where}{error.strerror or error}", file=sys.stderr)
         sys.exit(2)
+    sys.exit(code if isinstance(code, int) else 0)

@@ -1,4 +1,5 @@
-"""The one exception type for bad user input (tracks, configs, overrides, paths)."""
+"""The exceptions the CLI turns into one line: bad user input (exit code 2) and a run that
+failed for another reason (exit code 1)."""
 
 from __future__ import annotations
 
@@ -7,3 +8,14 @@ class UserInputError(Exception):
     """Bad input from the user. The CLI prints its message as one line and exits with code 2."""
 
     exit_code = 2
+
+
+class RunInUse(UserInputError):
+    """A run directory another sdagger process holds (each stays single-writer)."""
+
+
+class RunFailed(Exception):
+    """Work that failed although its input was good (a job of a compare whose worker died).
+    The CLI prints its message as one line and exits with code 1."""
+
+    exit_code = 1

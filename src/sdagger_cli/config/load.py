@@ -42,6 +42,10 @@ def load_config(overrides: list[str] | None = None, algo: str | None = None) -> 
             raise UserInputError(
                 f"override {item!r} is not of the form key=value (e.g. expert.v_cruise=12)"
             )
+        if not item.split("=", 1)[0].lstrip("+~"):
+            raise UserInputError(
+                f"override {item!r} has no key before '=' (e.g. expert.v_cruise=12)"
+            )
     if algo is not None:
         prefix = [f"loop.algo={algo}"]
         if (conf_dir() / "algo" / f"{algo}.yaml").is_file():
@@ -52,16 +56,31 @@ def load_config(overrides: list[str] | None = None, algo: str | None = None) -> 
         schema = OmegaConf.structured(Config)
         merged = OmegaConf.merge(schema, composed)
         config = OmegaConf.to_object(merged)
-    except (HydraException, OmegaConfBaseException) as error:
+    except (HydraException, OmegaConfBaseException, ValueError) as error:
         raise UserInputError(f"config: {_one_line(error)}") from None
     assert isinstance(config, Config)
     return config.validate()
 
 
+IN_CONFIG = "In 'config': "
+
+
 def _one_line(error: Exception) -> str:
-    """Hydra and OmegaConf spread their messages over lines; keep what names the problem."""
-    lines = [line.strip() for line in str(error).strip().splitlines() if line.strip()]
-    lines = [line for line in lines if not line.startswith(("full_key:", "object_type", "Visit"))]
+    """Hydra and OmegaConf spread their messages over lines; keep what names the problem, and
+    the options of a config group on the same line (``...; available: default, demo``)."""
+    text = str(error).strip()
+    options = getattr(error, "options", None)
+    if options is not None:  # MissingConfigException: the options follow the message
+        text = text.split("Available options", 1)[0].strip()
+        listed = ", ".join(str(option) for option in options) or "none"
+        text = f"{text.removeprefix(IN_CONFIG)}; available: {listed}"
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    lines = [line for line in lines if not line.startswith(
+        ("full_key:", "object_type", "reference_type", "Visit", "See https", "Config search",
+         "provider="))]
+    override = getattr(error, "override", None)
+    if override:  # OverrideParseException: name the override it could not parse
+        lines = [f"override {override!r}:", *lines]
     key = getattr(error, "full_key", None)
     cause = getattr(error, "__cause__", None)
     if cause is not None and getattr(cause, "full_key", None):
@@ -111,16 +130,25 @@ def check_same_config(config: Config, saved: Path,
 def parse_params(params_type: type, raw: dict[str, Any] | None, algo: str):
     """An algorithm's typed parameters (its ``Params`` dataclass) from ``config.algo``: unknown
     keys and ill-typed values fail in one line, then the dataclass's ``validate()`` runs."""
-    from omegaconf import OmegaConf
-    from omegaconf.errors import OmegaConfBaseException
-
-    try:
-        merged = OmegaConf.merge(OmegaConf.structured(params_type), raw or {})
-        params = OmegaConf.to_object(merged)
-    except OmegaConfBaseException as error:
-        first = str(error).strip().splitlines()[0]
-        raise UserInputError(f"config: algo ({algo}): {first}") from None
+    params = structured(params_type, raw or {}, f"config: algo ({algo})")
     check = getattr(params, "validate", None)
     if check is not None:
         check()
     return params
+
+
+def structured(cls: type, raw: Any, where: str):
+    """``raw`` (a dict) as the dataclass ``cls``, type-checked field by field: a value that is
+    not a dict, an unknown key or an ill-typed value fails in one line starting with
+    ``where`` (an algorithm's parameters; the model config a checkpoint carries)."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    if not isinstance(raw, dict):
+        raise UserInputError(f"{where}: expected a mapping of {cls.__name__}'s fields, got "
+                             f"{type(raw).__name__}")
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(cls), raw)
+        return OmegaConf.to_object(merged)
+    except (OmegaConfBaseException, ValueError, TypeError) as error:
+        raise UserInputError(f"{where}: {_one_line(error)}") from None

@@ -320,6 +320,14 @@ class LoopConfig:
     validation_samples: int = 1000
     """The pre-collected expert set for the weakness coefficients and the best pi_i."""
     test_tracks: list[str] = field(default_factory=lambda: ["test1", "test2", "test3"])
+    """The paper's unseen test tracks: the best pi_i drives ``eval.samples`` steps on each."""
+    stress_tracks: list[str] = field(default_factory=list)
+    """Ours, beyond the paper: unseen tracks harder than the training track (tracks/README.md,
+    "stress suite"), on which the best pi_i drives ``stress_samples`` steps each at the end;
+    the paper preset lists all of them."""
+    stress_samples: int = 8000
+    """Steps on each stress track, all cars together: with ``eval.cars`` = 4, 2000 steps each,
+    about 1.5 to 2 laps of a stress track per car, so that a clean lap is possible."""
     warm_start: bool = True
     """Retrain pi_i from pi_{i-1} for retrain_epochs instead of from scratch."""
     retrain_epochs: int = 3
@@ -344,7 +352,8 @@ class LoopConfig:
 
     def validate(self) -> None:
         for key in ("iterations", "queries_per_iteration", "validation_samples",
-                    "retrain_epochs", "max_rollout_steps", "rollout_cars", "calibration_steps"):
+                    "retrain_epochs", "max_rollout_steps", "rollout_cars", "calibration_steps",
+                    "stress_samples"):
             value = getattr(self, key)
             if value < 1:
                 raise UserInputError(f"config: loop.{key} must be at least 1, got {value}")

@@ -4,9 +4,11 @@
 expert's action is computed but not executed. Reported: the mean scaled l2 (Eq. l2_norm_metric,
 labels.scaled_l2), the per-class statistics below over the visited states, the class head's
 quality as an unsafe detector (:func:`detector_metrics`), and the closed-loop figures the paper
-lacks: off-road events per km, mean |lateral offset|, distance driven and the longest stretch
-without leaving the road (``full_laps`` of it). On leaving the road the event is counted and
-the car restarts at a random pose (the rng's).
+lacks: off-road events per km, mean |lateral offset|, distance driven, the longest stretch
+without leaving the road (``full_laps`` of it) and the share of full laps: a lap attempt ends
+either as a clean lap (a whole lap driven without leaving the road) or on leaving the road, so
+``full_lap_share`` = clean laps / (clean laps + off-road events). On leaving the road the event
+is counted and the car restarts at a random pose (the rng's).
 
 :func:`validation_report`: on a pre-collected set, per maneuver class the mean l2, sigma and the
 weakness coefficient c_i = N_L2,i / N_i * mu_L2,i (Eq. class_weak), N_L2,i being the class's
@@ -137,6 +139,8 @@ def evaluate_closed_loop(
     events, distance = 0, 0.0
     stretch = np.zeros(n_cars)
     longest = np.zeros(n_cars)
+    lap = fleet.track.length
+    clean_laps = 0
     k = 0
     with torch_threads(1) if policy.device.type == "cpu" else nullcontext():
         for count in fleet.batches(n):
@@ -157,9 +161,12 @@ def evaluate_closed_loop(
                 if left_road:
                     events += 1
                     longest[i] = max(longest[i], stretch[i])
+                    clean_laps += int(stretch[i] // lap)
                     stretch[i] = 0.0
             k += count
     longest = np.maximum(longest, stretch)
+    clean_laps += int(np.sum(stretch // lap))
+    attempts = clean_laps + events
     l2 = scaled_l2(policy_actions, expert_actions, config.labels)
     unsafe = l2 > config.labels.tau_safe
     error = policy_actions - expert_actions
@@ -180,7 +187,9 @@ def evaluate_closed_loop(
         "mean_abs_lateral_m": float(np.abs(lateral).mean()),
         "distance_m": float(distance),
         "longest_stretch_m": float(longest.max()),
-        "full_laps": int(longest.max() // fleet.track.length),
+        "full_laps": int(longest.max() // lap),
+        "clean_laps": clean_laps,
+        "full_lap_share": clean_laps / attempts if attempts else None,
         "wall_s": time.perf_counter() - start,
     }
     if keep_states:

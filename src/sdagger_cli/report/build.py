@@ -32,9 +32,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tqdm import tqdm
-
 from sdagger_cli.io import atomic_write, atomic_write_text
+from sdagger_cli.progress import progress_bar
 from sdagger_cli.report.figures import (
     convergence_figure,
     per_class_l2_figure,
@@ -45,6 +44,7 @@ from sdagger_cli.report.figures import (
 )
 from sdagger_cli.report.names import display_name
 from sdagger_cli.report.read import Run, discover_runs
+from sdagger_cli.report.stress import has_stress, stress_figure, stress_table
 from sdagger_cli.report.table import Table
 from sdagger_cli.report.tables import (
     capped_warnings,
@@ -57,8 +57,8 @@ from sdagger_cli.report.tables import (
 from sdagger_cli.runs.rundir import report_dir as report_dir_of
 
 TABLES = ("query_table", "weakness_table", "test_tracks_table", "iterations_table",
-          "summary_table")
-FIGURES = ("per_class_l2", "convergence", "queries_per_class", "unsafe_map")
+          "summary_table", "stress_table")
+FIGURES = ("per_class_l2", "convergence", "queries_per_class", "unsafe_map", "stress")
 TABLE_SUFFIXES = (".md", ".csv", ".tex")
 FIGURE_SUFFIXES = (".png", ".pdf")
 
@@ -140,6 +140,10 @@ def _artifacts(runs: dict[str, list[Run]]) -> list[tuple[str, str, Callable | No
         ("unsafe_map", "figure",
          *need(has_states, unsafe_map_figure, "no closed-loop evaluation states of "
                "iterations 1, N//2 or N in any algorithm's first seed")),
+        ("stress_table", "table",
+         *need(has_stress(runs), stress_table, "no stress tracks in any run's summary")),
+        ("stress", "figure",
+         *need(has_stress(runs), stress_figure, "no stress tracks in any run's summary")),
     ]
 
 
@@ -178,7 +182,7 @@ def write_report(
                           runs={algo: [run.seed for run in rs] for algo, rs in runs.items()},
                           warnings=capped_warnings(runs))
     artifacts = _artifacts(runs)
-    for name, kind, builder, why in tqdm(artifacts, desc="report", unit="artifact",
+    for name, kind, builder, why in progress_bar(artifacts, desc="report", unit="artifact",
                                          disable=not progress):
         stem = out / name
         suffixes = TABLE_SUFFIXES if kind == "table" else FIGURE_SUFFIXES

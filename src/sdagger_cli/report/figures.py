@@ -23,7 +23,8 @@ from sdagger_cli.report.fmt import fmt_count, fmt_float
 from sdagger_cli.report.names import display_name
 from sdagger_cli.report.read import Run, mean_over_seeds, read_eval_states
 from sdagger_cli.report.stats import NAN, mean, mean_ci
-from sdagger_cli.sim.track import Track, load_track
+from sdagger_cli.sim.track import Track
+from sdagger_cli.sim.track_file import load_track
 
 CLASS_COLORS = {
     "safe": "#bcbd22", "LL": "#1f77b4", "HL": "#17becf", "LR": "#d62728", "HR": "#ff9896",

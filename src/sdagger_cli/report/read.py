@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from tqdm import tqdm
 
 from sdagger_cli.errors import UserInputError
+from sdagger_cli.progress import progress_bar
 from sdagger_cli.report.names import algo_order
 from sdagger_cli.runs.records import COLUMN_KINDS, IterationRow, read_iterations, read_summary
 from sdagger_cli.runs.records import rows_frame as records_frame
@@ -114,15 +114,18 @@ def discover_runs(
     candidates.sort(key=lambda run: (order.index(run.algo), run.seed))
     runs: dict[str, list[Run]] = {}
     missing: list[str] = []
-    for run_dir in tqdm(candidates, desc="reading runs", unit="run", disable=not progress):
+    for run_dir in progress_bar(candidates, desc="reading runs", unit="run", disable=not progress):
         if not run_dir.finished:
             missing.append(f"{run_dir.name} (no {run_dir.done.name}: unfinished run)")
             continue
-        absent = [p.name for p in (run_dir.iterations, run_dir.summary) if not p.is_file()]
+        absent = [p.name for p in (run_dir.iterations, run_dir.summary) if not p.exists()]
         if absent:
             missing.append(f"{run_dir.name} (no {' or '.join(absent)})")
             continue
         run = Run(run_dir, read_iterations(run_dir.iterations), read_summary(run_dir.summary))
+        for iteration in run.iterations:  # read now, so a damaged one stops the report
+            if run_dir.eval_states(iteration).is_file():  # before it writes anything
+                read_eval_states(run_dir.eval_states(iteration))
         runs.setdefault(run.algo, []).append(run)
     if require_full_grid:
         seeds = sorted({run.seed for run in candidates})
@@ -141,10 +144,17 @@ def read_eval_states(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """(positions (n, 2) [m], unsafe (n,) bool) of pi_i's closed-loop evaluation states
     (:meth:`sdagger_cli.runs.rundir.RunDir.eval_states`)."""
     try:
-        with np.load(path) as data:
+        with np.load(path, allow_pickle=False) as data:
             x, y, unsafe = (np.asarray(data[key]) for key in ("x", "y", "unsafe"))
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
-        raise UserInputError(f"{path}: not a readable {path.name} ({error})") from None
+    except KeyError as error:
+        raise UserInputError(f"{path}: not a readable {path.name} (no array {error})") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
+        reason = (str(error).splitlines() or [type(error).__name__])[0]
+        if "pickle" in reason:  # np.load's guess at a file that is no .npz
+            reason = "not an .npz archive of x, y and unsafe"
+        raise UserInputError(f"{path}: not a readable {path.name} ({reason[:120]})") from None
+    if not all(np.issubdtype(a.dtype, np.number) or a.dtype == bool for a in (x, y, unsafe)):
+        raise UserInputError(f"{path}: x, y and unsafe are not numeric arrays")
     if x.ndim != 1 or not x.shape == y.shape == unsafe.shape:
         raise UserInputError(f"{path}: x, y and unsafe are not 1-d arrays of one length")
     return np.column_stack([x, y]).astype(np.float64), unsafe.astype(bool)

@@ -9,14 +9,17 @@ submits the same function as Ray tasks (``pip install 'sdagger[ray]'``).
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 
-from tqdm import tqdm
-
-from sdagger_cli.errors import UserInputError
+from sdagger_cli.errors import RunFailed, RunInUse, UserInputError
+from sdagger_cli.progress import progress_bar
+from sdagger_cli.runs.rundir import RunDir
 
 
 @dataclass(frozen=True)
@@ -26,6 +29,16 @@ class Job:
     overrides: tuple[str, ...]
     results: str
     threads: int = 1
+    iterations: int = 0
+    """loop.iterations of its config (for the progress line)."""
+
+    @property
+    def run(self) -> RunDir:
+        return RunDir.of(Path(self.results), self.algo, self.seed)
+
+    @property
+    def name(self) -> str:
+        return self.run.name
 
 
 def job_config(job: Job):
@@ -49,78 +62,158 @@ def run_job(job: Job) -> dict:
         torch.set_num_threads(before)
 
 
-def is_done(job: Job) -> bool:
-    from sdagger_cli.runs.rundir import RunDir
-
-    return RunDir.of(Path(job.results), job.algo, job.seed).finished
-
-
 def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path,
          workers: int) -> list[Job]:
     """All jobs of the grid, the costliest algorithms first; the configs, each algorithm's
-    parameters, and the configs of runs already on disk are checked here, before any runs."""
+    parameters and tracks (runs.loop.preflight), and the configs of runs already on disk are
+    checked here, before any runs."""
 
     from sdagger_cli.config.load import check_same_config
-    from sdagger_cli.runs.loop import build_algorithm
-    from sdagger_cli.runs.rundir import RunDir
+    from sdagger_cli.runs.loop import preflight
 
     threads = max(1, (os.cpu_count() or 1) // max(workers, 1))
     configs = {algo: job_config(Job(algo, seeds[0], tuple(overrides), str(results)))
                for algo in algos}
-    cost = {algo: build_algorithm(config).relative_cost() for algo, config in configs.items()}
+    cost = {algo: preflight(config).relative_cost() for algo, config in configs.items()}
     ordered = sorted(algos, key=lambda algo: -cost[algo])  # longest first: shortest makespan
-    jobs = [Job(a, s, tuple(overrides), str(results), configs[a].train.threads or threads)
-            for a in ordered for s in seeds]
+    jobs = [Job(a, s, tuple(overrides), str(results), configs[a].train.threads or threads,
+                configs[a].loop.iterations) for a in ordered for s in seeds]
     for job in jobs:  # a finished or half-done run is reused only under the same config
-        check_same_config(configs[job.algo],
-                          RunDir.of(Path(job.results), job.algo, job.seed).config,
+        check_same_config(configs[job.algo], job.run.config,
                           "rerun with the same overrides, or give another --results")
     return jobs
 
 
-def run_local(jobs: list[Job], workers: int, progress: bool = True) -> list[dict]:
-    pending = [j for j in jobs if not is_done(j)]
-    bar = tqdm(total=len(jobs), initial=len(jobs) - len(pending), desc="compare",
-               disable=not progress)
-    results = []
-    if workers <= 1:
-        for job in pending:
-            results.append(run_job(job))
-            bar.update()
+@dataclass
+class Outcome:
+    """What one ``compare`` did with each job of its grid."""
+
+    summaries: list[dict] = field(default_factory=list)
+    """summary.json of each job run to completion now."""
+    finished: list[Job] = field(default_factory=list)
+    """Skipped: already finished (DONE)."""
+    in_use: list[Job] = field(default_factory=list)
+    """Skipped: another sdagger process holds the run directory (another compare)."""
+    failed: list[tuple[Job, str]] = field(default_factory=list)
+    """Failed now, with why (one line); the next identical compare resumes them."""
+
+    def lines(self) -> list[str]:
+        out = []
+        if self.finished:
+            out.append(f"skipped {len(self.finished)} finished job(s): "
+                       + ", ".join(job.name for job in self.finished))
+        if self.in_use:
+            out.append(f"skipped {len(self.in_use)} job(s) in use by another sdagger process: "
+                       + ", ".join(job.name for job in self.in_use)
+                       + "; rerun this compare once it ends to check them")
+        return out
+
+
+class JobsFailed(RunFailed):
+    """Some jobs of a compare failed; the others ran to the end."""
+
+    def __init__(self, outcome: Outcome):
+        self.outcome = outcome
+        failures = "; ".join(f"{job.name} ({why})" for job, why in outcome.failed)
+        super().__init__(f"{len(outcome.failed)} job(s) failed: {failures}; rerun the same "
+                         "compare to resume them")
+
+
+def _one_line(error: BaseException) -> str:
+    text = " ".join(str(error).split()) or type(error).__name__
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
+def _record(outcome: Outcome, job: Job, result) -> None:
+    """File a job's result (a summary) or its exception into ``outcome``."""
+    if isinstance(result, RunInUse):
+        outcome.in_use.append(job)
+    elif isinstance(result, BrokenProcessPool):
+        outcome.failed.append((job, "its worker process died"))
+    elif isinstance(result, BaseException):
+        outcome.failed.append((job, _one_line(result)))
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(run_job, job): job for job in pending}
-            for future in as_completed(futures):
-                results.append(future.result())
+        outcome.summaries.append(result)
+
+
+def job_status(jobs: list[Job]) -> str:
+    """The iteration each running job has committed, read from its run directory."""
+    running = [job for job in jobs if job.run.running]
+    return ", ".join(f"{job.algo} s{job.seed} {job.run.completed_iterations()}/"
+                     f"{job.iterations}" for job in running)
+
+
+@contextmanager
+def watching(jobs: list[Job], bar, period: float = 2.0):
+    """While the block runs, show the running jobs' iterations on ``bar`` every ``period`` s."""
+    stop = threading.Event()
+
+    def watch() -> None:
+        while not stop.wait(period):
+            bar.set_postfix_str(job_status(jobs))
+
+    thread = threading.Thread(target=watch, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
+def run_local(jobs: list[Job], workers: int, bar, outcome: Outcome) -> None:
+    if workers <= 1:
+        with watching(jobs, bar):
+            for job in jobs:
+                try:
+                    result = run_job(job)
+                except (KeyboardInterrupt, SystemExit):
+                    raise
+                except BaseException as error:  # one job's failure is reported, not fatal
+                    result = error
+                _record(outcome, job, result)
                 bar.update()
-    bar.close()
-    return results
+        return
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool, \
+            watching(jobs, bar):
+        futures = {pool.submit(run_job, job): job for job in jobs}
+        for future in as_completed(futures):
+            error = future.exception()
+            _record(outcome, futures[future], error if error is not None else future.result())
+            bar.update()
 
 
-def run_ray(jobs: list[Job], address: str | None, workers: int, progress: bool = True):
+def run_ray(jobs: list[Job], address: str | None, workers: int, bar, outcome: Outcome) -> None:
+    """The same jobs as Ray tasks, one CPU each, never retried: a task whose worker dies is
+    that job's failure, and rerunning the compare resumes it."""
     try:
         import ray
     except ImportError:
         raise UserInputError(
             "--executor ray needs Ray: pip install 'sdagger[ray]' (or 'ray>=2.9')"
         ) from None
-    pending = [j for j in jobs if not is_done(j)]
     started_here = not ray.is_initialized()
     if started_here:
         options = {"address": address} if address else {"num_cpus": max(workers, 1)}
         ray.init(include_dashboard=False, log_to_driver=False, **options)
     try:
-        task = ray.remote(num_cpus=1)(run_job)
-        refs = [task.remote(job) for job in pending]
-        bar = tqdm(total=len(jobs), initial=len(jobs) - len(pending), desc="compare (ray)",
-                   disable=not progress)
-        results = []
-        while refs:
-            ready, refs = ray.wait(refs, num_returns=1)
-            results.extend(ray.get(ready))
-            bar.update(len(ready))
-        bar.close()
-        return results
+        task = ray.remote(num_cpus=1, max_retries=0)(run_job)
+        refs = {task.options(name=f"sdagger {job.name}").remote(job): job for job in jobs}
+        with watching(jobs, bar):
+            while refs:
+                ready, _ = ray.wait(list(refs), num_returns=1)
+                for ref in ready:
+                    job = refs.pop(ref)
+                    try:
+                        result = ray.get(ref)
+                    except ray.exceptions.WorkerCrashedError:
+                        result = RuntimeError("its Ray worker died")
+                    except ray.exceptions.RayTaskError as error:
+                        result = error.cause if error.cause is not None else error
+                    except ray.exceptions.RayError as error:
+                        result = error
+                    _record(outcome, job, result)
+                    bar.update()
     finally:
         if started_here:
             ray.shutdown()
@@ -128,8 +221,10 @@ def run_ray(jobs: list[Job], address: str | None, workers: int, progress: bool =
 
 def compare(algos: list[str], seeds: int, overrides: list[str], results: Path,
             executor: str = "local", address: str | None = None, workers: int = 2,
-            progress: bool = True) -> list[dict]:
-    """Run the grid; returns the summaries of the jobs run now (done ones are skipped)."""
+            progress: bool = True, log=print) -> Outcome:
+    """Run the grid. Finished jobs and jobs another process holds are skipped (``log`` says
+    which); a failed job does not stop the others, and :class:`JobsFailed` names it at the
+    end."""
     from sdagger_cli.algorithms import get_algorithm
 
     for algo in algos:
@@ -139,6 +234,20 @@ def compare(algos: list[str], seeds: int, overrides: list[str], results: Path,
     if executor not in ("local", "ray"):
         raise UserInputError(f"--executor must be local or ray, got {executor!r}")
     jobs = plan(algos, list(range(seeds)), overrides, results, workers)
-    if executor == "ray":
-        return run_ray(jobs, address, workers, progress)
-    return run_local(jobs, workers, progress)
+    outcome = Outcome(finished=[job for job in jobs if job.run.finished])
+    pending = [job for job in jobs if not job.run.finished]
+    bar = progress_bar(total=len(jobs), initial=len(outcome.finished), unit="jobs",
+                       desc="compare (ray)" if executor == "ray" else "compare",
+                       disable=not progress)
+    try:
+        if executor == "ray":
+            run_ray(pending, address, workers, bar, outcome)
+        else:
+            run_local(pending, workers, bar, outcome)
+    finally:
+        bar.close()
+    for line in outcome.lines():
+        log(line)
+    if outcome.failed:
+        raise JobsFailed(outcome)
+    return outcome

@@ -26,10 +26,12 @@ from sdagger_cli.config.load import check_same_config, parse_params, save_config
 from sdagger_cli.config.schema import Config
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.data.store import Dataset
+from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write_npz
 from sdagger_cli.learning.checkpoint import load_learner, save_learner
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, torch_threads, validation_report
 from sdagger_cli.learning.policy import Learner
+from sdagger_cli.progress import progress_bar
 from sdagger_cli.runs.records import (
     IterationRow,
     build_summary,
@@ -50,10 +52,36 @@ def build_algorithm(config: Config) -> Algorithm:
     return cls(config, parse_params(cls.Params, config.algo, cls.name))
 
 
+TRAIN_TRACK = "train"
+"""The track the loop collects on (D0, the aggregation rollouts, the evaluations of pi_i)."""
+
+
+def preflight(config: Config) -> Algorithm:
+    """Everything a run needs, resolved before its first sample: the train track and every
+    ``loop.test_tracks`` and ``loop.stress_tracks`` entry (loaded for ``config.vehicle``, so
+    a geometry or turning-radius problem shows too), and the algorithm with its parameters.
+    Raises UserInputError (one line) on the first problem; returns the algorithm. Cheap
+    (well under a second): call it before creating anything on disk."""
+    from sdagger_cli.sim.env import load_track_for
+
+    for option, tracks in (("loop.test_tracks", config.loop.test_tracks),
+                           ("loop.stress_tracks", config.loop.stress_tracks)):
+        for track in tracks:
+            try:
+                load_track_for(track, config.vehicle)
+            except UserInputError as error:
+                raise UserInputError(f"config: {option}: {error}") from None
+    load_track_for(TRAIN_TRACK, config.vehicle)
+    return build_algorithm(config)
+
+
 def run_experiment(config: Config, seed: int, results: Path, resume: bool = False,
                    force: bool = False, progress: bool = True) -> dict:
-    """Run ``config.loop.algo`` for ``seed``; returns summary.json's contents."""
-    algorithm = build_algorithm(config)
+    """Run ``config.loop.algo`` for ``seed``; returns summary.json's contents. Everything is
+    checked (:func:`preflight`) before anything is written."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise UserInputError(f"--seed must be a non-negative integer, got {seed!r}")
+    algorithm = preflight(config)
     run = RunDir.of(results, algorithm.name, seed)
     run.check(resume, force)
     threads = config.train.threads
@@ -126,13 +154,11 @@ def _start(config, algorithm, seed, run: RunDir, d0, validation_set, pi0, pi0_va
 def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state: _State,
              validation_set: Samples, progress: bool, log) -> None:
     """Algorithm 1's "for i = 1..N": aggregate T queries, retrain, validate, evaluate, commit."""
-    from tqdm import tqdm
-
     loop = config.loop
     completed = len(state.rows) - 1
     env = make_env("train", config)
     expert = Expert(env.track, config.expert)
-    bar = tqdm(range(completed + 1, loop.iterations + 1), desc=f"{algorithm.name} s{seed}",
+    bar = progress_bar(range(completed + 1, loop.iterations + 1), desc=f"{algorithm.name} s{seed}",
                disable=not progress, initial=completed, total=loop.iterations)
     for iteration in bar:
         began = time.perf_counter()
@@ -180,8 +206,11 @@ def _finish(config: Config, algo: str, seed: int, run: RunDir, state: _State, st
     run.keep_best(best.iteration)
     tests = {track: evaluate_closed_loop(learner, config, numpy_rng(seed, "test", k), track)
              for k, track in enumerate(config.loop.test_tracks)}
+    stress = {track: evaluate_closed_loop(learner, config, numpy_rng(seed, "stress", k), track,
+                                          config.loop.stress_samples)
+              for k, track in enumerate(config.loop.stress_tracks)}
     wall_s = state.earlier_wall_s + time.perf_counter() - start
-    summary = build_summary(algo, seed, config.loop.protocol, rows, best, tests, wall_s)
+    summary = build_summary(algo, seed, config.loop.protocol, rows, best, tests, wall_s, stress)
     write_summary(run.summary, summary)
     log(f"done: best iteration {best.iteration}, test l2 {summary['test_mean_l2']}")
     if summary["capped_iterations"]:

@@ -30,6 +30,27 @@ from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
 
 REQUIRED_COLUMNS = ("iteration", "queries")
 """What a file must hold to be read at all; any other column may be absent (None)."""
+MAX_RECORD_BYTES = 16 << 20
+"""An iterations.csv or summary.json is a few KiB; one over 16 MiB is refused unread."""
+
+
+def _read_record(path: Path, what: str) -> str:
+    """A record file's text: refused in one line when it is not a file, too big (checked
+    before reading) or not UTF-8 text."""
+    try:
+        size = path.stat().st_size
+        if size > MAX_RECORD_BYTES:
+            raise UserInputError(f"{path}: {size} bytes is too big for {what} (at most "
+                                 f"{MAX_RECORD_BYTES >> 20} MiB)")
+        data = path.read_bytes()
+    except IsADirectoryError:
+        raise UserInputError(f"{path}: is a directory, not {what}") from None
+    except OSError as error:
+        raise UserInputError(f"{path}: cannot be read ({error.strerror or error})") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise UserInputError(f"{path}: not {what} (not UTF-8 text)") from None
 
 
 def _value(kind: str, digits: int | None = None, default: Any = None):
@@ -242,7 +263,13 @@ def _parse(text: str, column: str, where: str) -> Any:
     try:
         value = float(text)
     except ValueError:
-        raise UserInputError(f"{where}: column {column!r} is not a number: {text!r}") from None
+        raise UserInputError(
+            f"{where}: column {column!r} is not a number: {_short(text)}"
+        ) from None
+    if math.isnan(value) and column not in REQUIRED_COLUMNS:
+        return None  # undefined, as an empty cell
+    if not math.isfinite(value):
+        raise UserInputError(f"{where}: column {column!r} is not a finite number: {text!r}")
     if kind in ("int", "bool"):
         if not (math.isfinite(value) and value == int(value)):
             raise UserInputError(f"{where}: column {column!r} is not an integer: {text!r}")
@@ -254,10 +281,7 @@ def read_iterations(path: Path) -> list[IterationRow]:
     """The rows of an iterations.csv, by iteration; each mistake is one UserInputError line
     naming the file, the line and the column. Unknown columns are ignored."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise UserInputError(f"{path}: not a text CSV file") from None
+    text = _read_record(path, "a text CSV file")
     rows: dict[int, IterationRow] = {}
     try:
         reader = csv.DictReader(io.StringIO(text, newline=""))
@@ -283,7 +307,16 @@ def read_iterations(path: Path) -> list[IterationRow]:
         raise UserInputError(f"{path}: not a valid CSV file ({error})") from None
     if not rows:
         raise UserInputError(f"{path}: no iteration rows")
+    gap = next((i for i in range(len(rows)) if i not in rows), None)
+    if gap is not None:  # the runner writes rows 0, 1, ..., N; row i is iteration i's commit
+        listed = ", ".join(str(i) for i in sorted(rows)[:6]) + (", ..." if len(rows) > 6 else "")
+        raise UserInputError(f"{path}: no row for iteration {gap} (rows must be iterations "
+                             f"0, 1, ..., N; got {listed})")
     return [rows[i] for i in sorted(rows)]
+
+
+def _short(text: str, limit: int = 40) -> str:
+    return repr(text) if len(text) <= limit else f"{text[:limit]!r}..."
 
 
 def rows_frame(rows: list[IterationRow]):
@@ -300,14 +333,16 @@ def rows_frame(rows: list[IterationRow]):
 
 
 def build_summary(algo: str, seed: int, protocol: str, rows: list[IterationRow],
-                  best: IterationRow, tests: dict[str, dict], wall_s: float) -> dict[str, Any]:
+                  best: IterationRow, tests: dict[str, dict], wall_s: float,
+                  stress: dict[str, dict] | None = None) -> dict[str, Any]:
     """summary.json: the run's totals over rows 1..N, its best iteration (lowest
-    val_mean_l2) and that learner's test-track evaluations."""
+    val_mean_l2) and that learner's test-track evaluations; with ``loop.stress_tracks``, also
+    ``stress``: per stress track the closed-loop safety figures (:data:`STRESS_KEYS`)."""
     rounds = rows[1:]
     queries = [row.queries for row in rounds]
     capped = [row.iteration for row in rounds if row.capped]
     truly_unsafe = sum(row.queries - row.queries_true["safe"] for row in rounds)
-    return {
+    summary = {
         "algo": algo,
         "seed": seed,
         "protocol": protocol,
@@ -327,6 +362,15 @@ def build_summary(algo: str, seed: int, protocol: str, rows: list[IterationRow],
                  for t, r in tests.items()},
         "wall_s": round(wall_s, 2),
     }
+    if stress:
+        summary["stress"] = {track: {key: result[key] for key in STRESS_KEYS}
+                             for track, result in stress.items()}
+    return summary
+
+
+STRESS_KEYS = ("mean_l2", "unsafe_share", "offroad_events", "offroad_per_km",
+               "mean_abs_lateral_m", "distance_m", "clean_laps", "full_lap_share")
+"""What summary.json keeps of each stress-track evaluation (learning.evaluate)."""
 
 
 def write_summary(path: Path, summary: dict[str, Any]) -> None:
@@ -336,16 +380,19 @@ def write_summary(path: Path, summary: dict[str, Any]) -> None:
 def read_summary(path: Path) -> dict[str, Any]:
     """A summary.json; the keys the report uses are checked for type (one line each)."""
     path = Path(path)
+    text = _read_record(path, "a text JSON file")
     try:
-        payload = json.loads(path.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise UserInputError(f"{path}: not a text JSON file") from None
+        payload = json.loads(text)
     except json.JSONDecodeError as error:
         raise UserInputError(
             f"{path}: not valid JSON ({error.msg} at line {error.lineno})"
         ) from None
+    except RecursionError:
+        raise UserInputError(f"{path}: not a summary.json (JSON nested too deeply)") from None
     if not isinstance(payload, dict):
-        raise UserInputError(f"{path}: expected a JSON object")
+        raise UserInputError(
+            f"{path}: expected a JSON object, got a JSON {_json_kind(payload)}"
+        )
 
     def number(value: Any, key: str) -> float:
         if value is None:
@@ -363,7 +410,19 @@ def read_summary(path: Path) -> dict[str, Any]:
     summary["test_mean_l2"] = {
         str(track): number(value, f"test_mean_l2.{track}") for track, value in tracks.items()
     }
+    stress = payload.get("stress") or {}
+    if not isinstance(stress, dict) or not all(isinstance(v, dict) for v in stress.values()):
+        raise UserInputError(f"{path}: stress is not an object of track -> figures")
+    for track, figures in stress.items():
+        for key, value in figures.items():
+            if value is not None:
+                number(value, f"stress.{track}.{key}")
     return summary
+
+
+def _json_kind(value: Any) -> str:
+    return {list: "array", str: "string", bool: "boolean", type(None): "null"}.get(
+        type(value), "number")
 
 
 def summary_metrics(summary: dict) -> dict:

@@ -28,7 +28,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from sdagger_cli.errors import UserInputError
+from sdagger_cli.errors import RunInUse, UserInputError
 from sdagger_cli.io import atomic_write_text
 
 SEED_DIR = re.compile(r"^seed_(\d+)$")
@@ -37,14 +37,16 @@ REPORT = "report"
 
 
 @contextmanager
-def file_lock(path: Path, wait: bool = True, busy: str = "") -> Iterator[None]:
-    """An exclusive flock on ``path`` (created); ``wait=False`` fails at once with ``busy``."""
+def file_lock(path: Path, wait: bool = True, busy: str = "",
+              error: type[Exception] = UserInputError) -> Iterator[None]:
+    """An exclusive flock on ``path`` (created); ``wait=False`` raises ``error(busy)`` at once
+    when another process holds it."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w") as handle:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
         except BlockingIOError:
-            raise UserInputError(busy or f"{path} is locked by another process") from None
+            raise error(busy or f"{path} is locked by another process") from None
         try:
             yield
         finally:
@@ -118,6 +120,33 @@ class RunDir:
     def finished(self) -> bool:
         return self.done.is_file()
 
+    @property
+    def _lock(self) -> Path:
+        return self.path.parent / f".{self.path.name}.lock"
+
+    @property
+    def running(self) -> bool:
+        """Whether a process holds this run now (its lock is taken), in any process."""
+        try:
+            handle = open(self._lock)
+        except OSError:
+            return False
+        with handle:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return True
+            fcntl.flock(handle, fcntl.LOCK_UN)
+            return False
+
+    def completed_iterations(self) -> int:
+        """Aggregation iterations committed so far (rows of iterations.csv after row 0)."""
+        try:
+            with open(self.iterations, "rb") as handle:
+                return max(sum(1 for _ in handle) - 2, 0)
+        except OSError:
+            return 0
+
     # -- life cycle -------------------------------------------------------------------------
     def check(self, resume: bool, force: bool) -> None:
         """An existing run directory is an error unless --resume or --force says what to do."""
@@ -139,9 +168,9 @@ class RunDir:
     @contextmanager
     def exclusive(self) -> Iterator[None]:
         """One process per run directory: a second one fails at once instead of interleaving."""
-        lock = self.path.parent / f".{self.path.name}.lock"
-        with file_lock(lock, wait=False, busy=f"{self.path} is in use by another sdagger "
-                                               "process"):
+        lock = self._lock
+        with file_lock(lock, wait=False, error=RunInUse,
+                       busy=f"{self.path} is in use by another sdagger process"):
             try:
                 yield
             finally:

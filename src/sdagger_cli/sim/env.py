@@ -23,7 +23,8 @@ from highway_env.vehicle.kinematics import Vehicle
 from sdagger_cli.config.schema import Config, VehicleConfig
 from sdagger_cli.sim.camera import CameraRig
 from sdagger_cli.sim.expert import CarState, wrap_angle
-from sdagger_cli.sim.track import Track, load_track
+from sdagger_cli.sim.track import Track
+from sdagger_cli.sim.track_file import load_track
 
 
 def min_turn_radius(length_m: float, max_wheel_angle_deg: float) -> float:

@@ -1,4 +1,4 @@
-"""Track files (tracks/*.yaml): loading, validation, geometry queries and the highway-env road.
+"""Track geometry: the pieces of a circuit, queries along it, its checks and the highway-env road.
 
 Sign convention, used everywhere in sdagger: the world frame is x east, y north; headings are
 counter-clockwise from +x; curvature, steering and lateral offset are positive to the LEFT.
@@ -12,23 +12,14 @@ import bisect
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
-from typing import Any
 
 import numpy as np
-import yaml
 
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.paths import tracks_dir
 
 MAX_PIECE_RAD = math.pi / 2
 CLOSURE_TOLERANCE_M = 0.05
 CLOSURE_TOLERANCE_DEG = 0.1
-MIN_WIDTH_M = 3.0
-MAX_WIDTH_M = 20.0
-_TOP_KEYS = {"name", "width", "start", "segments", "description"}
-_START_KEYS = {"x", "y", "heading_deg"}
-_ARC_KEYS = {"radius", "angle_deg"}
 
 
 @dataclass(frozen=True)
@@ -225,114 +216,6 @@ def _build_pieces(spec: TrackSpec) -> list[Piece]:
     return pieces
 
 
-# ----------------------------------------------------------------------------- loading
-
-
-def resolve_track_path(name_or_path: str | Path) -> Path:
-    """A shipped track name (``train``) or a path to any track YAML file."""
-    text = str(name_or_path)
-    candidate = Path(text).expanduser()
-    if candidate.suffix in {".yaml", ".yml"} or "/" in text or candidate.exists():
-        if not candidate.is_file():
-            raise UserInputError(f"track file not found: {text}")
-        return candidate
-    shipped = tracks_dir() / f"{text}.yaml"
-    if not shipped.is_file():
-        names = ", ".join(shipped_track_names()) or "none"
-        raise UserInputError(f"unknown track {text!r}; shipped tracks: {names}, or give a path")
-    return shipped
-
-
-def shipped_track_names() -> list[str]:
-    return sorted(p.stem for p in tracks_dir().glob("*.yaml"))
-
-
-def load_track(name_or_path: str | Path, min_turn_radius: float = 0.0) -> Track:
-    """Load, validate and build a track. Every problem is one UserInputError line."""
-    path = resolve_track_path(name_or_path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f" (line {mark.line + 1})" if mark is not None else ""
-        raise UserInputError(f"{path}: not valid YAML{where}") from None
-    spec = parse_track_spec(raw, str(path), min_turn_radius)
-    track = Track(spec)
-    check_closure(track)
-    check_no_overlap(track)
-    return track
-
-
-def _number(value: Any, where: str, positive: bool = True) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise UserInputError(f"{where}: must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise UserInputError(f"{where}: must be finite, got {value}")
-    if positive and value <= 0:
-        raise UserInputError(f"{where}: must be positive, got {value:g}")
-    return value
-
-
-def _mapping(value: Any, where: str, required: set[str], allowed: set[str]) -> dict:
-    if not isinstance(value, dict):
-        raise UserInputError(f"{where}: must be a mapping, got {type(value).__name__}")
-    unknown = sorted(set(value) - allowed)
-    if unknown:
-        raise UserInputError(f"{where}: unknown key {unknown[0]!r} (allowed: {sorted(allowed)})")
-    missing = sorted(required - set(value))
-    if missing:
-        raise UserInputError(f"{where}: missing field {missing[0]!r}")
-    return value
-
-
-def parse_track_spec(raw: Any, source: str, min_turn_radius: float = 0.0) -> TrackSpec:
-    """Check keys, types and ranges of a parsed track file (closure is checked on the Track)."""
-    top = _mapping(raw, source, _TOP_KEYS - {"description"}, _TOP_KEYS)
-    name = top["name"]
-    if not isinstance(name, str) or not name.strip():
-        raise UserInputError(f"{source}: name must be a non-empty string")
-    width = _number(top["width"], f"{source}: width")
-    if not MIN_WIDTH_M <= width <= MAX_WIDTH_M:
-        raise UserInputError(
-            f"{source}: width {width:g} m is outside [{MIN_WIDTH_M:g}, {MAX_WIDTH_M:g}] m"
-        )
-    start = _mapping(top["start"], f"{source}: start", _START_KEYS, _START_KEYS)
-    start_pose = (
-        _number(start["x"], f"{source}: start.x", positive=False),
-        _number(start["y"], f"{source}: start.y", positive=False),
-        math.radians(_number(start["heading_deg"], f"{source}: start.heading_deg", False)),
-    )
-    segments_raw = top["segments"]
-    if not isinstance(segments_raw, list) or not segments_raw:
-        raise UserInputError(f"{source}: segments must be a non-empty list")
-    segments = []
-    for i, item in enumerate(segments_raw):
-        where = f"{source}: segments[{i}]"
-        if not isinstance(item, dict) or len(item) != 1:
-            raise UserInputError(
-                f"{where}: must be one of {{straight: L}}, {{left: {{radius, angle_deg}}}}, "
-                "{right: {radius, angle_deg}}"
-            )
-        (kind, body), = item.items()
-        if kind == "straight":
-            segments.append(("straight", _number(body, f"{where}.straight"), 0.0))
-        elif kind in ("left", "right"):
-            arc = _mapping(body, f"{where}.{kind}", _ARC_KEYS, _ARC_KEYS)
-            radius = _number(arc["radius"], f"{where}.{kind}.radius")
-            angle = _number(arc["angle_deg"], f"{where}.{kind}.angle_deg")
-            if angle > 360:
-                raise UserInputError(f"{where}.{kind}.angle_deg: {angle:g} exceeds 360")
-            floor = max(min_turn_radius, width / 2)
-            if radius < floor:
-                raise UserInputError(
-                    f"{where}.{kind}.radius: {radius:g} m is below the minimum of {floor:.2f} m "
-                    "(the vehicle's turning radius, or half the road width)"
-                )
-            segments.append((kind, radius, angle))
-        else:
-            raise UserInputError(f"{where}: unknown segment kind {kind!r} (straight, left, right)")
-    return TrackSpec(name.strip(), width, start_pose, tuple(segments), source)
 
 
 def check_closure(track: Track) -> None:
@@ -360,13 +243,20 @@ def check_no_overlap(track: Track, spacing_m: float = 1.0) -> None:
     count = max(int(math.ceil(track.length / spacing_m)), 8)
     s = np.linspace(0.0, track.length, count, endpoint=False)
     pts = track.poses(s)[:, :2]
-    ds = np.abs(s[:, None] - s[None, :])
-    along = np.minimum(ds, track.length - ds)
-    dist = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
-    clash = (along > 3 * track.width) & (dist < track.width + 1.0)
-    if clash.any():
-        i, j = np.argwhere(clash)[0]
-        raise UserInputError(
-            f"{track.spec.source}: the road overlaps itself near s = {s[i]:.0f} m and "
-            f"s = {s[j]:.0f} m (centrelines {dist[i, j]:.1f} m apart, width {track.width:g} m)"
-        )
+    block = 1024  # rows at a time: memory stays O(block x count) on a long loop
+    for first in range(0, count, block):
+        rows = slice(first, first + block)
+        ds = np.abs(s[rows, None] - s[None, :])
+        along = np.minimum(ds, track.length - ds)
+        dist = np.hypot(pts[rows, None, 0] - pts[None, :, 0], pts[rows, None, 1] - pts[None, :, 1])
+        clash = (along > 3 * track.width) & (dist < track.width + 1.0)
+        if clash.any():
+            i, j = np.argwhere(clash)[0]
+            _overlap(track, s[first + i], s[j], dist[i, j])
+
+
+def _overlap(track: Track, s_i: float, s_j: float, gap: float) -> None:
+    raise UserInputError(
+        f"{track.spec.source}: the road overlaps itself near s = {s_i:.0f} m and "
+        f"s = {s_j:.0f} m (centrelines {gap:.1f} m apart, width {track.width:g} m)"
+    )

@@ -116,10 +116,11 @@ def run_bench(
 ) -> dict[str, float]:
     """All benchmark figures, measured in this one process, one after another."""
     import torch
-    from tqdm import tqdm
+
+    from sdagger_cli.progress import progress_bar
 
     torch.set_num_threads(1)
-    stages = tqdm(total=3, desc="bench", disable=not progress)
+    stages = progress_bar(total=3, desc="bench", disable=not progress)
     env_rate = bench_env(config, track, seconds)
     stages.update()
     camera_fps = bench_camera(config, track, seconds)

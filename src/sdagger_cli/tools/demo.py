@@ -11,7 +11,7 @@ from sdagger_cli.report.build import write_report
 from sdagger_cli.runs.grid import compare
 from sdagger_cli.runs.rundir import RunDir
 from sdagger_cli.sim.env import TrackEnv
-from sdagger_cli.sim.track import shipped_track_names
+from sdagger_cli.sim.track_file import shipped_track_names
 from sdagger_cli.tools.drive import ExpertPolicy, LearnedDriver, drive
 from sdagger_cli.tools.viz import save_track_figure
 

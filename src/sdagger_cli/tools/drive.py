@@ -8,8 +8,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
-from tqdm import tqdm
 
+from sdagger_cli.progress import progress_bar
 from sdagger_cli.sim.env import TrackEnv
 from sdagger_cli.sim.expert import Expert
 from sdagger_cli.sim.fleet import Fleet
@@ -76,7 +76,7 @@ def drive(
     offroad = 0
     abs_lateral = 0.0
     try:
-        for _ in tqdm(range(steps), desc=f"driving {env.track.name}", disable=not progress):
+        for _ in progress_bar(range(steps), desc=f"driving {env.track.name}", disable=not progress):
             action = policy.act(fleet)[0]
             ds, left_road = fleet.step(0, np.asarray(action, np.float32))
             distance += abs(ds)
