@@ -6,7 +6,6 @@ Bad input of any kind prints one line on stderr and exits with code 2.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -229,20 +228,6 @@ def _make_results(base: Path) -> Path:
     return base
 
 
-def _preflight_grid(algos: list[str], overrides: list[str]):
-    """What compare and demo will run, checked before their results folder is made: each
-    algorithm's config, parameters and tracks (runs.loop.preflight). Returns the last
-    config (the experiment's name is the same for all)."""
-    from sdagger_cli.config.load import load_config
-    from sdagger_cli.runs.loop import preflight
-
-    config = None
-    for name in algos:
-        config = load_config(overrides, algo=_algorithm_name(name))
-        preflight(config)
-    return config
-
-
 @app.command("eval")
 def evaluate(
     checkpoint: Annotated[Path, typer.Option("--checkpoint", help="A policy .pt or a run's "
@@ -347,21 +332,15 @@ def compare(
     overrides: Overrides = None,
 ) -> None:
     """Run the grid of algorithms x seeds as independent jobs; finished jobs are skipped."""
-    from sdagger_cli.runs.grid import compare as run_compare
+    from sdagger_cli.runs.grid import check_grid, plan, run_grid
 
-    names = [_algorithm_name(a.strip()) for a in algos.split(",") if a.strip()]
-    if not names:
-        raise UserInputError("--algos: give at least one algorithm")
-    experiment = _preflight_grid(names, overrides or []).experiment
-    if executor not in ("local", "ray"):
-        raise UserInputError(f"--executor must be local or ray, got {executor!r}")
-    if executor == "ray" and importlib.util.find_spec("ray") is None:
-        raise UserInputError(
-            "--executor ray needs Ray: pip install 'sdagger[ray]' (or 'ray>=2.9')"
-        )
-    base = _make_results(_results_base(results))
-    run_compare(names, seeds, overrides or [], base / experiment, executor, address, workers)
-    print(f"results: {base / experiment}  (next: sdagger report {base / experiment})")
+    names = [a.strip() for a in algos.split(",") if a.strip()]
+    check_grid(names, seeds, executor)
+    out = (results or Path("results")) / _config(overrides).experiment
+    jobs = plan(names, list(range(seeds)), overrides or [], out, workers)
+    _make_results(_results_base(results))  # last: no other mistake hides behind it
+    run_grid(jobs, executor, address, workers)
+    print(f"results: {out}  (next: sdagger report {out})")
 
 
 @app.command()
@@ -373,8 +352,8 @@ def report(
     from sdagger_cli.report.build import write_report
     from sdagger_cli.report.read import discover_runs
 
-    discover_runs(directory)  # every run read and checked first: a damaged file is one
-    result = write_report(directory)  # line, before any progress output or report file
+    found = discover_runs(directory)  # every run read and checked first: a damaged file is
+    result = write_report(directory, found=found)  # one line, before any report output
     print(f"report: {result.report_dir}  ({len(result.written)} files)")
     for item in result.skipped:
         print(f"  skipped {item}")
@@ -392,10 +371,11 @@ def demo(
     overrides: Overrides = None,
 ) -> None:
     """The main job: every algorithm on the demo preset, the report, track maps and videos."""
-    from sdagger_cli.tools.demo import DEMO_ALGOS, run_demo
+    from sdagger_cli.tools.demo import plan_demo, run_demo
 
-    _preflight_grid(list(DEMO_ALGOS), ["experiment=demo", *(overrides or [])])  # as run_demo
-    run_demo(_make_results(_results_base(results)), workers, overrides or [])
+    demo_plan = plan_demo(results or Path("results"), workers, overrides or [])
+    _make_results(_results_base(results))  # last: no other mistake hides behind it
+    run_demo(demo_plan)
 
 
 def _usage_line(error) -> str:

@@ -163,7 +163,8 @@ def _index(result: ReportResult) -> str:
 
 
 def write_report(
-    results_dir: Path, progress: bool = True, require_full_grid: bool = True
+    results_dir: Path, progress: bool = True, require_full_grid: bool = True,
+    found: tuple[dict[str, list[Run]], list[str]] | None = None,
 ) -> ReportResult:
     """Regenerate every table and figure of ``results_dir`` into its report folder.
 
@@ -173,10 +174,11 @@ def write_report(
     holds no complete run, or a finished run's rows, summary or evaluation states are corrupt
     (the message names the file). With ``require_full_grid``, an (algorithm, seed) pair of
     the grid with no directory is missing. Runs with iterations that ended on the step cap
-    are named in ``ReportResult.warnings``.
+    are named in ``ReportResult.warnings``. ``found``: what :func:`discover_runs` already
+    returned for ``results_dir``, so that the runs are not read twice.
     """
     results_dir = Path(results_dir)
-    runs, missing = discover_runs(results_dir, progress, require_full_grid)
+    runs, missing = found or discover_runs(results_dir, progress, require_full_grid)
     out = report_dir_of(results_dir)
     result = ReportResult(results_dir, out, missing=missing,
                           runs={algo: [run.seed for run in rs] for algo, rs in runs.items()},

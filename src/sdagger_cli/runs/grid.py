@@ -219,21 +219,32 @@ def run_ray(jobs: list[Job], address: str | None, workers: int, bar, outcome: Ou
             ray.shutdown()
 
 
-def compare(algos: list[str], seeds: int, overrides: list[str], results: Path,
-            executor: str = "local", address: str | None = None, workers: int = 2,
-            progress: bool = True, log=print) -> Outcome:
-    """Run the grid. Finished jobs and jobs another process holds are skipped (``log`` says
-    which); a failed job does not stop the others, and :class:`JobsFailed` names it at the
-    end."""
+def check_grid(algos: list[str], seeds: int, executor: str) -> None:
+    """The grid's own arguments: known algorithms, at least one seed, a known executor (Ray
+    importable when asked for). One line each, before anything else."""
+    import importlib.util
+
     from sdagger_cli.algorithms import get_algorithm
 
+    if not algos:
+        raise UserInputError("--algos: give at least one algorithm")
     for algo in algos:
         get_algorithm(algo)
     if seeds < 1:
         raise UserInputError("--seeds must be at least 1")
     if executor not in ("local", "ray"):
         raise UserInputError(f"--executor must be local or ray, got {executor!r}")
-    jobs = plan(algos, list(range(seeds)), overrides, results, workers)
+    if executor == "ray" and importlib.util.find_spec("ray") is None:
+        raise UserInputError(
+            "--executor ray needs Ray: pip install 'sdagger[ray]' (or 'ray>=2.9')"
+        )
+
+
+def run_grid(jobs: list[Job], executor: str = "local", address: str | None = None,
+             workers: int = 2, progress: bool = True, log=print) -> Outcome:
+    """Run the planned jobs. Finished jobs and jobs another process holds are skipped
+    (``log`` says which); a failed job does not stop the others, and :class:`JobsFailed`
+    names it at the end."""
     outcome = Outcome(finished=[job for job in jobs if job.run.finished])
     pending = [job for job in jobs if not job.run.finished]
     bar = progress_bar(total=len(jobs), initial=len(outcome.finished), unit="jobs",
@@ -251,3 +262,13 @@ def compare(algos: list[str], seeds: int, overrides: list[str], results: Path,
     if outcome.failed:
         raise JobsFailed(outcome)
     return outcome
+
+
+def compare(algos: list[str], seeds: int, overrides: list[str], results: Path,
+            executor: str = "local", address: str | None = None, workers: int = 2,
+            progress: bool = True, log=print) -> Outcome:
+    """The grid in one call: :func:`check_grid`, :func:`plan` (every check, nothing written),
+    then :func:`run_grid`."""
+    check_grid(algos, seeds, executor)
+    jobs = plan(algos, list(range(seeds)), overrides, results, workers)
+    return run_grid(jobs, executor, address, workers, progress, log)

@@ -3,12 +3,14 @@ and two videos (the expert on the train track, Selective SafeDAgger's best polic
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from sdagger_cli.config.load import load_config
+from sdagger_cli.config.schema import Config
 from sdagger_cli.learning.checkpoint import load_learner
 from sdagger_cli.report.build import write_report
-from sdagger_cli.runs.grid import compare
+from sdagger_cli.runs.grid import Job, check_grid, plan, run_grid
 from sdagger_cli.runs.rundir import RunDir
 from sdagger_cli.sim.env import TrackEnv
 from sdagger_cli.sim.track_file import shipped_track_names
@@ -19,12 +21,29 @@ DEMO_ALGOS = ("selective", "safedagger", "ensembledagger", "dagger", "bc")
 VIDEO_SECONDS = 60.0
 
 
-def run_demo(base: Path, workers: int, overrides: list[str], log=print) -> None:
+@dataclass(frozen=True)
+class DemoPlan:
+    """The demo, checked and planned (:func:`plan_demo`) before its results folder is made."""
+
+    config: Config
+    out: Path
+    jobs: list[Job]
+    workers: int
+
+
+def plan_demo(base: Path, workers: int, overrides: list[str]) -> DemoPlan:
+    """Every check of the demo's grid (runs.grid.plan), nothing written."""
     overrides = ["experiment=demo", *overrides]
     config = load_config(overrides)
     out = Path(base) / config.experiment
+    check_grid(list(DEMO_ALGOS), 1, "local")
+    return DemoPlan(config, out, plan(list(DEMO_ALGOS), [0], overrides, out, workers), workers)
+
+
+def run_demo(demo: DemoPlan, log=print) -> None:
+    config, out = demo.config, demo.out
     log(f"[1/3] {len(DEMO_ALGOS)} algorithms on the '{config.experiment}' preset -> {out}")
-    compare(list(DEMO_ALGOS), 1, overrides, out, "local", None, workers)
+    run_grid(demo.jobs, "local", None, demo.workers)
     log("[2/3] report")
     report = write_report(out)
     log("[3/3] track maps and videos")
