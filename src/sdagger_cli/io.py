@@ -9,6 +9,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from sdagger_cli.errors import UserInputError
+
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     """Call ``write(tmp_path)``, then move the temporary file onto ``path`` in one step."""
@@ -24,6 +26,32 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def read_bounded(path: Path, limit: int, what: str) -> bytes:
+    """The bytes of ``path``, refused in one line (UserInputError) when it is a directory,
+    cannot be read, or holds more than ``limit`` bytes (checked before reading, and again
+    while reading, for a file that grows). ``what`` names the file's kind in messages."""
+    path = Path(path)
+    too_big = f"is too big for {what} (at most {_size(limit)})"
+    try:
+        size = path.stat().st_size
+        if size > limit:
+            raise UserInputError(f"{path}: {size} bytes {too_big}")
+        with open(path, "rb") as handle:
+            data = handle.read(limit + 1)
+    except IsADirectoryError:
+        raise UserInputError(f"{path}: is a directory, not {what}") from None
+    except OSError as error:
+        raise UserInputError(f"{path}: cannot be read ({error.strerror or error})") from None
+    if len(data) > limit:
+        raise UserInputError(f"{path}: {too_big}")
+    return data
+
+
+def _size(limit: int) -> str:
+    return f"{limit >> 20} MiB" if limit >= 1 << 20 and not limit % (1 << 20) else \
+        f"{limit // 1024} KiB"
 
 
 def _umask() -> int:

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.io import atomic_write_json, atomic_write_text
+from sdagger_cli.io import atomic_write_json, atomic_write_text, read_bounded
 from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
 
 REQUIRED_COLUMNS = ("iteration", "queries")
@@ -37,16 +37,7 @@ MAX_RECORD_BYTES = 16 << 20
 def _read_record(path: Path, what: str) -> str:
     """A record file's text: refused in one line when it is not a file, too big (checked
     before reading) or not UTF-8 text."""
-    try:
-        size = path.stat().st_size
-        if size > MAX_RECORD_BYTES:
-            raise UserInputError(f"{path}: {size} bytes is too big for {what} (at most "
-                                 f"{MAX_RECORD_BYTES >> 20} MiB)")
-        data = path.read_bytes()
-    except IsADirectoryError:
-        raise UserInputError(f"{path}: is a directory, not {what}") from None
-    except OSError as error:
-        raise UserInputError(f"{path}: cannot be read ({error.strerror or error})") from None
+    data = read_bounded(path, MAX_RECORD_BYTES, what)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError:

@@ -14,6 +14,7 @@ from typing import Any
 import yaml
 
 from sdagger_cli.errors import UserInputError
+from sdagger_cli.io import read_bounded
 from sdagger_cli.paths import tracks_dir
 from sdagger_cli.sim.track import Track, TrackSpec, check_closure, check_no_overlap
 
@@ -116,20 +117,7 @@ class TrackYamlLoader(yaml.SafeLoader):
 def read_track_yaml(path: Path) -> Any:
     """The parsed YAML of a track file: refused in one line, naming the file, when it is too
     big (checked before reading), not UTF-8 text, or not the plain YAML a track needs."""
-    try:
-        size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise UserInputError(
-                f"{path}: {size} bytes is too big for a track file (at most "
-                f"{MAX_FILE_BYTES // 1024} KiB)"
-            )
-        with open(path, "rb") as handle:
-            data = handle.read(MAX_FILE_BYTES + 1)
-    except OSError as error:
-        raise UserInputError(f"{path}: cannot be read ({error.strerror or error})") from None
-    if len(data) > MAX_FILE_BYTES:
-        raise UserInputError(f"{path}: too big for a track file (at most "
-                             f"{MAX_FILE_BYTES // 1024} KiB)")
+    data = read_bounded(path, MAX_FILE_BYTES, "a track file")
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as error:
