@@ -446,16 +446,16 @@ def done_mtimes(results: Path, algos) -> dict:
     return {a: (RunDir.of(results, a, 0).path / "DONE").stat().st_mtime_ns for a in algos}
 
 
-def test_compare_plans_the_costliest_algorithm_first(tmp_path):
+def test_compare_plans_seed_by_seed_the_costliest_algorithm_first(tmp_path):
     """The ensembles train K policies per iteration (ThriftyDAgger a risk critic too): started
-    first, they do not finish last alone while the other workers idle."""
+    first, they do not finish last alone while the other workers idle. Seed by seed, so that a
+    long study has each seed's records complete (to commit) before the next seed's."""
     from sdagger_cli.runs.grid import plan
 
     jobs = plan(ALGOS, [0, 1], SMOKE, tmp_path, workers=2)
-    assert [(j.algo, j.seed) for j in jobs[:4]] == [
-        ("thriftydagger", 0), ("thriftydagger", 1), ("ensembledagger", 0), ("ensembledagger", 1)]
     singles = [a for a in ALGOS if a not in ("ensembledagger", "thriftydagger")]
-    assert [j.algo for j in jobs[4::2]] == singles  # then in the registry's order
+    per_seed = ["thriftydagger", "ensembledagger", *singles]  # then in the registry's order
+    assert [(j.algo, j.seed) for j in jobs] == [(a, s) for s in (0, 1) for a in per_seed]
     assert not any(tmp_path.iterdir())  # planning writes nothing
 
 

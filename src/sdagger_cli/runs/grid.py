@@ -64,9 +64,11 @@ def run_job(job: Job) -> dict:
 
 def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path,
          workers: int) -> list[Job]:
-    """All jobs of the grid, the costliest algorithms first; the configs, each algorithm's
-    parameters and tracks (runs.loop.preflight), and the configs of runs already on disk are
-    checked here, before any runs."""
+    """All jobs of the grid, seed by seed and, within a seed, the costliest algorithm first
+    (a seed's records are complete as early as possible, and the long ensemble jobs do not
+    finish last alone); the configs, each algorithm's parameters and tracks
+    (runs.loop.preflight), and the configs of runs already on disk are checked here, before
+    any runs."""
 
     from sdagger_cli.config.load import check_same_config
     from sdagger_cli.runs.loop import preflight
@@ -77,7 +79,7 @@ def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path
     cost = {algo: preflight(config).relative_cost() for algo, config in configs.items()}
     ordered = sorted(algos, key=lambda algo: -cost[algo])  # longest first: shortest makespan
     jobs = [Job(a, s, tuple(overrides), str(results), configs[a].train.threads or threads,
-                configs[a].loop.iterations) for a in ordered for s in seeds]
+                configs[a].loop.iterations) for s in seeds for a in ordered]
     for job in jobs:  # a finished or half-done run is reused only under the same config
         check_same_config(configs[job.algo], job.run.config,
                           "rerun with the same overrides, or give another --results")
