@@ -329,13 +329,14 @@ def test_partial_results_report_the_rest_and_name_what_is_missing(tmp_path):
     assert result.missing == [
         "dagger/seed_1 (no DONE: unfinished run)",
         "bc/seed_0 (no summary.json)",
-        "ensembledagger/seed_1 (not run)",
     ]
+    assert result.not_run == ["ensembledagger/seed_1 (not run)"]  # fewer seeds: a note
     assert not result.complete and "dagger/seed_1" in result.missing_line()
     assert result.runs["dagger"] == [0] and result.runs["bc"] == [1]
     summary = {row["algo"]: row for row in read_csv(root / "report" / "summary_table.csv")}
     assert summary["dagger"]["seeds"] == "0" and summary["selective"]["seeds"] == "0;1"
-    assert "dagger/seed_1 (no DONE" in (root / "report" / "index.md").read_text()
+    index = (root / "report" / "index.md").read_text()
+    assert "dagger/seed_1 (no DONE" in index and "ensembledagger/seed_1 (not run)" in index
 
 
 def test_tables_needing_an_absent_algorithm_are_skipped(tmp_path):

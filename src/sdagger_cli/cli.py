@@ -364,6 +364,8 @@ def report(
         print(f"  skipped {item}")
     for warning in result.warnings:
         print(warning)
+    if result.not_run:
+        print(f"note: fewer seeds for some algorithms, not run: {', '.join(result.not_run)}")
     if not result.complete:
         raise UserInputError(result.missing_line())
 

@@ -49,7 +49,7 @@ from sdagger_cli.report.figures import (
 )
 from sdagger_cli.report.names import display_name
 from sdagger_cli.report.paired import paired_table
-from sdagger_cli.report.read import Run, discover_runs
+from sdagger_cli.report.read import Run, discover_runs, not_run
 from sdagger_cli.report.stress import has_stress, stress_figure, stress_table
 from sdagger_cli.report.table import Table
 from sdagger_cli.report.tables import (
@@ -79,6 +79,9 @@ class ReportResult:
     written: list[Path] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
     """Runs that could not be read, as ``"<algo>/<seed dir> (why)"``."""
+    not_run: list[str] = field(default_factory=list)
+    """Seeds that other algorithms have and these have not, as ``"<algo>/<seed dir> (not
+    run)"``: each table uses the seeds each algorithm has (read.not_run)."""
     skipped: list[str] = field(default_factory=list)
     """Tables and figures not made, as ``"<name> (why)"``."""
     runs: dict[str, list[int]] = field(default_factory=dict)
@@ -170,14 +173,15 @@ def _index(result: ReportResult) -> str:
         lines += ["", "## Warnings", "", *(f"- {item}" for item in result.warnings)]
     lines += ["", "## Files", ""]
     lines += [f"- [{path.name}]({path.name})" for path in result.written]
-    for heading, items in (("Skipped", result.skipped), ("Missing", result.missing)):
+    for heading, items in (("Skipped", result.skipped), ("Missing", result.missing),
+                           ("Not run (fewer seeds than other algorithms)", result.not_run)):
         if items:
             lines += ["", f"## {heading}", "", *(f"- {item}" for item in items)]
     return "\n".join(lines) + "\n"
 
 
 def write_report(
-    results_dir: Path, progress: bool = True, require_full_grid: bool = True,
+    results_dir: Path, progress: bool = True,
     found: tuple[dict[str, list[Run]], list[str]] | None = None,
 ) -> ReportResult:
     """Regenerate every table and figure of ``results_dir`` into its report folder.
@@ -186,15 +190,15 @@ def write_report(
     figures that need an absent algorithm are skipped (listed in ``ReportResult.skipped``,
     their stale files removed). Raises :class:`UserInputError` when the directory is missing,
     holds no complete run, or a finished run's rows, summary or evaluation states are corrupt
-    (the message names the file). With ``require_full_grid``, an (algorithm, seed) pair of
-    the grid with no directory is missing. Runs with iterations that ended on the step cap
+    (the message names the file). An (algorithm, seed) pair of the grid with no directory
+    is in ``ReportResult.not_run``. Runs with iterations that ended on the step cap
     are named in ``ReportResult.warnings``. ``found``: what :func:`discover_runs` already
     returned for ``results_dir``, so that the runs are not read twice.
     """
     results_dir = Path(results_dir)
-    runs, missing = found or discover_runs(results_dir, progress, require_full_grid)
+    runs, missing = found or discover_runs(results_dir, progress)
     out = report_dir_of(results_dir)
-    result = ReportResult(results_dir, out, missing=missing,
+    result = ReportResult(results_dir, out, missing=missing, not_run=not_run(results_dir),
                           runs={algo: [run.seed for run in rs] for algo, rs in runs.items()},
                           warnings=capped_warnings(runs))
     artifacts = _artifacts(runs)

@@ -90,13 +90,14 @@ def mean_over_seeds(runs: Sequence[Run], columns: Sequence[str]) -> pd.DataFrame
 
 
 def discover_runs(
-    results_dir: Path, progress: bool = False, require_full_grid: bool = True
+    results_dir: Path, progress: bool = False
 ) -> tuple[dict[str, list[Run]], list[str]]:
     """Read every finished run under ``results_dir``: (algo -> runs by seed, missing items).
 
     A run directory (:func:`sdagger_cli.runs.rundir.find_runs`) that is unfinished, or lacks
-    its rows or summary, is missing; with ``require_full_grid``, so is every (algorithm,
-    seed) pair of the grid that has no directory at all. Each item is ``"<run> (why)"``.
+    its rows or summary, is missing, as ``"<run> (why)"``. An (algorithm, seed) pair with no
+    directory at all is not missing but not run (:func:`not_run`): a study may give some
+    algorithms fewer seeds.
     """
     results_dir = Path(results_dir)
     if not results_dir.exists():
@@ -127,17 +128,22 @@ def discover_runs(
             if run_dir.eval_states(iteration).is_file():  # before it writes anything
                 read_eval_states(run_dir.eval_states(iteration))
         runs.setdefault(run.algo, []).append(run)
-    if require_full_grid:
-        seeds = sorted({run.seed for run in candidates})
-        present = {(run.algo, run.seed) for run in candidates}
-        for algo in order:
-            missing += [f"{RunDir.of(results_dir, algo, seed).name} (not run)" for seed in seeds
-                        if (algo, seed) not in present]
     if not runs:
         raise UserInputError(
             f"no complete runs in {results_dir}: missing " + "; ".join(missing)
         )
     return {algo: runs[algo] for algo in algo_order(runs)}, missing
+
+
+def not_run(results_dir: Path) -> list[str]:
+    """The (algorithm, seed) pairs of the grid with no run directory, as ``"<run> (not run)"``:
+    seeds that some algorithm under ``results_dir`` has and this one has not."""
+    candidates = find_runs(Path(results_dir))
+    seeds = sorted({run.seed for run in candidates})
+    present = {(run.algo, run.seed) for run in candidates}
+    return [f"{RunDir.of(Path(results_dir), algo, seed).name} (not run)"
+            for algo in algo_order(run.algo for run in candidates) for seed in seeds
+            if (algo, seed) not in present]
 
 
 def read_eval_states(path: Path) -> tuple[np.ndarray, np.ndarray]:
