@@ -50,8 +50,8 @@ NEW_FIELDS = ("queries_true", "rollout_steps", "rollout_offroad_events", "datase
 """The IterationRow fields an iterations file of before the protocol issue lacks."""
 CAPPED = {("ensembledagger", 1): (1, 3)}
 """Iterations that end on the step cap, with 5 queries short of QUERIES."""
-TABLES = ("query_table", "weakness_table", "test_tracks_table", "paired_table",
-          "claims_table", "iterations_table",
+TABLES = ("query_table", "weakness_table", "test_tracks_table", "aggregate_table",
+          "paired_table", "claims_table", "iterations_table",
           "summary_table", "stress_table")
 FIGURES = ("per_class_l2", "convergence", "queries_per_class", "unsafe_map", "closed_loop",
            "stress")
@@ -767,6 +767,44 @@ def test_paired_table_lists_every_other_algorithm_per_track(report):
                  for s in SEEDS]
         assert row["n"] == str(len(SEEDS))
         assert float(row["diff_mean"]) == pytest.approx(np.mean(diffs), abs=5e-5)
+
+
+def test_the_iqm_is_the_mean_of_the_middle_half_of_every_seed_and_track():
+    """12 scores (4 seeds x 3 tracks): the IQM drops the 3 lowest and 3 highest."""
+    from sdagger_cli.report.aggregate import iqm_interval, track_scores
+
+    l2 = {0: (0.1, 0.9, 0.5), 1: (0.2, 0.8, 0.45), 2: (0.3, 0.7, 0.4), 3: (5.0, 0.6, 0.35)}
+    runs = [_run_with_tests("selective", s, dict(zip(TRACKS, v, strict=True)))
+            for s, v in l2.items()]
+    scores = track_scores(runs)
+    middle = sorted(v for vs in l2.values() for v in vs)[3:9]
+    point, low, high = iqm_interval(scores)
+    assert point == pytest.approx(np.mean(middle))
+    assert low <= point <= high and high - low > 0.05  # 5.0 is an outlier the IQM ignores
+    assert iqm_interval(scores) == (point, low, high)  # the bootstrap's generator is fixed
+
+
+def test_the_iqm_interval_resamples_seeds_within_each_track():
+    """Track A scores 0, track B scores 1, 4 seeds each: a stratified resample always holds
+    four of each, so its IQM is always 0.5 (an unstratified one would not be)."""
+    from sdagger_cli.report.aggregate import iqm_interval
+
+    point, low, high = iqm_interval({"a": np.zeros(4), "b": np.ones(4)})
+    assert point == low == high == 0.5
+    point, low, high = iqm_interval({"a": np.array([0.3]), "b": np.array([0.5])})
+    assert point == 0.4 and math.isnan(low) and math.isnan(high)  # one seed: no interval
+
+
+def test_aggregate_table_has_one_row_per_algorithm_with_all_its_scores(report):
+    root, truth, _ = report
+    rows = read_csv(root / "report" / "aggregate_table.csv")
+    assert [r["algo"] for r in rows] == list(ALGOS)
+    for row in rows:
+        scores = [truth[row["algo"], s]["summary"]["test_mean_l2"][t] for s in SEEDS
+                  for t in TRACKS]
+        assert row["scores"] == str(len(scores)) and row["seeds"] == str(len(SEEDS))
+        assert float(row["mean"]) == pytest.approx(np.mean(scores), abs=5e-5)
+        assert float(row["iqm_low"]) <= float(row["iqm"]) <= float(row["iqm_high"])
 
 
 @pytest.mark.parametrize("mean, half, n, positive, expected", [

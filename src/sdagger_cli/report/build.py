@@ -8,7 +8,9 @@ evaluation states of its iterations. Output, in its report folder
 - tables (:mod:`sdagger_cli.report.tables`) as .md, .csv and .tex: ``query_table`` (paper
   table "Query to expert"), ``weakness_table`` ("Coefficient of weakness for each class"),
   ``test_tracks_table`` ("Mean l2-Norm on Unseen Test Track"), with the paper's published
-  values (:mod:`sdagger_cli.report.paper_values`) beside ours, ``paired_table`` (each
+  values (:mod:`sdagger_cli.report.paper_values`) beside ours, ``aggregate_table`` (the
+  IQM over seeds and tracks with a stratified-bootstrap interval: :mod:`.aggregate`),
+  ``paired_table`` (each
   algorithm against Selective SafeDAgger, paired over seeds: :mod:`.paired`),
   ``claims_table`` (each claim of the paper with its measured verdict: :mod:`.claims`),
   ``iterations_table`` (every
@@ -37,6 +39,7 @@ from pathlib import Path
 
 from sdagger_cli.io import atomic_write, atomic_write_text
 from sdagger_cli.progress import progress_bar
+from sdagger_cli.report.aggregate import aggregate_table
 from sdagger_cli.report.claims import claims_table
 from sdagger_cli.report.figures import (
     closed_loop_figure,
@@ -62,8 +65,8 @@ from sdagger_cli.report.tables import (
 )
 from sdagger_cli.runs.rundir import report_dir as report_dir_of
 
-TABLES = ("query_table", "weakness_table", "test_tracks_table", "paired_table",
-          "claims_table", "iterations_table", "summary_table", "stress_table")
+TABLES = ("query_table", "weakness_table", "test_tracks_table", "aggregate_table",
+          "paired_table", "claims_table", "iterations_table", "summary_table", "stress_table")
 FIGURES = ("per_class_l2", "convergence", "queries_per_class", "unsafe_map", "closed_loop",
            "stress")
 TABLE_SUFFIXES = (".md", ".csv", ".tex")
@@ -141,6 +144,8 @@ def _artifacts(runs: dict[str, list[Run]]) -> list[tuple[str, str, Callable | No
         ("weakness_table", "table", *need(has_selective, weakness_table, no_selective)),
         ("test_tracks_table", "table",
          *need(has_tracks, unseen_tracks_table, "no test_mean_l2 in any run's summary")),
+        ("aggregate_table", "table",
+         *need(has_tracks, aggregate_table, "no test_mean_l2 in any run's summary")),
         ("paired_table", "table",
          *need(has_selective and has_tracks and len(runs) > 1, paired_table,
                "needs complete selective runs, another algorithm and test tracks")),

@@ -1,0 +1,88 @@
+"""Test-track l2 aggregated over seeds and tracks: the interquartile mean (IQM) with a 95%
+stratified-bootstrap interval, as Agarwal et al. (2021, "Deep RL at the Edge of the
+Statistical Precipice") recommend for few runs.
+
+The scores of one algorithm are its returned policy's mean l2 on each unseen test track, one
+per (seed, track). The IQM is the mean of the middle 50% of all of them
+(``scipy.stats.trim_mean(x, 0.25)``). The interval is the percentile bootstrap of
+``scipy.stats.bootstrap`` with one sample per track, which resamples seeds within each track
+independently: rliable's stratified bootstrap. rliable itself is not used because its
+release pins ``arch<8``, and arch 7 does not import under pandas 3. The bootstrap generator
+is fixed (``BOOTSTRAP_SEED``), so the table is byte-identical for identical records.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats as scipy_stats
+
+from sdagger_cli.report.fmt import fmt_float
+from sdagger_cli.report.names import display_name
+from sdagger_cli.report.read import Run
+from sdagger_cli.report.stats import NAN
+from sdagger_cli.report.table import Table, frame
+
+BOOTSTRAP_SEED = 20211022
+"""The bootstrap's generator seed (fixed: the same records give the same interval)."""
+RESAMPLES = 10000
+
+
+def track_scores(runs: list[Run]) -> dict[str, np.ndarray]:
+    """Per test track, the finite test l2 of every seed, in seed order."""
+    tracks = sorted({t for run in runs for t in run.summary["test_mean_l2"]})
+    scores = {}
+    for track in tracks:
+        values = [float(run.summary["test_mean_l2"].get(track, NAN)) for run in runs]
+        scores[track] = np.array([v for v in values if math.isfinite(v)])
+    return {track: v for track, v in scores.items() if v.size}
+
+
+def iqm(*samples: np.ndarray, axis: int = -1) -> np.ndarray:
+    """The interquartile mean of all samples together (along ``axis``)."""
+    return scipy_stats.trim_mean(np.concatenate(samples, axis=axis), 0.25, axis=axis)
+
+
+def iqm_interval(scores: dict[str, np.ndarray]) -> tuple[float, float, float]:
+    """(IQM, low, high): the 95% stratified percentile-bootstrap interval (module doc); the
+    bounds are NaN unless every track has at least 2 seeds."""
+    samples = list(scores.values())
+    point = float(iqm(*samples)) if samples else NAN
+    if not samples or min(s.size for s in samples) < 2:
+        return point, NAN, NAN
+    result = scipy_stats.bootstrap(samples, iqm, n_resamples=RESAMPLES, method="percentile",
+                                   vectorized=True, rng=np.random.default_rng(BOOTSTRAP_SEED))
+    return point, float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
+def aggregate_table(runs: dict[str, list[Run]]) -> Table:
+    """Per algorithm: IQM of its (seed, track) test l2 with its 95% interval (module doc)."""
+    algos = [a for a in runs if track_scores(runs[a])]
+    header = ["Algorithm", "seeds", "scores", "IQM test l2", "95% interval", "mean test l2"]
+    csv_header = ["algo", "seeds", "scores", "iqm", "iqm_low", "iqm_high", "mean"]
+    shown, data, values = [], [], []
+    for algo in algos:
+        scores = track_scores(runs[algo])
+        point, low, high = iqm_interval(scores)
+        everything = np.concatenate(list(scores.values()))
+        seeds, count = str(len(runs[algo])), str(everything.size)
+        interval = f"[{fmt_float(low, 4)}, {fmt_float(high, 4)}]" if math.isfinite(low) else ""
+        shown.append([display_name(algo), seeds, count, fmt_float(point, 4), interval,
+                      fmt_float(float(everything.mean()), 4)])
+        data.append([algo, seeds, count, fmt_float(point, 4), fmt_float(low, 4),
+                     fmt_float(high, 4), fmt_float(float(everything.mean()), 4)])
+        values.append(point)
+    best = min(values, default=NAN)
+    bold = np.array([[False, False, False, v == best, False, False] for v in values], bool)
+    notes = [
+        "Test-track l2 of the returned policy, one score per (seed, unseen test track), "
+        "aggregated per algorithm: the interquartile mean (mean of the middle 50%) with its "
+        "95% stratified-bootstrap percentile interval (seeds resampled within each track, "
+        f"{RESAMPLES} resamples, scipy.stats; as rliable computes it), and the plain mean. "
+        "Lowest IQM in bold. No interval below 2 seeds. Unpaired: the paired differences "
+        "are in paired_table.",
+    ]
+    return Table("aggregate_table", "Test-track l2 aggregated over seeds and tracks (IQM)",
+                 notes, frame(header, shown), frame(csv_header, data),
+                 bold=bold if values else None)
