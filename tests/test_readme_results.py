@@ -1,6 +1,7 @@
-"""The README's result tables against the committed run records: every number the README
-quotes from `results/paper/` and `results/calibrated/paper/` is what `sdagger report`
-computes from those records, so the two cannot drift apart."""
+"""The README's results against the committed run records, so the two cannot drift apart:
+each generated block (`sdagger report <folder> --readme README.md`) is what the report
+computes from `results/paper/` and `results/calibrated/paper/` now, and every number of the
+typed seed-0 tables is seed 0's record."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from sdagger_cli.report.read import discover_runs
+from sdagger_cli.report.readme import readme_blocks, results_block
 from sdagger_cli.report.stress import stress_table
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,15 +39,35 @@ def readme_table(first_label: str, occurrence: int = 0) -> dict[str, list[str]]:
 
 
 @pytest.fixture(scope="module")
-def paper():
+def study():
+    """Every committed run of the paper protocol, by algorithm."""
     runs, missing = discover_runs(PAPER)
     assert not missing, missing
     return runs
 
 
-def test_the_committed_records_hold_all_eight_algorithms(paper):
-    assert list(paper) == list(EIGHT)  # the registry's order
-    assert all(len(runs) == 1 for runs in paper.values())  # one seed so far
+@pytest.fixture(scope="module")
+def paper(study):
+    """Seed 0 of every algorithm: what the typed tables quote."""
+    assert all(runs[0].seed == 0 for runs in study.values())
+    return {algo: runs[:1] for algo, runs in study.items()}
+
+
+def test_the_committed_records_hold_all_eight_algorithms(study):
+    assert list(study) == list(EIGHT)  # the registry's order
+    seeds = {algo: [run.seed for run in runs] for algo, runs in study.items()}
+    assert all(seeds[a] == seeds["selective"] for a in FIVE)  # the study's five: one grid
+    assert seeds["selective"] == list(range(len(seeds["selective"])))  # seeds 0..n-1
+
+
+@pytest.mark.parametrize("folder", ["results/paper", "results/calibrated/paper"])
+def test_each_readme_results_block_is_what_report_computes_from_the_records(folder):
+    blocks = readme_blocks(README)
+    assert set(blocks) == {"results/paper", "results/calibrated/paper"}
+    runs, missing = discover_runs(ROOT / folder)
+    assert not missing, missing
+    assert blocks[folder] == results_block(runs, folder), (
+        f"stale: run `sdagger report {folder} --readme README.md`")
 
 
 @pytest.mark.parametrize("label, algos, occurrence", [
@@ -70,6 +92,7 @@ def test_readme_calibrated_table_is_its_records():
     assert not missing, missing
     table = readme_table("test1 mean l2", 1)
     for track in ("test1", "test2", "test3"):
+        assert all(runs[a][0].seed == 0 for a in FIVE)
         expected = [f"{runs[a][0].summary['test_mean_l2'][track]:.3f}" for a in FIVE]
         assert table[f"{track} mean l2"] == expected, track
 

@@ -904,3 +904,39 @@ def test_per_class_figure_draws_the_95_percent_band_over_seeds():
     assert ys.min() == pytest.approx(0.4 - half) and ys.max() == pytest.approx(2.4 + half)
     single = per_class_l2_figure({"selective": [run(0, 0.2)]})
     assert not single.axes[0].collections  # one seed: no interval, no band
+
+
+def test_report_readme_rewrites_only_its_folders_block(report, tmp_path, monkeypatch, capsys):
+    """`sdagger report DIR --readme README.md`: without DIR's two marker lines it is one line
+    naming them, exit 2, nothing written; with them the block between becomes what
+    results_block computes from DIR's records, the rest of the README unchanged."""
+    from conftest import call_main
+    from sdagger_cli.report.read import discover_runs
+    from sdagger_cli.report.readme import begin_marker, end_marker, readme_blocks, results_block
+
+    root, _, _ = report
+    shutil.copytree(root, tmp_path / "results" / "smoke", ignore=shutil.ignore_patterns("report"))
+    readme = tmp_path / "README.md"
+    readme.write_text("# Title\n\nNo markers here.\n")
+    monkeypatch.chdir(tmp_path)
+    code, out, err = call_main(monkeypatch, capsys, "report", "results/smoke", "--readme",
+                               "README.md")
+    assert code == 2 and err.count("\n") == 1 and "README.md" in err
+    assert begin_marker("results/smoke") in err and end_marker("results/smoke") in err
+    assert readme.read_text() == "# Title\n\nNo markers here.\n"
+    assert not (tmp_path / "results" / "smoke" / "report").exists()  # checked before writing
+
+    other = f"{begin_marker('results/other')}\nkept\n{end_marker('results/other')}\n"
+    head = f"# Title\n\n{begin_marker('results/smoke')}\nstale\n{end_marker('results/smoke')}\n"
+    readme.write_text(head + "\nProse between.\n\n" + other)
+    code, out, _ = call_main(monkeypatch, capsys, "report", "results/smoke", "--readme",
+                             "README.md")
+    assert code == 0 and "block of results/smoke rewritten" in out
+    blocks = readme_blocks(readme.read_text())
+    runs, _ = discover_runs(tmp_path / "results" / "smoke")
+    assert blocks == {"results/smoke": results_block(runs, "results/smoke"),
+                      "results/other": "kept\n"}
+    assert "\nProse between.\n" in readme.read_text()
+    code, out, _ = call_main(monkeypatch, capsys, "report", "results/smoke", "--readme",
+                             "README.md")
+    assert code == 0 and "block of results/smoke unchanged" in out

@@ -352,13 +352,21 @@ def compare(
 def report(
     directory: Annotated[Path, typer.Argument(help="An experiment folder, e.g. results/smoke.")]
     = Path("results/default"),
+    readme: Annotated[Path | None, typer.Option(
+        "--readme", help="Also rewrite this folder's results block in this README "
+        "(between its two marker lines).")] = None,
 ) -> None:
     """Regenerate the paper's tables and figures from the files of a results folder."""
     from sdagger_cli.report.build import write_report
     from sdagger_cli.report.read import discover_runs
 
     found = discover_runs(directory)  # every run read and checked first: a damaged file is
-    result = write_report(directory, found=found)  # one line, before any report output
+    if readme is not None:  # one line, before any report output; so is a README without
+        from sdagger_cli.report.readme import readme_folder, results_block, update_readme
+
+        folder = readme_folder(readme, directory)  # its markers
+        update_readme(readme, folder, None)
+    result = write_report(directory, found=found)
     print(f"report: {result.report_dir}  ({len(result.written)} files)")
     for item in result.skipped:
         print(f"  skipped {item}")
@@ -366,6 +374,9 @@ def report(
         print(warning)
     if result.not_run:
         print(f"note: fewer seeds for some algorithms, not run: {', '.join(result.not_run)}")
+    if readme is not None:
+        changed = update_readme(readme, folder, results_block(found[0], folder))
+        print(f"readme: {readme}, block of {folder} {'rewritten' if changed else 'unchanged'}")
     if not result.complete:
         raise UserInputError(result.missing_line())
 

@@ -38,14 +38,19 @@ class Table:
         bold = np.zeros(self.shown.shape, bool) if self.bold is None else self.bold
         return bold & (self.shown.to_numpy() != "")
 
-    def markdown(self) -> str:
-        lines = [f"# {self.title}", ""]
-        for note in self.notes:  # a paragraph each, so that a WARNING stands apart
+    def markdown(self, heading: str = "#") -> str:
+        """The title under ``heading``, each note a paragraph (a WARNING stands apart), the
+        table."""
+        lines = [f"{heading} {self.title}", ""]
+        for note in self.notes:
             lines += [note, ""]
+        return "\n".join(lines) + "\n" + self.pipe_table()
+
+    def pipe_table(self) -> str:
+        """``shown`` as a markdown pipe table, bold cells marked."""
         shown = self.shown.where(~self._bold(), "**" + self.shown + "**")
         align = ["left"] + ["right"] * (shown.shape[1] - 1)
-        lines.append(shown.to_markdown(index=False, disable_numparse=True, colalign=align))
-        return "\n".join(lines) + "\n"
+        return shown.to_markdown(index=False, disable_numparse=True, colalign=align) + "\n"
 
     def csv(self) -> str:
         return self.data.to_csv(index=False, lineterminator="\n")
