@@ -5,20 +5,38 @@ typed seed-0 tables is seed 0's record."""
 
 from __future__ import annotations
 
+import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
 
+from sdagger_cli.report.build import FIGURE_SUFFIXES, FIGURES, TABLE_SUFFIXES, TABLES, write_report
 from sdagger_cli.report.read import discover_runs
 from sdagger_cli.report.readme import readme_blocks, results_block
 from sdagger_cli.report.stress import stress_table
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
-PAPER = ROOT / "results" / "paper"
-CALIBRATED = ROOT / "results" / "calibrated" / "paper"
+STUDIES = ("results/paper", "results/calibrated/paper")
 FIVE = ("selective", "safedagger", "ensembledagger", "dagger", "bc")
 EIGHT = (*FIVE, "hgdagger", "lazydagger", "thriftydagger")
+
+
+@pytest.fixture(scope="module")
+def committed(tmp_path_factory) -> Path:
+    """A copy of exactly the committed files under results/ (a running study's runs beside
+    them are not read); the folder itself where there is no git checkout."""
+    try:
+        listed = subprocess.run(["git", "ls-files", "-z", "results"], cwd=ROOT, check=True,
+                                capture_output=True, text=True).stdout.split("\0")
+    except (OSError, subprocess.CalledProcessError):
+        return ROOT
+    copy = tmp_path_factory.mktemp("committed")
+    for path in filter(None, listed):
+        (copy / path).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / path, copy / path)
+    return copy
 
 
 def readme_table(first_label: str, occurrence: int = 0) -> dict[str, list[str]]:
@@ -39,9 +57,9 @@ def readme_table(first_label: str, occurrence: int = 0) -> dict[str, list[str]]:
 
 
 @pytest.fixture(scope="module")
-def study():
+def study(committed):
     """Every committed run of the paper protocol, by algorithm."""
-    runs, missing = discover_runs(PAPER)
+    runs, missing = discover_runs(committed / "results" / "paper")
     assert not missing, missing
     return runs
 
@@ -60,14 +78,36 @@ def test_the_committed_records_hold_all_eight_algorithms(study):
     assert seeds["selective"] == list(range(len(seeds["selective"])))  # seeds 0..n-1
 
 
-@pytest.mark.parametrize("folder", ["results/paper", "results/calibrated/paper"])
-def test_each_readme_results_block_is_what_report_computes_from_the_records(folder):
+@pytest.mark.parametrize("folder", STUDIES)
+def test_each_readme_results_block_is_what_report_computes_from_the_records(committed, folder):
     blocks = readme_blocks(README)
-    assert set(blocks) == {"results/paper", "results/calibrated/paper"}
-    runs, missing = discover_runs(ROOT / folder)
+    assert set(blocks) == set(STUDIES)
+    runs, missing = discover_runs(committed / folder)
     assert not missing, missing
     assert blocks[folder] == results_block(runs, folder), (
         f"stale: run `sdagger report {folder} --readme README.md`")
+
+
+@pytest.mark.parametrize("folder", STUDIES)
+def test_the_committed_records_regenerate_the_committed_report(committed, folder, tmp_path):
+    """`sdagger report` on a fresh clone: every table and figure is made from the records
+    alone (only the stress suite's, which the calibrated study does not drive, may be
+    skipped), and every table is byte-identical to the committed one."""
+    fresh = tmp_path / "fresh"
+    shutil.copytree(committed / folder, fresh, ignore=shutil.ignore_patterns("report"))
+    result = write_report(fresh, progress=False)
+    assert result.complete, result.missing
+    skipped = {item.split(" ")[0] for item in result.skipped}
+    assert skipped <= {"stress_table", "stress"}, result.skipped
+    for name in TABLES:
+        for suffix in TABLE_SUFFIXES if name not in skipped else ():
+            made = (fresh / "report" / name).with_suffix(suffix).read_bytes()
+            kept = (committed / folder / "report" / name).with_suffix(suffix).read_bytes()
+            assert made == kept, f"{folder}/report/{name}{suffix} is stale"
+    for name in FIGURES:
+        if name not in skipped:
+            assert (fresh / "report" / name).with_suffix(FIGURE_SUFFIXES[0]).is_file(), name
+            assert (committed / folder / "report" / name).with_suffix(".png").is_file(), name
 
 
 @pytest.mark.parametrize("label, algos, occurrence", [
@@ -87,8 +127,8 @@ def test_readme_queries_row_is_the_records(paper):
     assert row == [f"{paper[a][0].summary['queries_total']:g}" for a in EIGHT]
 
 
-def test_readme_calibrated_table_is_its_records():
-    runs, missing = discover_runs(CALIBRATED)
+def test_readme_calibrated_table_is_its_records(committed):
+    runs, missing = discover_runs(committed / "results" / "calibrated" / "paper")
     assert not missing, missing
     table = readme_table("test1 mean l2", 1)
     for track in ("test1", "test2", "test3"):
