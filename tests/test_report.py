@@ -912,7 +912,13 @@ def test_report_readme_rewrites_only_its_folders_block(report, tmp_path, monkeyp
     results_block computes from DIR's records, the rest of the README unchanged."""
     from conftest import call_main
     from sdagger_cli.report.read import discover_runs
-    from sdagger_cli.report.readme import begin_marker, end_marker, readme_blocks, results_block
+    from sdagger_cli.report.readme import (
+        begin_marker,
+        end_marker,
+        readme_blocks,
+        results_block,
+        update_readme,
+    )
 
     root, _, _ = report
     shutil.copytree(root, tmp_path / "results" / "smoke", ignore=shutil.ignore_patterns("report"))
@@ -937,6 +943,6 @@ def test_report_readme_rewrites_only_its_folders_block(report, tmp_path, monkeyp
     assert blocks == {"results/smoke": results_block(runs, "results/smoke"),
                       "results/other": "kept\n"}
     assert "\nProse between.\n" in readme.read_text()
-    code, out, _ = call_main(monkeypatch, capsys, "report", "results/smoke", "--readme",
-                             "README.md")
-    assert code == 0 and "block of results/smoke unchanged" in out
+    before = readme.read_text()
+    assert not update_readme(readme, "results/smoke", blocks["results/smoke"])  # unchanged
+    assert readme.read_text() == before
