@@ -791,8 +791,8 @@ def test_the_iqm_interval_resamples_seeds_within_each_track():
 
     point, low, high = iqm_interval({"a": np.zeros(4), "b": np.ones(4)})
     assert point == low == high == 0.5
-    point, low, high = iqm_interval({"a": np.array([0.3]), "b": np.array([0.5])})
-    assert point == 0.4 and math.isnan(low) and math.isnan(high)  # one seed: no interval
+    point, low, high = iqm_interval({"a": np.array([0.3, 0.4]), "b": np.array([0.5, 0.6])})
+    assert point == pytest.approx(0.45) and math.isnan(low) and math.isnan(high)  # 2 seeds
 
 
 def test_aggregate_table_has_one_row_per_algorithm_with_all_its_scores(report):
@@ -804,7 +804,7 @@ def test_aggregate_table_has_one_row_per_algorithm_with_all_its_scores(report):
                   for t in TRACKS]
         assert row["scores"] == str(len(scores)) and row["seeds"] == str(len(SEEDS))
         assert float(row["mean"]) == pytest.approx(np.mean(scores), abs=5e-5)
-        assert float(row["iqm_low"]) <= float(row["iqm"]) <= float(row["iqm_high"])
+        assert row["iqm_low"] == row["iqm_high"] == ""  # 2 seeds: too few for a bootstrap
 
 
 @pytest.mark.parametrize("mean, half, n, positive, expected", [

@@ -24,6 +24,9 @@ from sdagger_cli.report.read import Run
 from sdagger_cli.report.stats import NAN
 from sdagger_cli.report.table import Table, frame
 
+MIN_SEEDS = 3
+"""Fewest seeds per track for an interval: below it a track has at most 3 distinct resamples
+and the percentile interval is far too narrow (the t-interval of 2 seeds is 12.7 s/sqrt 2)."""
 BOOTSTRAP_SEED = 20211022
 """The bootstrap's generator seed (fixed: the same records give the same interval)."""
 RESAMPLES = 10000
@@ -46,10 +49,10 @@ def iqm(*samples: np.ndarray, axis: int = -1) -> np.ndarray:
 
 def iqm_interval(scores: dict[str, np.ndarray]) -> tuple[float, float, float]:
     """(IQM, low, high): the 95% stratified percentile-bootstrap interval (module doc); the
-    bounds are NaN unless every track has at least 2 seeds."""
+    bounds are NaN unless every track has at least MIN_SEEDS seeds."""
     samples = list(scores.values())
     point = float(iqm(*samples)) if samples else NAN
-    if not samples or min(s.size for s in samples) < 2:
+    if not samples or min(s.size for s in samples) < MIN_SEEDS:
         return point, NAN, NAN
     result = scipy_stats.bootstrap(samples, iqm, n_resamples=RESAMPLES, method="percentile",
                                    vectorized=True, rng=np.random.default_rng(BOOTSTRAP_SEED))
@@ -80,8 +83,8 @@ def aggregate_table(runs: dict[str, list[Run]]) -> Table:
         "aggregated per algorithm: the interquartile mean (mean of the middle 50%) with its "
         "95% stratified-bootstrap percentile interval (seeds resampled within each track, "
         f"{RESAMPLES} resamples, scipy.stats; as rliable computes it), and the plain mean. "
-        "Lowest IQM in bold. No interval below 2 seeds. Unpaired: the paired differences "
-        "are in paired_table.",
+        f"Lowest IQM in bold. No interval below {MIN_SEEDS} seeds, where a bootstrap has too "
+        "few distinct resamples. Unpaired: the paired differences are in paired_table.",
     ]
     return Table("aggregate_table", "Test-track l2 aggregated over seeds and tracks (IQM)",
                  notes, frame(header, shown), frame(csv_header, data),
