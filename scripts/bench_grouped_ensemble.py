@@ -5,8 +5,8 @@
 Times one training step (forward and backward) of the default network's convolutions, the
 bulk of its FLOPs, for K members: K separate networks, each on its own batch, against one
 network whose convolutions have ``groups=K``, each member's batch entering as its own
-channel group (channels_last and contiguous). One torch thread, the median of ``--reps``
-timings of 10 steps each, as ratios measured in the same process.
+channel group (channels_last and contiguous). One torch thread; the median of ``--reps``
+timings of 10 steps each, the variants interleaved, as ratios measured in one process.
 """
 
 from __future__ import annotations
@@ -32,15 +32,11 @@ def convolutions(cfg: ModelConfig, groups: int, layout: torch.memory_format) -> 
     return nn.Sequential(*layers).to(memory_format=layout)
 
 
-def median_seconds(step, reps: int) -> float:
-    step()  # warm-up
-    times = []
-    for _ in range(reps):
-        began = time.perf_counter()
-        for _ in range(10):
-            step()
-        times.append((time.perf_counter() - began) / 10)
-    return statistics.median(times)
+def seconds_per_step(step) -> float:
+    began = time.perf_counter()
+    for _ in range(10):
+        step()
+    return (time.perf_counter() - began) / 10
 
 
 def main() -> None:
@@ -61,14 +57,22 @@ def main() -> None:
         for net, batch in zip(separate, batches, strict=True):
             net(batch).sum().backward()
 
-    base = median_seconds(separate_step, args.reps)
-    print(f"{k} separate networks: {base * 1e3:.1f} ms per step")
+    steps = {f"{k} separate networks": separate_step}
     for name, layout in (("channels_last", last), ("contiguous", torch.contiguous_format)):
         grouped = convolutions(cfg, k, layout)
         stacked = torch.cat(batches, dim=1).contiguous(memory_format=layout)
-        seconds = median_seconds(lambda g=grouped, x=stacked: g(x).sum().backward(), args.reps)
-        print(f"one grouped network ({name}): {seconds * 1e3:.1f} ms per step, "
-              f"speed-up {base / seconds:.2f}x")
+        steps[f"one grouped network ({name})"] = (
+            lambda g=grouped, x=stacked: g(x).sum().backward())
+    for step in steps.values():
+        step()  # warm-up
+    times: dict[str, list[float]] = {name: [] for name in steps}
+    for _ in range(args.reps):  # interleaved, so that a change in the load hits all alike
+        for name, step in steps.items():
+            times[name].append(seconds_per_step(step))
+    base = statistics.median(next(iter(times.values())))
+    for name, values in times.items():
+        median = statistics.median(values)
+        print(f"{name}: {median * 1e3:.1f} ms per step, speed-up {base / median:.2f}x")
 
 
 if __name__ == "__main__":
