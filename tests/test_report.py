@@ -901,7 +901,8 @@ def test_per_class_figure_draws_the_95_percent_band_over_seeds():
     (band,) = ax.collections  # one class with values: one band
     half = scipy_stats.t.ppf(0.975, 1) * scipy_stats.sem([0.2, 0.6])
     ys = band.get_paths()[0].vertices[:, 1]
-    assert ys.min() == pytest.approx(0.4 - half) and ys.max() == pytest.approx(2.4 + half)
+    assert 0.4 - half < 0 and ys.min() == 0.0  # clipped at 0: an l2 is never negative
+    assert ys.max() == pytest.approx(2.4 + half)
     single = per_class_l2_figure({"selective": [run(0, 0.2)]})
     assert not single.axes[0].collections  # one seed: no interval, no band
 

@@ -77,9 +77,10 @@ def per_class_l2_figure(runs: dict[str, list[Run]]) -> Figure:
 
 def _band(ax, iterations, stats, color) -> None:
     """The 95% t-interval over seeds around a line of (mean, half-width, n) per iteration,
-    where any half-width is defined (two or more seeds)."""
+    where any half-width is defined (two or more seeds); clipped at 0, as an l2 is never
+    negative."""
     if any(math.isfinite(s[1]) for s in stats):
-        low = [m - (h if math.isfinite(h) else 0.0) for m, h, _ in stats]
+        low = [max(0.0, m - (h if math.isfinite(h) else 0.0)) for m, h, _ in stats]
         high = [m + (h if math.isfinite(h) else 0.0) for m, h, _ in stats]
         ax.fill_between(iterations, low, high, color=color, alpha=0.2, linewidth=0)
 
@@ -103,6 +104,7 @@ def convergence_figure(runs: dict[str, list[Run]]) -> Figure:
         ax.plot(iterations, means, marker="o", color=color, label=label)
         _band(ax, iterations, stats, color)
     ax.set_xlabel("iteration")
+    ax.set_ylim(bottom=0.0)
     ax.set_ylabel("mean l2 over the evaluation samples")
     ax.set_title("Convergence on the train track (mean and 95% CI over seeds)")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
