@@ -16,8 +16,9 @@ $(VENV)/.installed: pyproject.toml
 
 install: $(VENV)/.installed
 
+# One pytest-xdist worker per core; tests that share a fixture stay on one worker (tests/conftest.py).
 test: $(VENV)/.installed
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadgroup
 
 demo: $(VENV)/.installed
 	$(SDAG) demo
