@@ -1,12 +1,16 @@
 """Shared test set-up: keep torch (imported by later parts of the package) on one thread, the
-smoke grid that several modules read, and the groups that keep each shared fixture on one
-pytest-xdist worker (`make test` runs `pytest -n auto --dist loadgroup`)."""
+smoke grid that several modules read, and the xdist groups that keep each module-scoped
+fixture's tests on one worker (`make test` runs `pytest -n auto --dist loadgroup`)."""
 
+import json
+import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
+from filelock import FileLock
 
 try:
     import torch
@@ -15,41 +19,61 @@ except ImportError:  # the simulator layer does not need torch
 else:
     torch.set_num_threads(1)
 
+BUILT_ONCE = ("smoke_grid",)
+"""Session fixtures built once for all xdist workers (under a file lock), so their tests need
+no group and spread over the workers."""
 
-@pytest.fixture(scope="session")
-def smoke_grid(tmp_path_factory) -> dict:
-    """The one smoke grid the experiment and CLI tests share: `sdagger compare
-    experiment=smoke` (every registered algorithm, seed 0, two local workers), then `sdagger
-    report`, through the real CLI and timed. Tests read it; one that changes a run copies it
-    first."""
-    base = tmp_path_factory.mktemp("cli")
 
-    def run(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-m", "sdagger_cli", *args],
+def build_smoke_grid(base: Path) -> dict:
+    """`sdagger compare experiment=smoke` (every registered algorithm, seed 0, two local
+    workers), then `sdagger report`, through the real CLI and timed, into ``base``."""
+    def run(*args: str) -> dict:
+        done = subprocess.run([sys.executable, "-m", "sdagger_cli", *args],
                               capture_output=True, text=True, timeout=300)
+        return {"args": done.args, "returncode": done.returncode, "stdout": done.stdout,
+                "stderr": done.stderr}
 
     began = time.perf_counter()
     compared = run("compare", "--results", str(base), "experiment=smoke")
     reported = run("report", str(base / "smoke"))
-    return {"base": base, "results": base / "smoke", "compare": compared, "report": reported,
-            "elapsed": time.perf_counter() - began}
+    return {"compare": compared, "report": reported, "elapsed": time.perf_counter() - began}
+
+
+@pytest.fixture(scope="session")
+def smoke_grid(tmp_path_factory) -> dict:
+    """The one smoke grid the experiment and CLI tests share (build_smoke_grid). Under xdist
+    the first worker to ask builds it in the run's shared temporary folder and the others
+    wait for it and read it. Tests read it; one that changes a run copies it first."""
+    if os.environ.get("PYTEST_XDIST_WORKER") is None:
+        base = tmp_path_factory.mktemp("cli")
+        record = build_smoke_grid(base)
+    else:  # the run's folder above every worker's own basetemp
+        shared = tmp_path_factory.getbasetemp().parent
+        base, recorded = shared / "smoke_grid", shared / "smoke_grid.json"
+        with FileLock(shared / "smoke_grid.lock"):
+            if not recorded.is_file():
+                base.mkdir()
+                recorded.write_text(json.dumps(build_smoke_grid(base)))
+        record = json.loads(recorded.read_text())
+    processes = {step: subprocess.CompletedProcess(**record[step]) for step in ("compare",
+                                                                                "report")}
+    return {"base": base, "results": base / "smoke", **processes, "elapsed": record["elapsed"]}
 
 
 def shared_fixture_group(item: pytest.Item) -> str | None:
-    """The xdist group of a test that reads a fixture built once for many tests: the session
-    fixture's name, or else the module of a module-scoped one; None lets the test go to any
-    worker. A group runs on one worker, so its fixture is built once, as in a serial run."""
+    """The xdist group of a test that reads a fixture built once for many tests: the first of
+    its module- or session-scoped fixtures defined here or in a test module (not BUILT_ONCE),
+    by name; None lets the test go to any worker. A group runs on one worker, so its fixture
+    is built once, as in a serial run."""
     definitions = getattr(item, "_fixtureinfo", None)
     if definitions is None:
         return None
-    scopes = {name: defs[-1].scope for name, defs in definitions.name2fixturedefs.items()
-              if defs and defs[-1].func.__module__.split(".")[-1].startswith(("test_", "conftest"))}
-    for name in sorted(scopes):
-        if scopes[name] == "session":
-            return name
-    if any(scope in ("module", "class", "package") for scope in scopes.values()):
-        return item.module.__name__
-    return None
+    shared = sorted(name for name, defs in definitions.name2fixturedefs.items()
+                    if defs and defs[-1].scope != "function" and name not in BUILT_ONCE
+                    and defs[-1].func.__module__.split(".")[-1].startswith(("test_", "conftest")))
+    if not shared:
+        return None
+    return f"{item.module.__name__}:{shared[0]}"
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

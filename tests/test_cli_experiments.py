@@ -54,7 +54,7 @@ def assert_one_line_error(result: subprocess.CompletedProcess) -> str:
 # ------------------------------------------------------------------------ the whole grid
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def smoke(smoke_grid):
     """`sdagger compare` of every algorithm, then `sdagger report`, timed (conftest)."""
     return smoke_grid

@@ -75,7 +75,7 @@ def copy_runs(source: Path, target: Path, *algos: str) -> None:
         shutil.copytree(RunDir.of(source, algo, 0).path, RunDir.of(target, algo, 0).path)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def grid(smoke_grid) -> Path:
     """Every algorithm, seed 0, on the smoke preset, through compare's local executor (the
     CLI's, conftest.smoke_grid)."""
@@ -358,10 +358,10 @@ def cli_env() -> dict:
 
 
 @pytest.fixture(scope="module")
-def uninterrupted(grid, tmp_path_factory) -> Path:
+def uninterrupted(smoke_grid, tmp_path_factory) -> Path:
     """The reference: selective, 3 iterations, never interrupted."""
     results = tmp_path_factory.mktemp("uninterrupted") / "smoke"
-    copy_shared(grid, results)
+    copy_shared(smoke_grid["results"], results)
     run_experiment(config("selective", KILL_ITERATIONS), 0, results, progress=False)
     return RunDir.of(results, "selective", 0).path
 
