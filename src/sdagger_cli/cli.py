@@ -362,10 +362,15 @@ def report(
 
     found = discover_runs(directory)  # every run read and checked first: a damaged file is
     if readme is not None:  # one line, before any report output; so is a README without
-        from sdagger_cli.report.readme import readme_folder, results_block, update_readme
+        from sdagger_cli.report.readme import (
+            check_markers,
+            readme_folder,
+            results_block,
+            update_readme,
+        )
 
-        folder = readme_folder(readme, directory)  # its markers
-        update_readme(readme, folder, None)
+        folder = readme_folder(readme, directory)
+        check_markers(readme, folder)  # its markers
     result = write_report(directory, found=found)
     print(f"report: {result.report_dir}  ({len(result.written)} files)")
     for item in result.skipped:
@@ -375,7 +380,8 @@ def report(
     if result.not_run:
         print(f"note: fewer seeds for some algorithms, not run: {', '.join(result.not_run)}")
     if readme is not None:
-        changed = update_readme(readme, folder, results_block(found[0], folder))
+        changed = update_readme(readme, folder, results_block(found[0], folder,
+                                                            result.tables))
         print(f"readme: {readme}, block of {folder} {'rewritten' if changed else 'unchanged'}")
     if not result.complete:
         raise UserInputError(result.missing_line())

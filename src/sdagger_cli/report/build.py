@@ -90,6 +90,8 @@ class ReportResult:
     """The complete runs that went into the report: algorithm -> seeds."""
     warnings: list[str] = field(default_factory=list)
     """Runs whose numbers need care, one line each (see :func:`tables.capped_warnings`)."""
+    tables: dict[str, Table] = field(default_factory=dict, repr=False)
+    """The tables written, by name, for the README's block (:mod:`report.readme`)."""
 
     @property
     def complete(self) -> bool:
@@ -216,8 +218,11 @@ def write_report(
                 stem.with_suffix(suffix).unlink(missing_ok=True)
             continue
         built = builder(runs)
-        result.written += (_save_table(built, stem) if kind == "table"
-                           else _save_figure(built, stem))
+        if kind == "table":
+            result.tables[name] = built
+            result.written += _save_table(built, stem)
+        else:
+            result.written += _save_figure(built, stem)
     index = out / "index.md"
     atomic_write_text(index, _index(result))
     result.written.append(index)
