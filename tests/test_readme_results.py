@@ -91,23 +91,20 @@ def test_each_readme_results_block_is_what_report_computes_from_the_records(comm
 @pytest.mark.parametrize("folder", STUDIES)
 def test_the_committed_records_regenerate_the_committed_report(committed, folder, tmp_path):
     """`sdagger report` on a fresh clone: every table and figure is made from the records
-    alone (only the stress suite's, which the calibrated study does not drive, may be
-    skipped), and every table is byte-identical to the committed one."""
+    alone, none skipped, and every table is byte-identical to the committed one."""
     fresh = tmp_path / "fresh"
     shutil.copytree(committed / folder, fresh, ignore=shutil.ignore_patterns("report"))
     result = write_report(fresh, progress=False)
     assert result.complete, result.missing
-    skipped = {item.split(" ")[0] for item in result.skipped}
-    assert skipped <= {"stress_table", "stress"}, result.skipped
+    assert result.skipped == []
     for name in TABLES:
-        for suffix in TABLE_SUFFIXES if name not in skipped else ():
+        for suffix in TABLE_SUFFIXES:
             made = (fresh / "report" / name).with_suffix(suffix).read_bytes()
             kept = (committed / folder / "report" / name).with_suffix(suffix).read_bytes()
             assert made == kept, f"{folder}/report/{name}{suffix} is stale"
     for name in FIGURES:
-        if name not in skipped:
-            assert (fresh / "report" / name).with_suffix(FIGURE_SUFFIXES[0]).is_file(), name
-            assert (committed / folder / "report" / name).with_suffix(".png").is_file(), name
+        assert (fresh / "report" / name).with_suffix(FIGURE_SUFFIXES[0]).is_file(), name
+        assert (committed / folder / "report" / name).with_suffix(".png").is_file(), name
 
 
 @pytest.mark.parametrize("label, algos, occurrence", [

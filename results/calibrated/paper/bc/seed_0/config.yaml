@@ -43,7 +43,6 @@ env:
   start_heading_jitter_deg: 3.0
 data:
   d0_samples: 2800
-  bc_extra_samples: 3200
   cameras:
   - front
   p_speed: 4.0
@@ -112,6 +111,13 @@ loop:
   - test1
   - test2
   - test3
+  stress_tracks:
+  - stress_tight
+  - stress_narrow
+  - stress_chicane
+  - stress_clockwise
+  - stress_mix
+  stress_samples: 8000
   warm_start: true
   retrain_epochs: 3
   max_rollout_steps: 32000
