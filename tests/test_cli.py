@@ -141,3 +141,17 @@ def test_bench_json_has_the_peer_baselines():
         figures["env_steps_per_s"] / figures["racetrack_v0_steps_per_s"], abs=0.051)
     assert figures["train_pipeline_ratio"] == pytest.approx(
         figures["train_samples_per_s"] / figures["train_reference_samples_per_s"], abs=5e-4)
+
+
+def test_the_descriptions_name_no_fixed_set_of_algorithms():
+    """pyproject's description names every registered algorithm; the CLI's help names none
+    but defers to `sdagger algos`, the registry's list (issue 24: both named four)."""
+    import tomllib
+
+    from sdagger_cli.algorithms import titles
+    from sdagger_cli.cli import app
+
+    root = Path(__file__).resolve().parents[1]
+    description = tomllib.loads((root / "pyproject.toml").read_text())["project"]["description"]
+    assert all(title in description for title in titles().values()), description
+    assert "`sdagger algos`" in app.info.help and "DAgger, SafeDAgger" not in app.info.help

@@ -312,7 +312,7 @@ def test_each_gated_algorithm_spends_exactly_the_budget(env, algo, learner):
         algorithm._novelty, algorithm._handback_l2 = 0.5, 0.3
         algorithm._critic = algorithm._risky = algorithm._safe = None
     else:
-        algorithm.begin_iteration(1, {})
+        algorithm.begin_iteration(1, {}, lambda **_: pytest.fail("needs no own drive"))
     samples, stats = algorithm.collect(env, DriftingLearner(env, **learner), Expert(
         env.track, algorithm.config.expert), 12, np.random.default_rng(0), 2000)
     assert stats.queries == 12 == len(samples) and not stats.capped

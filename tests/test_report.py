@@ -447,6 +447,7 @@ def test_summary_table_counts_capped_iterations_and_what_the_queries_bought(repo
             np.mean([rows[0].val_unsafe_share for rows in runs]), 3)
         assert row["pi0_eval_unsafe_share"] == _fmt(
             np.mean([rows[0].eval_unsafe_share for rows in runs]), 3)
+        assert row["n"] == str(len(SEEDS))
         capped = algo == "ensembledagger"
         assert (row["capped_count"], row["capped_iterations"]) == (
             ("1", "s1:1;3") if capped else ("0", ""))  # seeds 0 and 1 capped 0 and 2 times
@@ -681,7 +682,7 @@ def test_stress_table_gives_each_track_and_all_of_them_over_seeds(report):
             assert (half == "") == (len(seeds) == 1)
     header, _ = md_table(root / "report" / "stress_table.md")
     assert header == ["Track", "Algorithm", "mean l2", "off-road / km", "abs lateral (m)",
-                      "full laps"]
+                      "full laps", "n"]
 
 
 def test_the_report_names_and_orders_algorithms_by_the_registry():
@@ -831,21 +832,23 @@ def _claims_run(algo, seed, weakness=None, queries=None, eval_l2=(), tests=None)
 
 def test_claim_measures_on_constructed_runs():
     from sdagger_cli.report.claims import (
-        straight_weakness_margin,
+        iteration_differences,
+        mean_weakness,
         turn_share_margin,
-        worst_iteration_gap,
     )
 
     weakness = {"LL": 0.5, "HL": 0.3, "LR": 0.4, "HR": 0.6, "LS": 0.1, "HS": 0.2}
-    assert straight_weakness_margin(_claims_run("selective", 0, weakness)) == \
-        pytest.approx(0.3 - 0.2)
+    assert mean_weakness(_claims_run("selective", 0, weakness)) == pytest.approx(weakness)
     queries = {"safe": 0, "LL": 10, "HL": 20, "LR": 0, "HR": 30, "LS": 20, "HS": 0}
     run = _claims_run("selective", 0, queries=queries)  # 2 iterations of 80 queries each
     assert turn_share_margin(run) == pytest.approx(120 / 160 - 2 / 3)
     ours = [_claims_run("selective", s, eval_l2=(0.5, 0.4, 0.3)) for s in (0, 1)]
     theirs = [_claims_run("safedagger", s, eval_l2=(0.5, 0.45, 0.2 + s)) for s in (1, 0, 2)]
     # seed 0: iterations 1, 2 give -0.05, +0.1; seed 1: -0.05, -0.9 (iteration 0 is pi_0)
-    assert worst_iteration_gap(ours, theirs) == pytest.approx([0.1, -0.05])
+    differences = iteration_differences(ours, theirs)
+    assert list(differences) == [1, 2]
+    assert differences[1] == pytest.approx([-0.05, -0.05])
+    assert differences[2] == pytest.approx([0.1, -0.9])
 
 
 def test_claims_table_has_one_row_per_claim(report):
@@ -854,7 +857,9 @@ def test_claims_table_has_one_row_per_claim(report):
     assert [r["claim"] for r in rows] == [
         *(f"Selective's {t} l2 below SafeDAgger's" for t in TRACKS),
         "Selective better than SafeDAgger in all iterations (train-track eval l2)",
-        "LS and HS have the lowest weakness", "Queries concentrate in the turn classes"]
+        "LS and HS have the lowest weakness", "Queries concentrate in the turn classes",
+        "The interactive methods leave the road less than BC and DAgger on unseen stress "
+        "tracks (ours)"]
     assert all(r["n"] == str(len(SEEDS)) for r in rows)
     verdicts = {"supported", "not supported", f"inconclusive at {len(SEEDS)} seeds"}
     assert all(r["verdict"] in verdicts for r in rows)

@@ -21,8 +21,9 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
-    help="Interactive imitation learning for self-driving: DAgger, SafeDAgger, "
-    "EnsembleDAgger and Selective SafeDAgger on highway-env tracks.",
+    help="Interactive imitation learning for self-driving on highway-env tracks: Selective "
+    "SafeDAgger and every algorithm it is compared with (`sdagger algos` lists them, from "
+    "the registry).",
 )
 tracks_app = typer.Typer(no_args_is_help=True, help="List and show the tracks.")
 app.add_typer(tracks_app, name="tracks")

@@ -164,13 +164,14 @@ class Algorithm:
         return pi0
 
     def begin_iteration(self, iteration: int, validation: dict,
-                        own_drive: Callable[..., OwnDrive] | None = None,
+                        own_drive: Callable[..., OwnDrive],
                         generator: torch.Generator | None = None) -> dict[str, Any]:
-        """Prepare iteration ``iteration`` from the learner's validation report and, on request,
-        ``own_drive()``: its outputs over ``loop.calibration_steps`` states it drives to alone
-        (:func:`drive_alone`; ``own_drive(keep_observations=True)`` keeps what it saw too).
-        ``generator`` (the seed stream ``risk``) is for what an algorithm trains here. What is
-        returned is logged in the iteration's row."""
+        """Prepare iteration ``iteration`` from the learner's validation report and, where it
+        needs them, ``own_drive()`` (always given; it drives only when called): its outputs
+        over ``loop.calibration_steps`` states it drives to alone (:func:`drive_alone`;
+        ``own_drive(keep_observations=True)`` keeps what it saw too). ``generator`` (the seed
+        stream ``risk``) is for what an algorithm trains here. What is returned is logged in
+        the iteration's row."""
         return {}
 
     def round_risk(self, frames: np.ndarray, speeds: np.ndarray,

@@ -346,7 +346,8 @@ class LoopConfig:
     query_rate: float = 0.1
     """``calibrated`` only: the share of pi_i's own states its rule is set to query."""
     calibration_steps: int = 1000
-    """``calibrated`` only: car-steps pi_i drives alone, no expert, to set the threshold."""
+    """Car-steps pi_i drives alone, no expert, before an iteration: to set the threshold
+    under ``calibrated``, and for ThriftyDAgger under either protocol (``paper`` too)."""
     query_cameras: list[str] = field(default_factory=lambda: ["front"])
     """A query labels one state: one sample per camera listed."""
 

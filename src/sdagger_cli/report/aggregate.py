@@ -21,7 +21,7 @@ from scipy import stats as scipy_stats
 from sdagger_cli.report.fmt import fmt_float
 from sdagger_cli.report.names import display_name
 from sdagger_cli.report.read import Run
-from sdagger_cli.report.stats import NAN
+from sdagger_cli.report.stats import NAN, best
 from sdagger_cli.report.table import Table, frame
 
 MIN_SEEDS = 3
@@ -64,7 +64,7 @@ def aggregate_table(runs: dict[str, list[Run]]) -> Table:
     algos = [a for a in runs if track_scores(runs[a])]
     header = ["Algorithm", "seeds", "scores", "IQM test l2", "95% interval", "mean test l2"]
     csv_header = ["algo", "seeds", "scores", "iqm", "iqm_low", "iqm_high", "mean"]
-    shown, data, values = [], [], []
+    shown, data, values, ns = [], [], [], []
     for algo in algos:
         scores = track_scores(runs[algo])
         point, low, high = iqm_interval(scores)
@@ -76,14 +76,16 @@ def aggregate_table(runs: dict[str, list[Run]]) -> Table:
         data.append([algo, seeds, count, fmt_float(point, 4), fmt_float(low, 4),
                      fmt_float(high, 4), fmt_float(float(everything.mean()), 4)])
         values.append(point)
-    best = min(values, default=NAN)
-    bold = np.array([[False, False, False, v == best, False, False] for v in values], bool)
+        ns.append(len(runs[algo]))
+    bold = np.array([[False, False, False, win, False, False]
+                     for win in best(values, ns)], bool)
     notes = [
         "Test-track l2 of the returned policy, one score per (seed, unseen test track), "
         "aggregated per algorithm: the interquartile mean (mean of the middle 50%) with its "
         "95% stratified-bootstrap percentile interval (seeds resampled within each track, "
         f"{RESAMPLES} resamples, scipy.stats; as rliable computes it), and the plain mean. "
-        f"Lowest IQM in bold. No interval below {MIN_SEEDS} seeds, where a bootstrap has too "
+        "Lowest IQM in bold among the algorithms with the most seeds (never a one-seed IQM; "
+        f"stats.best). No interval below {MIN_SEEDS} seeds, where a bootstrap has too "
         "few distinct resamples. Unpaired: the paired differences are in paired_table.",
     ]
     return Table("aggregate_table", "Test-track l2 aggregated over seeds and tracks (IQM)",

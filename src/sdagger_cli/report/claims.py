@@ -1,41 +1,91 @@
-"""The claims table: one row per claim of the paper, with what the runs measure and a verdict.
+"""The claims table: one row per claim of the paper (and one of ours, on the stress suite),
+with what the runs measure and a verdict.
 
-Each claim is turned into one number per seed whose sign decides it, and the verdict comes
-from the 95% Student-t interval over seeds (stats.mean_ci): "supported" when the interval
-lies on the claim's side of zero, "not supported" when it lies on the other side, and
-"inconclusive at n seeds" otherwise (one seed is always inconclusive). The readings, chosen
-as the paper's own tables support them:
+A claim is read from per-seed numbers, paired by seed where two algorithms are compared
+(one D0 and pi_0 per seed). The verdicts, the same words for every claim:
 
-1. Selective's test-track l2 is below SafeDAgger's (table "Mean l2-Norm on Unseen Test
-   Track"), per track: the paired difference Selective - SafeDAgger (:mod:`.paired`) < 0.
-2. Selective is better "in all iterations" (the convergence figure): per seed, the largest
-   over iterations 1..N of Selective - SafeDAgger in train-track eval l2 < 0; every
-   iteration must be better, so the worst one decides.
-3. LS and HS have the lowest weakness (table "Coefficient of weakness"): per seed, the
-   smallest mean coefficient of the four turn classes minus the larger of LS's and HS's > 0.
-   Means over the policies that drive aggregation; the paper's own means put LS (0.001) and
-   HS (0.014) lowest, though not every one of its rows does.
-4. The queries concentrate in the turn classes (table "Query to expert"): Selective's share
-   of queries triggered by a turn class (LL, HL, LR, HR) minus 2/3 > 0, 2/3 being what an
-   even spread over the six unsafe classes gives (the paper's table: 98%).
+- "supported": the data show the claim at the 5% level, 2.5% on the claim's side;
+- "not supported": the data contradict it at that level (they show the opposite);
+- "inconclusive at n seeds": neither (always at one seed), n the fewest seeds any of its
+  comparisons has;
+- "no <algorithm> runs": what it needs is not in the results tree.
+
+A claim about one difference (:func:`single`) is decided by the 95% Student-t interval of
+its per-seed values (stats.mean_ci): supported or not supported when the interval lies on
+one side of zero. Under the claim's null (the difference has mean zero) each verdict other
+than inconclusive comes out in 2.5% of studies, the normal approximation granted.
+
+A claim about every one of several comparisons (:func:`every`: every iteration, every pair
+of classes, every pair of algorithms) reads each comparison by its own paired t-test:
+supported when every comparison's 95% interval lies on the claim's side (an
+intersection-union test: its level is that of each one, 2.5%); not supported when at least
+one comparison is on the other side after Holm's correction over the comparisons (one-sided
+p <= 2.5% adjusted: the family-wise error stays at 2.5% under the null that every
+comparison has mean zero). The shown interval is the least clear comparison's 95% one when
+supported, else the most contradicting comparison's at 1 - 5%/m, m comparisons, which lies
+off zero exactly when Holm's first step rejects. (The former reading, the worst comparison's
+value per seed, has a mean of the wrong sign under that null and said "not supported" for
+identical algorithms.)
+
+The readings, as the paper's own tables support them; each function's docstring states its
+null:
+
+1. :func:`track_claims`: Selective's test-track l2 below SafeDAgger's (table "Mean
+   l2-Norm on Unseen Test Track"), per track.
+2. :func:`all_iterations_claim`: Selective better than SafeDAgger "in all iterations" (the
+   convergence figure), train-track eval l2 of iterations 1..N.
+3. :func:`straight_weakness_claim`: LS and HS have the lowest weakness (table "Coefficient
+   of weakness"): each of LS and HS below each turn class.
+4. :func:`turn_share_claim`: the queries concentrate in the turn classes (table "Query to
+   expert": 98%).
+5. :func:`stress_claim` (ours): the interactive methods leave the road less than BC and
+   DAgger on the unseen stress tracks.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from sdagger_cli.report.fmt import fmt_ci
+from sdagger_cli.report.names import display_name
 from sdagger_cli.report.paired import paired
 from sdagger_cli.report.read import Run
-from sdagger_cli.report.stats import NAN, inconclusive, interval_side, mean_ci
+from sdagger_cli.report.stats import (
+    NAN,
+    holm,
+    inconclusive,
+    interval_side,
+    mean_ci,
+    one_sided_p,
+)
+from sdagger_cli.report.stress import ALL, has_stress, run_value
 from sdagger_cli.report.table import Table, frame
 
 TURN_CLASSES = ("LL", "HL", "LR", "HR")
 STRAIGHT_CLASSES = ("LS", "HS")
 EVEN_TURN_SHARE = len(TURN_CLASSES) / (len(TURN_CLASSES) + len(STRAIGHT_CLASSES))
+SIDE_LEVEL = 0.025
+"""The error allowed on each side: a two-sided 95% interval."""
+BASELINES = ("bc", "dagger")
+"""The non-interactive methods of the stress claim: BC never hands over, DAgger mixes by a
+fixed beta, neither asks who should drive at a state."""
+
+
+@dataclass(frozen=True)
+class Reading:
+    """A claim's verdict and the one comparison the table shows for it."""
+
+    verdict: str
+    mean: float
+    half: float
+    n: int
+    """The seeds: for a claim over several comparisons, the fewest any of them has."""
+    shown: str = ""
+    """Which comparison ``mean ± half`` is, for a claim over several ('' for one)."""
 
 
 def verdict(mean: float, half: float, n: int, supported_when_positive: bool) -> str:
@@ -44,35 +94,98 @@ def verdict(mean: float, half: float, n: int, supported_when_positive: bool) -> 
     return {1: "supported", -1: "not supported"}.get(side, inconclusive(n))
 
 
-def _per_seed(runs: list[Run], value: Callable[[Run], float]) -> list[float]:
-    return [v for v in (value(run) for run in runs) if math.isfinite(v)]
+def single(values: Sequence[float], side: int) -> Reading:
+    """One per-seed number, claimed above zero (``side`` +1) or below (-1): its 95% interval."""
+    mean, half, n = mean_ci(values)
+    return Reading(verdict(mean, half, n, side > 0), mean, half, n)
 
 
-def worst_iteration_gap(selective: list[Run], safedagger: list[Run]) -> list[float]:
-    """Per paired seed, max over iterations 1..N of eval l2 Selective - SafeDAgger."""
-    theirs = {run.seed: run for run in safedagger}
-    gaps = []
-    for run in sorted(selective, key=lambda r: r.seed):
-        other = theirs.get(run.seed)
-        if other is None:
-            continue
-        diffs = [run.value(i, "eval_mean_l2") - other.value(i, "eval_mean_l2")
-                 for i in run.iterations if i >= 1 and i in other.iterations]
-        diffs = [d for d in diffs if math.isfinite(d)]
-        if diffs:
-            gaps.append(max(diffs))
-    return gaps
+def every(comparisons: Sequence[Sequence[float]], side: int,
+          labels: Sequence[str]) -> Reading:
+    """Every comparison (its per-seed paired differences) claimed above zero (``side`` +1) or
+    below (-1): the intersection-union test for "supported", Holm's correction for "not
+    supported" (module docstring)."""
+    stats = [mean_ci(d) for d in comparisons]
+    against = holm([one_sided_p(d, -side) for d in comparisons])
+    fewest = min((n for _, _, n in stats), default=0)
+    if not stats:
+        return Reading(inconclusive(0), NAN, NAN, 0)
+    if fewest >= 2 and all(interval_side(*s) == side for s in stats):
+        k = min(range(len(stats)), key=lambda j: side * stats[j][0] - stats[j][1])
+        return Reading("supported", *stats[k][:2], fewest,
+                       f"{labels[k]} (n={stats[k][2]}), the least clear")
+    finite = [j for j, p in enumerate(against) if math.isfinite(p)]
+    if not finite:
+        return Reading(inconclusive(fewest), *stats[0][:2], fewest,
+                       f"{labels[0]} (n={stats[0][2]})")
+    k = min(finite, key=lambda j: against[j])
+    m = len(finite)
+    mean, half, n = mean_ci(comparisons[k], confidence=1 - 2 * SIDE_LEVEL / m)
+    words = "not supported" if against[k] <= SIDE_LEVEL else inconclusive(fewest)
+    of = f" of {len(stats)}" if m < len(stats) else ""
+    return Reading(words, mean, half, fewest, f"{labels[k]} (n={n}), Holm over {m}{of}")
 
 
-def straight_weakness_margin(run: Run) -> float:
-    """min over turn classes of the mean weakness - max of LS's and HS's (iterations 0..N-1,
-    the policies that drive aggregation)."""
+def _by_seed(runs: Sequence[Run], value: Callable[[Run], float]) -> dict[int, float]:
+    return {run.seed: v for run in runs if math.isfinite(v := value(run))}
+
+
+def _paired(ours: dict[int, float], theirs: dict[int, float]) -> list[float]:
+    """ours - theirs over the seeds both have, in seed order."""
+    return [ours[s] - theirs[s] for s in sorted(ours.keys() & theirs.keys())]
+
+
+def track_claims(selective: list[Run], safedagger: list[Run]) -> dict[str, Reading]:
+    """Per test track, Selective - SafeDAgger test-track l2, paired (:mod:`.paired`),
+    claimed below zero. Null: the paired difference has mean zero on that track."""
+    tracks = sorted({t for run in selective for t in run.summary["test_mean_l2"]})
+    readings = {}
+    for track in tracks:
+        result = paired(selective, safedagger, track)
+        readings[track] = single(result.differences, -1)
+    return readings
+
+
+def iteration_differences(selective: list[Run], safedagger: list[Run]
+                          ) -> dict[int, list[float]]:
+    """Per iteration 1..N, the paired per-seed Selective - SafeDAgger train-track eval l2."""
+    iterations = sorted({i for run in selective for i in run.iterations if i >= 1})
+    return {i: d for i in iterations if (d := _paired(
+        _by_seed(selective, lambda r, i=i: r.value(i, "eval_mean_l2")),
+        _by_seed(safedagger, lambda r, i=i: r.value(i, "eval_mean_l2"))))}
+
+
+def all_iterations_claim(selective: list[Run], safedagger: list[Run]) -> Reading:
+    """Every iteration 1..N's paired Selective - SafeDAgger eval l2 claimed below zero
+    (:func:`every` over the iterations). Null: in every iteration the paired difference has
+    mean zero (the two algorithms alike); "not supported" then comes out in at most 2.5% of
+    studies."""
+    diffs = iteration_differences(selective, safedagger)
+    return every(list(diffs.values()), -1, [f"iteration {i}" for i in diffs])
+
+
+def mean_weakness(run: Run) -> dict[str, float]:
+    """Per turn and straight class, the mean weakness over iterations 0..N-1 (the policies
+    that drive aggregation); NaN where it has none."""
     drivers = [i for i in run.iterations if i < max(run.iterations)]
-    means = {c: float(np.nanmean([run.value(i, f"weakness_{c}") for i in drivers]))
-             for c in (*TURN_CLASSES, *STRAIGHT_CLASSES)} if drivers else {}
-    if not means or not all(math.isfinite(v) for v in means.values()):
-        return NAN
-    return min(means[c] for c in TURN_CLASSES) - max(means[c] for c in STRAIGHT_CLASSES)
+    if not drivers:
+        return dict.fromkeys((*TURN_CLASSES, *STRAIGHT_CLASSES), NAN)
+    values = {c: [run.value(i, f"weakness_{c}") for i in drivers]
+              for c in (*TURN_CLASSES, *STRAIGHT_CLASSES)}
+    return {c: float(np.mean(finite)) if (finite := [x for x in v if math.isfinite(x)])
+            else NAN for c, v in values.items()}
+
+
+def straight_weakness_claim(selective: list[Run]) -> Reading:
+    """For each straight class s (LS, HS) and turn class t (LL, HL, LR, HR), per seed the
+    mean weakness of t minus that of s, claimed above zero (:func:`every` over the 8 pairs).
+    Null: every pair has mean difference zero (the six classes alike); the paper's own means
+    put LS (0.001) and HS (0.014) lowest, though not every one of its rows does."""
+    weakness = {run.seed: mean_weakness(run) for run in selective}
+    pairs = [(t, s) for s in STRAIGHT_CLASSES for t in TURN_CLASSES]
+    diffs = [[w[t] - w[s] for _, w in sorted(weakness.items())
+              if math.isfinite(w[t] - w[s])] for t, s in pairs]
+    return every(diffs, 1, [f"{t} - {s}" for t, s in pairs])
 
 
 def turn_share_margin(run: Run) -> float:
@@ -82,43 +195,95 @@ def turn_share_margin(run: Run) -> float:
     return turns / unsafe - EVEN_TURN_SHARE if unsafe > 0 else NAN
 
 
+def turn_share_claim(selective: list[Run]) -> Reading:
+    """Per seed, the turn classes' share of Selective's queries (by the class that triggered
+    them) minus 2/3, claimed above zero. Null: the share has mean 2/3, what queries spread
+    evenly over the six unsafe classes give."""
+    return single(list(_by_seed(selective, turn_share_margin).values()), 1)
+
+
+def interactive(runs: dict[str, list[Run]]) -> list[str]:
+    """The interactive methods of the stress claim: every algorithm of the tree that decides
+    at each state whether the expert takes over, by a gate on the learner (SafeDAgger,
+    Selective SafeDAgger, EnsembleDAgger, HG-DAgger, LazyDAgger, ThriftyDAgger): every one
+    but the BASELINES."""
+    return [algo for algo in runs if algo not in BASELINES]
+
+
+def stress_offroad(runs: Sequence[Run]) -> dict[int, float]:
+    """Per seed, the returned policy's off-road events per km, mean over the stress tracks
+    (the stress table's 'all')."""
+    return _by_seed(runs, lambda run: run_value(run, ALL, "offroad_per_km"))
+
+
+def stress_claim(runs: dict[str, list[Run]]) -> Reading | None:
+    """For each interactive method m (:func:`interactive`) and each of BC and DAgger b
+    present, per seed the off-road events per km over the stress suite of m minus b, paired
+    by seed, claimed below zero (:func:`every` over the pairs). Null: every pair has mean
+    difference zero (on the stress tracks no method leaves the road less than another).
+    "Supported" needs every pair at 2 seeds or more: a method run at one seed leaves it
+    inconclusive. None when no BC or DAgger run, or no interactive one, drove the stress suite."""
+    offroad = {algo: stress_offroad(rs) for algo, rs in runs.items()}
+    offroad = {algo: v for algo, v in offroad.items() if v}
+    baselines = [b for b in BASELINES if b in offroad]
+    methods = [m for m in interactive(runs) if m in offroad]
+    if not baselines or not methods:
+        return None
+    pairs = [(m, b) for m in methods for b in baselines]
+    return every([_paired(offroad[m], offroad[b]) for m, b in pairs], -1,
+                 [f"{display_name(m)} - {display_name(b)}" for m, b in pairs])
+
+
+STRESS_CLAIM = ("The interactive methods leave the road less than BC and DAgger on unseen "
+                "stress tracks (ours)")
+
+
 def claims_table(runs: dict[str, list[Run]]) -> Table:
-    """The paper's claims, measured (module docstring): needs Selective's runs; the claims
-    against SafeDAgger read "no SafeDAgger runs" without them."""
+    """The claims, measured (module docstring): needs Selective's runs; the claims against
+    SafeDAgger read "no SafeDAgger runs" without them, the stress claim is there when the
+    runs drove the stress suite."""
     selective, safedagger = runs["selective"], runs.get("safedagger", [])
-    rows = []
+    rows: list[tuple[str, str, Reading | str]] = []
+    none = "no SafeDAgger runs"
     tracks = sorted({t for run in selective for t in run.summary["test_mean_l2"]})
+    readings = track_claims(selective, safedagger) if safedagger else {}
     for track in tracks:
-        claim = f"Selective's {track} l2 below SafeDAgger's"
-        if not safedagger:
-            rows.append((claim, "Selective - SafeDAgger", NAN, NAN, 0, "no SafeDAgger runs"))
-            continue
-        result = paired(selective, safedagger, track)
-        rows.append((claim, "Selective - SafeDAgger, paired", result.mean, result.half_width,
-                     result.n, verdict(result.mean, result.half_width, result.n, False)))
-    gaps = worst_iteration_gap(selective, safedagger)
-    mean, half, n = mean_ci(gaps)
+        rows.append((f"Selective's {track} l2 below SafeDAgger's",
+                     "Selective - SafeDAgger, paired", readings.get(track, none)))
     rows.append(("Selective better than SafeDAgger in all iterations (train-track eval l2)",
-                 "worst iteration's Selective - SafeDAgger", mean, half, n,
-                 verdict(mean, half, n, False) if safedagger else "no SafeDAgger runs"))
-    for claim, measure, value in (
-            ("LS and HS have the lowest weakness",
-             "lowest turn-class mean weakness - higher of LS, HS", straight_weakness_margin),
-            ("Queries concentrate in the turn classes",
-             "turn classes' share of Selective's queries - 2/3", turn_share_margin)):
-        mean, half, n = mean_ci(_per_seed(selective, value))
-        rows.append((claim, measure, mean, half, n, verdict(mean, half, n, True)))
-    header = ["Claim (paper)", "measured", "mean ± 95% CI", "seeds", "verdict"]
+                 "Selective - SafeDAgger per iteration, paired",
+                 all_iterations_claim(selective, safedagger) if safedagger else none))
+    rows.append(("LS and HS have the lowest weakness",
+                 "turn-class - straight-class mean weakness, per pair",
+                 straight_weakness_claim(selective)))
+    rows.append(("Queries concentrate in the turn classes",
+                 "turn classes' share of Selective's queries - 2/3",
+                 turn_share_claim(selective)))
+    if has_stress(runs):
+        rows.append((STRESS_CLAIM, "interactive - BC or DAgger off-road/km, paired",
+                     stress_claim(runs) or "no BC or DAgger stress runs"))
+    header = ["Claim", "measured", "mean ± 95% CI", "seeds", "verdict"]
     csv_header = ["claim", "measure", "mean", "ci95", "n", "verdict"]
-    shown = [[c, m, fmt_ci(mu, h, 4), str(k), v] for c, m, mu, h, k, v in rows]
-    data = [[c, m, "" if not math.isfinite(mu) else f"{mu:.4f}",
-             "" if not math.isfinite(h) else f"{h:.4f}", str(k), v]
-            for c, m, mu, h, k, v in rows]
-    bold = np.array([[False] * 4 + [not v.startswith(("inconclusive", "no "))]
-                     for *_, v in rows], dtype=bool)
-    notes = ["Each claim of the paper as one number per seed; the verdict comes from its 95% "
-             "t-interval over seeds: supported or not supported when the interval excludes "
-             "zero, inconclusive otherwise (always at one seed). The readings are in "
-             "sdagger_cli/report/claims.py."]
+    shown, data = [], []
+    for claim, measure, reading in rows:
+        if isinstance(reading, str):
+            reading = Reading(reading, NAN, NAN, 0)
+        what = f"{measure}; shown: {reading.shown}" if reading.shown else measure
+        shown.append([claim, what, fmt_ci(reading.mean, reading.half, 4), str(reading.n),
+                      reading.verdict])
+        data.append([claim, what, "" if not math.isfinite(reading.mean) else
+                     f"{reading.mean:.4f}", "" if not math.isfinite(reading.half) else
+                     f"{reading.half:.4f}", str(reading.n), reading.verdict])
+    bold = np.array([[False] * 4 + [row[-1] in ("supported", "not supported")]
+                     for row in shown], dtype=bool)
+    notes = ["Each claim of the paper (and ours on the stress suite) from per-seed numbers, "
+             "paired by seed. supported: the data show it at the 5% level (2.5% a side); "
+             "not supported: they show the opposite; inconclusive otherwise (always at one "
+             "seed). A claim about one difference reads its 95% t-interval; a claim about "
+             "every one of several comparisons (iterations, class pairs, algorithm pairs) "
+             "is supported when every comparison's 95% interval is on its side and not "
+             "supported when one is on the other after Holm's correction; the interval shown "
+             "is then that comparison's (at 1 - 5%/m for m comparisons). The readings and "
+             "their null hypotheses are in sdagger_cli/report/claims.py."]
     return Table("claims_table", "The paper's claims, measured", notes, frame(header, shown),
                  frame(csv_header, data), bold=bold)

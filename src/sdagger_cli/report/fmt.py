@@ -1,4 +1,5 @@
-"""How the report writes a number: fixed decimals, counts, mean ± half-width; '' for NaN."""
+"""How the report writes a number: fixed decimals, counts, mean ± half-width (with its n);
+'' for NaN."""
 
 from __future__ import annotations
 
@@ -28,3 +29,9 @@ def fmt_ci(mean: float, half: float, digits: int) -> str:
     if not math.isfinite(half):
         return fmt_float(mean, digits)
     return f"{fmt_float(mean, digits)} ± {fmt_float(half, digits)}"
+
+
+def fmt_ci_n(mean: float, half: float, n: int, digits: int) -> str:
+    """``mean ± half (n=6)``: :func:`fmt_ci` with its number of seeds; '' for NaN."""
+    text = fmt_ci(mean, half, digits)
+    return f"{text} (n={n})" if text else ""

@@ -3,7 +3,7 @@
 - :func:`query_table`: paper table "Query to expert", Selective SafeDAgger's labels per
   class it predicted, SafeDAgger's in total, the paper's beside;
 - :func:`weakness_table`: "Coefficient of weakness for each class", dominant ones in bold;
-- :func:`unseen_tracks_table`: "Mean l2-Norm on Unseen Test Track", mean ± 95% CI;
+- :func:`unseen_tracks_table`: "Mean l2-Norm on Unseen Test Track", mean ± 95% CI (n);
 - :func:`iterations_table`: every algorithm's aggregation rounds: labels per true class,
   rollout steps, |D_i| and the round's beta or hand-over threshold;
 - :func:`summary_table`: budget and cost per algorithm.
@@ -19,10 +19,10 @@ import pandas as pd
 
 from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
 from sdagger_cli.report import paper_values as paper
-from sdagger_cli.report.fmt import fmt_ci, fmt_count, fmt_float
+from sdagger_cli.report.fmt import fmt_ci, fmt_ci_n, fmt_count, fmt_float
 from sdagger_cli.report.names import display_name
 from sdagger_cli.report.read import Run, mean_over_seeds
-from sdagger_cli.report.stats import NAN, mean, mean_ci
+from sdagger_cli.report.stats import NAN, best, mean, mean_ci
 from sdagger_cli.report.table import Table, frame
 
 
@@ -157,12 +157,11 @@ def unseen_tracks_table(runs: dict[str, list[Run]]) -> Table:
     for track in tracks:
         stats = [mean_ci(run.summary["test_mean_l2"].get(track, NAN) for run in runs[algo])
                  for algo in algos]
-        best = min((s[0] for s in stats if math.isfinite(s[0])), default=NAN)
         published = paper.TEST_TRACKS.get(track, {})
         paper_best = min(published.values(), default=NAN)
         theirs = [fmt_float(published.get(a, NAN), 4) for a in paper_algos]
-        shown.append([track, *(fmt_ci(m, h, 4) for m, h, _ in stats), *theirs])
-        bold.append([False, *(m == best for m, _, _ in stats),
+        shown.append([track, *(fmt_ci_n(m, h, n, 4) for m, h, n in stats), *theirs])
+        bold.append([False, *best([m for m, _, _ in stats], [n for _, _, n in stats]),
                      *(published.get(a) == paper_best for a in paper_algos)])
         row = [track]
         for m, half, n in stats:
@@ -170,8 +169,9 @@ def unseen_tracks_table(runs: dict[str, list[Run]]) -> Table:
         data.append(row + theirs)
     notes = [
         "Mean l2 of the returned policy on each unseen test track: mean ± half-width of the "
-        "95% t-interval over seeds (the mean alone for one seed); lowest in bold. The "
-        "paper's tracks '1.'..'3. Test Track' are test1..test3.",
+        "95% t-interval over seeds (the mean alone for one seed), n its seeds; lowest in "
+        "bold among the algorithms with the most seeds (never a one-seed mean; "
+        "stats.best). The paper's tracks '1.'..'3. Test Track' are test1..test3.",
         *(_seeds_note(algo, runs[algo]) for algo in algos),
     ]
     return Table("test_tracks_table", "Mean l2-Norm on Unseen Test Track", notes,
@@ -245,8 +245,8 @@ ROUND_COLUMNS = ("queries", *(f"queries_true_{c}" for c in CLASS_NAMES), "rollou
 def iterations_table(runs: dict[str, list[Run]]) -> Table:
     """Every algorithm's iterations: what each round's labels were, what they cost, |D_i|."""
     header = ["Algorithm", "Iter.", "queries", *(f"true {c}" for c in CLASS_NAMES),
-              "rollout steps", "dataset size", "β", "threshold", "capped"]
-    csv_header = ["algo", "iteration", *ROUND_COLUMNS, "capped_seeds"]
+              "rollout steps", "dataset size", "β", "threshold", "capped", "n"]
+    csv_header = ["algo", "iteration", *ROUND_COLUMNS, "capped_seeds", "n"]
     digits = {"beta": 3, "threshold": 3}
     shown, bold, data, rules = [], [], [], set()
     for algo, algo_runs in runs.items():
@@ -260,9 +260,10 @@ def iterations_table(runs: dict[str, list[Run]]) -> Table:
             flags = [flag for flag in flags if math.isfinite(flag)]
             capped = fmt_count(sum(flags)) if flags else ""
             name = display_name(algo) if position == 0 else ""
-            shown.append([name, str(iteration), *cells, capped])
-            bold.append([False] * (len(header) - 1) + [bool(flags) and sum(flags) > 0])
-            data.append([algo, str(iteration), *cells, capped])
+            seeds = str(sum(iteration in run.iterations for run in algo_runs))
+            shown.append([name, str(iteration), *cells, capped, seeds])
+            bold.append([False] * (len(header) - 2) + [bool(flags) and sum(flags) > 0, False])
+            data.append([algo, str(iteration), *cells, capped, seeds])
     notes = [
         "Per algorithm and iteration, mean over its seeds. Iteration 0 is the initial "
         "learner π0 (no labels yet; its dataset is D0); iteration i >= 1 is aggregation "
@@ -272,7 +273,7 @@ def iterations_table(runs: dict[str, list[Run]]) -> Table:
         "driven to spend them; dataset size: |D_i| after the round (samples, every camera); "
         "β: DAgger's mixing probability; threshold: the round's hand-over threshold "
         "(P(unsafe) or doubt); capped: seeds whose round ended on the step cap "
-        "loop.max_rollout_steps (bold when any).",
+        "loop.max_rollout_steps (bold when any); n: the seeds with that iteration.",
         *(_seeds_note(algo, algo_runs) for algo, algo_runs in runs.items()),
     ]
     return Table("iterations_table", "Aggregation rounds: labels by true class and their cost",
@@ -282,12 +283,12 @@ def iterations_table(runs: dict[str, list[Run]]) -> Table:
 
 def summary_table(runs: dict[str, list[Run]]) -> Table:
     """Budget and cost per algorithm: queries and what they bought, capped iterations, l2."""
-    header = ["Algorithm", "seeds", "queries", "expert calls", "hand-overs", "rollout steps",
+    header = ["Algorithm", "seeds", "n", "queries", "expert calls", "hand-overs", "rollout steps",
               "capped", "capped iterations", "unsafe share of queries", "steps/query",
               "detector AUROC", "π0 unsafe share (val)", "π0 unsafe share (drive)",
               "best iteration", "final dataset size", "final eval l2", "final off-road/km",
               "wall s"]
-    csv_header = ["algo", "seeds", "queries_total", "expert_calls", "handovers",
+    csv_header = ["algo", "seeds", "n", "queries_total", "expert_calls", "handovers",
                   "rollout_steps_total", "capped_count", "capped_iterations",
                   "query_unsafe_share", "steps_per_query", "detector_auroc_mean",
                   "pi0_val_unsafe_share", "pi0_eval_unsafe_share", "best_iteration",
@@ -307,7 +308,7 @@ def summary_table(runs: dict[str, list[Run]]) -> Table:
                             for c in ("expert_calls", "handovers"))
         capped = over(_capped_count)
         cells = [
-            ";".join(str(run.seed) for run in algo_runs),
+            ";".join(str(run.seed) for run in algo_runs), str(len(algo_runs)),
             fmt_count(queries), fmt_count(calls), fmt_count(handovers),
             fmt_count(over(lambda run: run.total("rollout_steps", first=1))),
             fmt_count(capped), _capped_text(algo_runs),
@@ -327,7 +328,7 @@ def summary_table(runs: dict[str, list[Run]]) -> Table:
         bold.append([capped > 0 and name in ("capped", "capped iterations") for name in header])
         data.append([algo, *cells, fmt_float(final_l2[0], 4), fmt_float(final_l2[1], 4), *tail])
     notes = [
-        "Per algorithm, mean over its seeds: labels added (queries), expert calls made only "
+        "Per algorithm, mean over its n seeds: labels added (queries), expert calls made only "
         "to decide, hand-overs of control, car-steps driven in the aggregation rollouts, the "
         "dataset size |D_N| after the last round and the closed-loop figures of the last "
         "iteration's policy on the train track (± 95% t-interval).",
