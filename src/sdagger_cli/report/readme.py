@@ -75,14 +75,17 @@ def results_block(runs: dict[str, list[Run]], folder: str,
                       for a, rs in runs.items())
     lines = [f"Seeds per algorithm (`{folder}/`): {seeds}.", "",
              "**Test-track mean l2** (`test_tracks_table`: mean ± half-width of the 95% "
-             "t-interval over seeds; lowest in bold; the paper's values beside):", "",
+             "t-interval over its n seeds; lowest in bold among the algorithms with the most "
+             "seeds; the paper's values beside):", "",
              table("test_tracks_table", unseen_tracks_table),
              "**Aggregated over seeds and tracks** (`aggregate_table`: the interquartile mean "
-             "of every (seed, track) score, 95% stratified-bootstrap interval):", "",
+             "of every (seed, track) score, 95% stratified-bootstrap interval; lowest in bold "
+             "among the algorithms with the most seeds):", "",
              table("aggregate_table", aggregate_table)]
     if "selective" in runs:
         lines += ["**The paper's claims, measured** (`claims_table`: a verdict only when "
-                  "the 95% interval over seeds excludes zero; the readings are in "
+                  "the paired 95% intervals, Holm-corrected over a claim's comparisons, "
+                  "exclude zero; the readings and their null hypotheses are in "
                   "`report/claims.py`):", "", table("claims_table", claims_table)]
         if len(runs) > 1:
             lines += _details("Paired differences against Selective SafeDAgger per track "
