@@ -12,9 +12,9 @@ evaluation states of its iterations. Output, in its report folder
   IQM over seeds and tracks with a stratified-bootstrap interval: :mod:`.aggregate`),
   ``paired_table`` (each algorithm against Selective SafeDAgger, paired over seeds:
   :mod:`.paired`), ``claims_table`` (each claim of the paper, and ours on the stress suite,
-  with its measured verdict: :mod:`.claims`), ``iterations_table`` (every algorithm's rounds: labels by true class,
-  rollout steps, |D_i|, beta and threshold) and ``summary_table`` (budget and cost per
-  algorithm);
+  with its measured verdict: :mod:`.claims`), ``iterations_table`` (every algorithm's
+  rounds: labels by true class, rollout steps, |D_i|, beta and threshold) and
+  ``summary_table`` (budget and cost per algorithm);
 - figures (:mod:`sdagger_cli.report.figures`) as .png and .pdf: ``per_class_l2``,
   ``convergence``, ``queries_per_class``, ``unsafe_map`` and ``closed_loop``;
 - ``index.md``: what was written, skipped and missing, and warnings (iterations that ended
