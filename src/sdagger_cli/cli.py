@@ -6,7 +6,6 @@ Bad input of any kind prints one line on stderr and exits with code 2.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -15,7 +14,7 @@ from typing import Annotated
 
 import typer
 
-from sdagger_cli.errors import RunFailed, UserInputError
+from sdagger_cli.errors import RunFailed, UserInputError, escaped
 
 app = typer.Typer(
     add_completion=False,
@@ -26,6 +25,31 @@ app = typer.Typer(
 )
 tracks_app = typer.Typer(no_args_is_help=True, help="List and show the tracks.")
 app.add_typer(tracks_app, name="tracks")
+
+MAX_DRIVE_SECONDS = 86400.0
+"""drive --seconds: at most a day of simulated driving (864,000 steps at 10 Hz)."""
+MAX_BENCH_SECONDS = 600.0
+"""bench --seconds: each of its three timed parts measures at most 10 minutes."""
+MAX_SAMPLES = 10_000_000
+"""eval --samples: the bound of eval.samples."""
+MAX_SEEDS = 1000
+"""compare --seeds."""
+MAX_WORKERS = 256
+"""compare and demo --workers."""
+
+
+def _finite(value: float | None) -> float | None:
+    """A float option's callback: NaN passes Click's range check, so refuse it here."""
+    if value is not None and not math.isfinite(value):
+        raise typer.BadParameter(f"must be a finite number, got {value}")
+    return value
+
+
+def _seed_option():
+    from sdagger_cli.config.schema import MAX_SEED
+
+    return typer.Option("--seed", min=0, max=MAX_SEED)
+
 
 Overrides = Annotated[
     list[str] | None, typer.Argument(help="Hydra overrides, key=value (e.g. expert.v_cruise=12).")
@@ -40,33 +64,40 @@ def _config(overrides: list[str] | None):
 
 def _creatable(folder: Path, option: str, given: Path, what: str) -> None:
     """``folder``'s nearest existing ancestor is a writable directory, so ``folder`` (and the
-    ones above it) can be created later, once everything else has been checked. Errors name
-    ``option`` and the path as ``given``."""
+    ones above it) can be created later, once everything else has been checked: a probe file
+    is created there and removed at once (permissions alone do not tell: root may write
+    anywhere but /sys or a read-only mount). Errors name ``option`` and the path as
+    ``given``."""
+    import tempfile
+
     existing = next((p for p in (folder, *folder.parents) if p.exists()), None)
     if existing is None:
         return
     if not existing.is_dir():
-        raise UserInputError(f"{option} {given}: {existing} is a file, not a directory")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise UserInputError(f"{option} {given}: cannot write {what} there ({existing} is "
-                             "not writable)")
+        raise UserInputError(f"{option} {escaped(given)}: {escaped(existing)} is a file, not a "
+                             "directory")
+    problem = None if os.access(existing, os.W_OK | os.X_OK) else "not writable"
+    if problem is None:
+        try:
+            with tempfile.TemporaryFile(dir=existing, prefix=".sdagger-probe-"):
+                pass
+        except OSError as error:
+            problem = f"not writable: {error.strerror or error}"
+    if problem is not None:
+        raise UserInputError(f"{option} {escaped(given)}: cannot write {what} there "
+                             f"({escaped(existing)} is {problem})")
 
 
 def _output_path(path: Path, suffixes: tuple[str, ...], option: str) -> Path:
     """Check an output path up front: right suffix, not a directory, its folder creatable and
     writable. Nothing is created here: the writer makes the folder when it writes."""
     if path.suffix.lower() not in suffixes:
-        raise UserInputError(f"{option} {path}: expected a file ending in {' or '.join(suffixes)}")
+        raise UserInputError(f"{option} {escaped(path)}: expected a file ending in "
+                             f"{' or '.join(suffixes)}")
     if path.is_dir():
-        raise UserInputError(f"{option} {path}: is a directory")
+        raise UserInputError(f"{option} {escaped(path)}: is a directory")
     _creatable(path.parent, option, path, "a file")
     return path
-
-
-def _finite_seconds(seconds: float) -> float:
-    if not math.isfinite(seconds):
-        raise UserInputError(f"--seconds must be a finite number, got {seconds}")
-    return seconds
 
 
 def _make_env(track: str, overrides: list[str] | None, cameras: list[str] | None = None):
@@ -120,7 +151,7 @@ def tracks_list(as_json: Annotated[bool, typer.Option("--json")] = False) -> Non
             "min_radius_m": round(min(p.radius for p in arcs), 1) if arcs else None,
         })
     if as_json:
-        print(json.dumps(rows))
+        print(_json(rows, "tracks list"))
         return
     wide = max(len("track"), *(len(r["name"]) for r in rows))
     print(f"{'track':<{wide}} {'length':>8} {'width':>6} {'left':>7} {'right':>7} "
@@ -145,7 +176,7 @@ def tracks_show(
     out = _output_path(out, (".png", ".pdf"), "--out")
     env = _make_env(track, overrides, cameras=[])
     counts = save_track_figure(env, out)
-    print(f"wrote {out}  (expert lap samples per class: {counts})")
+    print(f"wrote {escaped(out)}  (expert lap samples per class: {counts})")
 
 
 @app.command()
@@ -154,8 +185,9 @@ def drive(
     policy: Annotated[str, typer.Option("--policy", help="'expert' or a checkpoint path.")] = (
         "expert"
     ),
-    seconds: Annotated[float, typer.Option("--seconds", min=0.1)] = 60.0,
-    seed: Annotated[int, typer.Option("--seed", min=0)] = 0,
+    seconds: Annotated[float, typer.Option("--seconds", min=0.1, max=MAX_DRIVE_SECONDS,
+                                           callback=_finite)] = 60.0,
+    seed: Annotated[int, _seed_option()] = 0,
     video: Annotated[Path | None, typer.Option("--video", help="Write an .mp4.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="One JSON line on stdout.")] = False,
     overrides: Overrides = None,
@@ -163,7 +195,6 @@ def drive(
     """Drive a track and report distance, laps, off-road events and mean |lateral offset|."""
     from sdagger_cli.tools.drive import drive as run_drive
 
-    _finite_seconds(seconds)
     _check_policy(policy)
     if video is not None:
         video = _output_path(video, (".mp4",), "--video")
@@ -172,33 +203,36 @@ def drive(
     summary = run_drive(env, driver, seconds, seed=seed, video_path=video, progress=not as_json)
     result = summary.to_dict()
     if as_json:
-        print(json.dumps({k: result[k] for k in
-                          ("distance_m", "laps", "offroad_events", "mean_abs_lateral_m")}))
+        print(_json({k: result[k] for k in
+                     ("distance_m", "laps", "offroad_events", "mean_abs_lateral_m")}, "drive"))
         return
     print(
-        f"{env.track.name}: {summary.distance_m:.0f} m in {summary.seconds:.0f} s, "
+        f"{escaped(env.track.name)}: {summary.distance_m:.0f} m in {summary.seconds:.0f} s, "
         f"{summary.laps} laps, {summary.offroad_events} off-road events, "
         f"mean |lateral| {summary.mean_abs_lateral_m:.3f} m"
     )
     if video is not None:
-        print(f"video: {video}")
+        print(f"video: {escaped(video)}")
 
 
 @app.command()
 def bench(
     as_json: Annotated[bool, typer.Option("--json", help="One JSON line on stdout.")] = False,
-    seconds: Annotated[float, typer.Option("--seconds", min=0.2)] = 3.0,
+    seconds: Annotated[float, typer.Option("--seconds", min=0.2, max=MAX_BENCH_SECONDS,
+                                           callback=_finite)] = 3.0,
     overrides: Overrides = None,
 ) -> None:
     """Measure env, camera and training speed, with highway-env's racetrack-v0 as baseline."""
+    from sdagger_cli.runs.loop import check_derived
     from sdagger_cli.tools.bench import run_bench
     from sdagger_cli.tools.learning_bench import bench_learning
 
     config = _config(overrides)
+    check_derived(config, ["train"])  # the device, the network, the texture: before timing
     result = run_bench(config, seconds=seconds)
     result.update(bench_learning(config))
     if as_json:
-        print(json.dumps(result))
+        print(_json(result, "bench"))
         return
     for key, value in result.items():
         print(f"{key:>36}: {value}")
@@ -233,8 +267,8 @@ def evaluate(
     checkpoint: Annotated[Path, typer.Option("--checkpoint", help="A policy .pt or a run's "
                                              "iter_*/ or best/ folder.")],
     track: Annotated[str, typer.Option("--track", help="Track name or YAML path.")] = "train",
-    samples: Annotated[int | None, typer.Option("--samples", min=1)] = None,
-    seed: Annotated[int, typer.Option("--seed", min=0)] = 0,
+    samples: Annotated[int | None, typer.Option("--samples", min=1, max=MAX_SAMPLES)] = None,
+    seed: Annotated[int, _seed_option()] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="One JSON line on stdout.")] = False,
     overrides: Overrides = None,
 ) -> None:
@@ -245,17 +279,25 @@ def evaluate(
     from sdagger_cli.sim.env import load_track_for
 
     if not checkpoint.exists():
-        raise UserInputError(f"--checkpoint {checkpoint}: no such file or folder")
+        raise UserInputError(f"--checkpoint {escaped(checkpoint)}: no such file or folder")
     config = _config(overrides)
+    if samples is not None and samples < config.eval.cars:
+        raise UserInputError(f"--samples {samples} is below eval.cars ({config.eval.cars}): a "
+                             "car would drive no step")
     load_track_for(track, config.vehicle)
     learner = _load_learner(checkpoint, config)
-    result = evaluate_closed_loop(learner, config, np.random.default_rng(seed), track, samples)
+    with np.errstate(all="ignore"):  # absurd weights: refused below, not warned about
+        result = evaluate_closed_loop(learner, config, np.random.default_rng(seed), track,
+                                      samples)
+    keys = ("mean_l2", "unsafe_share", "detector", "per_class", "offroad_per_km",
+            "mean_abs_lateral_m", "distance_m")
+    line = _json({k: result[k] for k in keys}, f"--checkpoint {escaped(checkpoint)}",
+                 UserInputError)  # a non-finite result is refused, printed or not
     if as_json:
-        keys = ("mean_l2", "unsafe_share", "detector", "per_class", "offroad_per_km",
-                "mean_abs_lateral_m", "distance_m")
-        print(json.dumps({k: result[k] for k in keys}))
+        print(line)
         return
-    print(f"{result['track']}: mean l2 {result['mean_l2']:.4f} over {result['samples']} samples, "
+    print(f"{escaped(result['track'])}: mean l2 {result['mean_l2']:.4f} over "
+          f"{result['samples']} samples, "
           f"{result['distance_m']:.0f} m, {result['offroad_events']} off-road "
           f"({result['offroad_per_km'] or 0:.2f}/km), mean |lateral| "
           f"{result['mean_abs_lateral_m']:.3f} m")
@@ -272,7 +314,7 @@ def evaluate(
 @app.command()
 def run(
     algo: Annotated[str, typer.Option("--algo", help="Algorithm name (see `sdagger algos`).")],
-    seed: Annotated[int, typer.Option("--seed", min=0)] = 0,
+    seed: Annotated[int, _seed_option()] = 0,
     results: Annotated[Path | None, typer.Option("--results", help="Base folder (results/).")]
     = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue an unfinished run.")] = False,
@@ -295,7 +337,7 @@ def run(
     tests = ", ".join(f"{k} {v:.4f}" for k, v in summary["test_mean_l2"].items())
     print(f"{summary['algo']} seed {seed}: {summary['queries_total']} queries, best iteration "
           f"{summary['best_iteration']}, test mean l2: {tests}  ({summary['wall_s']:.0f} s)")
-    print(f"run directory: {run_dir}")
+    print(f"run directory: {escaped(run_dir)}")
 
 
 def _algorithm_name(name: str) -> str:
@@ -324,11 +366,12 @@ def compare(
     algos: Annotated[str, typer.Option(
         "--algos", help="Comma-separated algorithm names, or all (every one `sdagger algos` "
                         "lists).")] = ALL_ALGOS,
-    seeds: Annotated[int, typer.Option("--seeds", min=1, help="Seeds 0..N-1.")] = 1,
+    seeds: Annotated[int, typer.Option("--seeds", min=1, max=MAX_SEEDS,
+                                       help="Seeds 0..N-1.")] = 1,
     executor: Annotated[str, typer.Option("--executor", help="local or ray.")] = "local",
     address: Annotated[str | None, typer.Option("--address", help="Ray cluster address.")]
     = None,
-    workers: Annotated[int, typer.Option("--workers", min=1)] = 2,
+    workers: Annotated[int, typer.Option("--workers", min=1, max=MAX_WORKERS)] = 2,
     results: Annotated[Path | None, typer.Option("--results", help="Base folder (results/).")]
     = None,
     overrides: Overrides = None,
@@ -345,7 +388,7 @@ def compare(
     jobs = plan(names, list(range(seeds)), overrides or [], out, workers)
     _make_results(_results_base(results))  # last: no other mistake hides behind it
     run_grid(jobs, executor, address, workers)
-    print(f"results: {out}  (next: sdagger report {out})")
+    print(f"results: {escaped(out)}  (next: sdagger report {escaped(out)})")
 
 
 @app.command()
@@ -391,7 +434,7 @@ def report(
 def demo(
     results: Annotated[Path | None, typer.Option("--results", help="Base folder (results/).")]
     = None,
-    workers: Annotated[int, typer.Option("--workers", min=1)] = 2,
+    workers: Annotated[int, typer.Option("--workers", min=1, max=MAX_WORKERS)] = 2,
     overrides: Overrides = None,
 ) -> None:
     """The main job: the paper's five algorithms on the demo preset, the report, track maps
@@ -401,6 +444,13 @@ def demo(
     demo_plan = plan_demo(results or Path("results"), workers, overrides or [])
     _make_results(_results_base(results))  # last: no other mistake hides behind it
     run_demo(demo_plan)
+
+
+def _json(payload, where: str, error: type[Exception] = RunFailed) -> str:
+    """One line of standard JSON (no NaN or Infinity): io.strict_json."""
+    from sdagger_cli.io import strict_json
+
+    return strict_json(payload, where, error)
 
 
 def _usage_line(error) -> str:
@@ -423,19 +473,20 @@ def main() -> None:
     except typer.TyperException as error:  # Click's usage errors: bad options and arguments
         if type(error).__name__ == "NoArgsIsHelpError":
             sys.exit(2)  # no arguments: Typer printed the help
-        print(f"sdagger: error: {_usage_line(error)}", file=sys.stderr)
+        print(f"sdagger: error: {escaped(_usage_line(error))}", file=sys.stderr)
         sys.exit(error.exit_code)
     except typer.Abort:
         print("sdagger: error: aborted", file=sys.stderr)
         sys.exit(1)
     except UserInputError as error:
-        print(f"sdagger: error: {error}", file=sys.stderr)
+        print(f"sdagger: error: {escaped(error)}", file=sys.stderr)
         sys.exit(UserInputError.exit_code)
     except RunFailed as error:
-        print(f"sdagger: error: {error}", file=sys.stderr)
+        print(f"sdagger: error: {escaped(error)}", file=sys.stderr)
         sys.exit(RunFailed.exit_code)
     except OSError as error:
         where = f"{error.filename}: " if error.filename else ""
-        print(f"sdagger: error: {where}{error.strerror or error}", file=sys.stderr)
+        print(f"sdagger: error: {escaped(where)}{escaped(error.strerror or error)}",
+              file=sys.stderr)
         sys.exit(2)
     sys.exit(code if isinstance(code, int) else 0)

@@ -19,3 +19,15 @@ class RunFailed(Exception):
     The CLI prints its message as one line and exits with code 1."""
 
     exit_code = 1
+
+
+def escaped(text: object) -> str:
+    """``text`` (a name read from a file, a path, a message) as printed: every character that
+    is not printable (a newline, a carriage return, an escape sequence) written as its Python
+    escape, so that a track's ``name`` can neither break a line nor forge one such as
+    ``sdagger: error: ...``. Printable text is unchanged."""
+    text = str(text)
+    if text.isprintable():
+        return text
+    return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii")
+                   for ch in text)

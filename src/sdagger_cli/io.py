@@ -9,7 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from sdagger_cli.errors import UserInputError
+from sdagger_cli.errors import RunFailed, UserInputError
 
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
@@ -64,8 +64,31 @@ def atomic_write_text(path: Path, text: str) -> None:
     atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
+def _non_finite(payload: Any, key: str = "") -> str | None:
+    """The key path of the first NaN or infinite number in ``payload``, or None."""
+    if isinstance(payload, float):
+        return None if payload == payload and abs(payload) != float("inf") else key or "value"
+    items = payload.items() if isinstance(payload, dict) else enumerate(payload) \
+        if isinstance(payload, list | tuple) else ()
+    for name, value in items:
+        found = _non_finite(value, f"{key}.{name}" if key else str(name))
+        if found is not None:
+            return found
+    return None
+
+
+def strict_json(payload: Any, where: str, error: type[Exception] = RunFailed, **options) -> str:
+    """``payload`` as standard JSON (``allow_nan=False``): a NaN or infinite number, which
+    JSON cannot hold, is one ``error`` line naming ``where`` and the key instead of
+    ``NaN``/``Infinity`` in the output. ``options`` go to json.dumps."""
+    key = _non_finite(payload)
+    if key is not None:
+        raise error(f"{where}: {key} is not a finite number (NaN or infinite); no JSON written")
+    return json.dumps(payload, allow_nan=False, **options)
+
+
 def atomic_write_json(path: Path, payload: Any) -> None:
-    atomic_write_text(path, json.dumps(payload, indent=2, sort_keys=True) + "\n")
+    atomic_write_text(path, strict_json(payload, str(path), indent=2, sort_keys=True) + "\n")
 
 
 def atomic_write_npz(path: Path, arrays: dict) -> None:

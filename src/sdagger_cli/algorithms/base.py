@@ -18,9 +18,8 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from sdagger_cli.config.schema import Config
+from sdagger_cli.config.schema import Config, ranged
 from sdagger_cli.data.samples import Samples, record_state
-from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import CLASS_NAMES, SAFE, trajectory_class
 from sdagger_cli.learning.policy import Policy, PolicyOutput
 from sdagger_cli.learning.train import train_policy
@@ -327,6 +326,7 @@ def unsafe_probability(class_probs: np.ndarray) -> np.ndarray:
     return 1.0 - np.asarray(class_probs, np.float64)[..., SAFE]
 
 
-def check_unsafe_threshold(threshold: float) -> None:
-    if not 0.0 < threshold < 1.0:
-        raise UserInputError(f"config: algo.unsafe_threshold must be in (0, 1), got {threshold}")
+def unsafe_threshold_field():
+    """The ``unsafe_threshold`` field of the algorithms that threshold P(unsafe): 0.5 (the
+    paper's P(safe) >= 0.5 is safe), in (0, 1)."""
+    return ranged(0.5, 0.0, 1.0, lo_open=True, hi_open=True)

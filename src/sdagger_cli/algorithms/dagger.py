@@ -11,22 +11,24 @@ from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
 from sdagger_cli.algorithms.base import Algorithm, Decision, StepView
+from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.errors import UserInputError
 
 
 @dataclass
 class DaggerParams:
     beta_schedule: str = "linear"
-    beta_decay: float = 0.5
+    """linear: beta_i = 1 - i/N; exponential: beta_i = beta_decay ** i."""
+    beta_decay: float = ranged(0.5, 0.0, 1.0, hi_open=True)
+    """In [0, 1)."""
 
     def validate(self) -> None:
+        check_ranges("algo", self)
         if self.beta_schedule not in ("linear", "exponential"):
             raise UserInputError(
                 f"config: algo.beta_schedule must be linear or exponential, got "
                 f"{self.beta_schedule!r}"
             )
-        if not 0.0 <= self.beta_decay < 1.0:
-            raise UserInputError("config: algo.beta_decay must be in [0, 1)")
 
 
 @register("dagger", title="DAgger", rank=40, cite="Ross et al. 2011")

@@ -30,6 +30,7 @@ from sdagger_cli.algorithms.base import (
     Decision,
     StepView,
 )
+from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import scaled_l2
 from sdagger_cli.learning.policy import EnsemblePolicy
@@ -40,25 +41,22 @@ QUERY_STATES = ("visited", "handover")
 
 @dataclass
 class EnsembleParams:
-    members: int = 5
-    """K, as in Menda et al.'s HalfCheetah ensemble."""
-    doubt_threshold: float = 0.05
-    """chi: the expert drives when the members' mean action variance (scaled units) exceeds it."""
+    members: int = ranged(5, 2, 64)
+    """K, as in Menda et al.'s HalfCheetah ensemble; in [2, 64]."""
+    doubt_threshold: float = ranged(0.05, 0.0, 1e6, lo_open=True)
+    """chi, in (0, 1e6]: the expert drives when the members' mean action variance (scaled
+    units) exceeds it."""
     discrepancy: bool = True
     """Also apply the discrepancy rule (the expert is consulted at every step)."""
-    discrepancy_l2: float = 0.5
-    """tau: the expert drives when ||mean - pi*|| (scaled l2, labels.scaled_l2) exceeds it."""
+    discrepancy_l2: float = ranged(0.5, 0.0, 1e6, lo_open=True)
+    """tau, in (0, 1e6]: the expert drives when ||mean - pi*|| (scaled l2, labels.scaled_l2)
+    exceeds it."""
     query_states: str = "visited"
     """visited: every visited state is labelled (their Algorithm 1); handover: only the states
     where the expert drives."""
 
     def validate(self) -> None:
-        if self.members < 2:
-            raise UserInputError("config: algo.members must be at least 2")
-        if not self.doubt_threshold > 0:
-            raise UserInputError("config: algo.doubt_threshold must be > 0")
-        if not self.discrepancy_l2 > 0:
-            raise UserInputError("config: algo.discrepancy_l2 must be > 0")
+        check_ranges("algo", self)
         if self.query_states not in QUERY_STATES:
             raise UserInputError(f"config: algo.query_states must be one of "
                                  f"{', '.join(QUERY_STATES)}, got {self.query_states!r}")

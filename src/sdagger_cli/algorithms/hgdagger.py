@@ -26,25 +26,25 @@ from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
 from sdagger_cli.algorithms.base import Algorithm, Decision, StepView
+from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.errors import UserInputError
 
 
 @dataclass
 class HgDaggerParams:
-    takeover_lateral_m: float = 0.22
-    """The expert takes over beyond this |lateral offset| (m): k_lateral * 0.22 m = 0.25 deg."""
-    takeover_course_deg: float = 1.0
-    """... or beyond this |course error| (deg): k_heading * 1 deg = 0.25 deg of steering."""
-    handback_lateral_m: float = 0.11
-    """The expert hands back once |lateral offset| is below this (m) ..."""
-    handback_course_deg: float = 0.5
-    """... and |course error| below this (deg)."""
+    takeover_lateral_m: float = ranged(0.22, 0.0, 100.0, lo_open=True)
+    """The expert takes over beyond this |lateral offset| (m, in (0, 100]): k_lateral * 0.22 m
+    = 0.25 deg."""
+    takeover_course_deg: float = ranged(1.0, 0.0, 180.0, lo_open=True)
+    """... or beyond this |course error| (deg, in (0, 180]): k_heading * 1 deg = 0.25 deg of
+    steering."""
+    handback_lateral_m: float = ranged(0.11, 0.0, 100.0, lo_open=True)
+    """The expert hands back once |lateral offset| is below this (m, in (0, takeover]) ..."""
+    handback_course_deg: float = ranged(0.5, 0.0, 180.0, lo_open=True)
+    """... and |course error| below this (deg, in (0, takeover])."""
 
     def validate(self) -> None:
-        for name in ("takeover_lateral_m", "takeover_course_deg", "handback_lateral_m",
-                     "handback_course_deg"):
-            if not getattr(self, name) > 0:
-                raise UserInputError(f"config: algo.{name} must be > 0")
+        check_ranges("algo", self)
         if not self.handback_lateral_m <= self.takeover_lateral_m:
             raise UserInputError("config: algo.handback_lateral_m must be at most "
                                  "algo.takeover_lateral_m")

@@ -33,7 +33,7 @@ import numpy as np
 from sdagger_cli.algorithms import register
 from sdagger_cli.algorithms.base import Decision, StepView, unsafe_probability
 from sdagger_cli.algorithms.safedagger import SafeDagger, SafeDaggerParams
-from sdagger_cli.errors import UserInputError
+from sdagger_cli.config.schema import ranged
 from sdagger_cli.labels import action_scale, scaled_l2
 
 
@@ -42,19 +42,17 @@ class LazyDaggerParams(SafeDaggerParams):
     """SafeDAgger's ``unsafe_threshold`` (switch to the expert when P(unsafe) exceeds it: the
     predicted discrepancy is above tau_sup), and:"""
 
-    tau_auto: float = 0.25
-    """Switch back when ||pi - pi*||^2 < tau_auto * tau_safe^2 (the reference's default)."""
+    tau_auto: float = ranged(0.25, 0.0, 1.0, lo_open=True)
+    """Switch back when ||pi - pi*||^2 < tau_auto * tau_safe^2 (the reference's default); in
+    (0, 1]."""
     noise: bool = True
     """Execute the expert's action plus Gaussian noise while it is in control."""
-    noise_std: float = 0.5
-    """The noise's standard deviation per action, in the l2 metric's scaled units."""
+    noise_std: float = ranged(0.5, 0.0, 100.0)
+    """The noise's standard deviation per action, in the l2 metric's scaled units; in
+    [0, 100]."""
 
     def validate(self) -> None:
         super().validate()
-        if not 0.0 < self.tau_auto <= 1.0:
-            raise UserInputError(f"config: algo.tau_auto must be in (0, 1], got {self.tau_auto}")
-        if not self.noise_std >= 0:
-            raise UserInputError("config: algo.noise_std must be >= 0")
 
 
 @register("lazydagger", title="LazyDAgger", rank=70, cite="Hoque et al. 2021")

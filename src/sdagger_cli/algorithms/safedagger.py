@@ -18,18 +18,19 @@ from sdagger_cli.algorithms.base import (
     Algorithm,
     Decision,
     StepView,
-    check_unsafe_threshold,
     unsafe_probability,
+    unsafe_threshold_field,
 )
+from sdagger_cli.config.schema import check_ranges
 
 
 @dataclass
 class SafeDaggerParams:
-    unsafe_threshold: float = 0.5
-    """The paper protocol's rule: unsafe when P(unsafe) exceeds it."""
+    unsafe_threshold: float = unsafe_threshold_field()
+    """The paper protocol's rule: unsafe when P(unsafe) exceeds it; in (0, 1)."""
 
     def validate(self) -> None:
-        check_unsafe_threshold(self.unsafe_threshold)
+        check_ranges("algo", self)
 
 
 @register("safedagger", title="SafeDAgger", rank=20, cite="Zhang and Cho 2017")

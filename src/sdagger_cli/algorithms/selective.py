@@ -33,32 +33,28 @@ from sdagger_cli.algorithms.base import (
     Algorithm,
     Decision,
     StepView,
-    check_unsafe_threshold,
     likeliest_unsafe_class,
     predicted_class,
     unsafe_probability,
+    unsafe_threshold_field,
 )
-from sdagger_cli.errors import UserInputError
+from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.labels import CLASS_NAMES, SAFE, UNSAFE_CLASS_NAMES
 
 
 @dataclass
 class SelectiveParams:
-    dominant_classes: int = 2
-    """The two largest weakness coefficients are dominant (section Training)."""
-    allowable_l2: float = 1.0
-    """Unsafe classes whose mean l2 on the validation set is below it are allowable."""
-    unsafe_threshold: float = 0.5
-    """The paper protocol's safe/unsafe rule, SafeDAgger's: unsafe when P(unsafe) exceeds it."""
+    dominant_classes: int = ranged(2, 1, len(UNSAFE_CLASS_NAMES))
+    """The two largest weakness coefficients are dominant (section Training); in [1, 6]."""
+    allowable_l2: float = ranged(1.0, 0.0, 1e6, lo_open=True)
+    """Unsafe classes whose mean l2 on the validation set is below it are allowable; in
+    (0, 1e6]."""
+    unsafe_threshold: float = unsafe_threshold_field()
+    """The paper protocol's safe/unsafe rule, SafeDAgger's: unsafe when P(unsafe) exceeds it;
+    in (0, 1)."""
 
     def validate(self) -> None:
-        if not 1 <= self.dominant_classes <= len(UNSAFE_CLASS_NAMES):
-            raise UserInputError(
-                f"config: algo.dominant_classes must be in [1, {len(UNSAFE_CLASS_NAMES)}]"
-            )
-        if not self.allowable_l2 > 0:
-            raise UserInputError("config: algo.allowable_l2 must be positive")
-        check_unsafe_threshold(self.unsafe_threshold)
+        check_ranges("algo", self)
 
 
 def choose_classes(per_class: dict, dominant_count: int, allowable_l2: float):

@@ -47,8 +47,7 @@ from sdagger_cli.algorithms.base import (
     calibrated_threshold,
 )
 from sdagger_cli.algorithms.ensembledagger import EnsembleDagger
-from sdagger_cli.config.schema import Config, ModelConfig
-from sdagger_cli.errors import UserInputError
+from sdagger_cli.config.schema import Config, ModelConfig, check_ranges, ranged
 from sdagger_cli.labels import scaled_l2
 from sdagger_cli.learning.model import MultiTaskNet, init_weights, mlp
 from sdagger_cli.learning.policy import Normalisation, image_batch, resolve_device
@@ -59,29 +58,22 @@ UNKNOWN = -1
 
 @dataclass
 class ThriftyParams:
-    members: int = 5
-    """The ensemble's size (the reference's ``num_nets``)."""
-    target_rate: float = 0.01
-    """alpha_h: the share of the learner's own states each rule would hand over."""
-    risk_horizon: int = 30
-    """H: Q_risk predicts staying on the road for this many steps (3 s at 10 Hz)."""
-    risk_epochs: int = 5
-    """Epochs of Q_risk's training per iteration (the reference's ``bc_epochs``)."""
-    risk_rare_share: float = 0.1
-    """The rarer outcome's least share of each Q_risk batch (the reference's pos_fraction)."""
+    members: int = ranged(5, 2, 64)
+    """The ensemble's size (the reference's ``num_nets``), in [2, 64]."""
+    target_rate: float = ranged(0.01, 0.0, 0.5, lo_open=True, hi_open=True)
+    """alpha_h, in (0, 0.5): the share of the learner's own states each rule would hand over."""
+    risk_horizon: int = ranged(30, 1, 10000)
+    """H, in [1, 10000]: Q_risk predicts staying on the road for this many steps (3 s at
+    10 Hz)."""
+    risk_epochs: int = ranged(5, 1, 10000)
+    """Epochs of Q_risk's training per iteration (the reference's ``bc_epochs``), in
+    [1, 10000]."""
+    risk_rare_share: float = ranged(0.1, 0.0, 1.0, hi_open=True)
+    """The rarer outcome's least share of each Q_risk batch (the reference's pos_fraction),
+    in [0, 1)."""
 
     def validate(self) -> None:
-        if self.members < 2:
-            raise UserInputError("config: algo.members must be at least 2")
-        if not 0.0 < self.target_rate < 0.5:
-            raise UserInputError(
-                f"config: algo.target_rate must be in (0, 0.5), got {self.target_rate}")
-        if self.risk_horizon < 1:
-            raise UserInputError("config: algo.risk_horizon must be at least 1")
-        if self.risk_epochs < 1:
-            raise UserInputError("config: algo.risk_epochs must be at least 1")
-        if not 0.0 <= self.risk_rare_share < 1.0:
-            raise UserInputError("config: algo.risk_rare_share must be in [0, 1)")
+        check_ranges("algo", self)
 
 
 def horizon_outcomes(car: np.ndarray, left_road: np.ndarray, horizon: int) -> np.ndarray:

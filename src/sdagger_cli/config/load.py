@@ -53,6 +53,7 @@ def load_config(overrides: list[str] | None = None, algo: str | None = None) -> 
         overrides = prefix + overrides
     try:
         composed = _hydra_compose(overrides)
+        strict_bools(Config, OmegaConf.to_container(composed, resolve=False), "config: ")
         schema = OmegaConf.structured(Config)
         merged = OmegaConf.merge(schema, composed)
         config = OmegaConf.to_object(merged)
@@ -60,6 +61,26 @@ def load_config(overrides: list[str] | None = None, algo: str | None = None) -> 
         raise UserInputError(f"config: {_one_line(error)}") from None
     assert isinstance(config, Config)
     return config.validate()
+
+
+def strict_bools(cls: type, raw: Any, where: str, prefix: str = "") -> None:
+    """A bool field of the dataclass ``cls`` (at any depth) takes true or false only:
+    OmegaConf alone would read ``2`` or ``"yes"`` as true."""
+    import dataclasses
+
+    if not isinstance(raw, dict) or not dataclasses.is_dataclass(cls):
+        return
+    for item in dataclasses.fields(cls):
+        if item.name not in raw:
+            continue
+        value, key = raw[item.name], f"{prefix}{item.name}"
+        if str(item.type) == "bool" and not isinstance(value, bool) and not (
+                isinstance(value, str) and value.startswith("${")):
+            raise UserInputError(f"{where}{key} must be true or false, got {value!r}")
+        nested = item.default_factory if item.default_factory is not dataclasses.MISSING \
+            else None
+        if isinstance(nested, type):
+            strict_bools(nested, value, where, f"{key}.")
 
 
 IN_CONFIG = "In 'config': "
@@ -147,6 +168,7 @@ def structured(cls: type, raw: Any, where: str):
     if not isinstance(raw, dict):
         raise UserInputError(f"{where}: expected a mapping of {cls.__name__}'s fields, got "
                              f"{type(raw).__name__}")
+    strict_bools(cls, raw, f"{where}: ")
     try:
         merged = OmegaConf.merge(OmegaConf.structured(cls), raw)
         return OmegaConf.to_object(merged)

@@ -9,7 +9,8 @@ failure is one UserInputError line naming the field.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from copy import deepcopy
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from sdagger_cli.errors import UserInputError
@@ -18,26 +19,90 @@ CAMERAS = ("front", "left", "right")
 PROTOCOLS = ("paper", "calibrated")
 
 
-def _check(group: str, obj, test, words: str, names: tuple[str, ...]) -> None:
-    for name in names:
-        value = getattr(obj, name)
-        ok = isinstance(value, int | float) and math.isfinite(value) and test(value)
-        if not ok:
-            raise UserInputError(f"config: {group}.{name} must be {words}, got {value!r}")
+MAX_FRAME_PIXELS = 1 << 22
+"""A camera frame holds at most 4 Mi pixels: 12 MiB as height x width x 3 uint8 (the
+paper's 256 x 144 is 36,864)."""
+MAX_SEED = 2**31 - 1
+"""Seeds are in [0, MAX_SEED] (the config's and every command's --seed)."""
+MAX_MODEL_PARAMETERS = 1 << 26
+"""The network holds at most 64 Mi parameters: 256 MiB of float32 (the default about 60 k)."""
 
 
-def positive(group: str, obj, *names: str) -> None:
-    """Each field is a finite number > 0."""
-    _check(group, obj, lambda v: v > 0, "a positive number", names)
+@dataclass(frozen=True)
+class Range:
+    """The interval a numeric field (or each number of a list field) must lie in; ``lo_open``
+    and ``hi_open`` exclude the end."""
+
+    lo: float
+    hi: float
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def holds(self, value: float) -> bool:
+        above = value > self.lo if self.lo_open else value >= self.lo
+        below = value < self.hi if self.hi_open else value <= self.hi
+        return above and below
+
+    def __str__(self) -> str:
+        def show(end: float) -> str:
+            return str(int(end)) if float(end).is_integer() else f"{end:g}"
+
+        return (f"{'(' if self.lo_open else '['}{show(self.lo)}, {show(self.hi)}"
+                f"{')' if self.hi_open else ']'}")
 
 
-def non_negative(group: str, obj, *names: str) -> None:
-    _check(group, obj, lambda v: v >= 0, ">= 0", names)
+def ranged(default, lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False,
+           length: tuple[int, int] | None = None):
+    """A dataclass field whose value (for a list: each number in it, at any depth) must lie in
+    [lo, hi] (an end excluded by ``lo_open``/``hi_open``), and, for a list, whose length lies
+    in ``length``. :func:`check_ranges` enforces it; every numeric field is declared so
+    (tests/test_config.py checks)."""
+    metadata = {"range": Range(lo, hi, lo_open, hi_open), "length": length}
+    if isinstance(default, list):
+        return field(default_factory=lambda: deepcopy(default), metadata=metadata)
+    return field(default=default, metadata=metadata)
 
 
-def unit_interval(group: str, obj, *names: str) -> None:
-    """Each field is in [0, 1)."""
-    _check(group, obj, lambda v: 0 <= v < 1, "in [0, 1)", names)
+def _check_number(key: str, value, bounds: Range, integer: bool) -> None:
+    kind = "an integer" if integer else "a number"
+    number = isinstance(value, int if integer else int | float) and not isinstance(value, bool)
+    if not (number and math.isfinite(value) and bounds.holds(value)):
+        raise UserInputError(f"config: {key} must be {kind} in {bounds}, got {value!r}")
+
+
+def _check_value(key: str, value, bounds: Range, integer: bool,
+                 length: tuple[int, int] | None) -> None:
+    if isinstance(value, list | tuple):
+        if length is not None and not length[0] <= len(value) <= length[1]:
+            raise UserInputError(f"config: {key} must hold {length[0]} to {length[1]} "
+                                 f"entries, got {len(value)}")
+        for k, item in enumerate(value):
+            _check_value(f"{key}[{k}]", item, bounds, integer, None)
+        return
+    _check_number(key, value, bounds, integer)
+
+
+def check_ranges(group: str, obj) -> None:
+    """Every field of the dataclass ``obj`` declared with :func:`ranged` lies in its range
+    (finite, not a bool, an integer where the field is one); ``None`` passes where the field
+    allows it. One UserInputError line naming ``group.field`` otherwise."""
+    for item in fields(obj):
+        bounds = item.metadata.get("range")
+        if bounds is None:
+            continue
+        value = getattr(obj, item.name)
+        if value is None and "None" in str(item.type):
+            continue
+        integer = "int" in str(item.type) and "float" not in str(item.type)
+        key = f"{group}.{item.name}" if group else item.name
+        _check_value(key, value, bounds, integer, item.metadata["length"])
+
+
+def unique(key: str, names) -> None:
+    """A list whose entries key a record (a test track's row of summary.json) holds each once."""
+    seen = [name for k, name in enumerate(names) if name in names[:k]]
+    if seen:
+        raise UserInputError(f"config: {key} lists {seen[0]!r} twice, got {list(names)}")
 
 
 def cameras_subset(key: str, cameras, allow_empty: bool) -> None:
@@ -52,53 +117,81 @@ class VehicleConfig:
     """highway-env's kinematic bicycle and our speed controller; steering is commanded in the
     paper's alpha units (sim.env)."""
 
-    length_m: float = 5.0
-    max_wheel_angle_deg: float = 35.0
-    """Sets the minimum turning radius that track validation enforces."""
-    max_accel: float = 3.0
-    """m/s^2, the speed controller's limits (with max_decel)."""
-    max_decel: float = 6.0
-    speed_gain: float = 1.5
-    """1/s: acceleration = gain * (target speed - speed), clipped."""
-    max_speed: float = 30.0
+    length_m: float = ranged(5.0, 0.5, 20.0)
+    """m, in [0.5, 20]."""
+    max_wheel_angle_deg: float = ranged(35.0, 0.0, 80.0, lo_open=True, hi_open=True)
+    """In (0, 80); sets the minimum turning radius that track validation enforces."""
+    max_accel: float = ranged(3.0, 0.0, 50.0, lo_open=True)
+    """m/s^2, in (0, 50]: the speed controller's limits (with max_decel)."""
+    max_decel: float = ranged(6.0, 0.0, 50.0, lo_open=True)
+    """m/s^2, in (0, 50]."""
+    speed_gain: float = ranged(1.5, 0.0, 100.0, lo_open=True)
+    """1/s, in (0, 100]: acceleration = gain * (target speed - speed), clipped."""
+    max_speed: float = ranged(30.0, 0.0, 100.0, lo_open=True)
+    """m/s, in (0, 100]."""
 
     def validate(self) -> None:
-        positive("vehicle", self, "length_m", "max_wheel_angle_deg", "max_accel", "max_decel",
-                 "speed_gain", "max_speed")
-        if not self.max_wheel_angle_deg < 80:
-            raise UserInputError("config: vehicle.max_wheel_angle_deg must be below 80 degrees")
+        check_ranges("vehicle", self)
 
 
 @dataclass
 class CameraConfig:
     """The roof camera (and the paper's left/right cameras yawed by +-side_yaw_deg); frames are
-    height x width x 3 uint8."""
+    height x width x 3 uint8, at most MAX_FRAME_PIXELS pixels (12 MiB)."""
 
-    width: int = 256
-    height: int = 144
-    hfov_deg: float = 90.0
-    mount_height_m: float = 1.5
-    pitch_deg: float = 8.0
-    """Downward; puts the horizon above the ROI."""
-    side_yaw_deg: float = 3.0
-    """gamma of the paper's Eq. 3cam."""
-    texture_resolution_m: float = 0.1
-    """Metres per pixel of the ground texture the cameras sample."""
-    roi_top: int = 2
-    """The ROI starts this many rows below the horizon."""
-    roi_height: int = 59
-    """The paper's 59 x 255 region of interest."""
-    roi_width: int = 255
+    width: int = ranged(256, 16, 4096)
+    """Pixels, in [16, 4096]; width x height at most MAX_FRAME_PIXELS (4 Mi)."""
+    height: int = ranged(144, 16, 4096)
+    """Pixels, in [16, 4096]."""
+    hfov_deg: float = ranged(90.0, 0.0, 170.0, lo_open=True, hi_open=True)
+    """Horizontal field of view, in (0, 170) degrees."""
+    mount_height_m: float = ranged(1.5, 0.0, 10.0, lo_open=True)
+    """m above the ground, in (0, 10]."""
+    pitch_deg: float = ranged(8.0, -80.0, 80.0)
+    """Downward, in [-80, 80]; puts the horizon above the ROI (which must lie in the frame)."""
+    side_yaw_deg: float = ranged(3.0, 0.0, 45.0)
+    """gamma of the paper's Eq. 3cam, in [0, 45]."""
+    texture_resolution_m: float = ranged(0.1, 0.01, 1.0)
+    """Metres per pixel of the ground texture the cameras sample, in [0.01, 1]; a track's
+    texture is also bounded (sim.camera.MAX_TEXTURE_PIXELS)."""
+    roi_top: int = ranged(2, 0, 4096)
+    """The ROI starts this many rows below the horizon, in [0, 4096]; the whole ROI must lie
+    inside the frame (:meth:`roi_window`)."""
+    roi_height: int = ranged(59, 1, 4096)
+    """The paper's 59 x 255 region of interest; rows in [1, 4096]."""
+    roi_width: int = ranged(255, 1, 4096)
+    """Columns in [1, 4096], at most ``width``; centred."""
+
+    def first_ground_row(self) -> int:
+        """The first image row below the horizon of a pinhole camera pitched ``pitch_deg``
+        down (square pixels, focal length from ``hfov_deg``)."""
+        focal = (self.width / 2) / math.tan(math.radians(self.hfov_deg) / 2)
+        horizon = (self.height - 1) / 2 - focal * math.tan(math.radians(self.pitch_deg))
+        return int(math.floor(horizon)) + 1
+
+    def roi_window(self) -> tuple[int, int, int, int]:
+        """(top, bottom, left, right) of the ROI in frame pixels: ``roi_height`` rows from
+        ``roi_top`` rows below the horizon, ``roi_width`` columns centred."""
+        top = self.first_ground_row() + self.roi_top
+        left = (self.width - self.roi_width) // 2
+        return top, top + self.roi_height, left, left + self.roi_width
 
     def validate(self) -> None:
-        positive("camera", self, "width", "height", "hfov_deg", "mount_height_m",
-                 "texture_resolution_m", "roi_height", "roi_width")
-        non_negative("camera", self, "side_yaw_deg", "roi_top")
-        if not self.hfov_deg < 170:
-            raise UserInputError("config: camera.hfov_deg must be below 170 degrees")
+        check_ranges("camera", self)
+        if self.width * self.height > MAX_FRAME_PIXELS:
+            raise UserInputError(
+                f"config: camera.width x camera.height ({self.width} x {self.height}) exceeds "
+                f"{MAX_FRAME_PIXELS} pixels (a frame is at most 12 MiB)")
         if self.roi_width > self.width:
             raise UserInputError(f"config: camera.roi_width ({self.roi_width}) exceeds "
                                  f"camera.width ({self.width})")
+        first = self.first_ground_row()
+        top, bottom, _, _ = self.roi_window()
+        if top < 0 or bottom > self.height:
+            raise UserInputError(
+                f"config: camera ROI rows [{top}, {bottom}) (camera.roi_top {self.roi_top} "
+                f"rows below the horizon at row {first - 1}, camera.pitch_deg "
+                f"{self.pitch_deg:g}) do not lie inside the {self.height}-row frame")
 
 
 @dataclass
@@ -106,110 +199,111 @@ class ExpertConfig:
     """The paper's rule-based expert (Eqs. SteeringCommand, RefDist, SpeedCommand) plus our
     feedback (README, "The expert")."""
 
-    l_ref: float = 1.0
-    """m, the look-ahead of alpha (Eq. RefDist)."""
-    k_steering: float = 5.0
-    v_cruise: float = 13.8
-    """m/s, V_cruise of Eq. SpeedCommand."""
-    k_speed: float = 10.0
-    v_min: float = 3.0
-    """Floor on the speed command, so a sharp turn never asks to stop."""
-    k_lateral: float = 0.02
-    """Ours: rad of steering per metre of lateral offset."""
-    k_heading: float = 0.25
-    """Ours: rad of steering per rad of heading error."""
+    l_ref: float = ranged(1.0, 0.0, 100.0, lo_open=True)
+    """m, the look-ahead of alpha (Eq. RefDist), in (0, 100]."""
+    k_steering: float = ranged(5.0, 0.0, 1000.0, lo_open=True)
+    """In (0, 1000]."""
+    v_cruise: float = ranged(13.8, 0.0, 100.0, lo_open=True)
+    """m/s, V_cruise of Eq. SpeedCommand, in (0, 100]."""
+    k_speed: float = ranged(10.0, 0.0, 1000.0)
+    """In [0, 1000]."""
+    v_min: float = ranged(3.0, 0.0, 100.0)
+    """m/s, in [0, v_cruise]: floor on the speed command, so a sharp turn never asks to stop."""
+    k_lateral: float = ranged(0.02, 0.0, 10.0)
+    """Ours: rad of steering per metre of lateral offset, in [0, 10]."""
+    k_heading: float = ranged(0.25, 0.0, 10.0)
+    """Ours: rad of steering per rad of heading error, in [0, 10]."""
 
     def validate(self) -> None:
-        positive("expert", self, "l_ref", "k_steering", "v_cruise")
-        non_negative("expert", self, "k_speed", "v_min", "k_lateral", "k_heading")
+        check_ranges("expert", self)
         if self.v_min > self.v_cruise:
             raise UserInputError("config: expert.v_min must not exceed expert.v_cruise")
 
 
 @dataclass
 class LabelsConfig:
-    """Table "Threshold Values in Labeling Process" and the scale of the l2 metric (labels)."""
+    """Table "Threshold Values in Labeling Process" and the scale of the l2 metric (labels);
+    every value in (0, 100] (degrees in (0, 90])."""
 
-    tau_safe: float = 0.5
-    tau_turn_deg: float = 0.25
-    tau_speed_turn: float = 10.0
-    tau_speed_straight: float = 13.75
-    steering_deg_at_tau_safe: float = 0.25
+    tau_safe: float = ranged(0.5, 0.0, 100.0, lo_open=True)
+    tau_turn_deg: float = ranged(0.25, 0.0, 90.0, lo_open=True)
+    tau_speed_turn: float = ranged(10.0, 0.0, 100.0, lo_open=True)
+    tau_speed_straight: float = ranged(13.75, 0.0, 100.0, lo_open=True)
+    steering_deg_at_tau_safe: float = ranged(0.25, 0.0, 90.0, lo_open=True)
     """The paper: tau_safe = 0.5 "yields 0.25 deg for the steering angle and 1 m/s for the
     speed difference"; each action error is scaled to make that hold."""
-    speed_at_tau_safe: float = 1.0
+    speed_at_tau_safe: float = ranged(1.0, 0.0, 100.0, lo_open=True)
 
     def validate(self) -> None:
-        positive("labels", self, "tau_safe", "tau_turn_deg", "tau_speed_turn",
-                 "tau_speed_straight", "steering_deg_at_tau_safe", "speed_at_tau_safe")
+        check_ranges("labels", self)
 
 
 @dataclass
 class EnvConfig:
     """The gymnasium env ``sdagger/Track-v0`` (sim.env)."""
 
-    dt: float = 0.1
-    """Seconds per env step (the policy runs at 10 Hz)."""
-    substeps: int = 2
-    """highway-env Vehicle.step calls per env step."""
-    max_seconds: float = 1000.0
-    """Truncation."""
-    speed_history: int = 10
-    """Length of the past speed profile in the observation."""
+    dt: float = ranged(0.1, 0.001, 1.0)
+    """Seconds per env step (the policy runs at 10 Hz), in [0.001, 1]."""
+    substeps: int = ranged(2, 1, 100)
+    """highway-env Vehicle.step calls per env step, in [1, 100]."""
+    max_seconds: float = ranged(1000.0, 0.0, 1e6, lo_open=True)
+    """Truncation, in (0, 1e6] seconds."""
+    speed_history: int = ranged(10, 1, 1000)
+    """Length of the past speed profile in the observation, in [1, 1000]."""
     cameras: list[str] = field(default_factory=lambda: ["front"])
     """Rendered into the observation: any of front, left, right; [] for none."""
-    start_speed: float = 8.0
-    start_lateral_jitter_m: float = 0.5
-    """reset() and restarts draw the start pose around the centreline."""
-    start_heading_jitter_deg: float = 3.0
+    start_speed: float = ranged(8.0, 0.0, 100.0)
+    """m/s, in [0, 100]."""
+    start_lateral_jitter_m: float = ranged(0.5, 0.0, 10.0)
+    """m, in [0, 10]: reset() and restarts draw the start pose around the centreline."""
+    start_heading_jitter_deg: float = ranged(3.0, 0.0, 90.0)
+    """Degrees, in [0, 90]."""
 
     def validate(self) -> None:
-        positive("env", self, "dt", "substeps", "max_seconds", "speed_history")
-        non_negative("env", self, "start_speed", "start_lateral_jitter_m",
-                     "start_heading_jitter_deg")
+        check_ranges("env", self)
         cameras_subset("env.cameras", self.cameras, allow_empty=True)
+        unique("env.cameras", self.cameras)
 
 
 @dataclass
 class DataConfig:
     """Expert datasets (data.collect): D0's size, the cameras of Eq. 3cam, the perturbations."""
 
-    d0_samples: int = 2800
-    """The paper's D0: 2800 images (section Training)."""
+    d0_samples: int = ranged(2800, 1, 1_000_000)
+    """The paper's D0: 2800 images (section Training); in [1, 1e6]."""
     cameras: list[str] = field(default_factory=lambda: ["front"])
     """Every recorded state gives one sample per camera; [front, left, right] is the paper's
-    three-camera set-up with Eq. 3cam labels (README, "Cameras")."""
-    p_speed: float = 4.0
-    """m/s taken off the side cameras' speed label (Eq. 3cam)."""
-    side_steering_offset_deg: float = 0.75
-    """Eq. 3cam's steering offset for the side cameras, in degrees of alpha units: left label =
-    front - offset, right = front + offset. The paper uses its camera angle gamma, but in our
-    units gamma (3 deg) asks for a curvature of gamma per metre; the expert's own answer to a
-    view yawed by gamma is k_heading * gamma = 0.25 * 3 = 0.75 deg (tests/test_three_cameras.py
-    derives it). A plain number: change it with expert.k_heading or camera.side_yaw_deg."""
+    three-camera set-up with Eq. 3cam labels (README, "Cameras"). Each at most once."""
+    p_speed: float = ranged(4.0, 0.0, 100.0)
+    """m/s taken off the side cameras' speed label (Eq. 3cam), in [0, 100]."""
+    side_steering_offset_deg: float = ranged(0.75, 0.0, 90.0)
+    """Eq. 3cam's steering offset for the side cameras, in degrees of alpha units, in [0, 90]:
+    left label = front - offset, right = front + offset. The paper uses its camera angle gamma,
+    but in our units gamma (3 deg) asks for a curvature of gamma per metre; the expert's own
+    answer to a view yawed by gamma is k_heading * gamma = 0.25 * 3 = 0.75 deg
+    (tests/test_three_cameras.py derives it). A plain number: change it with expert.k_heading
+    or camera.side_yaw_deg."""
     side_camera_labels: str = "eq3cam"
     """eq3cam: the paper's rule; expert: the expert's action at the yawed pose."""
-    record_every: int = 3
-    """Record one state every this many env steps."""
-    episode_steps: int = 300
-    """Expert rollouts restart at a random pose after this many steps."""
-    steering_noise: float = 0.01
-    """Ours: rad (alpha units), stationary std of the AR(1) steering perturbation of the
-    executed action (labels stay the clean expert action)."""
-    speed_noise: float = 3.0
-    """Ours: m/s, stationary std of the speed perturbation."""
-    noise_rho: float = 0.95
-    """AR(1) coefficient per step (correlation time ~2 s)."""
-    start_speed_min: float = 0.0
-    """Rollout start speed, drawn uniformly in [min, max]."""
-    start_speed_max: float = 14.0
+    record_every: int = ranged(3, 1, 1000)
+    """Record one state every this many env steps, in [1, 1000]."""
+    episode_steps: int = ranged(300, 1, 1_000_000)
+    """Expert rollouts restart at a random pose after this many steps, in [1, 1e6]."""
+    steering_noise: float = ranged(0.01, 0.0, 1.0)
+    """Ours: rad (alpha units), in [0, 1], stationary std of the AR(1) steering perturbation
+    of the executed action (labels stay the clean expert action)."""
+    speed_noise: float = ranged(3.0, 0.0, 30.0)
+    """Ours: m/s, in [0, 30], stationary std of the speed perturbation."""
+    noise_rho: float = ranged(0.95, 0.0, 1.0, hi_open=True)
+    """AR(1) coefficient per step (correlation time ~2 s), in [0, 1)."""
+    start_speed_min: float = ranged(0.0, 0.0, 100.0)
+    """Rollout start speed, drawn uniformly in [min, max]; both in [0, 100], min <= max."""
+    start_speed_max: float = ranged(14.0, 0.0, 100.0, lo_open=True)
 
     def validate(self) -> None:
-        positive("data", self, "d0_samples", "record_every", "episode_steps", "start_speed_max")
-        non_negative("data", self, "p_speed", "side_steering_offset_deg", "steering_noise",
-                     "speed_noise", "start_speed_min")
-        unit_interval("data", self, "noise_rho")
+        check_ranges("data", self)
         cameras_subset("data.cameras", self.cameras, allow_empty=False)
+        unique("data.cameras", self.cameras)
         if self.side_camera_labels not in ("eq3cam", "expert"):
             raise UserInputError("config: data.side_camera_labels must be eq3cam or expert, "
                                  f"got {self.side_camera_labels!r}")
@@ -219,40 +313,42 @@ class DataConfig:
 
 @dataclass
 class ModelConfig:
-    """The multi-task network (learning.model, section Network Architecture)."""
+    """The multi-task network (learning.model, section Network Architecture). Layer widths in
+    [1, 4096] (conv channels [1, 1024]), kernels and strides [h, w] in [1, 64], 2 to 8 conv
+    layers and 1 to 8 FCs per list; the network must fit the camera ROI and hold at most
+    MAX_MODEL_PARAMETERS (learning.model.check_model, before any work)."""
 
-    conv_channels: list[int] = field(default_factory=lambda: [12, 24, 32, 32])
-    conv_kernels: list[list[int]] = field(
-        default_factory=lambda: [[7, 11], [5, 5], [3, 3], [3, 3]]
-    )
+    conv_channels: list[int] = ranged([12, 24, 32, 32], 1, 1024, length=(2, 8))
+    conv_kernels: list[list[int]] = ranged([[7, 11], [5, 5], [3, 3], [3, 3]], 1, 64,
+                                           length=(2, 8))
     """Large kernels on Conv1 and Conv2, as the paper's."""
-    conv_strides: list[list[int]] = field(
-        default_factory=lambda: [[2, 4], [2, 2], [2, 2], [1, 1]]
-    )
-    visual_fc: list[int] = field(default_factory=lambda: [64, 32])
+    conv_strides: list[list[int]] = ranged([[2, 4], [2, 2], [2, 2], [1, 1]], 1, 64,
+                                           length=(2, 8))
+    visual_fc: list[int] = ranged([64, 32], 1, 4096, length=(1, 8))
     """The visual encoder's FCs; the last feeds the steering output."""
-    lstm_hidden: int = 16
-    """The LSTM over the past speed profile."""
-    speed_fc: list[int] = field(default_factory=lambda: [16])
+    lstm_hidden: int = ranged(16, 1, 1024)
+    """The LSTM over the past speed profile, in [1, 1024]."""
+    speed_fc: list[int] = ranged([16], 1, 4096, length=(1, 8))
     """FCs after the LSTM."""
-    head_fc: int = 32
-    """Hidden width of the speed and class heads on [visual, speed] features."""
+    head_fc: int = ranged(32, 1, 4096)
+    """Hidden width of the speed and class heads on [visual, speed] features, in [1, 4096]."""
 
     def validate(self) -> None:
-        positive("model", self, "lstm_hidden", "head_fc")
+        check_ranges("model", self)
         layers = (len(self.conv_channels), len(self.conv_kernels), len(self.conv_strides))
-        if len(set(layers)) != 1 or layers[0] < 2:
+        if len(set(layers)) != 1:
             raise UserInputError(
                 "config: model.conv_channels, conv_kernels and conv_strides need the same "
-                f"length (at least 2), got {layers}"
+                f"length, got {layers}"
             )
         for key in ("conv_kernels", "conv_strides"):
             for pair in getattr(self, key):
-                if len(pair) != 2 or min(pair) < 1:
-                    raise UserInputError(f"config: model.{key} entries must be [h, w] >= 1")
-        widths = [*self.conv_channels, *self.visual_fc, *self.speed_fc]
-        if min(widths) < 1 or not self.visual_fc or not self.speed_fc:
-            raise UserInputError("config: model layer widths must be >= 1 and lists non-empty")
+                if len(pair) != 2:
+                    raise UserInputError(f"config: model.{key} entries must be [h, w], got "
+                                         f"{list(pair)}")
+
+
+DEVICE_WORDS = "auto, cpu, cuda or cuda:N"
 
 
 @dataclass
@@ -260,37 +356,43 @@ class TrainConfig:
     """NAdam training (learning.train, section Training); conf/train/paper.yaml has the paper's
     values."""
 
-    lr: float = 2e-3
-    beta1: float = 0.9
-    """NAdam betas[0] (the paper's "momentum")."""
-    beta2: float = 0.999
-    batch_size: int = 32
-    epochs: int = 30
-    brightness: float = 0.4
-    """Random brightness scale in [1 - b, 1 + b] (section Data Preprocessing), training only."""
-    class_holdout: float = 0.2
-    """Share of samples held out from the regression heads to label the class head."""
-    holdout_block: int = 60
-    """Held-out samples are whole blocks of consecutive samples (no near-duplicates)."""
-    class_epochs: int = 20
-    """Class head epochs on the held-out split."""
-    class_lr: float = 1e-3
+    lr: float = ranged(2e-3, 0.0, 1.0, lo_open=True)
+    """In (0, 1]."""
+    beta1: float = ranged(0.9, 0.0, 1.0, hi_open=True)
+    """NAdam betas[0] (the paper's "momentum"), in [0, 1)."""
+    beta2: float = ranged(0.999, 0.0, 1.0, hi_open=True)
+    """In [0, 1)."""
+    batch_size: int = ranged(32, 1, 65536)
+    """In [1, 65536]."""
+    epochs: int = ranged(30, 1, 10000)
+    """In [1, 10000]."""
+    brightness: float = ranged(0.4, 0.0, 1.0, hi_open=True)
+    """Random brightness scale in [1 - b, 1 + b] (section Data Preprocessing), training only;
+    b in [0, 1)."""
+    class_holdout: float = ranged(0.2, 0.0, 1.0, hi_open=True)
+    """Share of samples held out from the regression heads to label the class head, in
+    [0, 1)."""
+    holdout_block: int = ranged(60, 1, 1_000_000)
+    """Held-out samples are whole blocks of consecutive samples (no near-duplicates); in
+    [1, 1e6]."""
+    class_epochs: int = ranged(20, 0, 10000)
+    """Class head epochs on the held-out split, in [0, 10000]."""
+    class_lr: float = ranged(1e-3, 0.0, 1.0, lo_open=True)
+    """In (0, 1]."""
     device: str = "auto"
-    """auto: cuda when available, else cpu; or cpu, cuda, cuda:N."""
-    threads: int | None = None
-    """torch's CPU threads for a run; null: torch's default for `run`, cpus / workers for each
-    `compare` job. Results are bit-identical only at the same thread count."""
+    """auto: cuda when available, else cpu; or cpu, cuda, cuda:N (resolved before any work:
+    learning.policy.resolve_device)."""
+    threads: int | None = ranged(None, 1, 1024)
+    """torch's CPU threads for a run, in [1, 1024]; null: torch's default for `run`, cpus /
+    workers for each `compare` job. Results are bit-identical only at the same thread count."""
 
     def validate(self) -> None:
-        positive("train", self, "lr", "batch_size", "epochs", "holdout_block", "class_lr")
-        non_negative("train", self, "class_epochs")
-        unit_interval("train", self, "beta1", "beta2", "brightness", "class_holdout")
-        if self.threads is not None and self.threads < 1:
-            raise UserInputError(f"config: train.threads must be at least 1 (or null), got "
-                                 f"{self.threads}")
-        if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
+        check_ranges("train", self)
+        name, _, index = self.device.partition(":")
+        if not (self.device in ("auto", "cpu", "cuda")
+                or (name == "cuda" and index.isascii() and index.isdigit())):
             raise UserInputError(
-                f"config: train.device must be auto, cpu or cuda[:N], got {self.device!r}"
+                f"config: train.device must be {DEVICE_WORDS}, got {self.device!r}"
             )
 
 
@@ -298,13 +400,17 @@ class TrainConfig:
 class EvalConfig:
     """Closed-loop evaluation (learning.evaluate)."""
 
-    samples: int = 10000
-    """Steps the learned policy drives alone (the paper's 10000 samples)."""
-    cars: int = 4
-    """Cars driving side by side (one batched inference per step), samples / cars steps each."""
+    samples: int = ranged(10000, 1, 10_000_000)
+    """Steps the learned policy drives alone (the paper's 10000 samples), in [1, 1e7]."""
+    cars: int = ranged(4, 1, 256)
+    """Cars driving side by side (one batched inference per step), samples / cars steps each;
+    in [1, 256] and at most ``samples`` (and ``loop.stress_samples``)."""
 
     def validate(self) -> None:
-        positive("eval", self, "samples", "cars")
+        check_ranges("eval", self)
+        if self.cars > self.samples:
+            raise UserInputError(f"config: eval.cars ({self.cars}) exceeds eval.samples "
+                                 f"({self.samples}): a car would drive no step")
 
 
 @dataclass
@@ -313,58 +419,57 @@ class LoopConfig:
 
     algo: str = "selective"
     """Set by ``sdagger run --algo NAME``."""
-    iterations: int = 10
-    """N."""
-    queries_per_iteration: int = 320
-    """T: 10 batches of 32."""
-    validation_samples: int = 1000
-    """The pre-collected expert set for the weakness coefficients and the best pi_i."""
+    iterations: int = ranged(10, 1, 1000)
+    """N, in [1, 1000]."""
+    queries_per_iteration: int = ranged(320, 1, 1_000_000)
+    """T: 10 batches of 32; in [1, 1e6]."""
+    validation_samples: int = ranged(1000, 1, 1_000_000)
+    """The pre-collected expert set for the weakness coefficients and the best pi_i; in
+    [1, 1e6]."""
     test_tracks: list[str] = field(default_factory=lambda: ["test1", "test2", "test3"])
-    """The paper's unseen test tracks: the best pi_i drives ``eval.samples`` steps on each."""
+    """The paper's unseen test tracks: the best pi_i drives ``eval.samples`` steps on each.
+    Each at most once (it keys summary.json)."""
     stress_tracks: list[str] = field(default_factory=list)
     """Ours, beyond the paper: unseen tracks harder than the training track (tracks/README.md,
     "stress suite"), on which the best pi_i drives ``stress_samples`` steps each at the end;
-    the paper preset lists all of them."""
-    stress_samples: int = 8000
-    """Steps on each stress track, all cars together: with ``eval.cars`` = 4, 2000 steps each,
-    about 1.5 to 2 laps of a stress track per car, so that a clean lap is possible."""
+    the paper preset lists all of them. Each at most once."""
+    stress_samples: int = ranged(8000, 1, 10_000_000)
+    """Steps on each stress track, all cars together, in [eval.cars, 1e7]: with ``eval.cars``
+    = 4, 2000 steps each, about 1.5 to 2 laps of a stress track per car, so that a clean lap
+    is possible."""
     warm_start: bool = True
     """Retrain pi_i from pi_{i-1} for retrain_epochs instead of from scratch."""
-    retrain_epochs: int = 3
-    """Warm-started epochs over D_i per iteration (pi_0 gets train.epochs)."""
-    max_rollout_steps: int = 32000
-    """Car-steps of all cars per iteration: a guard against a policy that is never unsafe,
-    about 10x what an iteration needs under ``calibrated``. An iteration that ends on it is
-    logged as ``capped`` in iterations.csv, summary.json and the report."""
-    rollout_cars: int = 4
-    """Cars driving side by side in the aggregation rollouts (one batched inference per step)."""
+    retrain_epochs: int = ranged(3, 1, 10000)
+    """Warm-started epochs over D_i per iteration (pi_0 gets train.epochs); in [1, 10000]."""
+    max_rollout_steps: int = ranged(32000, 1, 100_000_000)
+    """Car-steps of all cars per iteration, in [1, 1e8]: a guard against a policy that is
+    never unsafe, about 10x what an iteration needs under ``calibrated``. An iteration that
+    ends on it is logged as ``capped`` in iterations.csv, summary.json and the report."""
+    rollout_cars: int = ranged(4, 1, 256)
+    """Cars driving side by side in the aggregation rollouts (one batched inference per step);
+    in [1, 256]."""
     protocol: str = "paper"
     """How the interactive algorithms decide to hand over. ``paper``: each one's own fixed rule
     (SafeDAgger and Selective SafeDAgger P(unsafe) > 0.5, EnsembleDAgger's doubt threshold);
     ``calibrated`` (our variant): before every iteration the threshold is set so that
     ``query_rate`` of the states pi_i reaches driving alone would be queried."""
-    query_rate: float = 0.1
-    """``calibrated`` only: the share of pi_i's own states its rule is set to query."""
-    calibration_steps: int = 1000
-    """``calibrated`` only: car-steps pi_i drives alone, no expert, to set the threshold."""
+    query_rate: float = ranged(0.1, 0.0, 1.0, lo_open=True, hi_open=True)
+    """``calibrated`` only: the share of pi_i's own states its rule is set to query, in
+    (0, 1)."""
+    calibration_steps: int = ranged(1000, 1, 10_000_000)
+    """``calibrated`` only: car-steps pi_i drives alone, no expert, to set the threshold; in
+    [1, 1e7]."""
     query_cameras: list[str] = field(default_factory=lambda: ["front"])
-    """A query labels one state: one sample per camera listed."""
+    """A query labels one state: one sample per camera listed (each at most once)."""
 
     def validate(self) -> None:
-        for key in ("iterations", "queries_per_iteration", "validation_samples",
-                    "retrain_epochs", "max_rollout_steps", "rollout_cars", "calibration_steps",
-                    "stress_samples"):
-            value = getattr(self, key)
-            if value < 1:
-                raise UserInputError(f"config: loop.{key} must be at least 1, got {value}")
+        check_ranges("loop", self)
         if self.protocol not in PROTOCOLS:
             raise UserInputError(f"config: loop.protocol must be one of {', '.join(PROTOCOLS)}, "
                                  f"got {self.protocol!r}")
-        if not 0.0 < self.query_rate < 1.0:
-            raise UserInputError(f"config: loop.query_rate must be in (0, 1), got "
-                                 f"{self.query_rate}")
         cameras_subset("loop.query_cameras", self.query_cameras, allow_empty=False)
-
+        for key in ("test_tracks", "stress_tracks", "query_cameras"):
+            unique(f"loop.{key}", getattr(self, key))
 
 @dataclass
 class Config:
@@ -384,7 +489,8 @@ class Config:
     """``conf/algo/<name>.yaml``: the parameters of ``loop.algo`` (its Params dataclass)."""
     experiment: str = "default"
     """The preset (``conf/experiment/``); names the results folder."""
-    seed: int = 0
+    seed: int = ranged(0, 0, MAX_SEED)
+    """In [0, MAX_SEED]."""
 
     def validate(self) -> Config:
         """Each group's ranges, then the cross-group checks. Raises UserInputError naming
@@ -392,6 +498,11 @@ class Config:
         for group in (self.vehicle, self.camera, self.expert, self.labels, self.env,
                       self.data, self.model, self.train, self.eval, self.loop):
             group.validate()
+        check_ranges("", self)
+        if self.loop.stress_tracks and self.loop.stress_samples < self.eval.cars:
+            raise UserInputError(f"config: loop.stress_samples ({self.loop.stress_samples}) is "
+                                 f"below eval.cars ({self.eval.cars}): a car would drive no "
+                                 "step")
         if not self.experiment or "/" in self.experiment or self.experiment.startswith("."):
             raise UserInputError(f"config: experiment must be a plain name, got "
                                  f"{self.experiment!r}")

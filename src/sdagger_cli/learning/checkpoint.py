@@ -21,7 +21,7 @@ from sdagger_cli import __version__
 from sdagger_cli.config.schema import Config, ModelConfig
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write
-from sdagger_cli.learning.model import MultiTaskNet
+from sdagger_cli.learning.model import MultiTaskNet, check_model
 from sdagger_cli.learning.policy import (
     EnsemblePolicy,
     Learner,
@@ -142,13 +142,10 @@ def _check_fits(state: dict, model_config: ModelConfig, roi: tuple[int, int], pa
     """The saved tensors must be exactly the network's: names and shapes (checked on a
     network built on torch's meta device, which allocates nothing)."""
     where = f"checkpoint {path}"
-    try:
-        with torch.device("meta"):
-            shapes = {k: tuple(v.shape) for k, v in
-                      MultiTaskNet(model_config, roi).state_dict().items()}
-    except (RuntimeError, ValueError):
-        raise UserInputError(f"{where}: model_config does not fit roi_shape {list(roi)}") \
-            from None
+    check_model(model_config, roi, f"{where}: model_config")
+    with torch.device("meta"):
+        shapes = {k: tuple(v.shape) for k, v in
+                  MultiTaskNet(model_config, roi).state_dict().items()}
     missing = sorted(set(shapes) - set(state))
     unexpected = sorted(set(state) - set(shapes))
     if missing or unexpected:

@@ -19,7 +19,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from sdagger_cli.config.schema import ModelConfig
+from sdagger_cli.config.schema import MAX_MODEL_PARAMETERS, ModelConfig
+from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import CLASS_NAMES
 
 
@@ -68,6 +69,26 @@ class MultiTaskNet(nn.Module):
     def forward(self, images: torch.Tensor, speeds: torch.Tensor):
         """(steering, speed, class logits): (B,), (B,), (B, 7)."""
         return self.heads(self.features(images, speeds), self.steering.in_features)
+
+
+def check_model(cfg: ModelConfig, roi_shape: tuple[int, int], where: str = "config") -> int:
+    """The network of ``cfg`` built once on torch's meta device (nothing allocated, nothing
+    computed) against the camera ROI: every convolution must fit the feature map it sees and
+    the whole hold at most MAX_MODEL_PARAMETERS. Returns its parameter count; one
+    UserInputError line starting with ``where`` otherwise. Call it before any work."""
+    try:
+        with torch.device("meta"):
+            model = MultiTaskNet(cfg, roi_shape)
+    except (RuntimeError, ValueError):
+        raise UserInputError(
+            f"{where}: model.conv_kernels {cfg.conv_kernels} with model.conv_strides "
+            f"{cfg.conv_strides} do not fit the {roi_shape[0]} x {roi_shape[1]} camera ROI "
+            "(a kernel is larger than the feature map it sees)") from None
+    count = sum(p.numel() for p in model.parameters())
+    if count > MAX_MODEL_PARAMETERS:
+        raise UserInputError(f"{where}: the model would hold {count} parameters, over "
+                             f"{MAX_MODEL_PARAMETERS} (model.conv_channels, visual_fc, ...)")
+    return count
 
 
 def init_weights(model: nn.Module, generator: torch.Generator) -> nn.Module:

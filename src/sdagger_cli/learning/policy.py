@@ -16,14 +16,22 @@ import torch
 
 from sdagger_cli.config.schema import LabelsConfig, ModelConfig
 from sdagger_cli.data.samples import Samples
+from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import action_scale
 from sdagger_cli.learning.model import MultiTaskNet
 
 
 def resolve_device(name: str = "auto") -> torch.device:
-    """``auto``: CUDA when available, else CPU."""
+    """``train.device`` as a torch device: ``auto`` is CUDA when available, else CPU; a CUDA
+    device this machine does not have is one UserInputError line (called before any work)."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda"):
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        index = int(name.partition(":")[2] or 0)
+        if index >= count:
+            raise UserInputError(f"config: train.device={name}: this machine has {count} CUDA "
+                                 f"device{'' if count == 1 else 's'} (use auto or cpu)")
     return torch.device(name)
 
 

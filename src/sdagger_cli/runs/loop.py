@@ -72,7 +72,23 @@ def preflight(config: Config) -> Algorithm:
             except UserInputError as error:
                 raise UserInputError(f"config: {option}: {error}") from None
     load_track_for(TRAIN_TRACK, config.vehicle)
+    check_derived(config, [TRAIN_TRACK, *config.loop.test_tracks, *config.loop.stress_tracks])
     return build_algorithm(config)
+
+
+def check_derived(config: Config, tracks: list[str]) -> None:
+    """What the config implies beyond its ranges, checked before any work: the device exists,
+    the network fits the camera ROI (built on the meta device), and each track's ground
+    texture fits its bound (sim.camera.texture_shape)."""
+    from sdagger_cli.learning.model import check_model
+    from sdagger_cli.learning.policy import resolve_device
+    from sdagger_cli.sim.camera import texture_shape
+    from sdagger_cli.sim.env import load_track_for
+
+    resolve_device(config.train.device)
+    check_model(config.model, (config.camera.roi_height, config.camera.roi_width))
+    for track in dict.fromkeys(tracks):
+        texture_shape(load_track_for(track, config.vehicle), config.camera.texture_resolution_m)
 
 
 def run_experiment(config: Config, seed: int, results: Path, resume: bool = False,

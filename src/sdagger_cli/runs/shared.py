@@ -38,7 +38,7 @@ def shared_key(config: Config) -> str:
     source of :data:`SHARED_START_PACKAGES` and ``labels.py``."""
     parts = {k: v for k, v in config.to_dict().items() if k not in ("loop", "algo", "seed")}
     parts["loop"] = {"validation_samples": config.loop.validation_samples}
-    digest = hashlib.sha256(json.dumps(parts, sort_keys=True).encode())
+    digest = hashlib.sha256(json.dumps(parts, sort_keys=True, allow_nan=False).encode())
     package = Path(__file__).resolve().parent.parent
     sources = [package / "labels.py"]
     for name in SHARED_START_PACKAGES:

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from sdagger_cli.config.schema import CameraConfig
+from sdagger_cli.errors import UserInputError, escaped
 from sdagger_cli.sim.track import Track
 
 SKY_TOP = np.array([110, 160, 225], np.uint8)
@@ -29,13 +30,30 @@ CENTRE_LINE_M = 0.15
 DASH_M, GAP_M = 3.0, 6.0
 MARGIN_M = 30.0
 CAMERA_YAWS = {"front": 0.0, "left": 1.0, "right": -1.0}
+MAX_TEXTURE_PIXELS = 1 << 27
+"""A track's ground texture holds at most 128 Mi pixels (384 MiB of RGB); the shipped tracks
+at the default 0.1 m per pixel need 2 to 15 Mi."""
+
+
+def texture_shape(track: Track, resolution_m: float) -> tuple[int, int]:
+    """(rows, cols) of the track's ground texture at ``resolution_m`` metres per pixel;
+    UserInputError naming camera.texture_resolution_m when it exceeds MAX_TEXTURE_PIXELS.
+    Cheap: call it before any work."""
+    x_min, y_min, x_max, y_max = np.array(track.bounds) + [-MARGIN_M, -MARGIN_M, MARGIN_M, MARGIN_M]
+    cols = int(math.ceil((x_max - x_min) / resolution_m))
+    rows = int(math.ceil((y_max - y_min) / resolution_m))
+    if rows * cols > MAX_TEXTURE_PIXELS:
+        raise UserInputError(
+            f"config: camera.texture_resolution_m {resolution_m:g} asks for a {cols} x {rows} "
+            f"ground texture of track {escaped(track.name)} (over {MAX_TEXTURE_PIXELS} pixels, "
+            "384 MiB); use a coarser resolution")
+    return rows, cols
 
 
 def paint_ground_texture(track: Track, resolution_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Top-down RGB texture of the track and the affine map world (x, y) -> texture (col, row)."""
-    x_min, y_min, x_max, y_max = np.array(track.bounds) + [-MARGIN_M, -MARGIN_M, MARGIN_M, MARGIN_M]
-    cols = int(math.ceil((x_max - x_min) / resolution_m))
-    rows = int(math.ceil((y_max - y_min) / resolution_m))
+    x_min, _, _, y_max = np.array(track.bounds) + [-MARGIN_M, -MARGIN_M, MARGIN_M, MARGIN_M]
+    rows, cols = texture_shape(track, resolution_m)
     world_to_texture = np.array(
         [[1 / resolution_m, 0, -x_min / resolution_m], [0, -1 / resolution_m, y_max / resolution_m]]
     )
@@ -79,9 +97,7 @@ class CameraRig:
         self.focal = (cfg.width / 2) / math.tan(math.radians(cfg.hfov_deg) / 2)
         self.cx = (cfg.width - 1) / 2
         self.cy = (cfg.height - 1) / 2
-        pitch = math.radians(cfg.pitch_deg)
-        self.horizon = self.cy - self.focal * math.tan(pitch)
-        self.first_ground_row = int(math.floor(self.horizon)) + 1
+        self.first_ground_row = cfg.first_ground_row()
         self._pixel_to_ground = {
             name: self._ground_homography(math.radians(cfg.side_yaw_deg) * sign)
             for name, sign in CAMERA_YAWS.items()
@@ -95,13 +111,13 @@ class CameraRig:
 
     def roi_rows(self) -> slice:
         """The paper's ROI: roi_height rows starting roi_top rows below the horizon."""
-        top = self.first_ground_row + self.cfg.roi_top
-        return slice(top, top + self.cfg.roi_height)
+        top, bottom, _, _ = self.cfg.roi_window()
+        return slice(top, bottom)
 
     def roi(self, frame: np.ndarray) -> np.ndarray:
         """Crop the 59 x 255 region of interest below the horizon (section Data Preprocessing)."""
-        left = (self.cfg.width - self.cfg.roi_width) // 2
-        return frame[..., self.roi_rows(), left : left + self.cfg.roi_width, :]
+        _, _, left, right = self.cfg.roi_window()
+        return frame[..., self.roi_rows(), left:right, :]
 
     def _ground_homography(self, yaw: float) -> np.ndarray:
         """3x3 map from pixel (u, v, 1) to the car frame's ground point (forward, left, 1)."""
@@ -125,7 +141,7 @@ class CameraRig:
         return u / w, v / w
 
     def _paint_sky(self) -> np.ndarray:
-        rows = max(self.first_ground_row, 1)
+        rows = max(self.first_ground_row, 1)  # a horizon above the frame: no sky row
         t = np.linspace(0.0, 1.0, rows)[:, None]
         gradient = SKY_TOP * (1 - t) + SKY_HORIZON * t
         return np.repeat(gradient[:, None, :], self.cfg.width, axis=1).astype(np.uint8)
@@ -133,7 +149,7 @@ class CameraRig:
     def render(self, x: float, y: float, heading: float, camera: str = "front") -> np.ndarray:
         """One height x width x 3 uint8 RGB frame from the car at (x, y, heading)."""
         cfg = self.cfg
-        row0 = self.first_ground_row
+        row0 = max(self.first_ground_row, 0)
         frame = np.empty((cfg.height, cfg.width, 3), np.uint8)
         frame[:row0] = self._sky[:row0]
         frame[row0:] = self._warp_ground(x, y, heading, camera, 0, row0, cfg.width,
@@ -143,7 +159,7 @@ class CameraRig:
     def render_roi(self, x: float, y: float, heading: float, camera: str = "front") -> np.ndarray:
         """``roi(render(...))`` without rendering the rest of the frame (all of the ROI lies
         below the horizon): the policy's input at 2.5x fewer pixels."""
-        left = (self.cfg.width - self.cfg.roi_width) // 2
+        _, _, left, _ = self.cfg.roi_window()
         rows = self.roi_rows()
         return self._warp_ground(x, y, heading, camera, left, rows.start, self.cfg.roi_width,
                                  rows.stop - rows.start)

@@ -23,7 +23,6 @@ Training runs on ``train.threads`` torch threads, or min(2, cpus) when it is nul
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
@@ -36,6 +35,7 @@ from sdagger_cli.config.load import load_config
 from sdagger_cli.config.schema import Config
 from sdagger_cli.data.collect import collect_expert_data
 from sdagger_cli.errors import UserInputError
+from sdagger_cli.io import strict_json
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, lap_test, torch_threads
 from sdagger_cli.learning.model import build_model, multitask_loss
 from sdagger_cli.learning.policy import Normalisation, resolve_device
@@ -210,7 +210,7 @@ def main(argv: list[str] | None = None) -> None:
         out = seeds_table(config, seeds)
     else:
         out = check_learning(config) if learning else bench_learning(config)
-    print(json.dumps(out))
+    print(strict_json(out, "learning bench"))
 
 
 if __name__ == "__main__":
