@@ -15,7 +15,6 @@ import pickle
 import shutil
 import subprocess
 import sys
-import time
 import warnings
 import zipfile
 from pathlib import Path
@@ -485,18 +484,26 @@ def test_a_real_process_prints_what_the_harness_sees(bad, tmp_path, monkeypatch,
     assert not (bad / "PWNED").exists()
 
 
-def test_a_bad_test_track_fails_before_the_run_and_writes_nothing(tmp_path):
-    """`loop.test_tracks` is resolved before the first sample: seconds, not a run's minutes,
-    and no run directory, no _shared/ (a real process: nothing patched)."""
+def test_a_bad_test_track_fails_before_the_run_and_writes_nothing(tmp_path, monkeypatch,
+                                                                   capsys):
+    """`loop.test_tracks` is resolved before the first sample: in a real process (nothing
+    patched) no run directory and no _shared/ are made; in this one, the loop's work and the
+    shared start (D0, pi_0) are never called."""
+    import sdagger_cli.runs.loop as loop
+
     results = tmp_path / "results"
     results.mkdir()
-    began = time.perf_counter()
-    result = sdagger(["run", "--algo", "selective", "experiment=smoke",
-                      "loop.test_tracks=[test1,nosuch]", "--results", str(results)], tmp_path)
-    elapsed = time.perf_counter() - began
+    args = ["run", "--algo", "selective", "experiment=smoke", "loop.test_tracks=[test1,nosuch]",
+            "--results", str(results)]
+    result = sdagger(args, tmp_path)
     assert result.returncode == 2, result.stderr
     line = result.stderr.strip()
     assert line.startswith("sdagger: error: ") and "\n" not in line, result.stderr
     assert "loop.test_tracks" in line and "unknown track 'nosuch'" in line
     assert list(results.iterdir()) == []
-    assert elapsed < 20, f"{elapsed:.1f} s: the run started before the tracks were checked"
+    for name in ("_run_locked", "shared_start"):
+        monkeypatch.setattr(loop, name, _work)
+    monkeypatch.chdir(tmp_path)
+    code, _, err, _ = call_main(monkeypatch, capsys, args)
+    assert (code, err.strip()) == (2, line)
+    assert list(results.iterdir()) == []

@@ -101,11 +101,13 @@ def _output_path(path: Path, suffixes: tuple[str, ...], option: str) -> Path:
 
 
 def _make_env(track: str, overrides: list[str] | None, cameras: list[str] | None = None):
-    from sdagger_cli.sim.env import TrackEnv
+    from sdagger_cli.sim.camera import texture_shape
+    from sdagger_cli.sim.env import TrackEnv, load_track_for
 
     config = _config(overrides)
     if cameras is not None:
         config.env.cameras = cameras
+    texture_shape(load_track_for(track, config.vehicle), config.camera.texture_resolution_m)
     return TrackEnv(track=track, config=config)
 
 

@@ -13,6 +13,8 @@ import threading
 from collections.abc import Iterable, Iterator
 from typing import Any, TextIO
 
+from sdagger_cli.errors import escaped
+
 
 def on_terminal(stream: TextIO | None = None) -> bool:
     stream = sys.stderr if stream is None else stream
@@ -92,7 +94,10 @@ def _length(iterable) -> int | None:
 
 def progress_bar(iterable: Iterable | None = None, **options):
     """tqdm(iterable, **options) on a terminal, else :class:`PlainProgress` (module docstring).
-    Options: total, desc, initial, unit, disable."""
+    Options: total, desc, initial, unit, disable; ``desc`` is printed escaped (it may hold a
+    track's name)."""
+    if options.get("desc") is not None:
+        options["desc"] = escaped(options["desc"])
     if on_terminal():
         from tqdm import tqdm
 

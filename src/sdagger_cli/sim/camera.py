@@ -30,9 +30,9 @@ CENTRE_LINE_M = 0.15
 DASH_M, GAP_M = 3.0, 6.0
 MARGIN_M = 30.0
 CAMERA_YAWS = {"front": 0.0, "left": 1.0, "right": -1.0}
-MAX_TEXTURE_PIXELS = 1 << 27
-"""A track's ground texture holds at most 128 Mi pixels (384 MiB of RGB); the shipped tracks
-at the default 0.1 m per pixel need 2 to 15 Mi."""
+MAX_TEXTURE_PIXELS = 1 << 28
+"""A track's ground texture holds at most 256 Mi pixels (768 MiB of RGB); the shipped tracks
+at the default 0.1 m per pixel need 5 to 33 Mi (train), so 0.05 m still fits."""
 
 
 def texture_shape(track: Track, resolution_m: float) -> tuple[int, int]:
@@ -46,7 +46,7 @@ def texture_shape(track: Track, resolution_m: float) -> tuple[int, int]:
         raise UserInputError(
             f"config: camera.texture_resolution_m {resolution_m:g} asks for a {cols} x {rows} "
             f"ground texture of track {escaped(track.name)} (over {MAX_TEXTURE_PIXELS} pixels, "
-            "384 MiB); use a coarser resolution")
+            "768 MiB); use a coarser resolution")
     return rows, cols
 
 
