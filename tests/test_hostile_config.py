@@ -86,6 +86,7 @@ CASES = [
                                 "loop.stress_samples=2"], ["loop.stress_samples", "eval.cars"]),
     ("env_dt_zero", ["drive", "env.dt=0"], ["env.dt"]),
     ("data_rho_one", [*RUN, "data.noise_rho=1"], ["data.noise_rho"]),
+    ("data_over_memory_bound", [*RUN, "data.d0_samples=1000000"], ["dataset", "8 GiB"]),
     ("data_string_for_int", [*RUN, "data.d0_samples=abc"], ["data.d0_samples"]),
     ("vehicle_negative", ["drive", "vehicle.max_speed=-5"], ["vehicle.max_speed"]),
     ("expert_overflow", ["drive", "expert.k_speed=1e400"], ["expert.k_speed"]),

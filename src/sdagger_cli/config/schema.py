@@ -22,6 +22,9 @@ PROTOCOLS = ("paper", "calibrated")
 MAX_FRAME_PIXELS = 1 << 22
 """A camera frame holds at most 4 Mi pixels: 12 MiB as height x width x 3 uint8 (the
 paper's 256 x 144 is 36,864)."""
+MAX_DATASET_BYTES = 8 << 30
+"""D_N, the aggregated dataset, holds at most 8 GiB of ROI images (the paper's scale, 2800 +
+10 x 320 samples of 59 x 255 x 3, is 0.27 GiB)."""
 MAX_SEED = 2**31 - 1
 """Seeds are in [0, MAX_SEED] (the config's and every command's --seed)."""
 MAX_MODEL_PARAMETERS = 1 << 26
@@ -503,6 +506,15 @@ class Config:
             raise UserInputError(f"config: loop.stress_samples ({self.loop.stress_samples}) is "
                                  f"below eval.cars ({self.eval.cars}): a car would drive no "
                                  "step")
+        samples = (self.data.d0_samples * len(self.data.cameras) + self.loop.iterations
+                   * self.loop.queries_per_iteration * len(self.loop.query_cameras))
+        size = samples * self.camera.roi_height * self.camera.roi_width * 3
+        if size > MAX_DATASET_BYTES:
+            raise UserInputError(
+                f"config: the dataset would hold {samples} ROI images of "
+                f"{self.camera.roi_height} x {self.camera.roi_width} ({size / 2**30:.1f} GiB, "
+                "over 8 GiB): lower data.d0_samples, loop.iterations or "
+                "loop.queries_per_iteration, or the ROI")
         if not self.experiment or "/" in self.experiment or self.experiment.startswith("."):
             raise UserInputError(f"config: experiment must be a plain name, got "
                                  f"{self.experiment!r}")
