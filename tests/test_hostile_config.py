@@ -5,9 +5,9 @@ frame, a kernel larger than the ROI, a device the machine lacks), a duplicate li
 unwritable output path, or a name that would forge a line.
 
 Each case runs the CLI in this process (conftest.call_main) with the work of every command
-replaced by a sentinel that fails the test: "refused before work" is shown by what was never
-called and never written (no output folder, nothing in the working folder, no _shared/),
-not by a clock.
+replaced by a sentinel that fails the test (test_bad_input's ``sentinels``): "refused before
+work" is shown by what was never called and never written (no output folder, nothing in the
+working folder, no _shared/), not by a clock.
 """
 
 from __future__ import annotations
@@ -20,19 +20,12 @@ from pathlib import Path
 import pytest
 
 from conftest import call_main
+from test_bad_input import sentinels  # noqa: F401  (the fixture: every command's work)
 
 OUT = "{out}"
 R = ["--results", f"{OUT}/results"]
 RUN = ["run", "--algo", "bc", *R, "experiment=smoke"]
 FORGED = "bad\nsdagger: error: fake"
-
-
-class WorkStarted(AssertionError):
-    """Raised by the sentinels: the bad input got past every check."""
-
-
-def _work(*args, **kwargs):
-    raise WorkStarted("the work started: the bad input was not refused up front")
 
 
 CASES = [
@@ -51,7 +44,11 @@ CASES = [
     ("camera_pitch_down", ["drive", "camera.pitch_deg=60"], ["camera ROI"]),
     ("camera_roi_below", [*RUN, "camera.roi_top=500"], ["camera ROI", "roi_top 500"]),
     ("camera_roi_wide", ["drive", "camera.roi_width=300"], ["camera.roi_width"]),
-    ("camera_hfov_end", ["drive", "camera.hfov_deg=170"], ["camera.hfov_deg", "(0, 170)"]),
+    ("camera_hfov_end", ["drive", "camera.hfov_deg=170"], ["camera.hfov_deg", "[1, 170)"]),
+    ("camera_hfov_denormal", ["drive", "camera.hfov_deg=1e-320"], ["camera.hfov_deg"]),
+    ("labels_denormal", [*RUN, "labels.tau_safe=1e-320"], ["labels.tau_safe"]),
+    ("list_of_names_nested", [*RUN, "loop.test_tracks=[[test1,test2]]"],
+     ["loop.test_tracks", "list of names"]),
     ("camera_nan", ["drive", "camera.mount_height_m=nan"], ["camera.mount_height_m", "nan"]),
     ("camera_inf", ["bench", "camera.side_yaw_deg=inf"], ["camera.side_yaw_deg"]),
     ("camera_bool_for_int", [*RUN, "camera.width=true"], ["camera.width"]),
@@ -65,6 +62,7 @@ CASES = [
      ["parameters"]),
     ("model_one_layer", [*RUN, "model.conv_channels=[4]"], ["model.conv_channels", "2 to 8"]),
     ("model_zero_width", [*RUN, "model.visual_fc=[0]"], ["model.visual_fc[0]"]),
+    ("model_kernel_flat", [*RUN, "model.conv_kernels=[7,11]"], ["model.conv_kernels", "pairs"]),
     ("model_kernel_triple", [*RUN, "model.conv_kernels=[[7,11,1],[5,5]]"],
      ["model.conv_kernels", "[h, w]"]),
     ("model_huge_int", [*RUN, "model.head_fc=99999999999999999999999"], ["model.head_fc"]),
@@ -147,24 +145,6 @@ CASES = [
 ]
 
 
-@pytest.fixture
-def sentinels(monkeypatch):
-    """The work of every command replaced: reaching it means the input was not refused."""
-    import sdagger_cli.learning.evaluate as evaluate
-    import sdagger_cli.runs.grid as grid
-    import sdagger_cli.runs.loop as loop
-    import sdagger_cli.tools.bench as bench
-    import sdagger_cli.tools.demo as demo
-    import sdagger_cli.tools.drive as drive
-    import sdagger_cli.tools.viz as viz
-
-    for module, name in ((loop, "_run_locked"), (loop, "shared_start"), (grid, "compare"),
-                         (demo, "run_demo"), (drive, "drive"),
-                         (evaluate, "evaluate_closed_loop"), (viz, "save_track_figure"),
-                         (bench, "run_bench")):
-        monkeypatch.setattr(module, name, _work)
-
-
 def test_the_corpus_is_large_and_names_are_unique():
     assert len(CASES) >= 45
     assert len({case[0] for case in CASES}) == len(CASES)
@@ -182,9 +162,10 @@ def _run(monkeypatch, capsys, tmp_path, args):
     return out, cwd, code, stdout, stderr, shown
 
 
+@pytest.mark.usefixtures("sentinels")
 @pytest.mark.parametrize(("case", "args", "fragments"), CASES, ids=[c[0] for c in CASES])
-def test_hostile_value_is_one_line_exit_2_nothing_written(tmp_path, monkeypatch, capsys,
-                                                          sentinels, case, args, fragments):
+def test_hostile_value_is_one_line_exit_2_nothing_written(tmp_path, monkeypatch, capsys, case,
+                                                          args, fragments):
     out, cwd, code, stdout, stderr, shown = _run(monkeypatch, capsys, tmp_path, args)
     lines = [line for line in stderr.splitlines() if line.strip()]
     assert code == 2, (stdout, stderr)

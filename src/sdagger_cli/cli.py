@@ -416,6 +416,11 @@ def report(
 
         folder = readme_folder(readme, directory)
         check_markers(readme, folder)  # its markers
+        if not os.access(readme, os.W_OK):
+            raise UserInputError(f"--readme {escaped(readme)}: not writable")
+    from sdagger_cli.runs.rundir import report_dir
+
+    _creatable(report_dir(directory), "report", directory, "the report")  # before any figure
     result = write_report(directory, found=found)
     print(f"report: {result.report_dir}  ({len(result.written)} files)")
     for item in result.skipped:

@@ -65,7 +65,8 @@ def load_config(overrides: list[str] | None = None, algo: str | None = None) -> 
 
 def strict_bools(cls: type, raw: Any, where: str, prefix: str = "") -> None:
     """A bool field of the dataclass ``cls`` (at any depth) takes true or false only:
-    OmegaConf alone would read ``2`` or ``"yes"`` as true."""
+    OmegaConf alone would read ``2`` or ``"yes"`` as true; a list-of-pairs field holds lists
+    (OmegaConf's own message would not name the field)."""
     import dataclasses
 
     if not isinstance(raw, dict) or not dataclasses.is_dataclass(cls):
@@ -74,9 +75,13 @@ def strict_bools(cls: type, raw: Any, where: str, prefix: str = "") -> None:
         if item.name not in raw:
             continue
         value, key = raw[item.name], f"{prefix}{item.name}"
-        if str(item.type) == "bool" and not isinstance(value, bool) and not (
-                isinstance(value, str) and value.startswith("${")):
+        if isinstance(value, str) and value.startswith("${"):
+            continue  # an interpolation: OmegaConf resolves and checks it
+        if str(item.type) == "bool" and not isinstance(value, bool):
             raise UserInputError(f"{where}{key} must be true or false, got {value!r}")
+        if str(item.type).startswith("list[list[") and isinstance(value, list) and any(
+                not isinstance(entry, list) for entry in value):
+            raise UserInputError(f"{where}{key} must be a list of [h, w] pairs, got {value!r}")
         nested = item.default_factory if item.default_factory is not dataclasses.MISSING \
             else None
         if isinstance(nested, type):

@@ -1,6 +1,9 @@
 """Typed configuration: one dataclass per Hydra config group (``conf/<group>/``), each with
-its fields documented where they are declared and a ``validate()`` for the ranges that types
-cannot express; :meth:`Config.validate` runs them all, then the checks that span groups.
+its fields documented where they are declared. Every numeric field is declared with its range
+(:func:`ranged`, stated in its docstring) and each ``validate()`` checks them with the one
+:func:`check_ranges`, then what spans its fields (the ROI inside the frame, a frame's
+memory); :meth:`Config.validate` runs them all, then the checks that span groups. The
+algorithms' ``Params`` use the same two.
 
 Only config.load turns YAML into these dataclasses; the rest of the code only sees them. Every
 failure is one UserInputError line naming the field.
@@ -88,9 +91,16 @@ def _check_value(key: str, value, bounds: Range, integer: bool,
 def check_ranges(group: str, obj) -> None:
     """Every field of the dataclass ``obj`` declared with :func:`ranged` lies in its range
     (finite, not a bool, an integer where the field is one); ``None`` passes where the field
-    allows it. One UserInputError line naming ``group.field`` otherwise."""
+    allows it. A list of names holds names only (no nested list). One UserInputError line
+    naming ``group.field`` otherwise."""
     for item in fields(obj):
         bounds = item.metadata.get("range")
+        if str(item.type) == "list[str]":
+            names = getattr(obj, item.name)
+            odd = next((name for name in names if not isinstance(name, str)), None)
+            if odd is not None:
+                raise UserInputError(f"config: {group}.{item.name} must be a list of names, "
+                                     f"got {odd!r} in it")
         if bounds is None:
             continue
         value = getattr(obj, item.name)
@@ -146,10 +156,10 @@ class CameraConfig:
     """Pixels, in [16, 4096]; width x height at most MAX_FRAME_PIXELS (4 Mi)."""
     height: int = ranged(144, 16, 4096)
     """Pixels, in [16, 4096]."""
-    hfov_deg: float = ranged(90.0, 0.0, 170.0, lo_open=True, hi_open=True)
-    """Horizontal field of view, in (0, 170) degrees."""
-    mount_height_m: float = ranged(1.5, 0.0, 10.0, lo_open=True)
-    """m above the ground, in (0, 10]."""
+    hfov_deg: float = ranged(90.0, 1.0, 170.0, hi_open=True)
+    """Horizontal field of view, in [1, 170) degrees."""
+    mount_height_m: float = ranged(1.5, 0.1, 10.0)
+    """m above the ground, in [0.1, 10]."""
     pitch_deg: float = ranged(8.0, -80.0, 80.0)
     """Downward, in [-80, 80]; puts the horizon above the ROI (which must lie in the frame)."""
     side_yaw_deg: float = ranged(3.0, 0.0, 45.0)
@@ -202,8 +212,8 @@ class ExpertConfig:
     """The paper's rule-based expert (Eqs. SteeringCommand, RefDist, SpeedCommand) plus our
     feedback (README, "The expert")."""
 
-    l_ref: float = ranged(1.0, 0.0, 100.0, lo_open=True)
-    """m, the look-ahead of alpha (Eq. RefDist), in (0, 100]."""
+    l_ref: float = ranged(1.0, 0.1, 100.0)
+    """m, the look-ahead of alpha (Eq. RefDist), in [0.1, 100]."""
     k_steering: float = ranged(5.0, 0.0, 1000.0, lo_open=True)
     """In (0, 1000]."""
     v_cruise: float = ranged(13.8, 0.0, 100.0, lo_open=True)
@@ -226,16 +236,16 @@ class ExpertConfig:
 @dataclass
 class LabelsConfig:
     """Table "Threshold Values in Labeling Process" and the scale of the l2 metric (labels);
-    every value in (0, 100] (degrees in (0, 90])."""
+    every value in [0.001, 100] (degrees in [0.001, 90])."""
 
-    tau_safe: float = ranged(0.5, 0.0, 100.0, lo_open=True)
-    tau_turn_deg: float = ranged(0.25, 0.0, 90.0, lo_open=True)
-    tau_speed_turn: float = ranged(10.0, 0.0, 100.0, lo_open=True)
-    tau_speed_straight: float = ranged(13.75, 0.0, 100.0, lo_open=True)
-    steering_deg_at_tau_safe: float = ranged(0.25, 0.0, 90.0, lo_open=True)
+    tau_safe: float = ranged(0.5, 0.001, 100.0)
+    tau_turn_deg: float = ranged(0.25, 0.001, 90.0)
+    tau_speed_turn: float = ranged(10.0, 0.001, 100.0)
+    tau_speed_straight: float = ranged(13.75, 0.001, 100.0)
+    steering_deg_at_tau_safe: float = ranged(0.25, 0.001, 90.0)
     """The paper: tau_safe = 0.5 "yields 0.25 deg for the steering angle and 1 m/s for the
     speed difference"; each action error is scaled to make that hold."""
-    speed_at_tau_safe: float = ranged(1.0, 0.0, 100.0, lo_open=True)
+    speed_at_tau_safe: float = ranged(1.0, 0.001, 100.0)
 
     def validate(self) -> None:
         check_ranges("labels", self)
