@@ -46,10 +46,11 @@ def test_override_changes_only_that_value():
 
 
 def test_several_overrides_and_lists():
-    cfg = load_config(["env.cameras=[front,left,right]", "env.max_seconds=5", "seed=3"])
+    cfg = load_config(["env.cameras=[front,left,right]", "env.max_seconds=5",
+                       "loop.iterations=3"])
     assert cfg.env.cameras == ["front", "left", "right"]
     assert cfg.env.max_seconds == 5.0
-    assert cfg.seed == 3
+    assert cfg.loop.iterations == 3
     assert load_config(["env.cameras=[]"]).env.cameras == []
 
 

@@ -461,20 +461,23 @@ def test_compare_plans_seed_by_seed_the_costliest_algorithm_first(tmp_path):
 
 def test_train_threads_pins_the_thread_count_of_run_and_compare(tmp_path, monkeypatch):
     """train.threads: the same torch thread count (so the same bits) for `run` and for every
-    `compare` job; unset, compare splits the cores between its workers."""
+    `compare` job, by default 1 whatever the machine's cores and --workers (issue 21)."""
     import sdagger_cli.runs.loop as experiment
     from sdagger_cli.runs.grid import plan
 
     assert {j.threads for j in plan(["bc"], [0], [*SMOKE, "train.threads=3"], tmp_path, 2)} == {3}
-    cores = os.cpu_count() or 1
-    assert {j.threads for j in plan(["bc"], [0], SMOKE, tmp_path, 1)} == {cores}
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    assert {j.threads for w in (1, 2, 8) for j in plan(["bc"], [0], SMOKE, tmp_path, w)} == {1}
     seen = []
     monkeypatch.setattr(experiment, "_run_locked",
                         lambda *args: seen.append(torch.get_num_threads()) or {})
-    before = torch.get_num_threads()
-    run_experiment(config("bc", "train.threads=3"), 0, tmp_path)
-    run_experiment(config("bc"), 1, tmp_path)
-    assert seen == [3, before] and torch.get_num_threads() == before
+    torch.set_num_threads(2)
+    try:
+        run_experiment(config("bc", "train.threads=3"), 0, tmp_path)
+        run_experiment(config("bc"), 1, tmp_path)
+        assert seen == [3, 1] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(1)
 
 
 def test_compare_refuses_finished_runs_made_with_another_config(grid, tmp_path):

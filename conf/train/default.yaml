@@ -12,4 +12,4 @@ holdout_block: 60     # held-out samples are whole blocks of consecutive samples
 class_epochs: 20      # class head epochs on the held-out split
 class_lr: 1.0e-3
 device: auto          # cuda when available, else cpu
-threads: null         # torch CPU threads; null: torch's default for run, cpus / workers per compare job
+threads: 1            # torch CPU threads for training, the same for run and compare

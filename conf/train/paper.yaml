@@ -10,4 +10,4 @@ holdout_block: 60
 class_epochs: 10
 class_lr: 1.0e-5
 device: auto
-threads: null         # torch CPU threads; null: torch's default for run, cpus / workers per compare job
+threads: 1            # torch CPU threads for training, the same for run and compare

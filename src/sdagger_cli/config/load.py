@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from sdagger_cli.config.schema import Config
+from sdagger_cli.config.schema import PROTOCOL_VERSION, Config
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.paths import conf_dir
 
@@ -23,6 +23,31 @@ def _hydra_compose(overrides: list[str]):
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         return compose(config_name="config", overrides=overrides)
+
+
+NOT_OVERRIDES = {
+    "seed": "give the seed with --seed (run) or --seeds (compare)",
+    "protocol_version": f"it is this code's version ({PROTOCOL_VERSION}), recorded in each "
+                        "run's config.yaml",
+    "loop.algo": "give the algorithm with --algo (run) or --algos (compare)",
+}
+"""Config keys that the command line sets, never an override: the override would be ignored
+or, worse, recorded beside what ran."""
+
+
+def _check_override_key(item: str) -> None:
+    key = item.split("=", 1)[0].lstrip("+~")
+    if key in NOT_OVERRIDES:
+        raise UserInputError(f"override {item!r}: {key} is not a config override; "
+                             f"{NOT_OVERRIDES[key]}")
+    if "=" not in item:
+        raise UserInputError(
+            f"override {item!r} is not of the form key=value (e.g. expert.v_cruise=12)"
+        )
+    if not key:
+        raise UserInputError(
+            f"override {item!r} has no key before '=' (e.g. expert.v_cruise=12)"
+        )
 
 
 def load_config(overrides: list[str] | None = None, algo: str | None = None) -> Config:
@@ -38,14 +63,7 @@ def load_config(overrides: list[str] | None = None, algo: str | None = None) -> 
 
     overrides = list(overrides or [])
     for item in overrides:
-        if "=" not in item:
-            raise UserInputError(
-                f"override {item!r} is not of the form key=value (e.g. expert.v_cruise=12)"
-            )
-        if not item.split("=", 1)[0].lstrip("+~"):
-            raise UserInputError(
-                f"override {item!r} has no key before '=' (e.g. expert.v_cruise=12)"
-            )
+        _check_override_key(item)
     if algo is not None:
         prefix = [f"loop.algo={algo}"]
         if (conf_dir() / "algo" / f"{algo}.yaml").is_file():
@@ -108,17 +126,33 @@ def _flatten(tree, prefix: str = "") -> dict:
     return flat
 
 
+def recorded_config(tree: dict) -> dict:
+    """A run's config.yaml as ``{dotted key: value}``, with what a record made before a key
+    existed means: no ``protocol_version`` is version 1."""
+    flat = _flatten(tree)
+    flat.setdefault("protocol_version", 1)
+    return flat
+
+
+def config_differences(before: dict, after: dict, ignore: tuple[str, ...] = ()) -> list[str]:
+    """The dotted keys whose values differ between two flattened configs (a key missing on one
+    side differs), sorted, less ``ignore`` (e.g. ``seed`` between the seeds of a study)."""
+    return sorted(k for k in before.keys() | after.keys()
+                  if k not in ignore and before.get(k) != after.get(k))
+
+
 def check_same_config(config: Config, saved: Path,
                       remedy: str = "resume with the same overrides or use --force") -> None:
     """A resumed (or, in compare, reused) run must go on with the configuration it started
-    with: the first key that differs from the saved config.yaml is named."""
+    with, seed, ``train.threads`` and ``protocol_version`` included: the first key that
+    differs from the saved config.yaml is named."""
     import yaml
 
     if not saved.exists():
         return
-    before = _flatten(yaml.safe_load(saved.read_text()) or {})
-    now = _flatten(config.to_dict())
-    changed = sorted(k for k in before.keys() | now.keys() if before.get(k) != now.get(k))
+    before = recorded_config(yaml.safe_load(saved.read_text()) or {})
+    now = recorded_config(config.to_dict())
+    changed = config_differences(before, now)
     if changed:
         key = changed[0].rstrip(".")
         raise UserInputError(

@@ -17,6 +17,12 @@ from sdagger_cli.errors import UserInputError
 CAMERAS = ("front", "left", "right")
 PROTOCOLS = ("paper", "calibrated")
 
+PROTOCOL_VERSION = 1
+"""The version of what a seed computes: bumped by any change that moves a metric of a run made
+with the same config and seed (a new default, a different random stream, a new rule), so that
+records made before and after it are never mixed. Recorded as ``protocol_version`` in each run's
+config.yaml (a config.yaml without the key is version 1) and compared by ``--resume``."""
+
 
 def _check(group: str, obj, test, words: str, names: tuple[str, ...]) -> None:
     for name in names:
@@ -277,17 +283,17 @@ class TrainConfig:
     class_lr: float = 1e-3
     device: str = "auto"
     """auto: cuda when available, else cpu; or cpu, cuda, cuda:N."""
-    threads: int | None = None
-    """torch's CPU threads for a run; null: torch's default for `run`, cpus / workers for each
-    `compare` job. Results are bit-identical only at the same thread count."""
+    threads: int = 1
+    """torch's CPU threads for training, the same for `run` and every `compare` job on any
+    machine: results are bit-identical only at the same thread count, and the committed records
+    ran at 1 (compare, 2 cpus / 2 workers). Recorded in config.yaml; --resume compares it."""
 
     def validate(self) -> None:
         positive("train", self, "lr", "batch_size", "epochs", "holdout_block", "class_lr")
         non_negative("train", self, "class_epochs")
         unit_interval("train", self, "beta1", "beta2", "brightness", "class_holdout")
-        if self.threads is not None and self.threads < 1:
-            raise UserInputError(f"config: train.threads must be at least 1 (or null), got "
-                                 f"{self.threads}")
+        if self.threads < 1:
+            raise UserInputError(f"config: train.threads must be at least 1, got {self.threads}")
         if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
             raise UserInputError(
                 f"config: train.device must be auto, cpu or cuda[:N], got {self.device!r}"
@@ -385,6 +391,11 @@ class Config:
     experiment: str = "default"
     """The preset (``conf/experiment/``); names the results folder."""
     seed: int = 0
+    """The run's seed: set from ``sdagger run --seed`` or the compare job's seed when the run
+    starts (runs.loop.run_experiment), so config.yaml records the seed that ran. Not an
+    override (config.load refuses ``seed=``)."""
+    protocol_version: int = PROTOCOL_VERSION
+    """:data:`PROTOCOL_VERSION` of the code that made the run; not an override."""
 
     def validate(self) -> Config:
         """Each group's ranges, then the cross-group checks. Raises UserInputError naming
@@ -392,6 +403,9 @@ class Config:
         for group in (self.vehicle, self.camera, self.expert, self.labels, self.env,
                       self.data, self.model, self.train, self.eval, self.loop):
             group.validate()
+        if self.protocol_version != PROTOCOL_VERSION:
+            raise UserInputError(f"config: protocol_version is {self.protocol_version}, this "
+                                 f"code makes version {PROTOCOL_VERSION}")
         if not self.experiment or "/" in self.experiment or self.experiment.startswith("."):
             raise UserInputError(f"config: experiment must be a plain name, got "
                                  f"{self.experiment!r}")

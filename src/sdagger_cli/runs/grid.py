@@ -8,7 +8,6 @@ submits the same function as Ray tasks (``pip install 'sdagger[ray]'``).
 
 from __future__ import annotations
 
-import os
 import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -71,17 +70,16 @@ def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path
     any runs."""
 
     from sdagger_cli.config.load import check_same_config
-    from sdagger_cli.runs.loop import preflight
+    from sdagger_cli.runs.loop import preflight, with_seed
 
-    threads = max(1, (os.cpu_count() or 1) // max(workers, 1))
     configs = {algo: job_config(Job(algo, seeds[0], tuple(overrides), str(results)))
                for algo in algos}
     cost = {algo: preflight(config).relative_cost() for algo, config in configs.items()}
     ordered = sorted(algos, key=lambda algo: -cost[algo])  # longest first: shortest makespan
-    jobs = [Job(a, s, tuple(overrides), str(results), configs[a].train.threads or threads,
+    jobs = [Job(a, s, tuple(overrides), str(results), configs[a].train.threads,
                 configs[a].loop.iterations) for s in seeds for a in ordered]
     for job in jobs:  # a finished or half-done run is reused only under the same config
-        check_same_config(configs[job.algo], job.run.config,
+        check_same_config(with_seed(configs[job.algo], job.seed), job.run.config,
                           "rerun with the same overrides, or give another --results")
     return jobs
 

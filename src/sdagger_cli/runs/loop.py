@@ -15,8 +15,7 @@ from __future__ import annotations
 
 import json
 import time
-from contextlib import nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 
@@ -75,17 +74,23 @@ def preflight(config: Config) -> Algorithm:
     return build_algorithm(config)
 
 
+def with_seed(config: Config, seed: int) -> Config:
+    """``config`` as the run of ``seed`` records it (config.yaml's ``seed``)."""
+    return replace(config, seed=seed)
+
+
 def run_experiment(config: Config, seed: int, results: Path, resume: bool = False,
                    force: bool = False, progress: bool = True) -> dict:
     """Run ``config.loop.algo`` for ``seed``; returns summary.json's contents. Everything is
-    checked (:func:`preflight`) before anything is written."""
+    checked (:func:`preflight`) before anything is written. ``config.seed`` becomes ``seed``
+    (config.yaml records the seed that ran), and torch trains on ``train.threads`` threads."""
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise UserInputError(f"--seed must be a non-negative integer, got {seed!r}")
+    config = with_seed(config, seed)
     algorithm = preflight(config)
     run = RunDir.of(results, algorithm.name, seed)
     run.check(resume, force)
-    threads = config.train.threads
-    with run.exclusive(), torch_threads(threads) if threads else nullcontext():
+    with run.exclusive(), torch_threads(config.train.threads):
         return _run_locked(config, algorithm, seed, Path(results), run, resume, force,
                            progress)
 

@@ -18,7 +18,8 @@ off-road events per km, full lap, ...) and their mean: front-only against three 
 
     python -m sdagger_cli.tools.learning_bench [--learning [--seeds 0,1,2]] [overrides...]
 
-Training runs on ``train.threads`` torch threads, or min(2, cpus) when it is null.
+check_learning trains on ``train.threads`` torch threads, as a run does; bench_learning measures
+speed on min(2, cpus) threads, whatever ``train.threads`` says.
 """
 
 from __future__ import annotations
@@ -133,7 +134,7 @@ def check_learning(config: Config, seed: int | None = None) -> dict:
 
     data = collect_expert_data(config, config.data.d0_samples, numpy_rng(seed, "d0"))
     generator = torch_rng(seed, "pi0")
-    with torch_threads(config.train.threads or min(2, os.cpu_count() or 1)):
+    with torch_threads(config.train.threads):
         result = train_policy(data, config, generator)
         untrained = untrained_policy(config, generator, data)
     trained_eval = evaluate_closed_loop(result.policy, config, numpy_rng(seed, "eval0"))
