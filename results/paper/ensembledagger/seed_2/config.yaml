@@ -98,7 +98,7 @@ train:
   class_epochs: 20
   class_lr: 0.001
   device: auto
-  threads: null
+  threads: 1
 eval:
   samples: 10000
   cars: 4
@@ -134,4 +134,5 @@ algo:
   discrepancy_l2: 0.5
   query_states: visited
 experiment: paper
-seed: 0
+seed: 2
+protocol_version: 1

@@ -98,7 +98,7 @@ train:
   class_epochs: 20
   class_lr: 0.001
   device: auto
-  threads: null
+  threads: 1
 eval:
   samples: 10000
   cars: 4
@@ -134,3 +134,4 @@ algo:
   handback_course_deg: 0.5
 experiment: paper
 seed: 0
+protocol_version: 1

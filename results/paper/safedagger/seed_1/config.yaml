@@ -98,7 +98,7 @@ train:
   class_epochs: 20
   class_lr: 0.001
   device: auto
-  threads: null
+  threads: 1
 eval:
   samples: 10000
   cars: 4
@@ -130,4 +130,5 @@ loop:
 algo:
   unsafe_threshold: 0.5
 experiment: paper
-seed: 0
+seed: 1
+protocol_version: 1

@@ -98,7 +98,7 @@ train:
   class_epochs: 20
   class_lr: 0.001
   device: auto
-  threads: null
+  threads: 1
 eval:
   samples: 10000
   cars: 4
@@ -129,4 +129,5 @@ loop:
   - front
 algo: {}
 experiment: paper
-seed: 0
+seed: 3
+protocol_version: 1
