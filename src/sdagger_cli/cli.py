@@ -63,6 +63,14 @@ def _output_path(path: Path, suffixes: tuple[str, ...], option: str) -> Path:
     return path
 
 
+def _not_with(overrides: list[str] | None, key: str, why: str) -> None:
+    """Refuse an override of ``key`` where the command sets or ignores it (``why``): it
+    would be silently overwritten."""
+    for item in overrides or []:
+        if item.split("=", 1)[0].lstrip("+~") == key:
+            raise UserInputError(f"override {item!r}: {why}; drop the override")
+
+
 def _finite_seconds(seconds: float) -> float:
     if not math.isfinite(seconds):
         raise UserInputError(f"--seconds must be a finite number, got {seconds}")
@@ -143,6 +151,7 @@ def tracks_show(
     from sdagger_cli.tools.viz import save_track_figure
 
     out = _output_path(out, (".png", ".pdf"), "--out")
+    _not_with(overrides, "env.cameras", "tracks show renders no observation")
     env = _make_env(track, overrides, cameras=[])
     counts = save_track_figure(env, out)
     print(f"wrote {out}  (expert lap samples per class: {counts})")
@@ -246,6 +255,8 @@ def evaluate(
 
     if not checkpoint.exists():
         raise UserInputError(f"--checkpoint {checkpoint}: no such file or folder")
+    if samples is not None:
+        _not_with(overrides, "eval.samples", "--samples sets eval.samples")
     config = _config(overrides)
     load_track_for(track, config.vehicle)
     learner = _load_learner(checkpoint, config)

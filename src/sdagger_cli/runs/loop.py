@@ -22,7 +22,7 @@ from pathlib import Path
 from sdagger_cli.algorithms import get_algorithm
 from sdagger_cli.algorithms.base import Algorithm, drive_alone
 from sdagger_cli.config.load import check_same_config, parse_params, save_config
-from sdagger_cli.config.schema import Config
+from sdagger_cli.config.schema import Config, EnvConfig
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.data.store import Dataset
 from sdagger_cli.errors import UserInputError
@@ -58,11 +58,16 @@ TRAIN_TRACK = "train"
 def preflight(config: Config) -> Algorithm:
     """Everything a run needs, resolved before its first sample: the train track and every
     ``loop.test_tracks`` and ``loop.stress_tracks`` entry (loaded for ``config.vehicle``, so
-    a geometry or turning-radius problem shows too), and the algorithm with its parameters.
+    a geometry or turning-radius problem shows too), and the algorithm with its parameters; an
+    ``env.cameras`` other than the default, which a run would ignore, is refused.
     Raises UserInputError (one line) on the first problem; returns the algorithm. Cheap
     (well under a second): call it before creating anything on disk."""
     from sdagger_cli.sim.env import load_track_for
 
+    if config.env.cameras != EnvConfig().cameras:
+        raise UserInputError(
+            f"config: env.cameras={config.env.cameras} is not used by a run (its envs render "
+            "on request: data.cameras for D0, loop.query_cameras for queries); set those")
     for option, tracks in (("loop.test_tracks", config.loop.test_tracks),
                            ("loop.stress_tracks", config.loop.stress_tracks)):
         for track in tracks:
