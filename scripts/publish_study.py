@@ -8,7 +8,9 @@ seeds, and of the extra algorithms' seed 0, are copied into a clean tree beside 
 ``sdagger report <folder> --readme README.md`` runs there, so that the report and the
 README's blocks come from exactly the records that will be committed, not from the runs in
 progress; the report, the README and the records are then copied back and staged with
-``git add``. Nothing is committed: review ``git diff --cached`` and commit.
+``git add``. Nothing is committed: review ``git diff --cached`` and commit. The seeds of one
+algorithm must have one config less their seed (``train.threads`` and ``protocol_version``
+included): a seed made otherwise is refused, naming the keys.
 """
 
 from __future__ import annotations
@@ -46,6 +48,25 @@ def complete_seeds(folder: str, algos: tuple[str, ...]) -> list[int]:
             if all((ROOT / folder / a / f"seed_{s}" / "DONE").is_file() for a in algos)]
 
 
+def config_mismatches(folder: str, algos: tuple[str, ...], seeds: list[int]) -> list[str]:
+    """One line per complete seed whose config.yaml differs from its algorithm's first seed's
+    in any key but ``seed``."""
+    import yaml
+
+    from sdagger_cli.config.load import config_differences, recorded_config
+
+    lines = []
+    for algo in algos:
+        paths = [ROOT / folder / algo / f"seed_{s}" / "config.yaml" for s in seeds]
+        first, *rest = [recorded_config(yaml.safe_load(p.read_text()) or {}) for p in paths]
+        for path, other in zip(paths[1:], rest, strict=True):
+            keys = config_differences(first, other, ignore=("seed",))
+            if keys:
+                lines.append(f"{path.relative_to(ROOT)}: config differs from seed {seeds[0]}'s "
+                             f"in {', '.join(keys)}")
+    return lines
+
+
 def main() -> int:
     kept = git("ls-files", "--cached", "--others", "--exclude-standard", "results")
     with tempfile.TemporaryDirectory() as tmp:
@@ -55,6 +76,10 @@ def main() -> int:
         for folder, algos in STUDIES.items():
             seeds = complete_seeds(folder, algos)
             print(f"{folder}: complete seeds {seeds}")
+            mismatches = config_mismatches(folder, algos, seeds) if seeds else []
+            if mismatches:
+                print(*mismatches, sep="\n")
+                return 1
             for path in kept:
                 if not path.startswith(folder + "/"):
                     continue

@@ -11,6 +11,7 @@ import importlib.util
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -273,3 +274,20 @@ def test_the_committed_records_are_what_todays_config_makes_for_their_seed():
         check_same_config(with_seed(configs[study, algo], seed), path)
     assert len(configs) == 8 + 5
 
+
+
+def test_the_seeds_study_refuses_a_seed_made_with_another_thread_count(tmp_path, monkeypatch):
+    spec = importlib.util.spec_from_file_location("publish_study",
+                                                  ROOT / "scripts" / "publish_study.py")
+    publish = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(publish)
+    monkeypatch.setattr(publish, "ROOT", tmp_path)
+    config = load_config(SMOKE, algo="bc")
+    for seed, threads in ((0, 1), (1, 1), (2, 2)):
+        made = replace(with_seed(config, seed), train=replace(config.train, threads=threads))
+        path = RunDir.of(tmp_path / "results" / "smoke", "bc", seed).config
+        path.parent.mkdir(parents=True)
+        path.write_text(yaml.safe_dump(made.to_dict(), sort_keys=False))
+    assert publish.config_mismatches("results/smoke", ("bc",), [0, 1]) == []
+    [line] = publish.config_mismatches("results/smoke", ("bc",), [0, 1, 2])
+    assert line.endswith("seed_2/config.yaml: config differs from seed 0's in train.threads")
