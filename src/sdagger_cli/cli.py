@@ -101,6 +101,14 @@ def _output_path(path: Path, suffixes: tuple[str, ...], option: str) -> Path:
     return path
 
 
+def _not_with(overrides: list[str] | None, key: str, why: str) -> None:
+    """Refuse an override of ``key`` where the command sets or ignores it (``why``): it
+    would be silently overwritten."""
+    for item in overrides or []:
+        if item.split("=", 1)[0].lstrip("+~") == key:
+            raise UserInputError(f"override {item!r}: {why}; drop the override")
+
+
 def _make_env(track: str, overrides: list[str] | None, cameras: list[str] | None = None):
     from sdagger_cli.sim.camera import texture_shape
     from sdagger_cli.sim.env import TrackEnv, load_track_for
@@ -177,6 +185,7 @@ def tracks_show(
     from sdagger_cli.tools.viz import save_track_figure
 
     out = _output_path(out, (".png", ".pdf"), "--out")
+    _not_with(overrides, "env.cameras", "tracks show renders no observation")
     env = _make_env(track, overrides, cameras=[])
     counts = save_track_figure(env, out)
     print(f"wrote {escaped(out)}  (expert lap samples per class: {counts})")
@@ -283,6 +292,8 @@ def evaluate(
 
     if not checkpoint.exists():
         raise UserInputError(f"--checkpoint {escaped(checkpoint)}: no such file or folder")
+    if samples is not None:
+        _not_with(overrides, "eval.samples", "--samples sets eval.samples")
     config = _config(overrides)
     if samples is not None and samples < config.eval.cars:
         raise UserInputError(f"--samples {samples} is below eval.cars ({config.eval.cars}): a "

@@ -21,6 +21,12 @@ from sdagger_cli.errors import UserInputError
 CAMERAS = ("front", "left", "right")
 PROTOCOLS = ("paper", "calibrated")
 
+PROTOCOL_VERSION = 1
+"""The version of what a seed computes: bumped by any change that moves a metric of a run made
+with the same config and seed (a new default, a different random stream, a new rule), so that
+records made before and after it are never mixed. Recorded as ``protocol_version`` in each run's
+config.yaml (a config.yaml without the key is version 1) and compared by ``--resume``."""
+
 
 MAX_FRAME_PIXELS = 1 << 22
 """A camera frame holds at most 4 Mi pixels: 12 MiB as height x width x 3 uint8 (the
@@ -395,9 +401,11 @@ class TrainConfig:
     device: str = "auto"
     """auto: cuda when available, else cpu; or cpu, cuda, cuda:N (resolved before any work:
     learning.policy.resolve_device)."""
-    threads: int | None = ranged(None, 1, 1024)
-    """torch's CPU threads for a run, in [1, 1024]; null: torch's default for `run`, cpus /
-    workers for each `compare` job. Results are bit-identical only at the same thread count."""
+    threads: int = ranged(1, 1, 1024)
+    """torch's CPU threads for training, in [1, 1024], the same for `run` and every `compare` job
+    on any machine: results are bit-identical only at the same thread count, and the committed
+    records ran at 1 (compare, 2 cpus / 2 workers). Recorded in config.yaml; --resume compares
+    it."""
 
     def validate(self) -> None:
         check_ranges("train", self)
@@ -504,7 +512,11 @@ class Config:
     experiment: str = "default"
     """The preset (``conf/experiment/``); names the results folder."""
     seed: int = ranged(0, 0, MAX_SEED)
-    """In [0, MAX_SEED]."""
+    """The run's seed, in [0, MAX_SEED]: set from ``sdagger run --seed`` or the compare job's
+    seed when the run starts (runs.loop.run_experiment), so config.yaml records the seed that
+    ran. Not an override (config.load refuses ``seed=``)."""
+    protocol_version: int = ranged(PROTOCOL_VERSION, PROTOCOL_VERSION, PROTOCOL_VERSION)
+    """:data:`PROTOCOL_VERSION` of the code that made the run; not an override."""
 
     def validate(self) -> Config:
         """Each group's ranges, then the cross-group checks. Raises UserInputError naming
@@ -526,6 +538,9 @@ class Config:
                 f"{self.camera.roi_height} x {self.camera.roi_width} ({size / 2**30:.1f} GiB, "
                 "over 8 GiB): lower data.d0_samples, loop.iterations or "
                 "loop.queries_per_iteration, or the ROI")
+        if self.protocol_version != PROTOCOL_VERSION:
+            raise UserInputError(f"config: protocol_version is {self.protocol_version}, this "
+                                 f"code makes version {PROTOCOL_VERSION}")
         if not self.experiment or "/" in self.experiment or self.experiment.startswith("."):
             raise UserInputError(f"config: experiment must be a plain name, got "
                                  f"{self.experiment!r}")

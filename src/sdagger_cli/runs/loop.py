@@ -15,15 +15,14 @@ from __future__ import annotations
 
 import json
 import time
-from contextlib import nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 
 from sdagger_cli.algorithms import get_algorithm
 from sdagger_cli.algorithms.base import Algorithm, drive_alone
 from sdagger_cli.config.load import check_same_config, parse_params, save_config
-from sdagger_cli.config.schema import Config
+from sdagger_cli.config.schema import Config, EnvConfig
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.data.store import Dataset
 from sdagger_cli.errors import UserInputError
@@ -59,11 +58,16 @@ TRAIN_TRACK = "train"
 def preflight(config: Config) -> Algorithm:
     """Everything a run needs, resolved before its first sample: the train track and every
     ``loop.test_tracks`` and ``loop.stress_tracks`` entry (loaded for ``config.vehicle``, so
-    a geometry or turning-radius problem shows too), and the algorithm with its parameters.
+    a geometry or turning-radius problem shows too), and the algorithm with its parameters; an
+    ``env.cameras`` other than the default, which a run would ignore, is refused.
     Raises UserInputError (one line) on the first problem; returns the algorithm. Cheap
     (well under a second): call it before creating anything on disk."""
     from sdagger_cli.sim.env import load_track_for
 
+    if config.env.cameras != EnvConfig().cameras:
+        raise UserInputError(
+            f"config: env.cameras={config.env.cameras} is not used by a run (its envs render "
+            "on request: data.cameras for D0, loop.query_cameras for queries); set those")
     for option, tracks in (("loop.test_tracks", config.loop.test_tracks),
                            ("loop.stress_tracks", config.loop.stress_tracks)):
         for track in tracks:
@@ -91,17 +95,23 @@ def check_derived(config: Config, tracks: list[str]) -> None:
         texture_shape(load_track_for(track, config.vehicle), config.camera.texture_resolution_m)
 
 
+def with_seed(config: Config, seed: int) -> Config:
+    """``config`` as the run of ``seed`` records it (config.yaml's ``seed``)."""
+    return replace(config, seed=seed)
+
+
 def run_experiment(config: Config, seed: int, results: Path, resume: bool = False,
                    force: bool = False, progress: bool = True) -> dict:
     """Run ``config.loop.algo`` for ``seed``; returns summary.json's contents. Everything is
-    checked (:func:`preflight`) before anything is written."""
+    checked (:func:`preflight`) before anything is written. ``config.seed`` becomes ``seed``
+    (config.yaml records the seed that ran), and torch trains on ``train.threads`` threads."""
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise UserInputError(f"--seed must be a non-negative integer, got {seed!r}")
+    config = with_seed(config, seed)
     algorithm = preflight(config)
     run = RunDir.of(results, algorithm.name, seed)
     run.check(resume, force)
-    threads = config.train.threads
-    with run.exclusive(), torch_threads(threads) if threads else nullcontext():
+    with run.exclusive(), torch_threads(config.train.threads):
         return _run_locked(config, algorithm, seed, Path(results), run, resume, force,
                            progress)
 
