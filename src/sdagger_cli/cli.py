@@ -433,7 +433,7 @@ def main() -> None:
         sys.exit(UserInputError.exit_code)
     except RunFailed as error:
         print(f"sdagger: error: {error}", file=sys.stderr)
-        sys.exit(RunFailed.exit_code)
+        sys.exit(error.exit_code)  # 1; 128 + signal for a stopped compare
     except OSError as error:
         where = f"{error.filename}: " if error.filename else ""
         print(f"sdagger: error: {where}{error.strerror or error}", file=sys.stderr)

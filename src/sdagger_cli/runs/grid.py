@@ -2,19 +2,27 @@
 
 Each job is one :func:`~sdagger_cli.runs.loop.run_experiment` that writes only its own run
 directory; a job whose directory holds DONE is skipped, and an interrupted one resumes. The
-local executor runs jobs in parallel processes and needs nothing running; ``--executor ray``
-submits the same function as Ray tasks (``pip install 'sdagger[ray]'``).
+local executor runs each job in its own child process (at most ``workers`` at once) and needs
+nothing running; ``--executor ray`` submits the same function as Ray tasks
+(``pip install 'sdagger[ray]'``). Either way a job whose process dies (SIGKILL, out of memory)
+is that job's failure alone, and SIGTERM or SIGINT to compare stops every job
+(:class:`CompareStopped`).
+
+Test hook (unset in normal use): ``SDAGGER_TEST_JOB_PIDS=<folder>`` makes each local job's
+process write ``<algo>.seed_<S>.pid`` (its PID) into that folder as it starts, so the tests
+can signal a worker and check that none outlives compare.
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import threading
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from multiprocessing import get_context
+from multiprocessing.connection import wait
 from pathlib import Path
 
 from sdagger_cli.errors import RunFailed, RunInUse, UserInputError
@@ -121,6 +129,69 @@ class JobsFailed(RunFailed):
                          "compare to resume them")
 
 
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+"""The signals that stop a compare (and every job it runs), leaving the runs resumable."""
+
+
+class CompareStopped(RunFailed):
+    """SIGTERM or SIGINT reached compare: every running job was stopped (its run directory
+    stays resumable) and none was started after. The CLI exits with 128 + the signal's number
+    (143 for SIGTERM, 130 for SIGINT), as a shell reports a process the signal ended."""
+
+    def __init__(self, signum: int, interrupted: list[Job]):
+        self.signum = signum
+        self.exit_code = 128 + signum
+        self.interrupted = interrupted
+        names = "".join(f": {', '.join(job.name for job in interrupted)}" if interrupted
+                        else "")
+        super().__init__(f"compare stopped by {signal.Signals(signum).name}; "
+                         f"{len(interrupted)} job(s) interrupted{names}; rerun the same "
+                         "compare to resume them")
+
+
+class _Stop(BaseException):
+    """Raised in the main thread by the handler of a stop signal (:func:`stopped_by_signals`)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextmanager
+def stopped_by_signals():
+    """While the block runs, SIGTERM and SIGINT raise :class:`_Stop` in the main thread, once
+    (a second signal while compare stops its jobs does nothing); off the main thread, nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    stopping: list[int] = []
+
+    def handler(signum, frame):
+        if not stopping:
+            stopping.append(signum)
+            raise _Stop(signum)
+
+    previous = {each: signal.signal(each, handler) for each in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for each, old in previous.items():
+            signal.signal(each, old)
+
+
+@contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while the block runs (in the main thread; elsewhere, nothing)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _one_line(error: BaseException) -> str:
     text = " ".join(str(error).split()) or type(error).__name__
     return text if len(text) <= 200 else text[:197] + "..."
@@ -130,8 +201,6 @@ def _record(outcome: Outcome, job: Job, result) -> None:
     """File a job's result (a summary) or its exception into ``outcome``."""
     if isinstance(result, RunInUse):
         outcome.in_use.append(job)
-    elif isinstance(result, BrokenProcessPool):
-        outcome.failed.append((job, "its worker process died"))
     elif isinstance(result, BaseException):
         outcome.failed.append((job, _one_line(result)))
     else:
@@ -163,26 +232,134 @@ def watching(jobs: list[Job], bar, period: float = 2.0):
         thread.join()
 
 
+PIDS_ENV = "SDAGGER_TEST_JOB_PIDS"
+"""Test hook (module docstring): a folder each local job's process writes its PID into."""
+
+
+def _write_pid(job: Job) -> None:
+    folder = os.environ.get(PIDS_ENV)
+    if folder:
+        path = Path(folder) / f"{job.algo}.seed_{job.seed}.pid"
+        staged = path.with_name(f".{path.name}.partial")
+        staged.write_text(str(os.getpid()))
+        os.replace(staged, path)
+
+
+def _exit_with_parent(parent: int) -> None:
+    """A job's process ends when compare's does (even by SIGKILL): no orphan keeps writing."""
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def job_process(job: Job, parent: int, conn) -> None:
+    """The entry of a local job's own process: run the job, send back ("ok", summary),
+    ("in_use", why) or ("error", why). SIGINT is ignored here (started so, and kept: a Ctrl-C
+    reaches the whole process group), since compare itself stops its jobs, by SIGTERM."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _exit_with_parent(parent)
+    _write_pid(job)
+    try:
+        message = ("ok", run_job(job))
+    except RunInUse as error:
+        message = ("in_use", _one_line(error))
+    except BaseException as error:  # one job's failure is reported, not fatal
+        message = ("error", _one_line(error))
+    conn.send(message)
+    conn.close()
+
+
+@dataclass
+class _Running:
+    """A local job's process, and what it sent back (None until it has)."""
+
+    job: Job
+    process: object
+    conn: object
+    message: tuple | None = None
+    ended: bool = False
+    """Its end of the pipe is closed: nothing more to read."""
+
+    @property
+    def listening(self) -> bool:
+        return self.message is None and not self.ended
+
+    def read(self) -> None:
+        try:
+            if self.listening and self.conn.poll():
+                self.message = self.conn.recv()
+        except (EOFError, OSError):  # it ended without a word
+            self.ended = True
+
+    def result(self):
+        """Its summary, or the exception that stands for its failure."""
+        self.process.join()
+        self.conn.close()
+        if self.message is not None:
+            kind, value = self.message
+            if kind == "ok":
+                return value
+            return RunInUse(value) if kind == "in_use" else RunFailed(value)
+        code = self.process.exitcode
+        if code is not None and code < 0:
+            return RunFailed(f"its worker process was killed by {signal.Signals(-code).name}")
+        return RunFailed(f"its worker process exited with code {code} before it finished")
+
+
+def _stop_all(running: list[_Running], grace: float = 30.0) -> None:
+    """SIGTERM to every started job's process, SIGKILL to any still there after ``grace`` s;
+    each one reaped (none outlives compare)."""
+    started = [entry for entry in running if entry.process.pid is not None]
+    for entry in started:
+        entry.process.terminate()
+    deadline = time.monotonic() + grace
+    for entry in started:
+        entry.process.join(max(deadline - time.monotonic(), 0.0))
+        if entry.process.is_alive():
+            entry.process.kill()
+            entry.process.join()
+    for entry in running:
+        entry.conn.close()
+
+
 def run_local(jobs: list[Job], workers: int, bar, outcome: Outcome) -> None:
-    if workers <= 1:
+    """Each job in its own process ('spawn'), at most ``workers`` at once, started in the
+    planned order. A process that dies fails its job alone (named with the signal that killed
+    it); the others run on. SIGTERM or SIGINT stops every running job and raises
+    :class:`CompareStopped`."""
+    context = get_context("spawn")
+    queue = list(jobs)
+    running: list[_Running] = []
+    try:
         with watching(jobs, bar):
-            for job in jobs:
-                try:
-                    result = run_job(job)
-                except (KeyboardInterrupt, SystemExit):
-                    raise
-                except BaseException as error:  # one job's failure is reported, not fatal
-                    result = error
-                _record(outcome, job, result)
-                bar.update()
-        return
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool, \
-            watching(jobs, bar):
-        futures = {pool.submit(run_job, job): job for job in jobs}
-        for future in as_completed(futures):
-            error = future.exception()
-            _record(outcome, futures[future], error if error is not None else future.result())
-            bar.update()
+            while queue or running:
+                while queue and len(running) < max(workers, 1):
+                    job = queue.pop(0)
+                    reader, writer = context.Pipe(duplex=False)
+                    process = context.Process(target=job_process, args=(job, os.getpid(), writer),
+                                              name=f"sdagger {job.name}", daemon=True)
+                    running.append(_Running(job, process, reader))
+                    with _sigint_ignored():  # inherited: a Ctrl-C to the process group
+                        process.start()      # reaches compare, not its jobs' start-up
+                    writer.close()
+                ready = wait([r.conn for r in running if r.listening]
+                             + [r.process.sentinel for r in running])
+                for entry in list(running):
+                    if entry.conn in ready:
+                        entry.read()
+                    if entry.process.sentinel in ready:
+                        entry.read()
+                        running.remove(entry)
+                        _record(outcome, entry.job, entry.result())
+                        bar.update()
+    except _Stop as stop:
+        interrupted = [r.job for r in running if r.process.pid is not None]
+        raise CompareStopped(stop.signum, interrupted) from None
+    finally:
+        _stop_all(running)
 
 
 def run_ray(jobs: list[Job], address: str | None, workers: int, bar, outcome: Outcome) -> None:
@@ -216,6 +393,11 @@ def run_ray(jobs: list[Job], address: str | None, workers: int, bar, outcome: Ou
                         result = error
                     _record(outcome, job, result)
                     bar.update()
+    except _Stop as stop:
+        running = [job for job in jobs if job.run.running]
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        raise CompareStopped(stop.signum, running) from None
     finally:
         if started_here:
             ray.shutdown()
@@ -246,17 +428,22 @@ def run_grid(jobs: list[Job], executor: str = "local", address: str | None = Non
              workers: int = 2, progress: bool = True, log=print) -> Outcome:
     """Run the planned jobs. Finished jobs and jobs another process holds are skipped
     (``log`` says which); a failed job does not stop the others, and :class:`JobsFailed`
-    names it at the end."""
+    names it at the end. SIGTERM or SIGINT stops every job and raises
+    :class:`CompareStopped`."""
     outcome = Outcome(finished=[job for job in jobs if job.run.finished])
     pending = [job for job in jobs if not job.run.finished]
     bar = progress_bar(total=len(jobs), initial=len(outcome.finished), unit="jobs",
                        desc="compare (ray)" if executor == "ray" else "compare",
                        disable=not progress)
     try:
-        if executor == "ray":
-            run_ray(pending, address, workers, bar, outcome)
-        else:
-            run_local(pending, workers, bar, outcome)
+        with stopped_by_signals():
+            try:
+                if executor == "ray":
+                    run_ray(pending, address, workers, bar, outcome)
+                else:
+                    run_local(pending, workers, bar, outcome)
+            except _Stop as stop:  # between two jobs
+                raise CompareStopped(stop.signum, []) from None
     finally:
         bar.close()
     for line in outcome.lines():
