@@ -4,9 +4,9 @@ fixture's tests on one worker (`make test` runs `pytest -n auto --dist loadgroup
 
 import json
 import os
+import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -19,6 +19,10 @@ except ImportError:  # the simulator layer does not need torch
 else:
     torch.set_num_threads(1)
 
+HANG_GUARD_S = 3600
+"""A subprocess's limit, only so that a hang cannot stall the suite: far beyond what any step
+takes on a loaded machine. The suite asserts no wall-clock time (`sdagger bench` measures)."""
+
 BUILT_ONCE = ("smoke_grid",)
 """Session fixtures built once for all xdist workers (under a file lock), so their tests need
 no group and spread over the workers."""
@@ -26,17 +30,16 @@ no group and spread over the workers."""
 
 def build_smoke_grid(base: Path) -> dict:
     """`sdagger compare experiment=smoke` (every registered algorithm, seed 0, two local
-    workers), then `sdagger report`, through the real CLI and timed, into ``base``."""
+    workers), then `sdagger report`, through the real CLI, into ``base``."""
     def run(*args: str) -> dict:
         done = subprocess.run([sys.executable, "-m", "sdagger_cli", *args],
-                              capture_output=True, text=True, timeout=300)
+                              capture_output=True, text=True, timeout=HANG_GUARD_S)
         return {"args": done.args, "returncode": done.returncode, "stdout": done.stdout,
                 "stderr": done.stderr}
 
-    began = time.perf_counter()
     compared = run("compare", "--results", str(base), "experiment=smoke")
     reported = run("report", str(base / "smoke"))
-    return {"compare": compared, "report": reported, "elapsed": time.perf_counter() - began}
+    return {"compare": compared, "report": reported}
 
 
 @pytest.fixture(scope="session")
@@ -50,14 +53,17 @@ def smoke_grid(tmp_path_factory) -> dict:
     else:  # the run's folder above every worker's own basetemp
         shared = tmp_path_factory.getbasetemp().parent
         base, recorded = shared / "smoke_grid", shared / "smoke_grid.json"
+        # no timeout: however long the builder takes under load, the others wait for it; the
+        # lock is an flock, so a builder that dies releases it and the next one builds anew
         with FileLock(shared / "smoke_grid.lock"):
             if not recorded.is_file():
+                shutil.rmtree(base, ignore_errors=True)  # what a builder that died left
                 base.mkdir()
                 recorded.write_text(json.dumps(build_smoke_grid(base)))
         record = json.loads(recorded.read_text())
     processes = {step: subprocess.CompletedProcess(**record[step]) for step in ("compare",
                                                                                 "report")}
-    return {"base": base, "results": base / "smoke", **processes, "elapsed": record["elapsed"]}
+    return {"base": base, "results": base / "smoke", **processes}
 
 
 def shared_fixture_group(item: pytest.Item) -> str | None:

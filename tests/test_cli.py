@@ -10,13 +10,13 @@ from pathlib import Path
 
 import pytest
 
-from conftest import call_main
+from conftest import HANG_GUARD_S, call_main
 
 
 def sdagger(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "sdagger_cli", *args],
-        capture_output=True, text=True, cwd=cwd, timeout=300,
+        capture_output=True, text=True, cwd=cwd, timeout=HANG_GUARD_S,
     )
 
 

@@ -23,6 +23,7 @@ import pytest
 import torch
 import yaml
 
+from conftest import HANG_GUARD_S
 from sdagger_cli.algorithms import available
 from sdagger_cli.config.load import load_config
 from sdagger_cli.data.store import Dataset
@@ -366,7 +367,7 @@ def uninterrupted(smoke_grid, tmp_path_factory) -> Path:
     return RunDir.of(results, "selective", 0).path
 
 
-def kill_when(base: Path, ready, timeout: float = 120.0) -> subprocess.Popen:
+def kill_when(base: Path, ready, timeout: float = HANG_GUARD_S) -> subprocess.Popen:
     """Start ``sdagger run`` (3 iterations), SIGKILL it as soon as ``ready()`` holds."""
     process = subprocess.Popen(
         cli("run", "--algo", "selective", "--results", str(base), *SMOKE, KILL_ITERATIONS),
@@ -539,7 +540,7 @@ def kill_ray_worker_in(run: RunDir, found: list) -> None:
     its first row, with both aggregation iterations still to go."""
     import psutil
 
-    deadline = time.monotonic() + 600
+    deadline = time.monotonic() + HANG_GUARD_S
     while time.monotonic() < deadline:
         if run.iterations.exists():
             for process in psutil.process_iter(["cmdline"]):
@@ -749,10 +750,10 @@ def test_two_processes_split_the_members_instead_of_waiting(grid, tmp_path):
         worker = threading.Thread(target=lambda: out.update(
             policies=shared_members(cfg, 0, results, d0, [11, 22])))
         worker.start()
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + HANG_GUARD_S
         while not shared.member(22).exists() and time.monotonic() < deadline:
             time.sleep(0.05)
         assert shared.member(22).exists() and not shared.member(11).exists()
-    worker.join(timeout=120)
+    worker.join(timeout=HANG_GUARD_S)
     assert len(out["policies"]) == 2 and shared.member(11).exists()
     assert shared.member(22).stat().st_mtime_ns < shared.member(11).stat().st_mtime_ns
