@@ -142,8 +142,7 @@ class CompareStopped(RunFailed):
         self.signum = signum
         self.exit_code = 128 + signum
         self.interrupted = interrupted
-        names = "".join(f": {', '.join(job.name for job in interrupted)}" if interrupted
-                        else "")
+        names = f": {', '.join(job.name for job in interrupted)}" if interrupted else ""
         super().__init__(f"compare stopped by {signal.Signals(signum).name}; "
                          f"{len(interrupted)} job(s) interrupted{names}; rerun the same "
                          "compare to resume them")
