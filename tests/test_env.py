@@ -231,11 +231,3 @@ def test_fleet_places_in_order_batches_and_restarts_a_car_that_leaves_the_road()
     fixed = Fleet(fleet.cars[1:2], restart_off_road=False)
     left_road = [fixed.step(0, hard_left)[1] for _ in range(200)]
     assert left_road[-1] and fixed.cars[0].off_road  # not restarted: the client decides
-
-
-def test_the_simulator_never_imports_torch():
-    import subprocess
-    import sys
-
-    code = "import sys, sdagger_cli.sim.fleet; assert 'torch' not in sys.modules"
-    subprocess.run([sys.executable, "-c", code], check=True)

@@ -66,11 +66,14 @@ def test_every_module_belongs_to_a_layer():
     assert not unknown, f"modules outside the layers: {unknown}"
 
 
-@pytest.mark.parametrize("module", sorted(MODULES))
-def test_imports_go_down_the_layers(module):
-    upward = [target for target in MODULES[module] if target.startswith("sdagger_cli.")
-              and target.split(".")[1] in LAYERS and layer(target) > layer(module)]
-    assert not upward, f"{module} imports a higher layer: {upward}"
+def test_imports_go_down_the_layers():
+    """Every module at once: the failure lists each module that imports a higher layer."""
+    upward = {module: sorted(target for target in targets if target.startswith("sdagger_cli.")
+                             and target.split(".")[1] in LAYERS
+                             and layer(target) > layer(module))
+              for module, targets in MODULES.items()}
+    upward = {module: targets for module, targets in upward.items() if targets}
+    assert not upward, f"modules importing a higher layer: {upward}"
 
 
 def _top(target: str) -> str:
@@ -78,9 +81,16 @@ def _top(target: str) -> str:
 
 
 def test_the_simulator_never_imports_torch():
+    """Statically (no sim module names torch) and at run time (nothing the simulator imports,
+    third-party libraries included, pulls torch in)."""
+    import subprocess
+    import sys
+
     offenders = {m: sorted(t for t in targets if _top(t) == "torch")
                  for m, targets in MODULES.items() if m.startswith("sdagger_cli.sim")}
     assert not any(offenders.values()), offenders
+    code = "import sys, sdagger_cli.sim.fleet; assert 'torch' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_the_report_reads_only_the_run_records():

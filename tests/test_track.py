@@ -3,6 +3,7 @@ against analytic values on a circle; the highway-env road network."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 import shutil
@@ -425,21 +426,23 @@ def test_circle_length_and_pieces(circle):
     )
 
 
-@pytest.mark.parametrize("s", S_VALUES)
-def test_circle_pose_heading_curvature(circle, s):
-    # Start (0, 0) heading east, turning left: the centre is (0, R).
-    x, y, heading = circle.pose_at(s)
-    theta = s / R
-    assert (x, y) == pytest.approx((R * math.sin(theta), R - R * math.cos(theta)), abs=1e-9)
-    assert math.hypot(x, y - R) == pytest.approx(R, abs=1e-9)
-    assert float(wrap(heading - theta)) == pytest.approx(0.0, abs=1e-12)
-    assert float(wrap(circle.heading_at(s) - theta)) == pytest.approx(0.0, abs=1e-12)
-    # Heading is the tangent: perpendicular to the radius, counter-clockwise.
-    tangent = np.array([math.cos(heading), math.sin(heading)])
-    radial = np.array([x, y - R]) / R
-    assert float(tangent @ radial) == pytest.approx(0.0, abs=1e-9)
-    assert radial[0] * tangent[1] - radial[1] * tangent[0] == pytest.approx(1.0)
-    assert circle.curvature_at(s) == pytest.approx(1.0 / R)
+def test_circle_pose_heading_curvature(circle):
+    """At 36 arc lengths round the circle (one test: the same invariant at every point)."""
+    for s in S_VALUES:
+        # Start (0, 0) heading east, turning left: the centre is (0, R).
+        x, y, heading = circle.pose_at(s)
+        theta = s / R
+        assert (x, y) == pytest.approx((R * math.sin(theta), R - R * math.cos(theta)),
+                                       abs=1e-9), s
+        assert math.hypot(x, y - R) == pytest.approx(R, abs=1e-9), s
+        assert float(wrap(heading - theta)) == pytest.approx(0.0, abs=1e-12), s
+        assert float(wrap(circle.heading_at(s) - theta)) == pytest.approx(0.0, abs=1e-12), s
+        # Heading is the tangent: perpendicular to the radius, counter-clockwise.
+        tangent = np.array([math.cos(heading), math.sin(heading)])
+        radial = np.array([x, y - R]) / R
+        assert float(tangent @ radial) == pytest.approx(0.0, abs=1e-9), s
+        assert radial[0] * tangent[1] - radial[1] * tangent[0] == pytest.approx(1.0), s
+        assert circle.curvature_at(s) == pytest.approx(1.0 / R), s
 
 
 def test_circle_wraps_and_vectorised_queries_agree(circle):
@@ -451,23 +454,23 @@ def test_circle_wraps_and_vectorised_queries_agree(circle):
     assert circle.pose_at(circle.length + 100.0) == pytest.approx(circle.pose_at(100.0))
 
 
-@pytest.mark.parametrize("d", [0.0, 1.0, 3.0, -1.0, -3.0])
-@pytest.mark.parametrize("s", S_VALUES[::3])
-def test_circle_project(circle, s, d):
-    """A point at radius R - d (inside the left turn for d > 0) has lateral +d."""
-    theta = s / R
-    x, y = (R - d) * math.sin(theta), R - (R - d) * math.cos(theta)
-    s_found, lateral, piece = circle.project(x, y)
-    assert lateral == pytest.approx(d, abs=1e-9)
-    assert float(wrap((s_found - s) / R)) == pytest.approx(0.0, abs=1e-9)
-    found = circle.pieces[piece]
-    assert found.s0 <= s_found <= found.s0 + found.length
-    # With a hint (the piece of the previous query, as the env gives it) the same answer; a
-    # hint whose piece and neighbours do not cover the point falls back to all pieces.
-    for hint in (piece, (piece - 1) % 4, (piece + 1) % 4, (piece + 2) % 4):
-        s_hint, lateral_hint, piece_hint = circle.project(x, y, hint)
-        assert lateral_hint == pytest.approx(d, abs=1e-9)
-        assert float(wrap((s_hint - s) / R)) == pytest.approx(0.0, abs=1e-9)
+def test_circle_project(circle):
+    """A point at radius R - d (inside the left turn for d > 0) has lateral +d: 12 arc
+    lengths x 5 offsets, one test."""
+    for s, d in itertools.product(S_VALUES[::3], (0.0, 1.0, 3.0, -1.0, -3.0)):
+        theta = s / R
+        x, y = (R - d) * math.sin(theta), R - (R - d) * math.cos(theta)
+        s_found, lateral, piece = circle.project(x, y)
+        assert lateral == pytest.approx(d, abs=1e-9)
+        assert float(wrap((s_found - s) / R)) == pytest.approx(0.0, abs=1e-9)
+        found = circle.pieces[piece]
+        assert found.s0 <= s_found <= found.s0 + found.length
+        # With a hint (the piece of the previous query, as the env gives it) the same answer; a
+        # hint whose piece and neighbours do not cover the point falls back to all pieces.
+        for hint in (piece, (piece - 1) % 4, (piece + 1) % 4, (piece + 2) % 4):
+            s_hint, lateral_hint, piece_hint = circle.project(x, y, hint)
+            assert lateral_hint == pytest.approx(d, abs=1e-9)
+            assert float(wrap((s_hint - s) / R)) == pytest.approx(0.0, abs=1e-9)
 
 
 @pytest.mark.parametrize("d", [2.0, -2.0])
