@@ -15,5 +15,6 @@ defaults:
   - experiment: default
 
 seed: 0
+logger: none  # the experiment tracker: none or tensorboard (<run>/tb/, the tb extra)
 experiment: default
 algo: {}     # the parameters of loop.algo, from conf/algo/<name>.yaml

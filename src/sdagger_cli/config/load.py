@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from sdagger_cli.config.schema import Config
+from sdagger_cli.config.schema import RUN_ONLY_KEYS, Config
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.paths import conf_dir
 
@@ -111,14 +111,16 @@ def _flatten(tree, prefix: str = "") -> dict:
 def check_same_config(config: Config, saved: Path,
                       remedy: str = "resume with the same overrides or use --force") -> None:
     """A resumed (or, in compare, reused) run must go on with the configuration it started
-    with: the first key that differs from the saved config.yaml is named."""
+    with: the first key that differs from the saved config.yaml is named. Settings that
+    change no metric (:data:`RUN_ONLY_KEYS`, the tracker) may differ."""
     import yaml
 
     if not saved.exists():
         return
     before = _flatten(yaml.safe_load(saved.read_text()) or {})
     now = _flatten(config.to_dict())
-    changed = sorted(k for k in before.keys() | now.keys() if before.get(k) != now.get(k))
+    changed = sorted(k for k in before.keys() | now.keys()
+                     if before.get(k) != now.get(k) and k not in RUN_ONLY_KEYS)
     if changed:
         key = changed[0].rstrip(".")
         raise UserInputError(

@@ -8,6 +8,7 @@ failure is one UserInputError line naming the field.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -366,6 +367,13 @@ class LoopConfig:
         cameras_subset("loop.query_cameras", self.query_cameras, allow_empty=False)
 
 
+LOGGERS = ("none", "tensorboard")
+"""The values of :attr:`Config.logger`."""
+
+RUN_ONLY_KEYS = ("logger",)
+"""Settings that change no metric: a run resumes, and compare reuses it, whatever they are."""
+
+
 @dataclass
 class Config:
     """Every group, plus the algorithm's own parameters (checked by its ``Params``)."""
@@ -385,6 +393,9 @@ class Config:
     experiment: str = "default"
     """The preset (``conf/experiment/``); names the results folder."""
     seed: int = 0
+    logger: str = "none"
+    """The experiment tracker: ``none``, or ``tensorboard`` (scalars under ``<run>/tb/``, the
+    ``tb`` extra; runs.tracker). It changes no metric, so a run may resume under another."""
 
     def validate(self) -> Config:
         """Each group's ranges, then the cross-group checks. Raises UserInputError naming
@@ -395,6 +406,12 @@ class Config:
         if not self.experiment or "/" in self.experiment or self.experiment.startswith("."):
             raise UserInputError(f"config: experiment must be a plain name, got "
                                  f"{self.experiment!r}")
+        if self.logger not in LOGGERS:
+            raise UserInputError(f"config: logger must be one of {', '.join(LOGGERS)}, got "
+                                 f"{self.logger!r}")
+        if self.logger == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
+            raise UserInputError("config: logger=tensorboard needs the tensorboard package "
+                                 "(pip install 'sdagger[tb]')")
         return self
 
     def to_dict(self) -> dict[str, Any]:

@@ -42,6 +42,7 @@ from sdagger_cli.runs.records import (
 from sdagger_cli.runs.rundir import RunDir
 from sdagger_cli.runs.seeds import numpy_rng, torch_rng
 from sdagger_cli.runs.shared import shared_members, shared_start
+from sdagger_cli.runs.tracker import Tracker, make_tracker
 from sdagger_cli.sim.expert import Expert
 from sdagger_cli.sim.fleet import make_env
 
@@ -118,14 +119,19 @@ def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, 
         start = time.perf_counter()
         d0, validation_set, pi0, pi0_val, pi0_eval = shared_start(config, seed, results,
                                                                   log=log)
-        state = _start(config, algorithm, seed, results, run, d0, validation_set, pi0,
-                       pi0_val, pi0_eval, log)
-        _iterate(config, algorithm, seed, run, state, validation_set, progress, log)
-        return _finish(config, algorithm.name, seed, run, state, start, log)
+        tracker = make_tracker(config.logger, run.path)
+        try:
+            state = _start(config, algorithm, seed, results, run, d0, validation_set, pi0,
+                           pi0_val, pi0_eval, log, tracker)
+            _iterate(config, algorithm, seed, run, state, validation_set, progress, log,
+                     tracker)
+            return _finish(config, algorithm.name, seed, run, state, start, log, tracker)
+        finally:
+            tracker.close()
 
 
 def _start(config, algorithm, seed, results: Path, run: RunDir, d0, validation_set, pi0,
-           pi0_val, pi0_eval, log) -> _State:
+           pi0_val, pi0_eval, log, tracker: Tracker) -> _State:
     """Resume after the last completed iteration, or write row 0 for the initial learner."""
     rows = read_iterations(run.iterations) if run.iterations.exists() else []
     dataset = Dataset(run.data)
@@ -147,13 +153,14 @@ def _start(config, algorithm, seed, results: Path, run: RunDir, d0, validation_s
                      {"algo": algorithm.name, "seed": seed, "iteration": 0})
         rows = [IterationRow.build(0, None, {}, validation, evaluation, len(d0), 0.0)]
         write_iterations(run.iterations, rows)
+        tracker.iteration(rows[0])
     samples = Samples.concat([d0, dataset.samples]) if len(dataset) else d0  # D_i, in memory
     earlier = sum(row.wall_s for row in rows)
     return _State(rows, dataset, samples, learner, validation, earlier)
 
 
 def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state: _State,
-             validation_set: Samples, progress: bool, log) -> None:
+             validation_set: Samples, progress: bool, log, tracker: Tracker) -> None:
     """Algorithm 1's "for i = 1..N": aggregate T queries, retrain, validate, evaluate, commit."""
     loop = config.loop
     completed = len(state.rows) - 1
@@ -190,6 +197,7 @@ def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state
                                              evaluation, len(state.samples),
                                              time.perf_counter() - began))
         write_iterations(run.iterations, state.rows)
+        tracker.iteration(state.rows[-1])
         log(f"iteration {iteration}: {stats.queries} queries in {stats.steps} steps, val l2 "
             f"{state.validation['mean_l2']:.4f}, eval l2 {evaluation['mean_l2']:.4f} {info}")
         if stats.capped:
@@ -200,7 +208,7 @@ def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state
 
 
 def _finish(config: Config, algo: str, seed: int, run: RunDir, state: _State, start: float,
-            log) -> dict:
+            log, tracker: Tracker) -> dict:
     """Pick the best pi_i over the validation set, test it, write summary.json and DONE."""
     rows = state.rows
     best = min(rows, key=lambda row: (row.val_mean_l2, row.iteration))
@@ -214,6 +222,7 @@ def _finish(config: Config, algo: str, seed: int, run: RunDir, state: _State, st
     wall_s = state.earlier_wall_s + time.perf_counter() - start
     summary = build_summary(algo, seed, config.loop.protocol, rows, best, tests, wall_s, stress)
     write_summary(run.summary, summary)
+    tracker.final(summary, rows[-1].iteration)
     log(f"done: best iteration {best.iteration}, test l2 {summary['test_mean_l2']}")
     if summary["capped_iterations"]:
         log(f"WARNING: iterations {summary['capped_iterations']} ended on the step cap: "
