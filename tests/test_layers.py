@@ -2,7 +2,7 @@
 down the dependency order, never up.
 
     errors io paths progress  <  config  <  labels  <  sim  <  data  <  learning  <  algorithms
-                     <  runs  <  report  <  tools  <  cli
+                     <  runs  <  report  <  tools  <  api  <  cli
 
 and, within that order:
 - ``sim/`` never imports torch (the simulator runs without it);
@@ -24,8 +24,8 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "sdagger_cli"
 LAYERS = {
     "errors": 0, "io": 0, "paths": 0, "progress": 0, "config": 1, "labels": 2, "sim": 3, "data": 4,
-    "learning": 5, "algorithms": 6, "runs": 7, "report": 8, "tools": 9, "cli": 10,
-    "__main__": 10, "__init__": 0,
+    "learning": 5, "algorithms": 6, "runs": 7, "report": 8, "tools": 9, "api": 10, "cli": 11,
+    "__main__": 11, "__init__": 0,
 }
 REPORT_MAY_IMPORT = ("sdagger_cli.runs.records", "sdagger_cli.runs.rundir",
                      "sdagger_cli.labels", "sdagger_cli.io", "sdagger_cli.errors",

@@ -33,7 +33,7 @@ Overrides = Annotated[
 
 
 def _config(overrides: list[str] | None):
-    from sdagger_cli.config.load import load_config
+    from sdagger_cli.api import load_config
 
     return load_config(overrides or [])
 
@@ -70,12 +70,12 @@ def _finite_seconds(seconds: float) -> float:
 
 
 def _make_env(track: str, overrides: list[str] | None, cameras: list[str] | None = None):
-    from sdagger_cli.sim.env import TrackEnv
+    from sdagger_cli.api import make_env
 
     config = _config(overrides)
     if cameras is not None:
         config.env.cameras = cameras
-    return TrackEnv(track=track, config=config)
+    return make_env(track, config)
 
 
 def _check_policy(name: str) -> None:
@@ -87,9 +87,9 @@ def _check_policy(name: str) -> None:
 
 
 def _load_learner(path: Path, config):
-    from sdagger_cli.learning.checkpoint import load_learner
+    from sdagger_cli.api import load_policy
 
-    return load_learner(path, config)
+    return load_policy(path, config)
 
 
 def _policy(name: str, env):
@@ -239,9 +239,7 @@ def evaluate(
     overrides: Overrides = None,
 ) -> None:
     """Closed-loop evaluation: the policy drives alone; the expert labels but never acts."""
-    import numpy as np
-
-    from sdagger_cli.learning.evaluate import evaluate_closed_loop
+    from sdagger_cli.api import evaluate as evaluate_policy
     from sdagger_cli.sim.env import load_track_for
 
     if not checkpoint.exists():
@@ -249,7 +247,7 @@ def evaluate(
     config = _config(overrides)
     load_track_for(track, config.vehicle)
     learner = _load_learner(checkpoint, config)
-    result = evaluate_closed_loop(learner, config, np.random.default_rng(seed), track, samples)
+    result = evaluate_policy(learner, track, config, samples, seed)
     if as_json:
         keys = ("mean_l2", "unsafe_share", "detector", "per_class", "offroad_per_km",
                 "mean_abs_lateral_m", "distance_m")
@@ -280,17 +278,17 @@ def run(
     overrides: Overrides = None,
 ) -> None:
     """One algorithm, one seed: D0, pi_0, N aggregation iterations, the best pi_i on the tests."""
-    from sdagger_cli.config.load import load_config
-    from sdagger_cli.runs.loop import preflight, run_experiment
+    from sdagger_cli.api import load_config, run_experiment
+    from sdagger_cli.runs.loop import preflight
     from sdagger_cli.runs.rundir import RunDir
 
-    config = load_config(overrides or [], algo=_algorithm_name(algo))
+    config = load_config(overrides or [], _algorithm_name(algo))
     algorithm = preflight(config)
     base = _results_base(results)
     out = base / config.experiment
     RunDir.of(out, algorithm.name, seed).check(resume, force)
     _make_results(base)
-    summary = run_experiment(config, seed, out, resume=resume, force=force)
+    summary = run_experiment(algo, seed, overrides or [], base, resume, force, config=config)
     run_dir = RunDir.of(out, summary["algo"], seed).path
     tests = ", ".join(f"{k} {v:.4f}" for k, v in summary["test_mean_l2"].items())
     print(f"{summary['algo']} seed {seed}: {summary['queries_total']} queries, best iteration "
@@ -334,18 +332,14 @@ def compare(
     overrides: Overrides = None,
 ) -> None:
     """Run the grid of algorithms x seeds as independent jobs; finished jobs are skipped."""
-    from sdagger_cli.algorithms import available
-    from sdagger_cli.runs.grid import check_grid, plan, run_grid
+    from sdagger_cli.api import plan_grid
 
     names = [a.strip() for a in algos.split(",") if a.strip()]
-    if names == [ALL_ALGOS]:
-        names = available()
-    check_grid(names, seeds, executor)
-    out = (results or Path("results")) / _config(overrides).experiment
-    jobs = plan(names, list(range(seeds)), overrides or [], out, workers)
+    grid = plan_grid(None if names == [ALL_ALGOS] else names, seeds, overrides or [],
+                     results or Path("results"), executor, workers)
     _make_results(_results_base(results))  # last: no other mistake hides behind it
-    run_grid(jobs, executor, address, workers)
-    print(f"results: {out}  (next: sdagger report {out})")
+    grid.run(address)
+    print(f"results: {grid.folder}  (next: sdagger report {grid.folder})")
 
 
 @app.command()
@@ -357,7 +351,7 @@ def report(
         "(between its two marker lines).")] = None,
 ) -> None:
     """Regenerate the paper's tables and figures from the files of a results folder."""
-    from sdagger_cli.report.build import write_report
+    from sdagger_cli.api import write_report
     from sdagger_cli.report.read import discover_runs
 
     found = discover_runs(directory)  # every run read and checked first: a damaged file is
