@@ -938,7 +938,7 @@ def test_report_readme_rewrites_only_its_folders_block(report, tmp_path, monkeyp
     readme.write_text(head + "\nProse between.\n\n" + other)
     code, out, _ = call_main(monkeypatch, capsys, "report", "results/smoke", "--readme",
                              "README.md")
-    assert code == 0 and "block of results/smoke rewritten" in out
+    assert code == 0 and "results block of results/smoke rewritten" in out
     blocks = readme_blocks(readme.read_text())
     runs, _ = discover_runs(tmp_path / "results" / "smoke")
     assert blocks == {"results/smoke": results_block(runs, "results/smoke"),

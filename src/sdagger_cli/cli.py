@@ -346,25 +346,21 @@ def compare(
 def report(
     directory: Annotated[Path, typer.Argument(help="An experiment folder, e.g. results/smoke.")]
     = Path("results/default"),
-    readme: Annotated[Path | None, typer.Option(
-        "--readme", help="Also rewrite this folder's results block in this README "
-        "(between its two marker lines).")] = None,
+    docs: Annotated[list[Path] | None, typer.Option(
+        "--doc", "--readme", help="Also rewrite this folder's generated blocks (between their "
+        "marker lines) in this Markdown file, e.g. README.md or docs/results.md; repeatable.")]
+    = None,
 ) -> None:
     """Regenerate the paper's tables and figures from the files of a results folder."""
     from sdagger_cli.api import write_report
     from sdagger_cli.report.read import discover_runs
 
     found = discover_runs(directory)  # every run read and checked first: a damaged file is
-    if readme is not None:  # one line, before any report output; so is a README without
-        from sdagger_cli.report.readme import (
-            check_markers,
-            readme_folder,
-            results_block,
-            update_readme,
-        )
+    from sdagger_cli.report.readme import check_markers, readme_folder, update_doc
 
-        folder = readme_folder(readme, directory)
-        check_markers(readme, folder)  # its markers
+    folders = {doc: readme_folder(doc, directory) for doc in docs or []}
+    for doc, folder in folders.items():  # one line, before any report output; so is a
+        check_markers(doc, folder)  # document without its markers
     result = write_report(directory, found=found)
     print(f"report: {result.report_dir}  ({len(result.written)} files)")
     for item in result.skipped:
@@ -373,10 +369,10 @@ def report(
         print(warning)
     if result.not_run:
         print(f"note: fewer seeds for some algorithms, not run: {', '.join(result.not_run)}")
-    if readme is not None:
-        changed = update_readme(readme, folder, results_block(found[0], folder,
-                                                            result.tables))
-        print(f"readme: {readme}, block of {folder} {'rewritten' if changed else 'unchanged'}")
+    for doc, folder in folders.items():
+        for kind, changed in update_doc(doc, folder, found[0], result.tables).items():
+            print(f"doc: {doc}, {kind} block of {folder} "
+                  f"{'rewritten' if changed else 'unchanged'}")
     if not result.complete:
         raise UserInputError(result.missing_line())
 
@@ -395,6 +391,86 @@ def demo(
     demo_plan = plan_demo(results or Path("results"), workers, overrides or [])
     _make_results(_results_base(results))  # last: no other mistake hides behind it
     run_demo(demo_plan)
+
+
+def _type_name(annotation) -> str:
+    """A parameter's type in words: integer, number, text, path, flag; '...' for a list."""
+    import typing
+
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    if typing.get_origin(annotation) is list:
+        return _type_name(args[0]) + ", repeatable"
+    if args and typing.get_origin(annotation) is not None:  # X | None
+        return _type_name(args[0])
+    return {int: "integer", float: "number", str: "text", bool: "flag", Path: "path"}.get(
+        annotation, getattr(annotation, "__name__", str(annotation)))
+
+
+def cli_reference() -> str:
+    """docs/cli.md: every command, argument and option, read from this module's Typer
+    commands (their docstrings, annotations and defaults), so the page cannot drift from the
+    CLI (tests/test_cli_reference.py compares the committed file)."""
+    import inspect
+    import typing
+
+    out = ["# Command reference", "",
+           "Generated from the command line itself by `sdagger cli-reference > docs/cli.md`; "
+           "do not edit by hand. Trailing `key=value` arguments are Hydra overrides of the "
+           "config (see [protocol.md](protocol.md) and `conf/`). Every command also takes "
+           "`--help`.", ""]
+
+    def cell(text) -> str:
+        return " ".join(str(text).split()).replace("|", "\\|")
+
+    def describe(typer_app: typer.Typer, path: str) -> None:
+        for info in typer_app.registered_commands:
+            if info.hidden:
+                continue
+            name = info.name or info.callback.__name__.replace("_", "-")
+            hints = typing.get_type_hints(info.callback, include_extras=True)
+            rows, needed, arguments = [], [], []
+            for param in inspect.signature(info.callback).parameters.values():
+                hint = hints[param.name]
+                kind, meta = typing.get_args(hint)[0], typing.get_args(hint)[1]
+                default = param.default
+                required = default is inspect.Parameter.empty
+                what = _type_name(kind)
+                if getattr(meta, "min", None) is not None:
+                    what += f" >= {meta.min}"
+                if isinstance(meta, typer.models.ArgumentInfo):
+                    many = "repeatable" in what
+                    what = what.replace(", repeatable", "")
+                    label = param.name.upper() + ("..." if many else "")
+                    arguments.append(label if required else f"[{label}]")
+                    label = f"`{label}`"
+                else:
+                    decls = [d for d in (meta.default, *(meta.param_decls or ()))
+                             if isinstance(d, str) and d.startswith("-")]
+                    decls = decls or [f"--{param.name.replace('_', '-')}"]
+                    label = ", ".join(f"`{d}`" for d in decls)
+                    if required:
+                        needed.append(f"{decls[0]} {what.split()[0].upper()}")
+                shown = ("" if required or default is None or default is False else
+                         f"`{default.value if hasattr(default, 'value') else default}`")
+                rows.append(f"| {label} | {cell(what)}{' (required)' if required else ''} | "
+                            f"{shown} | {cell(meta.help or '')} |")
+            usage = " ".join([f"{path} {name}", *needed, "[OPTIONS]", *arguments])
+            doc = inspect.getdoc(info.callback) or ""
+            out.extend([f"## `{path} {name}`", "", cell(doc), "", "```", usage, "```", ""])
+            if rows:
+                out.extend(["| argument or option | type | default | what |",
+                            "|---|---|---|---|", *rows, ""])
+        for group in typer_app.registered_groups:
+            describe(group.typer_instance, f"{path} {group.name}")
+
+    describe(app, "sdagger")
+    return "\n".join(out).rstrip("\n") + "\n"
+
+
+@app.command("cli-reference", hidden=True)
+def cli_reference_command() -> None:
+    """Print docs/cli.md (the command reference) on stdout."""
+    print(cli_reference(), end="")
 
 
 def _usage_line(error) -> str:
