@@ -1,7 +1,8 @@
-"""The README's results against the committed run records, so the two cannot drift apart:
-each generated block (`sdagger report <folder> --readme README.md`) is what the report
-computes from `results/paper/` and `results/calibrated/paper/` now, and every number of the
-typed seed-0 tables is seed 0's record."""
+"""The documents' results against the committed run records, so the two cannot drift apart:
+each generated block (`sdagger report <folder> --doc docs/results.md`, and the README's small
+headline block, `--doc README.md`) is what the report computes from `results/paper/` and
+`results/calibrated/paper/` now, every number of docs/results.md's typed seed-0 tables is
+seed 0's record, and the README's algorithm table is the registry's."""
 
 from __future__ import annotations
 
@@ -11,14 +12,17 @@ from pathlib import Path
 
 import pytest
 
+from sdagger_cli.algorithms import available, get_algorithm
 from sdagger_cli.report.build import FIGURE_SUFFIXES, FIGURES, TABLE_SUFFIXES, TABLES, write_report
 from sdagger_cli.report.read import discover_runs
-from sdagger_cli.report.readme import readme_blocks, results_block
+from sdagger_cli.report.readme import headline_block, readme_blocks, results_block
 from sdagger_cli.report.stress import stress_table
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
+RESULTS_DOC = (ROOT / "docs" / "results.md").read_text()
 STUDIES = ("results/paper", "results/calibrated/paper")
+"""On disk, from the project root; docs/results.md's markers name them from docs/."""
 FIVE = ("selective", "safedagger", "ensembledagger", "dagger", "bc")
 EIGHT = (*FIVE, "hgdagger", "lazydagger", "thriftydagger")
 
@@ -40,9 +44,9 @@ def committed(tmp_path_factory) -> Path:
 
 
 def readme_table(first_label: str, occurrence: int = 0) -> dict[str, list[str]]:
-    """The README's pipe table holding a row that starts with ``first_label`` (its
+    """docs/results.md's pipe table holding a row that starts with ``first_label`` (its
     ``occurrence``-th such table): row label -> cells, bold marks removed."""
-    lines = README.splitlines()
+    lines = RESULTS_DOC.splitlines()
     starts = [i for i, line in enumerate(lines) if line.startswith(f"| {first_label} |")]
     i = starts[occurrence]
     while lines[i - 1].startswith("|"):
@@ -79,13 +83,38 @@ def test_the_committed_records_hold_all_eight_algorithms(study):
 
 
 @pytest.mark.parametrize("folder", STUDIES)
-def test_each_readme_results_block_is_what_report_computes_from_the_records(committed, folder):
-    blocks = readme_blocks(README)
-    assert set(blocks) == set(STUDIES)
+def test_each_results_doc_block_is_what_report_computes_from_the_records(committed, folder):
+    blocks = readme_blocks(RESULTS_DOC)
+    assert set(blocks) == {f"../{study}" for study in STUDIES}
+    assert readme_blocks(RESULTS_DOC, "headline") == {}
     runs, missing = discover_runs(committed / folder)
     assert not missing, missing
-    assert blocks[folder] == results_block(runs, folder), (
-        f"stale: run `sdagger report {folder} --readme README.md`")
+    assert blocks[f"../{folder}"] == results_block(runs, f"../{folder}"), (
+        f"stale: run `sdagger report {folder} --doc docs/results.md`")
+
+
+def test_the_readme_headline_block_is_what_report_computes_from_the_records(committed):
+    """The README keeps one small generated table, and no full results block."""
+    assert readme_blocks(README) == {}
+    blocks = readme_blocks(README, "headline")
+    assert set(blocks) == {"results/paper"}
+    runs, missing = discover_runs(committed / "results" / "paper")
+    assert not missing, missing
+    assert blocks["results/paper"] == headline_block(runs, "results/paper"), (
+        "stale: run `sdagger report results/paper --doc README.md`")
+
+
+def test_the_readme_algorithm_table_is_the_registry():
+    """Name, title and citation of every registered algorithm, in `sdagger algos` order."""
+    lines = README.splitlines()
+    start = lines.index("| name | title | citation | rule (the paper's protocol, in short) |")
+    rows = []
+    for line in lines[start + 2:]:
+        if not line.startswith("|"):
+            break
+        rows.append([c.strip() for c in line.strip("|").split("|")][:3])
+    assert rows == [[f"`{name}`", get_algorithm(name).title, get_algorithm(name).cite]
+                    for name in available()]
 
 
 @pytest.mark.parametrize("folder", STUDIES)

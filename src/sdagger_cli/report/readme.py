@@ -104,18 +104,14 @@ def results_block(runs: dict[str, list[Run]], folder: str,
 
 def headline_block(runs: dict[str, list[Run]], folder: str,
                    tables: Mapping[str, Table] | None = None) -> str:
-    """The README's small block: test-track mean l2 beside the paper's, and its IQM over
-    seeds and tracks (the first two tables of :func:`results_block`)."""
+    """The README's small block: each algorithm's interquartile mean test-track l2 over
+    seeds and tracks (``aggregate_table``, the second table of :func:`results_block`)."""
     built = dict(tables or {})
-    test = built["test_tracks_table"] if "test_tracks_table" in built else (
-        unseen_tracks_table(runs))
     aggregate = built["aggregate_table"] if "aggregate_table" in built else (
         aggregate_table(runs))
-    return (f"Test-track mean l2 (`{folder}/`, mean ± 95% interval over seeds; lower is "
-            "closer to the expert; lowest in bold; the paper's values beside):\n\n"
-            + test.pipe_table() + "\nThe same, as the interquartile mean of every (seed, "
-            "track) score with its 95% stratified-bootstrap interval:\n\n"
-            + aggregate.pipe_table()).rstrip("\n") + "\n"
+    return (f"Mean l2 on the unseen test tracks (`{folder}/`): the interquartile mean of every "
+            "(seed, track) score, with its 95% stratified-bootstrap interval; lowest in "
+            "bold:\n\n" + aggregate.pipe_table()).rstrip("\n") + "\n"
 
 
 BUILDERS: dict[str, Callable[..., str]] = {"results": results_block,
