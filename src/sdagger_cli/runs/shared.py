@@ -16,7 +16,7 @@ from pathlib import Path
 
 import torch
 
-from sdagger_cli.config.schema import Config
+from sdagger_cli.config.schema import RUN_ONLY_KEYS, Config
 from sdagger_cli.data.collect import collect_expert_data
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.data.store import Dataset
@@ -34,9 +34,11 @@ part of the shared start's key, so a code change there never reuses a stale cach
 
 
 def shared_key(config: Config) -> str:
-    """What the shared start depends on: the config (less the loop and the algorithm) and the
-    source of :data:`SHARED_START_PACKAGES` and ``labels.py``."""
-    parts = {k: v for k, v in config.to_dict().items() if k not in ("loop", "algo", "seed")}
+    """What the shared start depends on: the config (less the loop, the algorithm and the
+    settings that change no metric) and the source of :data:`SHARED_START_PACKAGES` and
+    ``labels.py``."""
+    parts = {k: v for k, v in config.to_dict().items()
+             if k not in ("loop", "algo", "seed", *RUN_ONLY_KEYS)}
     parts["loop"] = {"validation_samples": config.loop.validation_samples}
     digest = hashlib.sha256(json.dumps(parts, sort_keys=True).encode())
     package = Path(__file__).resolve().parent.parent
