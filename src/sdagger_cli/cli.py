@@ -58,7 +58,7 @@ Overrides = Annotated[
 
 
 def _config(overrides: list[str] | None):
-    from sdagger_cli.config.load import load_config
+    from sdagger_cli.api import load_config
 
     return load_config(overrides or [])
 
@@ -110,14 +110,15 @@ def _not_with(overrides: list[str] | None, key: str, why: str) -> None:
 
 
 def _make_env(track: str, overrides: list[str] | None, cameras: list[str] | None = None):
+    from sdagger_cli.api import make_env
     from sdagger_cli.sim.camera import texture_shape
-    from sdagger_cli.sim.env import TrackEnv, load_track_for
+    from sdagger_cli.sim.env import load_track_for
 
     config = _config(overrides)
     if cameras is not None:
         config.env.cameras = cameras
     texture_shape(load_track_for(track, config.vehicle), config.camera.texture_resolution_m)
-    return TrackEnv(track=track, config=config)
+    return make_env(track, config)
 
 
 def _check_policy(name: str) -> None:
@@ -129,9 +130,9 @@ def _check_policy(name: str) -> None:
 
 
 def _load_learner(path: Path, config):
-    from sdagger_cli.learning.checkpoint import load_learner
+    from sdagger_cli.api import load_policy
 
-    return load_learner(path, config)
+    return load_policy(path, config)
 
 
 def _policy(name: str, env):
@@ -287,7 +288,7 @@ def evaluate(
     """Closed-loop evaluation: the policy drives alone; the expert labels but never acts."""
     import numpy as np
 
-    from sdagger_cli.learning.evaluate import evaluate_closed_loop
+    from sdagger_cli.api import evaluate as evaluate_policy
     from sdagger_cli.sim.env import load_track_for
 
     if not checkpoint.exists():
@@ -301,8 +302,7 @@ def evaluate(
     load_track_for(track, config.vehicle)
     learner = _load_learner(checkpoint, config)
     with np.errstate(all="ignore"):  # absurd weights: refused below, not warned about
-        result = evaluate_closed_loop(learner, config, np.random.default_rng(seed), track,
-                                      samples)
+        result = evaluate_policy(learner, track, config, samples, seed)
     keys = ("mean_l2", "unsafe_share", "detector", "per_class", "offroad_per_km",
             "mean_abs_lateral_m", "distance_m")
     line = _json({k: result[k] for k in keys}, f"--checkpoint {escaped(checkpoint)}",
@@ -336,17 +336,17 @@ def run(
     overrides: Overrides = None,
 ) -> None:
     """One algorithm, one seed: D0, pi_0, N aggregation iterations, the best pi_i on the tests."""
-    from sdagger_cli.config.load import load_config
-    from sdagger_cli.runs.loop import preflight, run_experiment
+    from sdagger_cli.api import load_config, run_experiment
+    from sdagger_cli.runs.loop import preflight
     from sdagger_cli.runs.rundir import RunDir
 
-    config = load_config(overrides or [], algo=_algorithm_name(algo))
+    config = load_config(overrides or [], _algorithm_name(algo))
     algorithm = preflight(config)
     base = _results_base(results)
     out = base / config.experiment
     RunDir.of(out, algorithm.name, seed).check(resume, force)
     _make_results(base)
-    summary = run_experiment(config, seed, out, resume=resume, force=force)
+    summary = run_experiment(algo, seed, overrides or [], base, resume, force, config=config)
     run_dir = RunDir.of(out, summary["algo"], seed).path
     tests = ", ".join(f"{k} {v:.4f}" for k, v in summary["test_mean_l2"].items())
     print(f"{summary['algo']} seed {seed}: {summary['queries_total']} queries, best iteration "
@@ -391,45 +391,37 @@ def compare(
     overrides: Overrides = None,
 ) -> None:
     """Run the grid of algorithms x seeds as independent jobs; finished jobs are skipped."""
-    from sdagger_cli.algorithms import available
-    from sdagger_cli.runs.grid import check_grid, plan, run_grid
+    from sdagger_cli.api import plan_grid
 
     names = [a.strip() for a in algos.split(",") if a.strip()]
-    if names == [ALL_ALGOS]:
-        names = available()
-    check_grid(names, seeds, executor)
-    out = (results or Path("results")) / _config(overrides).experiment
-    jobs = plan(names, list(range(seeds)), overrides or [], out, workers)
+    grid = plan_grid(None if names == [ALL_ALGOS] else names, seeds, overrides or [],
+                     results or Path("results"), executor, workers)
     _make_results(_results_base(results))  # last: no other mistake hides behind it
-    run_grid(jobs, executor, address, workers)
-    print(f"results: {escaped(out)}  (next: sdagger report {escaped(out)})")
+    grid.run(address)
+    print(f"results: {escaped(grid.folder)}  (next: sdagger report {escaped(grid.folder)})")
 
 
 @app.command()
 def report(
     directory: Annotated[Path, typer.Argument(help="An experiment folder, e.g. results/smoke.")]
     = Path("results/default"),
-    readme: Annotated[Path | None, typer.Option(
-        "--readme", help="Also rewrite this folder's results block in this README "
-        "(between its two marker lines).")] = None,
+    docs: Annotated[list[Path] | None, typer.Option(
+        "--doc", "--readme", help="Also rewrite this folder's generated blocks (between their "
+        "marker lines) in this Markdown file, e.g. README.md or docs/results.md; repeatable.")]
+    = None,
 ) -> None:
     """Regenerate the paper's tables and figures from the files of a results folder."""
-    from sdagger_cli.report.build import write_report
+    from sdagger_cli.api import write_report
     from sdagger_cli.report.read import discover_runs
 
     found = discover_runs(directory)  # every run read and checked first: a damaged file is
-    if readme is not None:  # one line, before any report output; so is a README without
-        from sdagger_cli.report.readme import (
-            check_markers,
-            readme_folder,
-            results_block,
-            update_readme,
-        )
+    from sdagger_cli.report.readme import check_markers, readme_folder, update_doc
 
-        folder = readme_folder(readme, directory)
-        check_markers(readme, folder)  # its markers
-        if not os.access(readme, os.W_OK):
-            raise UserInputError(f"--readme {escaped(readme)}: not writable")
+    folders = {doc: readme_folder(doc, directory) for doc in docs or []}
+    for doc, folder in folders.items():  # one line, before any report output; so is a
+        check_markers(doc, folder)  # document without its markers
+        if not os.access(doc, os.W_OK):
+            raise UserInputError(f"--doc {escaped(doc)}: not writable")
     from sdagger_cli.runs.rundir import report_dir
 
     _creatable(report_dir(directory), "report", directory, "the report")  # before any figure
@@ -441,10 +433,10 @@ def report(
         print(warning)
     if result.not_run:
         print(f"note: fewer seeds for some algorithms, not run: {', '.join(result.not_run)}")
-    if readme is not None:
-        changed = update_readme(readme, folder, results_block(found[0], folder,
-                                                            result.tables))
-        print(f"readme: {readme}, block of {folder} {'rewritten' if changed else 'unchanged'}")
+    for doc, folder in folders.items():
+        for kind, changed in update_doc(doc, folder, found[0], result.tables).items():
+            print(f"doc: {doc}, {kind} block of {folder} "
+                  f"{'rewritten' if changed else 'unchanged'}")
     if not result.complete:
         raise UserInputError(result.missing_line())
 
@@ -470,6 +462,86 @@ def _json(payload, where: str, error: type[Exception] = RunFailed) -> str:
     from sdagger_cli.io import strict_json
 
     return strict_json(payload, where, error)
+
+
+def _type_name(annotation) -> str:
+    """A parameter's type in words: integer, number, text, path, flag; '...' for a list."""
+    import typing
+
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    if typing.get_origin(annotation) is list:
+        return _type_name(args[0]) + ", repeatable"
+    if args and typing.get_origin(annotation) is not None:  # X | None
+        return _type_name(args[0])
+    return {int: "integer", float: "number", str: "text", bool: "flag", Path: "path"}.get(
+        annotation, getattr(annotation, "__name__", str(annotation)))
+
+
+def cli_reference() -> str:
+    """docs/cli.md: every command, argument and option, read from this module's Typer
+    commands (their docstrings, annotations and defaults), so the page cannot drift from the
+    CLI (tests/test_cli_reference.py compares the committed file)."""
+    import inspect
+    import typing
+
+    out = ["# Command reference", "",
+           "Generated from the command line itself by `sdagger cli-reference > docs/cli.md`; "
+           "do not edit by hand. Trailing `key=value` arguments are Hydra overrides of the "
+           "config (see [protocol.md](protocol.md) and `conf/`). Every command also takes "
+           "`--help`.", ""]
+
+    def cell(text) -> str:
+        return " ".join(str(text).split()).replace("|", "\\|")
+
+    def describe(typer_app: typer.Typer, path: str) -> None:
+        for info in typer_app.registered_commands:
+            if info.hidden:
+                continue
+            name = info.name or info.callback.__name__.replace("_", "-")
+            hints = typing.get_type_hints(info.callback, include_extras=True)
+            rows, needed, arguments = [], [], []
+            for param in inspect.signature(info.callback).parameters.values():
+                hint = hints[param.name]
+                kind, meta = typing.get_args(hint)[0], typing.get_args(hint)[1]
+                default = param.default
+                required = default is inspect.Parameter.empty
+                what = _type_name(kind)
+                if getattr(meta, "min", None) is not None:
+                    what += f" >= {meta.min}"
+                if isinstance(meta, typer.models.ArgumentInfo):
+                    many = "repeatable" in what
+                    what = what.replace(", repeatable", "")
+                    label = param.name.upper() + ("..." if many else "")
+                    arguments.append(label if required else f"[{label}]")
+                    label = f"`{label}`"
+                else:
+                    decls = [d for d in (meta.default, *(meta.param_decls or ()))
+                             if isinstance(d, str) and d.startswith("-")]
+                    decls = decls or [f"--{param.name.replace('_', '-')}"]
+                    label = ", ".join(f"`{d}`" for d in decls)
+                    if required:
+                        needed.append(f"{decls[0]} {what.split()[0].upper()}")
+                shown = ("" if required or default is None or default is False else
+                         f"`{default.value if hasattr(default, 'value') else default}`")
+                rows.append(f"| {label} | {cell(what)}{' (required)' if required else ''} | "
+                            f"{shown} | {cell(meta.help or '')} |")
+            usage = " ".join([f"{path} {name}", *needed, "[OPTIONS]", *arguments])
+            doc = inspect.getdoc(info.callback) or ""
+            out.extend([f"## `{path} {name}`", "", cell(doc), "", "```", usage, "```", ""])
+            if rows:
+                out.extend(["| argument or option | type | default | what |",
+                            "|---|---|---|---|", *rows, ""])
+        for group in typer_app.registered_groups:
+            describe(group.typer_instance, f"{path} {group.name}")
+
+    describe(app, "sdagger")
+    return "\n".join(out).rstrip("\n") + "\n"
+
+
+@app.command("cli-reference", hidden=True)
+def cli_reference_command() -> None:
+    """Print docs/cli.md (the command reference) on stdout."""
+    print(cli_reference(), end="")
 
 
 def _usage_line(error) -> str:

@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from sdagger_cli.config.schema import PROTOCOL_VERSION, Config
+from sdagger_cli.config.schema import PROTOCOL_VERSION, RUN_ONLY_KEYS, Config
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.paths import conf_dir
 
@@ -171,14 +171,15 @@ def check_same_config(config: Config, saved: Path,
                       remedy: str = "resume with the same overrides or use --force") -> None:
     """A resumed (or, in compare, reused) run must go on with the configuration it started
     with, seed, ``train.threads`` and ``protocol_version`` included: the first key that
-    differs from the saved config.yaml is named."""
+    differs from the saved config.yaml is named. Settings that change no metric
+    (:data:`RUN_ONLY_KEYS`, the tracker) may differ."""
     import yaml
 
     if not saved.exists():
         return
     before = recorded_config(yaml.safe_load(saved.read_text()) or {})
     now = recorded_config(config.to_dict())
-    changed = config_differences(before, now)
+    changed = config_differences(before, now, ignore=RUN_ONLY_KEYS)
     if changed:
         key = changed[0].rstrip(".")
         raise UserInputError(

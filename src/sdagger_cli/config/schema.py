@@ -11,6 +11,7 @@ failure is one UserInputError line naming the field.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from copy import deepcopy
 from dataclasses import asdict, dataclass, field, fields
@@ -493,6 +494,13 @@ class LoopConfig:
         for key in ("test_tracks", "stress_tracks", "query_cameras"):
             unique(f"loop.{key}", getattr(self, key))
 
+LOGGERS = ("none", "tensorboard")
+"""The values of :attr:`Config.logger`."""
+
+RUN_ONLY_KEYS = ("logger",)
+"""Settings that change no metric: a run resumes, and compare reuses it, whatever they are."""
+
+
 @dataclass
 class Config:
     """Every group, plus the algorithm's own parameters (checked by its ``Params``)."""
@@ -517,6 +525,9 @@ class Config:
     ran. Not an override (config.load refuses ``seed=``)."""
     protocol_version: int = ranged(PROTOCOL_VERSION, PROTOCOL_VERSION, PROTOCOL_VERSION)
     """:data:`PROTOCOL_VERSION` of the code that made the run; not an override."""
+    logger: str = "none"
+    """The experiment tracker: ``none``, or ``tensorboard`` (scalars under ``<run>/tb/``, the
+    ``tb`` extra; runs.tracker). It changes no metric, so a run may resume under another."""
 
     def validate(self) -> Config:
         """Each group's ranges, then the cross-group checks. Raises UserInputError naming
@@ -544,6 +555,12 @@ class Config:
         if not self.experiment or "/" in self.experiment or self.experiment.startswith("."):
             raise UserInputError(f"config: experiment must be a plain name, got "
                                  f"{self.experiment!r}")
+        if self.logger not in LOGGERS:
+            raise UserInputError(f"config: logger must be one of {', '.join(LOGGERS)}, got "
+                                 f"{self.logger!r}")
+        if self.logger == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
+            raise UserInputError("config: logger=tensorboard needs the tensorboard package "
+                                 "(pip install 'sdagger[tb]')")
         return self
 
     def to_dict(self) -> dict[str, Any]:
