@@ -26,7 +26,8 @@ def recorded(preset: str, algo: str) -> dict:
     return json.loads((FIXTURES / preset / f"{algo}.json").read_text())
 
 
-NEW_COLUMNS = {"handback_threshold", "risk_threshold", "risk_failures"}
+NEW_COLUMNS = {"handback_threshold", "risk_threshold", "risk_failures", "takeovers_novelty",
+               "takeovers_risk", "takeovers_margin", "takeovers_heading", "handbacks"}
 """Columns added after the fixtures were recorded, for algorithms these five do not hold:
 empty in every row of theirs."""
 

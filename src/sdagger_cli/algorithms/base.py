@@ -11,6 +11,7 @@ an iteration (:meth:`Algorithm.begin_iteration`), or how it collects data altoge
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -44,6 +45,10 @@ class Decision:
     executed: np.ndarray | None = None
     """The action the car executes instead of the driver's clean one (LazyDAgger's noisy
     expert); the label of a queried state stays the clean expert action."""
+    rule: str = ""
+    """Gated algorithms: the rule that made the expert take over at this step (one of the
+    algorithm's :attr:`Algorithm.rules`, e.g. ThriftyDAgger's "novelty" or "risk"); counted in
+    :attr:`CollectStats.takeovers_by_rule`. Empty when no rule fired."""
 
 
 class StepView:
@@ -79,6 +84,20 @@ class StepView:
     def expert_consulted(self) -> bool:
         return self._expert_action is not None or self._watched
 
+    def edge_margin(self) -> tuple[float, float]:
+        """(distance m from the car's centre to the nearer road edge, seconds until its course
+        reaches the edge it is heading for at its current speed; inf when it runs parallel):
+        the safety margin an expert watching the car sees (HG-DAgger's gate; the car leaves
+        the road when the first is negative, sim/env.py). It counts as consulting the expert."""
+        self._watched = True
+        state = self._car.state
+        half = self._car.track.width / 2
+        course = wrap_angle(state.course - self._car.track.heading_at(state.s))
+        drift = state.speed * math.sin(course)  # m/s, positive to the left (lateral's sign)
+        ahead = half - state.lateral if drift > 0 else half + state.lateral
+        seconds = ahead / abs(drift) if drift != 0 else math.inf
+        return half - abs(state.lateral), max(seconds, 0.0)
+
     def tracking_error(self) -> tuple[float, float]:
         """(lateral offset m, course error rad) of the car, signed as in sim/track.py: what an
         expert watching the car sees (HG-DAgger's gate). It counts as consulting the expert."""
@@ -108,6 +127,12 @@ class CollectStats:
     offroad_events: int = 0
     capped: bool = False
     """The iteration ended on the step cap (``loop.max_rollout_steps``) with queries unspent."""
+    takeovers_by_rule: dict[str, int] = field(default_factory=dict)
+    """Per rule of the algorithm (:attr:`Algorithm.rules`): the steps at which it made the
+    expert take over (:attr:`Decision.rule`)."""
+    handbacks: int | None = None
+    """Steps at which the expert handed the car back (:attr:`Decision.hand_back`); counted
+    (from 0) for an algorithm with take-over rules only, else None."""
 
     @property
     def query_unsafe_share(self) -> float | None:
@@ -135,6 +160,9 @@ class Algorithm:
     cite: ClassVar[str] = ""
     """Its paper, as ``sdagger algos`` lists it (set by ``@register``)."""
     Params: ClassVar[type] = EmptyParams
+    rules: ClassVar[tuple[str, ...]] = ()
+    """The names of its take-over rules (:attr:`Decision.rule`), each counted per iteration
+    from 0 (:attr:`CollectStats.takeovers_by_rule`)."""
 
     def __init__(self, config: Config, params: Any):
         self.config = config
@@ -183,6 +211,17 @@ class Algorithm:
     def decide(self, step: StepView) -> Decision:
         raise NotImplementedError
 
+    def after_step(self, car: int, step: StepView, decision: Decision, action: np.ndarray,
+                   left_road: bool) -> None:
+        """Called by :meth:`collect` after car ``car`` (its index in the fleet) executed
+        ``action`` for ``decision``; ``left_road``: that step left the road (the car then
+        restarts). For an algorithm that learns from its rollouts as they happen
+        (ThriftyDAgger's per-episode thresholds and Q_risk transitions). Default: nothing."""
+
+    def resumed(self, learner, samples: Samples) -> None:
+        """Called when a run resumes with the learner it loaded and D_i, so an algorithm can
+        rebuild what its :meth:`fit` kept in memory. Default: nothing."""
+
     @property
     def calibrating(self) -> bool:
         """Whether thresholds are set per iteration (``loop.protocol=calibrated``) rather than
@@ -207,7 +246,8 @@ class Algorithm:
         ends the iteration on the spot."""
         config = self.config
         fleet = Fleet.on_track(env.track, config, config.loop.rollout_cars, rng, first=env)
-        stats = CollectStats()
+        stats = CollectStats(takeovers_by_rule=dict.fromkeys(self.rules, 0),
+                             handbacks=0 if self.rules else None)
         parts: list[Samples] = []
         previous_driver: list[str | None] = [None] * len(fleet)
         in_control = [False] * len(fleet)
@@ -238,6 +278,11 @@ class Algorithm:
                     stats.queries_by_class[trigger] += 1
                 elif decision.expert_drives or step.expert_consulted:
                     stats.expert_calls += 1
+                if decision.rule:
+                    stats.takeovers_by_rule[decision.rule] = (
+                        stats.takeovers_by_rule.get(decision.rule, 0) + 1)
+                if stats.handbacks is not None:
+                    stats.handbacks += decision.hand_back
                 driver = "expert" if decision.expert_drives else "policy"
                 if previous_driver[k] is not None and driver != previous_driver[k]:
                     stats.handovers += 1
@@ -248,6 +293,7 @@ class Algorithm:
                 else:
                     action = step.expert_action() if decision.expert_drives else step.action
                 _, left_road = fleet.step(k, action)
+                self.after_step(k, step, decision, action, left_road)
                 stats.steps += 1
                 if left_road:
                     stats.offroad_events += 1

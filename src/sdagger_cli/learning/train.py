@@ -71,11 +71,15 @@ def train_policy(
     generator: torch.Generator,
     init: Policy | None = None,
     progress=None,
+    class_rows: np.ndarray | None = None,
 ) -> TrainResult:
     """Fit the regression heads on the fit split, then the class head on the held-out split.
 
     ``init`` warm-starts from a policy (keeping its normalisation); otherwise a fresh network
     is initialised from ``generator``. ``progress(phase, epoch, logs)`` is called per epoch.
+    ``class_rows`` (sample indices): train the class head on these instead of the held-out
+    split (LazyDAgger's classifier on D0 only); the regression heads still skip the held-out
+    split.
     """
     start_time = time.perf_counter()
     train = config.train
@@ -129,8 +133,9 @@ def train_policy(
 
     policy = Policy(model, norm, config.model, config.to_dict(), device)
     result = TrainResult(policy, history, train_samples_per_s=seen / max(busy, 1e-9))
-    if len(held_idx) and train.class_epochs:
-        _train_class_head(result, samples.take(held_idx), config, generator, progress)
+    class_idx = held_idx if class_rows is None else np.asarray(class_rows, np.int64)
+    if len(class_idx) and train.class_epochs:
+        _train_class_head(result, samples.take(class_idx), config, generator, progress)
     model.eval()
     result.wall_s = time.perf_counter() - start_time
     return result

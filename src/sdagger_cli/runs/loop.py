@@ -131,7 +131,8 @@ def _start(config, algorithm, seed, results: Path, run: RunDir, d0, validation_s
     dataset = Dataset(run.data)
     completed = max(len(rows) - 1, 0)
     dataset.truncate(completed)
-    if rows:
+    resuming = bool(rows)
+    if resuming:
         learner = load_learner(run.iteration_dir(completed), config)
         validation = validation_report(learner, validation_set, config.labels)
         log(f"resuming after iteration {completed}")
@@ -148,6 +149,8 @@ def _start(config, algorithm, seed, results: Path, run: RunDir, d0, validation_s
         rows = [IterationRow.build(0, None, {}, validation, evaluation, len(d0), 0.0)]
         write_iterations(run.iterations, rows)
     samples = Samples.concat([d0, dataset.samples]) if len(dataset) else d0  # D_i, in memory
+    if resuming:
+        algorithm.resumed(learner, samples)
     earlier = sum(row.wall_s for row in rows)
     return _State(rows, dataset, samples, learner, validation, earlier)
 

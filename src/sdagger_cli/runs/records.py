@@ -110,13 +110,26 @@ class IterationRow:
     beta: float | None = _value("float", 6)
     """DAgger: the round's mixing probability beta_i."""
     threshold: float | None = _value("float", 6)
-    """The round's hand-over threshold (P(unsafe) or doubt)."""
+    """The round's hand-over threshold (P(unsafe) or doubt); ThriftyDAgger: delta_h at the
+    round's start (it is re-estimated after every episode)."""
     handback_threshold: float | None = _value("float", 6)
-    """Lazy-, ThriftyDAgger: the discrepancy (scaled l2) below which the expert hands back."""
+    """LazyDAgger: the discrepancy (scaled l2) below which the expert hands back;
+    ThriftyDAgger: beta_r, the squared discrepancy (scaled l2 squared)."""
     risk_threshold: float | None = _value("float", 6)
-    """ThriftyDAgger: beta_h, the Q_risk below which the expert takes over (None: rule off)."""
+    """ThriftyDAgger: beta_h at the round's start, the Q_risk below which the expert takes
+    over."""
     risk_failures: int | None = _value("int")
-    """ThriftyDAgger: steps of its Q_risk data that left the road within H steps."""
+    """ThriftyDAgger: steps of its Q_risk data that left the road (failures)."""
+    takeovers_novelty: int | None = _value("int")
+    """ThriftyDAgger: take-overs this round by its novelty rule (ensemble variance)."""
+    takeovers_risk: int | None = _value("int")
+    """ThriftyDAgger: take-overs this round by its risk rule (Q_risk), the state not novel."""
+    takeovers_margin: int | None = _value("int")
+    """HG-DAgger: take-overs this round because the car came too near the road edge."""
+    takeovers_heading: int | None = _value("int")
+    """HG-DAgger: take-overs this round because the car's course reaches the edge soon."""
+    handbacks: int | None = _value("int")
+    """Gated algorithms: steps at which the expert handed the car back this round."""
 
     # ---------------------------------------------------------------- building
 
@@ -165,6 +178,10 @@ class IterationRow:
         row.capped = stats.capped
         row.query_unsafe_share = stats.query_unsafe_share
         row.steps_per_query = stats.steps_per_query
+        rules = stats.takeovers_by_rule
+        row.takeovers_novelty, row.takeovers_risk = rules.get("novelty"), rules.get("risk")
+        row.takeovers_margin, row.takeovers_heading = rules.get("margin"), rules.get("heading")
+        row.handbacks = stats.handbacks
         return row.rounded()
 
     def rounded(self) -> IterationRow:
