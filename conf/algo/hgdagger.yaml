@@ -1,5 +1,4 @@
-# HG-DAgger (Kelly et al.): the expert gates on the car's tracking error; what it drives is labelled.
-takeover_lateral_m: 0.22     # take over beyond this |lateral offset|: k_lateral * 0.22 m = 0.25 deg (tau_safe's steering)
-takeover_course_deg: 1.0     # ... or this |course error|: k_heading * 1 deg = 0.25 deg of steering
-handback_lateral_m: 0.11     # hand back once |lateral offset| is below this ...
-handback_course_deg: 0.5     # ... and |course error| below this
+# HG-DAgger (Kelly et al.): the expert gates on the car's safety margin; what it drives is labelled.
+takeover_margin_m: 1.5       # take over when the car's centre is nearer the road edge than this (2 m off the centreline on the 7 m road) ...
+takeover_horizon_s: 2.0      # ... or its course reaches the edge within this many seconds
+handback_margin_m: 2.5       # hand back once the margin is at least this (within 1 m of the centreline) and the edge is beyond the horizon

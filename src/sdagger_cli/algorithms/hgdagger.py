@@ -1,27 +1,37 @@
 """HG-DAgger (Kelly et al. 2019, "HG-DAgger: Interactive Imitation Learning with Human
-Experts"): the expert gates. The learner drives until the expert judges the car unsafe; the
-expert then takes control and drives until the car is recovered, and hands back. Every state
-the expert drives during an intervention is labelled and aggregated (a query); nothing else is.
+Experts", their Algorithm 1): the expert gates. The learner drives until the expert judges the
+car unsafe; the expert then takes control, drives until the car is safe again, and hands back.
+Every state the expert drives during an intervention is labelled and aggregated (a query);
+nothing else is.
 
-The expert's criterion here is geometric, the car's tracking error as the expert sees it
-(:meth:`StepView.tracking_error`): take over when |lateral offset| > ``algo.takeover_lateral_m``
-or |course error| > ``algo.takeover_course_deg``; hand back when both are below
-``algo.handback_lateral_m`` and ``algo.handback_course_deg``. The take-over defaults are what
-the expert itself calls unsafe: the offset (0.22 m) and the course error (1.0 deg) at which its
-own correction, k_lateral * offset or k_heading * error (conf/expert/paper.yaml), alone reaches
-tau_safe's 0.25 deg of steering (labels.action_scale). The hand-back defaults are half of them
-(hysteresis). Watching the car counts as consulting the expert on every step the learner
-drives (``expert_calls``), as a human gate does.
+The expert's judgement here is the car's safety margin as an expert watching it sees it
+(:meth:`StepView.edge_margin`): the distance from the car's centre to the nearer road edge
+(the car leaves the road at 0; half the 7 m road on the centreline) and the time until its
+course reaches the edge it is heading for. It takes over when
+- the margin is below ``algo.takeover_margin_m`` (1.5 m: the centre 2 m off the centreline,
+  the body's 1 m half-width then 0.5 m from the edge; rule "margin"), or
+- the course reaches the edge within ``algo.takeover_horizon_s`` (2 s: 20 steps; at 10 m/s a
+  course error of about 6 deg from 1.5 m off the centreline; rule "heading");
+and hands back once the margin is at least ``algo.handback_margin_m`` (2.5 m: within 1 m of
+the centreline) and the course does not reach the edge within the horizon. The row counts
+``takeovers_margin``, ``takeovers_heading`` and ``handbacks``. These margins leave the expert's
+own driving (0.04-0.07 m mean offset) well inside; docs/incoming/h24-algos.md has a
+sensitivity run over the two take-over thresholds.
 
-Kelly et al. gate with a human and also train a doubt estimate for risk at run time; the
-reference code (ryanhoque/thriftydagger, ``thrifty(..., hg_dagger=...)``, ``num_nets=1``)
-runs one policy whose intervention starts and ends on a key press, and aggregates the
-intervention's states. Our gate is the expert's geometry instead of a key; the rest is theirs.
+Reference: ryanhoque/thriftydagger runs HG-DAgger as ``thrifty(..., num_nets=1,
+hg_dagger=hg_dagger_wait)``: a human presses a key to take over and to hand back, and the
+intervention's states are aggregated. Ours, and every departure as a named variant:
+- the key press is this geometric judgement (we have no human); its thresholds are the
+  variant knobs (``algo.takeover_margin_m``, ``algo.takeover_horizon_s``,
+  ``algo.handback_margin_m``);
+- the reference also runs one policy (num_nets=1) and retrains it from scratch every
+  iteration; ours warm-starts (``loop.warm_start``, the project's shared choice).
+Before this version the gate was the tracking error (0.22 m offset or 1 deg course error),
+which the expert itself crosses: no longer available.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
@@ -31,40 +41,44 @@ from sdagger_cli.errors import UserInputError
 
 @dataclass
 class HgDaggerParams:
-    takeover_lateral_m: float = 0.22
-    """The expert takes over beyond this |lateral offset| (m): k_lateral * 0.22 m = 0.25 deg."""
-    takeover_course_deg: float = 1.0
-    """... or beyond this |course error| (deg): k_heading * 1 deg = 0.25 deg of steering."""
-    handback_lateral_m: float = 0.11
-    """The expert hands back once |lateral offset| is below this (m) ..."""
-    handback_course_deg: float = 0.5
-    """... and |course error| below this (deg)."""
+    takeover_margin_m: float = 1.5
+    """The expert takes over when the car's centre is nearer the road edge than this (m) ..."""
+    takeover_horizon_s: float = 2.0
+    """... or its course reaches the edge within this many seconds."""
+    handback_margin_m: float = 2.5
+    """The expert hands back once the margin is at least this (m) and the course does not
+    reach the edge within ``takeover_horizon_s``."""
 
     def validate(self) -> None:
-        for name in ("takeover_lateral_m", "takeover_course_deg", "handback_lateral_m",
-                     "handback_course_deg"):
+        for name in ("takeover_margin_m", "takeover_horizon_s", "handback_margin_m"):
             if not getattr(self, name) > 0:
                 raise UserInputError(f"config: algo.{name} must be > 0")
-        if not self.handback_lateral_m <= self.takeover_lateral_m:
-            raise UserInputError("config: algo.handback_lateral_m must be at most "
-                                 "algo.takeover_lateral_m")
-        if not self.handback_course_deg <= self.takeover_course_deg:
-            raise UserInputError("config: algo.handback_course_deg must be at most "
-                                 "algo.takeover_course_deg")
+        if not self.handback_margin_m >= self.takeover_margin_m:
+            raise UserInputError("config: algo.handback_margin_m must be at least "
+                                 "algo.takeover_margin_m")
+
+
+def unsafe_rule(margin_m: float, seconds: float, params: HgDaggerParams) -> str:
+    """The take-over rule a car with ``margin_m`` to the edge, reached in ``seconds``, breaks:
+    "margin", "heading", or "" when it is safe."""
+    if margin_m < params.takeover_margin_m:
+        return "margin"
+    if seconds < params.takeover_horizon_s:
+        return "heading"
+    return ""
 
 
 @register("hgdagger", title="HG-DAgger", rank=60, cite="Kelly et al. 2019")
 class HgDagger(Algorithm):
     Params = HgDaggerParams
+    rules = ("margin", "heading")
 
     def decide(self, step: StepView) -> Decision:
         params = self.params
-        lateral, course = step.tracking_error()
-        course_deg = abs(math.degrees(course))
-        unsafe = (abs(lateral) > params.takeover_lateral_m
-                  or course_deg > params.takeover_course_deg)
-        if not (step.expert_in_control or unsafe):
+        margin, seconds = step.edge_margin()
+        rule = unsafe_rule(margin, seconds, params)
+        if not (step.expert_in_control or rule):
             return Decision(expert_drives=False, query=False)
-        recovered = (abs(lateral) < params.handback_lateral_m
-                     and course_deg < params.handback_course_deg)
-        return Decision(expert_drives=True, query=True, hand_back=recovered)
+        recovered = margin >= params.handback_margin_m and seconds >= params.takeover_horizon_s
+        return Decision(expert_drives=True, query=True, hand_back=recovered,
+                        rule="" if step.expert_in_control else rule)

@@ -11,16 +11,28 @@ Imitation Learning"): SafeDAgger with hysteresis, so interventions are fewer and
   reference's default, so ||pi - pi*|| < 0.25 in the l2 metric's units).
 - Every state the expert drives is labelled (a query); the hand-back state too, as in the
   reference, where it executes the clean expert action.
-- Noise injection (the paper's, after DART): while the expert is in control it executes its
-  action plus Gaussian noise, and the label stays the clean action. ``algo.noise`` is on by
-  default because the paper's algorithm has it; its size ``algo.noise_std`` (0.5 per action in
-  the l2 metric's scaled units: 0.25 deg of steering, 1 m/s of speed) is ours, since the
-  reference repository's ``lazy(noise=0.)`` default, which its robosuite script keeps, gives no
-  value to follow.
+- The discrepancy classifier (the class head) is trained where the reference trains its
+  ``pi_safe``: on D0 only (its ``safe_buffer``, never extended), labelled by the current
+  policy's discrepancy (``algo.classifier_data=d0``).
+- Noise injection (the paper's, after DART) is off: the reference's ``lazy(noise=0.)``, which
+  its robosuite script keeps.
 
 Reference: ryanhoque/thriftydagger, ``thrifty/algos/lazydagger.py`` (tau_sup = 0.008 of the
-squared action range, tau_auto = 0.25). Under ``loop.protocol=calibrated`` the switch threshold
-is set per iteration, as SafeDAgger's (base.calibrated_threshold).
+squared action range, tau_auto = 0.25, noise 0, pi_safe on D0). Ours, and every departure as a
+named variant (``algo.NAME=VALUE``):
+- ``classifier_data=d0`` trains the class head on D0's held-out blocks (train.holdout_split),
+  where the reference's safe buffer is all of D0, 70% of which its policy fitted: the project
+  labels classes only on data the regression did not fit. ``classifier_data=d0_all`` is the
+  reference's exactly; ``classifier_data=held_out`` is our earlier choice, D_i's held-out split
+  (the class head then learns the interactive states too).
+- ``noise=true`` (variant): the expert executes its action plus Gaussian noise while in
+  control, the label staying the clean action; ``noise_std`` (0.5 per action in the l2 metric's
+  scaled units: 0.25 deg of steering, 1 m/s of speed) is ours, the reference giving no value.
+- The switch is the class head collapsed to safe versus unsafe (tau_sup = tau_safe), as above.
+- Policies warm-start (``loop.warm_start``, the project's shared choice), where the reference
+  retrains pi and pi_safe from scratch every iteration.
+Under ``loop.protocol=calibrated`` the switch threshold is set per iteration, as SafeDAgger's
+(base.calibrated_threshold). The row counts ``handbacks``.
 """
 
 from __future__ import annotations
@@ -35,6 +47,9 @@ from sdagger_cli.algorithms.base import Decision, StepView, unsafe_probability
 from sdagger_cli.algorithms.safedagger import SafeDagger, SafeDaggerParams
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import action_scale, scaled_l2
+from sdagger_cli.learning.train import holdout_split, train_policy
+
+CLASSIFIER_DATA = ("d0", "d0_all", "held_out")
 
 
 @dataclass
@@ -44,10 +59,15 @@ class LazyDaggerParams(SafeDaggerParams):
 
     tau_auto: float = 0.25
     """Switch back when ||pi - pi*||^2 < tau_auto * tau_safe^2 (the reference's default)."""
-    noise: bool = True
-    """Execute the expert's action plus Gaussian noise while it is in control."""
+    noise: bool = False
+    """Execute the expert's action plus Gaussian noise while it is in control (the reference:
+    noise 0; true is our variant)."""
     noise_std: float = 0.5
-    """The noise's standard deviation per action, in the l2 metric's scaled units."""
+    """The noise's standard deviation per action, in the l2 metric's scaled units (ours)."""
+    classifier_data: str = "d0"
+    """Where the class head learns: d0, D0's held-out blocks (the reference's D0 only);
+    d0_all, all of D0 (the reference's exactly); held_out, D_i's held-out split (ours
+    earlier)."""
 
     def validate(self) -> None:
         super().validate()
@@ -55,6 +75,9 @@ class LazyDaggerParams(SafeDaggerParams):
             raise UserInputError(f"config: algo.tau_auto must be in (0, 1], got {self.tau_auto}")
         if not self.noise_std >= 0:
             raise UserInputError("config: algo.noise_std must be >= 0")
+        if self.classifier_data not in CLASSIFIER_DATA:
+            raise UserInputError(f"config: algo.classifier_data must be one of "
+                                 f"{', '.join(CLASSIFIER_DATA)}, got {self.classifier_data!r}")
 
 
 @register("lazydagger", title="LazyDAgger", rank=70, cite="Hoque et al. 2021")
@@ -63,6 +86,24 @@ class LazyDagger(SafeDagger):
     with the hand-back and the noise of LazyDAgger."""
 
     Params = LazyDaggerParams
+    rules = ("classifier",)
+
+    def fit(self, samples, generator, init, epochs):
+        """pi_i on D_i, its class head on :meth:`class_rows` of D_i."""
+        return train_policy(samples, self.config_for(epochs), generator, init,
+                            class_rows=self.class_rows(len(samples))).policy
+
+    def class_rows(self, n: int):
+        """The rows of D_i (of ``n``; D0 is its first ``data.d0_samples``) the class head
+        learns from; None: D_i's held-out split (``classifier_data=held_out``)."""
+        d0 = min(self.config.data.d0_samples, n)
+        if self.params.classifier_data == "d0_all":
+            return np.arange(d0)
+        if self.params.classifier_data == "d0":
+            train = self.config.train
+            held = holdout_split(n, train.class_holdout, train.holdout_block)[1]
+            return held[held < d0]
+        return None
 
     def begin_iteration(self, iteration, validation, own_drive=None, generator=None):
         info = super().begin_iteration(iteration, validation, own_drive, generator)
@@ -91,4 +132,5 @@ class LazyDagger(SafeDagger):
         executed = None
         if self.params.noise and not back and self.params.noise_std > 0:
             executed = self.noisy(expert, step.rng)
-        return Decision(expert_drives=True, query=True, hand_back=back, executed=executed)
+        return Decision(expert_drives=True, query=True, hand_back=back, executed=executed,
+                        rule="" if step.expert_in_control else "classifier")
