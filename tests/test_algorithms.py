@@ -562,15 +562,20 @@ def test_unknown_algorithm_names_the_available_ones():
     ("dagger", {"beta_decay": 1.0}, "beta_decay"),
     ("dagger", {"beta_decay": "fast"}, "fast"),
     ("bc", {"anything": 1}, "anything"),
-    ("hgdagger", {"takeover_lateral_m": -1.0}, "takeover_lateral_m"),
-    ("hgdagger", {"handback_course_deg": 2.0}, "handback_course_deg"),
+    ("hgdagger", {"takeover_margin_m": -1.0}, "takeover_margin_m"),
+    ("hgdagger", {"handback_margin_m": 1.0}, "handback_margin_m"),
+    ("hgdagger", {"takeover_horizon_s": 0.0}, "takeover_horizon_s"),
     ("lazydagger", {"tau_auto": 0.0}, "tau_auto"),
     ("lazydagger", {"noise_std": -0.1}, "noise_std"),
     ("lazydagger", {"noise": "loud"}, "loud"),
+    ("lazydagger", {"classifier_data": "everything"}, "classifier_data"),
     ("thriftydagger", {"target_rate": 0.0}, "target_rate"),
     ("thriftydagger", {"members": 1}, "members"),
     ("thriftydagger", {"risk_horizon": 0}, "risk_horizon"),
-    ("thriftydagger", {"risk_rare_share": 1.0}, "risk_rare_share"),
+    ("thriftydagger", {"risk_positive_share": 1.0}, "risk_positive_share"),
+    ("thriftydagger", {"risk_target": "oracle"}, "risk_target"),
+    ("thriftydagger", {"gamma": 0.0}, "gamma"),
+    ("thriftydagger", {"episode_steps": 0}, "episode_steps"),
 ])
 def test_parse_params_rejects_unknown_keys_and_bad_values(algo, raw, message):
     with pytest.raises(UserInputError, match=message) as error:

@@ -14,10 +14,21 @@ import torch
 
 from sdagger_cli.algorithms import get_algorithm
 from sdagger_cli.algorithms.base import Algorithm, Decision, OwnDrive, StepView
-from sdagger_cli.algorithms.thriftydagger import UNKNOWN, RiskCritic, horizon_outcomes
+from sdagger_cli.algorithms.hgdagger import unsafe_rule
+from sdagger_cli.algorithms.thriftydagger import (
+    UNKNOWN,
+    bellman_targets,
+    bootstrap_indices,
+    drive_of,
+    episode_thresholds,
+    episode_transitions,
+    horizon_outcomes,
+)
 from sdagger_cli.config.load import load_config, parse_params
+from sdagger_cli.data.samples import Samples
 from sdagger_cli.labels import CLASS_NAMES, SAFE
-from sdagger_cli.learning.policy import PolicyOutput
+from sdagger_cli.learning.policy import EnsemblePolicy, PolicyOutput
+from sdagger_cli.learning.train import holdout_split, untrained_policy
 from sdagger_cli.sim.expert import CarState, Expert
 from sdagger_cli.sim.fleet import make_env
 
@@ -40,21 +51,24 @@ def probs(p_safe: float) -> np.ndarray:
 class StraightTrack:
     """A road heading east everywhere: the course error is the course itself."""
 
+    width: float = 7.0
+
     def heading_at(self, s: float) -> float:
         return 0.0
 
 
 @dataclass
 class FakeCar:
-    """What StepView.tracking_error reads: the car's state and its track."""
+    """What StepView.tracking_error and edge_margin read: the car's state and its track."""
 
     lateral: float = 0.0
     course_deg: float = 0.0
+    speed: float = 10.0
 
     @property
     def state(self) -> CarState:
         course = math.radians(self.course_deg)
-        return CarState(0.0, self.lateral, course, 10.0, 5.0, self.lateral, course)
+        return CarState(0.0, self.lateral, course, self.speed, 5.0, self.lateral, course)
 
     track = StraightTrack()
 
@@ -84,21 +98,48 @@ LEARNER, EXPERT = Decision(False, False), Decision(True, True)
 # ------------------------------------------------------------------------------ HG-DAgger
 
 
-@pytest.mark.parametrize("lateral, course_deg, takes_over", [
-    (0.0, 0.0, False), (0.21, 0.0, False), (-0.21, 0.9, False),
-    (0.23, 0.0, True), (-0.23, 0.0, True), (0.0, 1.1, True), (0.0, -1.1, True),
+def test_edge_margin_is_the_distance_to_the_nearer_edge_and_the_time_to_the_one_ahead():
+    view = step(car=FakeCar(1.0, 0.0))
+    assert view.edge_margin() == (2.5, math.inf) and view.expert_consulted
+    # 10 m/s at 30 deg to the left: 5 m/s of drift, 2.5 m to the left edge
+    assert step(car=FakeCar(1.0, 30.0)).edge_margin() == pytest.approx((2.5, 0.5))
+    # heading right from 1 m left of the centreline: 4.5 m to the right edge
+    assert step(car=FakeCar(1.0, -30.0)).edge_margin() == pytest.approx((2.5, 0.9))
+
+
+@pytest.mark.parametrize("margin, seconds, rule", [
+    (3.5, math.inf, ""), (1.6, 2.1, ""), (1.4, math.inf, "margin"), (1.4, 0.5, "margin"),
+    (3.0, 1.9, "heading"),
 ])
-def test_hgdagger_takes_over_beyond_the_experts_unsafe_offsets(lateral, course_deg, takes_over):
+def test_hgdagger_rule_is_the_safety_margin(margin, seconds, rule):
+    params = get_algorithm("hgdagger").Params()
+    assert (params.takeover_margin_m, params.takeover_horizon_s) == (1.5, 2.0)
+    assert unsafe_rule(margin, seconds, params) == rule
+
+
+@pytest.mark.parametrize("lateral, course_deg, rule", [
+    (0.0, 0.0, ""),
+    (0.07, 1.0, ""),          # the expert's own error (0.04-0.07 m): no longer a take-over
+    (0.22, 1.0, ""),          # the old gate's thresholds: far from any edge
+    (1.9, 0.0, ""),           # 1.6 m from the edge, running parallel
+    (-2.1, 0.0, "margin"),    # 1.4 m from the right edge
+    (0.0, 10.0, ""),          # 1.74 m/s of drift: the edge in 2.02 s, just beyond
+    (0.0, 11.0, "heading"),   # 1.91 m/s of drift: the left edge in 1.83 s
+    (1.5, 6.0, "heading"),    # 2 m to go at 1.05 m/s: 1.9 s
+])
+def test_hgdagger_takes_over_when_the_car_is_near_or_heading_for_the_edge(lateral, course_deg,
+                                                                          rule):
     algo = make("hgdagger")
     view = step(car=FakeCar(lateral, course_deg))
     decision = algo.decide(view)
-    assert decision == (Decision(True, True) if takes_over else LEARNER)
+    assert decision == (Decision(True, True, rule=rule) if rule else LEARNER)
     assert view.expert_consulted  # the expert watched, either way
 
 
 @pytest.mark.parametrize("lateral, course_deg, hands_back", [
-    (0.15, 0.0, False), (0.0, 0.7, False), (0.3, 0.0, False),
-    (0.10, 0.4, True), (-0.05, -0.2, True),
+    (1.2, 0.0, False),   # 2.3 m from the edge: not yet 2.5
+    (0.5, 12.0, False),  # central, but heading for the edge within 2 s
+    (0.9, 0.0, True), (-0.3, -2.0, True),
 ])
 def test_hgdagger_keeps_control_until_recovered(lateral, course_deg, hands_back):
     algo = make("hgdagger")
@@ -108,17 +149,17 @@ def test_hgdagger_keeps_control_until_recovered(lateral, course_deg, hands_back)
 
 def test_hgdagger_between_the_thresholds_the_driver_stays_who_it_was():
     algo = make("hgdagger")
-    car = FakeCar(0.15, 0.0)  # beyond hand-back, within take-over
+    car = FakeCar(1.5, 0.0)  # 2 m from the edge: beyond hand-back, within take-over
     assert algo.decide(step(car=car, in_control=False)) == LEARNER
     assert algo.decide(step(car=car, in_control=True)).expert_drives
 
 
 def test_hgdagger_thresholds_are_checked():
     cls = get_algorithm("hgdagger")
-    with pytest.raises(Exception, match="handback_lateral_m"):
-        parse_params(cls.Params, {"handback_lateral_m": 0.5}, cls.name)
-    with pytest.raises(Exception, match="takeover_course_deg"):
-        parse_params(cls.Params, {"takeover_course_deg": 0.0}, cls.name)
+    with pytest.raises(Exception, match="handback_margin_m"):
+        parse_params(cls.Params, {"handback_margin_m": 1.0}, cls.name)
+    with pytest.raises(Exception, match="takeover_horizon_s"):
+        parse_params(cls.Params, {"takeover_horizon_s": 0.0}, cls.name)
 
 
 # ------------------------------------------------------------------------------ LazyDAgger
@@ -144,8 +185,9 @@ def test_lazydagger_hysteresis_the_expert_keeps_control_while_the_discrepancy_is
     """In control, the classifier no longer counts: P(safe) = 0.99, but ||pi - pi*|| = 0.4
     (0.2 deg) is above sqrt(tau_auto) * tau_safe = 0.25: the expert keeps driving."""
     decision = lazy().decide(step(p_safe=0.99, steering_deg=0.2, in_control=True))
-    assert decision.expert_drives and decision.query and not decision.hand_back
-    assert decision.executed is not None  # noise while the expert drives
+    assert decision == Decision(True, True)  # the reference's default: no noise
+    noisy = lazy({"noise": True}).decide(step(p_safe=0.99, steering_deg=0.2, in_control=True))
+    assert noisy.expert_drives and noisy.executed is not None  # the variant's noise
 
 
 def test_lazydagger_hysteresis_the_expert_hands_back_once_the_discrepancy_is_small():
@@ -155,11 +197,12 @@ def test_lazydagger_hysteresis_the_expert_hands_back_once_the_discrepancy_is_sma
     assert decision == Decision(True, True, hand_back=True)
     # and on the hand-over step itself, a learner already close enough hands straight back
     decision = lazy().decide(step(p_safe=0.01, steering_deg=0.1, in_control=False))
-    assert decision == Decision(True, True, hand_back=True)
+    assert decision == Decision(True, True, hand_back=True, rule="classifier")
 
 
 def test_lazydagger_noise_is_gaussian_in_scaled_units_and_optional():
-    algo = lazy()
+    assert not get_algorithm("lazydagger").Params().noise  # the reference's noise 0
+    algo = lazy({"noise": True})
     rng = np.random.default_rng(3)
     clean = np.array([0.0, 10.0])
     noisy = np.array([algo.noisy(clean, rng) for _ in range(4000)])
@@ -169,7 +212,20 @@ def test_lazydagger_noise_is_gaussian_in_scaled_units_and_optional():
         assert np.std(scaled) == pytest.approx(0.5, rel=0.05)
         assert abs(np.mean(scaled)) < 0.03
     off = lazy({"noise": False}).decide(step(p_safe=0.1, steering_deg=1.0))
-    assert off == Decision(True, True)
+    assert off == Decision(True, True, rule="classifier")
+
+
+def test_lazydagger_class_head_learns_on_d0_only_by_default():
+    algo = lazy()
+    d0 = algo.config.data.d0_samples
+    n = d0 + 100
+    train = algo.config.train
+    held = holdout_split(n, train.class_holdout, train.holdout_block)[1]
+    rows = algo.class_rows(n)
+    assert len(rows) and rows.max() < d0  # D0's held-out blocks, nothing interactive
+    assert rows.tolist() == [i for i in held if i < d0]
+    assert lazy({"classifier_data": "d0_all"}).class_rows(n).tolist() == list(range(d0))
+    assert lazy({"classifier_data": "held_out"}).class_rows(n) is None  # D_i's held-out split
 
 
 # ------------------------------------------------------------------------------ ThriftyDAgger
@@ -186,43 +242,137 @@ def test_horizon_outcomes_of_a_constructed_drive():
     assert horizon_outcomes(car, left, 3).tolist() == [0, 1, 0, UNKNOWN, 0, UNKNOWN]
 
 
-def thrifty(novelty=0.5, handback=0.3, risky=0.2, safe=0.6):
+def test_episode_transitions_of_a_constructed_drive():
+    """Episodes of 3 steps; car 0 leaves the road at its 2nd step, car 1 never does."""
+    car = [0, 1, 0, 1, 0, 1, 0, 1]
+    left = [False, False, True, False, False, False, False, False]
+    reward, done, nxt, valid = episode_transitions(car, left, 3)
+    # car 0: step 0 -> 2 (failure), then a new episode: 4 -> 6, 6 drives no more
+    # car 1: 1 -> 3 -> 5 (its 3rd step: a success), then 7 drives no more
+    assert done.tolist() == [0, 0, 1, 0, 0, 1, 0, 0]
+    assert reward.tolist() == [0, 0, 0, 0, 0, 1, 0, 0]
+    assert [int(nxt[i]) for i in (0, 1, 3, 4)] == [2, 3, 5, 6]
+    assert valid.tolist() == [True] * 6 + [False, False]  # time boundaries
+
+
+def test_bellman_targets_on_a_constructed_trajectory():
+    """A 3-step episode ending on the road: y = r + gamma (1 - d) Q(s')."""
+    reward, done, nxt, _ = episode_transitions([0, 0, 0], [False] * 3, 3)
+    q_next_of = np.array([0.5, 0.8, 0.0])  # Q'(s', a') at each step's successor
+    y = bellman_targets(reward, done, q_next_of[nxt], 0.9)
+    assert y.tolist() == pytest.approx([0.9 * 0.8, 0.9 * 0.0, 1.0])
+    # a failure is 0 whatever the next state is worth
+    reward, done, nxt, _ = episode_transitions([0, 0], [False, True], 3)
+    assert bellman_targets(reward, done, [0.7, 0.7], 0.9).tolist() == pytest.approx([0.63, 0.0])
+
+
+def test_episode_thresholds_are_the_references_order_statistics():
+    doubts = np.arange(100) / 100.0
+    risks = 1.0 - doubts
+    assert episode_thresholds(doubts[:25], risks[:25], 0.05) is None  # 25 or fewer: none
+    novelty, risky, safe = episode_thresholds(doubts, risks, 0.05)
+    assert novelty == doubts[95]  # sorted(doubts)[int(0.95 * 100)]
+    assert risky == pytest.approx(0.05)  # sorted(risks, reverse=True)[95]: the 5% lowest
+    assert safe == pytest.approx(0.51)  # sorted(risks)[50]
+    assert episode_thresholds(doubts, None, 0.05) == (doubts[95], None, None)
+
+
+def test_bootstrap_indices_are_a_resample_fixed_by_the_seed():
+    first = bootstrap_indices(50, torch.Generator().manual_seed(7))
+    again = bootstrap_indices(50, torch.Generator().manual_seed(7))
+    other = bootstrap_indices(50, torch.Generator().manual_seed(8))
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, other)
+    assert len(first) == 50 and first.min() >= 0 and first.max() < 50
+    assert np.all(np.diff(first) >= 0)  # D_i's order kept
+    assert len(np.unique(first)) < 50  # drawn with replacement
+
+
+def test_thriftydagger_keeps_at_most_its_buffer_oldest_steps_dropped_first():
+    algo = make("thriftydagger", {"risk_buffer": 5})
+
+    def drive(first: int, n: int):
+        steps = np.arange(first, first + n)
+        return drive_of(np.zeros((n, 1, 1, 3), np.uint8), steps[:, None], np.zeros((n, 2)),
+                        np.zeros(n, int), np.zeros(n, bool))
+
+    algo._keep(drive(0, 3))
+    algo._keep(drive(3, 4))
+    assert [d.speeds[:, 0].tolist() for d in algo._drives] == [[2], [3, 4, 5, 6]]
+    algo._keep(drive(7, 6))
+    assert [d.speeds[:, 0].tolist() for d in algo._drives] == [[8, 9, 10, 11, 12]]
+
+
+def thrifty(novelty=0.5, handback=0.09, risky=0.2, safe=0.6):
     algo = make("thriftydagger")
-    algo._novelty, algo._handback_l2, algo._risky, algo._safe = novelty, handback, risky, safe
-    algo._critic = object()
+    algo._novelty, algo._handback, algo._risky, algo._safe = novelty, handback, risky, safe
     return algo
 
 
-@pytest.mark.parametrize("doubt, risk, takes_over", [
-    (0.1, 0.9, False),   # familiar and safe
-    (0.6, 0.9, True),    # novel
-    (0.1, 0.1, True),    # risky
-    (0.1, None, False),  # risk rule off this iteration, familiar
+@pytest.mark.parametrize("doubt, risk, rule", [
+    (0.1, 0.9, ""),          # familiar and safe
+    (0.6, 0.9, "novelty"),   # novel
+    (0.6, 0.1, "novelty"),   # novel first, as the reference checks
+    (0.1, 0.1, "risk"),      # risky
+    (0.1, None, ""),         # no Q_risk, familiar
 ])
-def test_thriftydagger_takes_over_on_novelty_or_risk(doubt, risk, takes_over):
+def test_thriftydagger_takes_over_on_novelty_or_risk(doubt, risk, rule):
     expert = Expert1()
-    decision = thrifty().decide(step(doubt=doubt, risk=risk, steering_deg=1.0, expert=expert))
-    assert (decision.expert_drives, decision.query) == (takes_over, takes_over)
-    assert expert.calls == int(takes_over)
+    algo = thrifty()
+    decision = algo.decide(step(doubt=doubt, risk=risk, steering_deg=1.0, expert=expert))
+    assert (decision.expert_drives, decision.query, decision.rule) == (bool(rule),) * 2 + (rule,)
+    assert expert.calls == int(bool(rule))
+    assert algo._doubts == [doubt]  # a robot-driven state: kept for the thresholds
 
 
 @pytest.mark.parametrize("steering_deg, risk, hands_back", [
-    (0.05, 0.9, True),   # ||pi - pi*|| = 0.1 < 0.3 and Q above the median
+    (0.05, 0.9, True),   # ||pi - pi*||^2 = 0.01 < 0.09 and Q above the median
     (0.05, 0.5, False),  # agrees, but Q below the median
-    (0.5, 0.9, False),   # safe, but ||pi - pi*|| = 1.0
+    (0.2, 0.9, False),   # safe, but ||pi - pi*||^2 = 0.16
 ])
 def test_thriftydagger_hands_back_when_the_learner_agrees_and_the_state_is_safe(
         steering_deg, risk, hands_back):
-    decision = thrifty().decide(step(doubt=0.9, risk=risk, steering_deg=steering_deg,
-                                     in_control=True))
+    algo = thrifty()
+    decision = algo.decide(step(doubt=0.9, risk=risk, steering_deg=steering_deg,
+                                in_control=True))
     assert decision == Decision(True, True, hand_back=hands_back)
+    assert algo._doubts == []  # the expert drove: not a robot-driven state
+
+
+def test_thriftydagger_reestimates_its_thresholds_after_every_episode():
+    """30 robot-driven steps of car 0 (episodes of 10 steps): the thresholds move at the first
+    episode end after more than 25 estimates (step 30), not before; from those states."""
+    algo = make("thriftydagger", {"episode_steps": 10, "target_rate": 0.1})
+    algo._novelty, algo._handback, algo._risky, algo._safe = 99.0, 0.0, -1.0, 2.0
+    algo._critic = object()  # a Q_risk this iteration
+    for k in range(30):
+        view = step(doubt=k / 100, risk=1 - k / 100)
+        algo.after_step(0, view, algo.decide(view), np.zeros(2), False)
+        if k + 1 < 30:
+            assert algo._novelty == 99.0, k  # episodes ended at 10 and 20: too few states
+    assert algo._novelty == pytest.approx(0.27)  # sorted(doubts)[int(0.9 * 30)]
+    assert (algo._risky, algo._safe) == pytest.approx((0.73, 0.86))
+    # and a car leaving the road ends its episode at once
+    algo._novelty = 99.0
+    view = step(doubt=0.5, risk=0.5)
+    algo.after_step(1, view, algo.decide(view), np.zeros(2), True)
+    assert algo._novelty != 99.0
+
+
+def ensemble(config, members=2):
+    class Data:
+        actions = np.tile([0.0, 10.0], (4, 1)) + np.arange(4)[:, None]
+        images = np.zeros((4, config.camera.roi_height, config.camera.roi_width, 3), np.uint8)
+
+    return EnsemblePolicy([untrained_policy(config, torch.Generator().manual_seed(k), Data)
+                           for k in range(members)], config.labels)
 
 
 class FakeDrive:
-    """An own drive of 400 car-steps: doubt 0..1 evenly, frames black, or white when the car
-    is about to leave the road (every 40th step, car 0 only)."""
+    """An own drive of 400 car-steps of two cars: doubt 0..1 evenly, frames black, or white
+    when car 0 is within 30 steps of leaving the road (every 40th step)."""
 
-    def __init__(self, failures: bool, config):
+    def __init__(self, config):
         n = 400
         roi = config.camera.roi_height, config.camera.roi_width
         self.drive = OwnDrive(np.tile(probs(0.9), (n, 1)), np.linspace(0, 1, n),
@@ -230,50 +380,41 @@ class FakeDrive:
                               frames=np.zeros((n, *roi, 3), np.uint8),
                               speeds=np.full((n, config.env.speed_history), 10.0, np.float32),
                               car=np.arange(n) % 2, left_road=np.zeros(n, bool))
-        if failures:
-            self.drive.left_road[np.arange(38, n, 40)] = True
-            near = horizon_outcomes(self.drive.car, self.drive.left_road, 30) == 0
-            self.drive.frames[near] = 255
+        self.drive.left_road[np.arange(38, n, 40)] = True
+        self.near = horizon_outcomes(self.drive.car, self.drive.left_road, 30) == 0
+        self.drive.frames[self.near] = 255
 
     def __call__(self, keep_observations=False):
         assert keep_observations
         return self.drive
 
 
-def test_thriftydagger_thresholds_follow_the_target_rate_and_skip_risk_without_failures():
-    algo = make("thriftydagger", {"target_rate": 0.05})
-    info = algo.begin_iteration(1, {"mean_l2": 0.3}, FakeDrive(False, algo.config),
-                                torch.Generator().manual_seed(0))
-    assert info["threshold"] == pytest.approx(np.quantile(np.linspace(0, 1, 400), 0.95))
-    assert info["handback_threshold"] == 0.3
-    assert info["risk_failures"] == 0 and info["risk_threshold"] is None
-    assert algo.round_risk(None, None, None) is None
-
-
-def test_thriftydagger_learns_the_risk_of_states_that_leave_the_road():
-    algo = make("thriftydagger", {"target_rate": 0.05, "risk_epochs": 15})
-    fake = FakeDrive(True, algo.config)
-    info = algo.begin_iteration(1, {"mean_l2": 0.3}, fake, torch.Generator().manual_seed(0))
+def thrifty_on_a_drive(params: dict, seed: int = 0):
+    algo = make("thriftydagger", {"target_rate": 0.05, "risk_updates": 300, **params})
+    algo._set_learner(ensemble(algo.config), Samples.empty(
+        (algo.config.camera.roi_height, algo.config.camera.roi_width),
+        algo.config.env.speed_history))
+    fake = FakeDrive(algo.config)
+    info = algo.begin_iteration(1, {}, fake, torch.Generator().manual_seed(seed))
     drive = fake.drive
-    near = horizon_outcomes(drive.car, drive.left_road, 30) == 0
-    assert info["risk_failures"] == int(near.sum()) > 0
     q = algo.round_risk(drive.frames, drive.speeds, PolicyOutput(
         drive.actions[:, 0], drive.actions[:, 1], drive.class_probs))
-    assert q[near].max() < 0.5 < q[~near].min()  # the white frames are the risky ones
-    assert info["risk_threshold"] == pytest.approx(np.quantile(q, 0.05), abs=1e-6)
+    return algo, info, fake, q
 
 
-def test_risk_critic_is_reproducible_for_a_generator():
-    config = load_config(["experiment=smoke"], algo="thriftydagger")
-    drive = FakeDrive(True, config).drive
-    outcomes = (horizon_outcomes(drive.car, drive.left_road, 30) != 0).astype(int)
-
-    def fitted():
-        critic = RiskCritic.fit(drive.frames, drive.speeds, drive.actions, outcomes, config,
-                                torch.Generator().manual_seed(4), 1, 0.1)
-        return critic(drive.frames[:8], drive.speeds[:8], drive.actions[:8])
-
-    np.testing.assert_array_equal(fitted(), fitted())
+@pytest.mark.parametrize("target", ["bellman", "horizon"])
+def test_thriftydagger_learns_q_risk_from_its_drive_failures_included(target):
+    algo, info, fake, q = thrifty_on_a_drive({"risk_target": target})
+    assert info["risk_failures"] == int(fake.drive.left_road.sum())
+    assert q[fake.near].mean() < q[~fake.near].mean()  # the white frames are the risky ones
+    # the iteration starts from the drive's order statistics (the reference's formulas)
+    novelty, risky, safe = episode_thresholds(fake.drive.doubt, q, 0.05, minimum=0)
+    assert info["threshold"] == pytest.approx(novelty, abs=1e-6)
+    assert info["risk_threshold"] == pytest.approx(risky, abs=1e-6)
+    assert algo._safe == safe
+    assert info["handback_threshold"] == 0.0  # beta_r over its (empty) training buffer
+    # the same generator, the same Q_risk
+    np.testing.assert_array_equal(q, thrifty_on_a_drive({"risk_target": target})[3])
 
 
 # ------------------------------------------------------------------------------ the loop
@@ -302,20 +443,31 @@ class DriftingLearner:
 
 
 @pytest.mark.parametrize("algo, learner", [
-    ("hgdagger", {"offset_deg": 2.0}),
+    ("hgdagger", {"offset_deg": 10.0}),
     ("lazydagger", {"offset_deg": 2.0, "p_safe": 0.1}),
     ("thriftydagger", {"offset_deg": 2.0, "doubt": 1.0}),
 ])
 def test_each_gated_algorithm_spends_exactly_the_budget(env, algo, learner):
     algorithm = make(algo, None, "loop.rollout_cars=1")
     if algo == "thriftydagger":
-        algorithm._novelty, algorithm._handback_l2 = 0.5, 0.3
-        algorithm._critic = algorithm._risky = algorithm._safe = None
+        algorithm._novelty, algorithm._handback = 0.5, 0.09
     else:
         algorithm.begin_iteration(1, {})
+    decisions, decide = [], algorithm.decide
+
+    def recording(view):
+        decisions.append((view.expert_in_control, decide(view)))
+        return decisions[-1][1]
+
+    algorithm.decide = recording
     samples, stats = algorithm.collect(env, DriftingLearner(env, **learner), Expert(
         env.track, algorithm.config.expert), 12, np.random.default_rng(0), 2000)
     assert stats.queries == 12 == len(samples) and not stats.capped
+    # every take-over counted once under its rule, every hand-back once
+    assert set(stats.takeovers_by_rule) == set(algorithm.rules)
+    assert sum(stats.takeovers_by_rule.values()) == sum(
+        d.expert_drives and not in_control for in_control, d in decisions)
+    assert stats.handbacks == sum(d.hand_back for _, d in decisions)
     assert stats.expert_calls == (stats.steps - stats.queries if algo == "hgdagger" else 0)
 
 

@@ -1,38 +1,72 @@
 """ThriftyDAgger (Hoque et al. 2021, "ThriftyDAgger: Budget-Aware Novelty and Risk Gating for
-Interactive Imitation Learning"): an ensemble drives; the expert takes over when the state is
-novel or risky, and hands back when the learner agrees with it again and the state is safe.
+Interactive Imitation Learning", their Algorithm 1): a bagged ensemble drives; the expert takes
+over when the state is novel or risky, and hands back when the learner agrees with it again and
+the state is safe. Every state the expert drives is labelled (a query), the hand-back state too.
 
-- Novelty: the ensemble's action variance (EnsembleDAgger's doubt, the same members and
-  training: this class *is* an EnsembleDagger with another gate). Take over when it exceeds
-  delta_h.
-- Risk: Q_risk(s, a), the probability that the car stays on the road for the next
-  ``algo.risk_horizon`` steps under the learner (their "task success", here staying on the
-  road). Take over when Q_risk(s, pi(s)) < beta_h.
-- Hand back when ||pi(s) - pi*(s)|| is below the learner's mean discrepancy on held-out expert
-  data and Q_risk(s, pi(s)) is above its median (their switch-back rule).
-- Thresholds from the target intervention rate ``algo.target_rate`` (alpha_h, 0.01 as in the
-  reference's ``--targetrate``): delta_h is the (1 - alpha_h) quantile of the novelty, and
-  beta_h the alpha_h quantile of Q_risk, over the states the learner drives to alone.
-- Every state the expert drives is labelled (a query), the hand-back state too.
+Rules, as the reference code (ryanhoque/thriftydagger, ``thrifty/algos/thriftydagger.py``) has
+them, with doubt = the members' action variance (EnsembleDAgger's, scaled units) and Q_risk(s, a)
+= the discounted probability that the episode ends on the road:
+- novelty: take over when doubt(s) > delta_h (rule "novelty");
+- risk: else take over when Q_risk(s, pi(s)) < beta_h (rule "risk");
+- hand back when ||pi(s) - pi*(s)||^2 < beta_r and Q_risk(s, pi(s)) > eps_r.
+The iteration row counts each: ``takeovers_novelty``, ``takeovers_risk``, ``handbacks``.
 
-Where ours differs from the reference (ryanhoque/thriftydagger, ``thrifty/algos/thriftydagger.py``):
-- Q_risk is learned before every iteration from that drive, the learner alone for
-  ``loop.calibration_steps`` car-steps (the reference's ``test_agent`` rollouts play this part),
-  as a classifier of the observed outcome (a Monte Carlo target over H steps) rather than by
-  Bellman backups with gamma = 0.9999; it is one network (the policy's architecture with the
-  action as an extra input) instead of the min of two, and its batches hold at least
-  ``algo.risk_rare_share`` (0.1, the reference's ``pos_fraction``) of the rarer outcome.
-- When that drive never leaves the road, Q_risk has no failure to learn from: the risk rule is
-  off for the iteration (the row's ``risk_failures`` is 0) and novelty gates alone.
-- Thresholds are set once per iteration from that drive, not after every episode; the
-  hand-back discrepancy is the validation report's mean l2 (the reference: the mean squared
-  discrepancy over its training buffer).
-- Policies are trained as every algorithm's here (``loop.warm_start``), not from scratch.
-Under ``loop.protocol=calibrated`` the target rate is ``loop.query_rate``.
+Episodes. Our rollouts are continuous drives of ``loop.rollout_cars`` cars; an *episode* is one
+car's drive from its start (or restart) until it leaves the road (a failure) or has driven
+``algo.episode_steps`` steps (100 = 10 s at 10 Hz; the reference's 175 steps are 8.75 s at its
+20 Hz), a success; the car drives on and its next step starts its next episode. A car still
+mid-episode when a drive stops is a time boundary (its last step is no transition).
+
+Thresholds and their schedule (the reference's):
+- delta_h is the (1 - alpha_h) quantile (``sorted(x)[int((1 - alpha_h) n)]``) of the doubt, and
+  beta_h the alpha_h quantile and eps_r the median of Q_risk(s, pi(s)), over the robot-driven
+  states of this iteration's interactive rollout so far; re-estimated after every episode of
+  any car once more than 25 such states are in (:func:`episode_thresholds`). alpha_h is
+  ``algo.target_rate`` (0.01, their ``--targetrate``); ``loop.protocol=calibrated`` uses
+  ``loop.query_rate``.
+- beta_r is the ensemble's mean squared discrepancy (scaled l2 squared) over its training
+  buffer (:func:`mean_squared_discrepancy`).
+
+Q_risk (the reference's ``q_learning=True``, gamma 0.9999): twin critics trained by Bellman
+backups y = r + gamma (1 - d) min(Q1', Q2')(s', mean ensemble action at s') (target networks,
+Polyak 0.995 every second update), r = 1 on a successful episode end, d = 1 at any end; Adam
+at 1e-3, 12 500 updates of 50 transitions per iteration (their bc_epochs x grad_steps x 5, batch
+100 // 2), at least ``algo.risk_positive_share`` (their pos_fraction 0.1) of each batch
+rewarded; re-initialised every iteration and trained, before the iteration's rollout, on all
+the data it has (``algo.risk_buffer`` = 30 000 transitions, their replay_size): every
+transition of the earlier interactive rollouts, robot's and expert's, failures included, and
+the learner's solo drives (``loop.calibration_steps``, as their ``test_agent`` rollouts).
+Members are bagged: each retraining fits member k on its own bootstrap resample of D_i
+(:func:`bootstrap_indices`, drawn from the member's seed), as their ``num_nets`` loop.
+
+Ours, and every departure as a named variant (``algo.NAME=VALUE``):
+- ``risk_target=horizon`` (variant): Q_risk as a classifier of the Monte Carlo outcome "stays
+  on the road for the next ``algo.risk_horizon`` steps" (:func:`horizon_outcomes`) instead of
+  Bellman backups; a shorter, fixed-horizon risk that needs no bootstrapping through the
+  0.9999-discounted chain, whose failure signal travels back only as fast as the target
+  networks follow.
+- ``bootstrap=false`` (variant): every member fits all of D_i (our earlier unbagged ensemble).
+- Q_risk reads the learner's frozen trunk features (member 0's [visual, speed] features, as
+  the class head does) and the standardised action through an MLP (256, 256) with a sigmoid,
+  the reference's MLPQFunction, instead of a network on the raw observation: a CNN critic
+  trained by 12 500 updates per iteration would take about two hours of CPU per iteration.
+- D0 does not enter Q_risk (the reference adds its demonstrations with a success at each
+  end): D0 keeps one state in ``data.record_every`` and no next states.
+- The thresholds of an iteration start from the learner's solo drive (the same quantiles),
+  where the reference carries the last ones over from the previous iteration (its first
+  delta_h from held-out D0, beta_h = 0.48 and eps_r = 0.495 a priori): our learner changed
+  since, and a resumed run needs nothing from the interrupted one.
+- beta_r is recomputed after every retraining over D_i, where the reference computes it once,
+  from pi_0 on D0: the same statistic for the learner that drives.
+- The initial ensemble is EnsembleDAgger's (pi_0 and K - 1 members of the shared start, not
+  bagged) so that the two start alike; bagging begins with the first retraining.
+- Policies warm-start (``loop.warm_start``, the project's shared choice), where the reference
+  retrains from scratch.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,20 +75,19 @@ from torch import nn
 from torch.nn import functional as F
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import (
-    Decision,
-    StepView,
-    calibrated_threshold,
-)
-from sdagger_cli.algorithms.ensembledagger import EnsembleDagger
-from sdagger_cli.config.schema import Config, ModelConfig
+from sdagger_cli.algorithms.base import Decision, OwnDrive, StepView
+from sdagger_cli.algorithms.ensembledagger import EnsembleDagger, member_generators
+from sdagger_cli.data.samples import Samples
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import scaled_l2
-from sdagger_cli.learning.model import MultiTaskNet, init_weights, mlp
-from sdagger_cli.learning.policy import Normalisation, image_batch, resolve_device
+from sdagger_cli.learning.policy import EnsemblePolicy, Policy, image_batch
+from sdagger_cli.learning.train import train_policy
 
 UNKNOWN = -1
 """An outcome the drive ended before seeing (fewer than H steps after the state, none off)."""
+MIN_ESTIMATES = 25
+"""The reference re-estimates its thresholds once more than this many states are in."""
+RISK_TARGETS = ("bellman", "horizon")
 
 
 @dataclass
@@ -62,13 +95,29 @@ class ThriftyParams:
     members: int = 5
     """The ensemble's size (the reference's ``num_nets``)."""
     target_rate: float = 0.01
-    """alpha_h: the share of the learner's own states each rule would hand over."""
+    """alpha_h: the share of robot-driven states each take-over rule would flag (--targetrate)."""
+    episode_steps: int = 100
+    """An episode's steps per car (10 s); it ends earlier when the car leaves the road."""
+    bootstrap: bool = True
+    """Bag the members: each retraining fits member k on a bootstrap resample of D_i."""
+    risk_target: str = "bellman"
+    """bellman: the reference's Q-learning; horizon: a classifier of the H-step outcome."""
+    gamma: float = 0.9999
+    """The discount of the Bellman backups (the reference's)."""
+    risk_updates: int = 12500
+    """Q_risk's gradient updates per iteration (the reference's bc_epochs x grad_steps x 5)."""
+    risk_batch: int = 50
+    """Transitions per update (the reference's batch_size // 2)."""
+    risk_positive_share: float = 0.1
+    """Least share of each batch with reward 1 (bellman) or a failure outcome (horizon): the
+    reference's pos_fraction."""
+    risk_buffer: int = 30000
+    """The most transitions Q_risk keeps, oldest dropped first (the reference's replay_size;
+    about 45 KB each: the image)."""
+    risk_hidden: int = 256
+    """Width of Q_risk's two hidden layers (the reference's hidden_sizes)."""
     risk_horizon: int = 30
-    """H: Q_risk predicts staying on the road for this many steps (3 s at 10 Hz)."""
-    risk_epochs: int = 5
-    """Epochs of Q_risk's training per iteration (the reference's ``bc_epochs``)."""
-    risk_rare_share: float = 0.1
-    """The rarer outcome's least share of each Q_risk batch (the reference's pos_fraction)."""
+    """risk_target=horizon only: H, Q_risk predicts staying on the road for H steps (3 s)."""
 
     def validate(self) -> None:
         if self.members < 2:
@@ -76,19 +125,81 @@ class ThriftyParams:
         if not 0.0 < self.target_rate < 0.5:
             raise UserInputError(
                 f"config: algo.target_rate must be in (0, 0.5), got {self.target_rate}")
-        if self.risk_horizon < 1:
-            raise UserInputError("config: algo.risk_horizon must be at least 1")
-        if self.risk_epochs < 1:
-            raise UserInputError("config: algo.risk_epochs must be at least 1")
-        if not 0.0 <= self.risk_rare_share < 1.0:
-            raise UserInputError("config: algo.risk_rare_share must be in [0, 1)")
+        if self.risk_target not in RISK_TARGETS:
+            raise UserInputError(f"config: algo.risk_target must be one of "
+                                 f"{', '.join(RISK_TARGETS)}, got {self.risk_target!r}")
+        if not 0.0 < self.gamma <= 1.0:
+            raise UserInputError(f"config: algo.gamma must be in (0, 1], got {self.gamma}")
+        for name in ("episode_steps", "risk_updates", "risk_batch", "risk_buffer",
+                     "risk_hidden", "risk_horizon"):
+            if getattr(self, name) < 1:
+                raise UserInputError(f"config: algo.{name} must be at least 1")
+        if not 0.0 <= self.risk_positive_share < 1.0:
+            raise UserInputError("config: algo.risk_positive_share must be in [0, 1)")
+
+
+# ------------------------------------------------------------------------- pure rules
+
+
+def bootstrap_indices(n: int, generator: torch.Generator) -> np.ndarray:
+    """n draws with replacement from range(n) (a bootstrap resample), sorted so the resample
+    keeps D_i's order; the same for the same generator state."""
+    return np.sort(torch.randint(0, n, (n,), generator=generator).numpy())
+
+
+def episode_thresholds(doubts, risks, rate: float, minimum: int = MIN_ESTIMATES):
+    """(delta_h, beta_h, eps_r) from the robot-driven states' doubts and Q_risk values, as the
+    reference re-estimates them after an episode: ``sorted(doubts)[int((1 - rate) n)]``,
+    ``sorted(risks, reverse=True)[int((1 - rate) n)]`` and ``sorted(risks)[int(n / 2)]``;
+    beta_h and eps_r None without risks. None while there are ``minimum`` states or fewer."""
+    n = len(doubts)
+    if n <= minimum:
+        return None
+    index = int((1 - rate) * n)
+    novelty = float(np.sort(np.asarray(doubts, np.float64))[index])
+    if risks is None or len(risks) != n:
+        return novelty, None, None
+    ordered = np.sort(np.asarray(risks, np.float64))
+    return novelty, float(ordered[::-1][index]), float(ordered[int(0.5 * n)])
+
+
+def episode_transitions(car, left_road, episode_steps: int):
+    """Transitions of a drive (steps in the order driven; ``car`` which car, ``left_road``
+    whether the step left the road, after which that car restarts): per step (reward, done,
+    next step's index, valid). A failure (left the road) is reward 0, done; a car's
+    ``episode_steps``-th step of an episode on the road is reward 1, done (success); any other
+    step links to the same car's next step (reward 0), or, when the car drives no more, is a
+    time boundary (not valid)."""
+    car, left_road = np.asarray(car), np.asarray(left_road, bool)
+    n = len(car)
+    reward, done = np.zeros(n, np.float32), np.zeros(n, np.float32)
+    nxt, valid = np.arange(n), np.ones(n, bool)
+    for k in np.unique(car):
+        steps = np.flatnonzero(car == k)
+        count = 0
+        for position, step in enumerate(steps):
+            count += 1
+            if left_road[step] or count >= episode_steps:
+                done[step], reward[step] = 1.0, float(not left_road[step])
+                count = 0
+            elif position + 1 < len(steps):
+                nxt[step] = steps[position + 1]
+            else:
+                valid[step] = False
+    return reward, done, nxt, valid
+
+
+def bellman_targets(reward, done, q_next, gamma: float) -> np.ndarray:
+    """y = r + gamma (1 - d) Q'(s', a'), the reference's backup (Q' the min of the twin
+    targets at the ensemble's action)."""
+    return (np.asarray(reward, np.float64)
+            + gamma * (1.0 - np.asarray(done, np.float64)) * np.asarray(q_next, np.float64))
 
 
 def horizon_outcomes(car: np.ndarray, left_road: np.ndarray, horizon: int) -> np.ndarray:
-    """Per step of a drive (steps in the order driven; ``car`` which car, ``left_road`` whether
-    the step left the road, after which that car restarts): 0 if the car leaves the road
-    within ``horizon`` steps from it (that step included), 1 if it drives ``horizon`` steps
-    and stays on, :data:`UNKNOWN` if the drive ended first."""
+    """Per step of a drive (as :func:`episode_transitions`): 0 if the car leaves the road within
+    ``horizon`` steps from it (that step included), 1 if it drives ``horizon`` steps and stays
+    on, :data:`UNKNOWN` if the drive ended first (``risk_target=horizon``)."""
     car, left_road = np.asarray(car), np.asarray(left_road, bool)
     outcomes = np.full(len(car), UNKNOWN, np.int64)
     for k in np.unique(car):
@@ -107,85 +218,191 @@ def horizon_outcomes(car: np.ndarray, left_road: np.ndarray, horizon: int) -> np
     return outcomes
 
 
-class RiskNet(nn.Module):
-    """Q_risk(s, a): the policy network's trunk (learning.model.MultiTaskNet.features) with the
-    standardised action appended, then one hidden layer to a logit."""
+def mean_squared_discrepancy(learner, samples: Samples, labels) -> float:
+    """beta_r: the learner's mean ||pi(s) - pi*(s)||^2 (scaled l2 squared) over ``samples``."""
+    if not len(samples):
+        return 0.0
+    output = learner.predict(samples)
+    return float(np.mean(scaled_l2(output.actions, samples.actions, labels) ** 2))
 
-    def __init__(self, cfg: ModelConfig, roi_shape: tuple[int, int]):
-        super().__init__()
-        self.trunk = MultiTaskNet(cfg, roi_shape)
-        joint = cfg.visual_fc[-1] + cfg.speed_fc[-1] + 2
-        self.head = nn.Sequential(*mlp([joint, cfg.head_fc]), nn.Linear(cfg.head_fc, 1))
 
-    def forward(self, images, speeds, actions) -> torch.Tensor:
-        joint = torch.cat([self.trunk.features(images, speeds), actions], dim=1)
-        return self.head(joint).squeeze(1)
+# ------------------------------------------------------------------------- Q_risk
+
+
+DRIVE_FIELDS = ("frames", "speeds", "actions", "car", "left_road")
+"""What Q_risk keeps of a drive (base.OwnDrive's fields, one row per step in the order driven:
+observation, executed action, which car, whether the step left the road)."""
+
+
+def drive_of(frames, speeds, actions, car, left_road) -> OwnDrive:
+    return OwnDrive(None, None, actions=np.asarray(actions), frames=np.asarray(frames),
+                    speeds=np.asarray(speeds), car=np.asarray(car),
+                    left_road=np.asarray(left_road, bool))
+
+
+def drive_tail(drive: OwnDrive, count: int) -> OwnDrive:
+    """The last ``count`` steps of ``drive`` (a car's earlier steps dropped)."""
+    cut = slice(max(len(drive.car) - count, 0), None)
+    return drive_of(*(getattr(drive, name)[cut] for name in DRIVE_FIELDS))
 
 
 class RiskCritic:
-    """A trained :class:`RiskNet` and its normalisation; call it for P(stays on the road)."""
+    """Q_risk(s, a) = min(Q1, Q2) over member 0's frozen trunk features and the standardised
+    action (module docstring); call it for the values of a batch."""
 
-    def __init__(self, net: RiskNet, norm: Normalisation, device: torch.device):
-        self.net, self.norm, self.device = net.eval(), norm, device
-
-    def _inputs(self, frames, speeds, actions, rows):
-        images = image_batch(torch.from_numpy(np.ascontiguousarray(frames[rows])), self.device)
-        steering, speed = self.norm.targets(np.asarray(actions[rows], np.float32))
-        return (images, self.norm.speeds(speeds[rows]).to(self.device),
-                torch.stack([steering, speed], dim=1).to(self.device))
+    def __init__(self, policy: Policy, net: TwinQ | None):
+        self.policy, self.net = policy, net
 
     @torch.inference_mode()
-    def __call__(self, frames: np.ndarray, speeds: np.ndarray,
-                 actions: np.ndarray) -> np.ndarray:
-        out = [torch.sigmoid(self.net(*self._inputs(frames, speeds, actions,
-                                                     slice(i, i + 256))))
-               for i in range(0, len(frames), 256)]
-        return torch.cat(out).double().cpu().numpy()
+    def features(self, frames: np.ndarray, speeds: np.ndarray) -> torch.Tensor:
+        policy, out = self.policy, []
+        for i in range(0, len(frames), 256):
+            images = image_batch(torch.from_numpy(np.ascontiguousarray(frames[i:i + 256])),
+                                 policy.device)
+            out.append(policy.model.features(
+                images, policy.norm.speeds(np.asarray(speeds[i:i + 256], np.float32))
+                .to(policy.device)).float())
+        return torch.cat(out)
 
-    @classmethod
-    def fit(cls, frames, speeds, actions, outcomes, config: Config, generator: torch.Generator,
-            epochs: int, rare_share: float) -> RiskCritic:
-        """Binary cross-entropy on ``outcomes`` (1 stays on the road), Adam at 1e-3 (the
-        reference's), from an initialisation drawn from ``generator``."""
-        device = resolve_device(config.train.device)
-        net = init_weights(RiskNet(config.model, frames.shape[1:3]), generator)
-        net = net.to(memory_format=torch.channels_last).to(device).train()
-        critic = cls(net, Normalisation.fit(np.asarray(actions, np.float64)), device)
-        targets = torch.as_tensor(outcomes, dtype=torch.float32)
-        weights = _sampling_weights(np.asarray(outcomes), rare_share)
-        optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
-        batch = config.train.batch_size
-        net.train()
-        for _ in range(epochs):
-            order = torch.multinomial(weights, len(outcomes), replacement=True,
-                                      generator=generator).numpy()
-            for start in range(0, len(order), batch):
-                rows = order[start : start + batch]
-                logits = net(*critic._inputs(frames, speeds, actions, rows))
-                loss = F.binary_cross_entropy_with_logits(logits, targets[rows].to(device))
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-        net.eval()
-        return critic
+    def inputs(self, features: torch.Tensor, actions: np.ndarray) -> torch.Tensor:
+        steering, speed = self.policy.norm.targets(np.asarray(actions, np.float32))
+        action = torch.stack([steering, speed], dim=1).to(features.device).float()
+        return torch.cat([features, action], dim=1)
+
+    @torch.inference_mode()
+    def values(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x).min(dim=0).values
+
+    def __call__(self, frames, speeds, actions) -> np.ndarray:
+        return self.values(self.inputs(self.features(frames, speeds), actions)).double().numpy()
 
 
-def _sampling_weights(outcomes: np.ndarray, rare_share: float) -> torch.Tensor:
-    """Per-sample draw weights: uniform, except that the rarer outcome, when its share is below
-    ``rare_share``, is drawn with that share."""
-    rare = int(np.mean(outcomes) < 0.5)
-    is_rare = outcomes == rare
-    weights = np.ones(len(outcomes))
-    share = is_rare.mean()
-    if 0 < share < rare_share:
-        weights[is_rare] = rare_share / share
-        weights[~is_rare] = (1 - rare_share) / (1 - share)
-    return torch.as_tensor(weights, dtype=torch.float64)
+class TwinQ(nn.Module):
+    """``count`` Q networks (the reference's q1, q2) as one batched MLP: (in, hidden, hidden, 1)
+    with ReLU and a sigmoid output (its MLPQFunction); forward gives (count, B). Batched so one
+    update costs a handful of kernel calls instead of a few dozen."""
+
+    def __init__(self, width: int, hidden: int, generator: torch.Generator, count: int = 2):
+        super().__init__()
+        sizes = [width, hidden, hidden, 1]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
+            layer = torch.empty(count, n_in, n_out)
+            for k in range(count):  # Kaiming-uniform, as learning.model.init_weights
+                nn.init.kaiming_uniform_(layer[k].T, nonlinearity="relu", generator=generator)
+            self.weights.append(nn.Parameter(layer))
+            self.biases.append(nn.Parameter(torch.zeros(count, 1, n_out)))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = x.unsqueeze(0).expand(len(self.weights[0]), *x.shape)
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = torch.baddbmm(b, h, w)
+            h = torch.sigmoid(h) if i == last else torch.relu(h)
+        return h.squeeze(2)
+
+
+def _batch(positive: np.ndarray, negative: np.ndarray, size: int, share: float,
+           generator: torch.Generator) -> np.ndarray:
+    """The reference's pos_fraction batch: min(#positive, int(size x share)) positives, the rest
+    negatives, each drawn without replacement (with, when too few)."""
+    def draw(pool: np.ndarray, count: int) -> np.ndarray:
+        if count == 0 or not len(pool):
+            return pool[:0]
+        if count <= len(pool):
+            return pool[torch.randperm(len(pool), generator=generator)[:count].numpy()]
+        return pool[torch.randint(0, len(pool), (count,), generator=generator).numpy()]
+
+    pos = min(len(positive), int(size * share))
+    if not len(negative):
+        pos = size
+    return np.concatenate([draw(positive, pos), draw(negative, size - pos)])
+
+
+def fit_risk_critic(learner: EnsemblePolicy, drives: list[OwnDrive], params: ThriftyParams,
+                    episode_steps: int, generator: torch.Generator) -> tuple[RiskCritic, int]:
+    """Q_risk trained on ``drives`` (module docstring), and the failures among its data."""
+    policy = learner.members[0]
+    frames = np.concatenate([d.frames for d in drives])
+    speeds = np.concatenate([d.speeds for d in drives])
+    actions = np.concatenate([d.actions for d in drives])
+    reward, done, nxt, valid, failures, offset = [], [], [], [], 0, 0
+    for d in drives:
+        if params.risk_target == "bellman":
+            r, e, n, v = episode_transitions(d.car, d.left_road, episode_steps)
+        else:
+            outcome = horizon_outcomes(d.car, d.left_road, params.risk_horizon)
+            r, e = outcome.astype(np.float32), np.ones(len(d.car), np.float32)
+            n, v = np.arange(len(d.car)), outcome != UNKNOWN
+        reward.append(r)
+        done.append(e)
+        nxt.append(n + offset)
+        valid.append(v)
+        failures += int(np.sum(d.left_road))
+        offset += len(d.car)
+    reward, done = np.concatenate(reward), np.concatenate(done)
+    nxt, rows = np.concatenate(nxt), np.flatnonzero(np.concatenate(valid))
+    critic = RiskCritic(policy, None)
+    x = critic.inputs(critic.features(frames, speeds), actions)
+    bellman = params.risk_target == "bellman"
+    net = TwinQ(x.shape[1], params.risk_hidden, generator, 2 if bellman else 1)
+    critic.net = net.eval()
+    if not len(rows):
+        return critic, failures
+    if bellman:
+        next_actions = np.concatenate([  # a' = the ensemble's mean action
+            learner.act(frames[i:i + 256], speeds[i:i + 256]).actions
+            for i in range(0, len(frames), 256)])
+        x_next = critic.inputs(x[:, :-2], next_actions)[nxt]
+        target = copy.deepcopy(net)
+        positive = rows[reward[rows] == 1]  # rewarded transitions: the reference's pos_fraction
+    else:
+        positive = rows[reward[rows] == 0]  # the rarer failures
+    negative = np.setdiff1d(rows, positive)
+    reward_t, done_t = torch.from_numpy(reward), torch.from_numpy(done)
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
+    net.train()
+    params_now, params_target = list(net.parameters()), (
+        list(target.parameters()) if bellman else [])
+    for update in range(params.risk_updates):
+        idx = torch.from_numpy(_batch(positive, negative, params.risk_batch,
+                                      params.risk_positive_share, generator))
+        q = net(x[idx])
+        if bellman:
+            with torch.no_grad():
+                y = (reward_t[idx] + params.gamma * (1 - done_t[idx])
+                     * target(x_next[idx]).min(dim=0).values)
+            loss = F.mse_loss(q, y.expand_as(q), reduction="sum") / len(idx)  # q1's + q2's
+        else:
+            loss = F.binary_cross_entropy(q[0], reward_t[idx])
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        if bellman and update % 2 == 0:  # Polyak, as the reference's every second update
+            with torch.no_grad():
+                torch._foreach_mul_(params_target, 0.995)
+                torch._foreach_add_(params_target, params_now, alpha=0.005)
+    net.eval()
+    return critic, failures
+
+
+# ------------------------------------------------------------------------- the algorithm
 
 
 @register("thriftydagger", title="ThriftyDAgger", rank=80, cite="Hoque et al. 2021")
 class ThriftyDagger(EnsembleDagger):
     Params = ThriftyParams
+    rules = ("novelty", "risk")
+
+    def __init__(self, config, params):
+        super().__init__(config, params)
+        self._drives: list[OwnDrive] = []  # Q_risk's data, oldest first
+        self._handback: float | None = None
+        self._learner: EnsemblePolicy | None = None
+        self._critic: RiskCritic | None = None
+        self._novelty, self._risky, self._safe = np.inf, None, None
+        self._begin_rollout()
 
     def relative_cost(self) -> float:
         return float(self.params.members) + 1.0
@@ -194,39 +411,111 @@ class ThriftyDagger(EnsembleDagger):
     def target_rate(self) -> float:
         return self.config.loop.query_rate if self.calibrating else self.params.target_rate
 
+    # -- learning: bagged members, beta_r over the training buffer ----------------------------
+    def initial_learner(self, pi0, d0, generator, trained_on_d0=None):
+        learner = super().initial_learner(pi0, d0, generator, trained_on_d0)
+        self._set_learner(learner, d0)
+        return learner
+
+    def fit(self, samples, generator, init, epochs):
+        config = self.config_for(epochs)
+        previous = init.members if init is not None else [None] * self.params.members
+        members = []
+        for g, member in zip(member_generators(generator, len(previous)), previous,
+                             strict=True):
+            data = (samples.take(bootstrap_indices(len(samples), g)) if self.params.bootstrap
+                    else samples)
+            members.append(train_policy(data, config, g, member).policy)
+        learner = EnsemblePolicy(members, config.labels)
+        self._set_learner(learner, samples)
+        return learner
+
+    def resumed(self, learner, samples):
+        self._set_learner(learner, samples)
+
+    def _set_learner(self, learner: EnsemblePolicy, samples: Samples) -> None:
+        """The learner the next iteration drives (Q_risk's a' and features), and its beta_r
+        over its training buffer ``samples``."""
+        self._learner = learner
+        self._handback = mean_squared_discrepancy(learner, samples, self.config.labels)
+
+    # -- before the rollout: Q_risk and the starting thresholds -------------------------------
     def begin_iteration(self, iteration, validation, own_drive=None, generator=None):
+        if self._steps:
+            self._keep(drive_of(*zip(*self._steps, strict=True)))
         drive = own_drive(keep_observations=True)
-        rate = self.target_rate
-        self._novelty = calibrated_threshold(drive.doubt, rate)
-        self._handback_l2 = float(validation["mean_l2"])
-        outcomes = horizon_outcomes(drive.car, drive.left_road, self.params.risk_horizon)
-        known = outcomes != UNKNOWN
-        failures = int(np.sum(outcomes == 0))
-        self._critic, self._risky, self._safe = None, None, None
-        if failures and np.any(outcomes == 1):
-            self._critic = RiskCritic.fit(
-                drive.frames[known], drive.speeds[known], drive.actions[known], outcomes[known],
-                self.config, generator, self.params.risk_epochs, self.params.risk_rare_share)
-            q = self._critic(drive.frames, drive.speeds, drive.actions)
-            self._risky = float(np.quantile(q, rate))
-            self._safe = float(np.median(q))
+        self._keep(drive_of(*(getattr(drive, name) for name in DRIVE_FIELDS)))
+        self._critic, failures = fit_risk_critic(self._learner, self._drives, self.params,
+                                                 self.params.episode_steps, generator)
+        q = self._critic(drive.frames, drive.speeds, drive.actions)
+        self._novelty, self._risky, self._safe = episode_thresholds(
+            drive.doubt, q, self.target_rate, minimum=0)
+        self._begin_rollout()
         return {"threshold": round(self._novelty, 6),
-                "handback_threshold": round(self._handback_l2, 6),
-                "risk_threshold": None if self._risky is None else round(self._risky, 6),
+                "handback_threshold": round(self._handback, 6),
+                "risk_threshold": round(self._risky, 6),
                 "risk_failures": failures}
 
+    def _keep(self, drive: OwnDrive) -> None:
+        """Add ``drive`` to Q_risk's data, dropping the oldest steps beyond algo.risk_buffer."""
+        self._drives.append(drive)
+        total = sum(len(d.car) for d in self._drives)
+        while total > self.params.risk_buffer:
+            excess, oldest = total - self.params.risk_buffer, len(self._drives[0].car)
+            if oldest <= excess:
+                self._drives.pop(0)
+                total -= oldest
+            else:
+                self._drives[0] = drive_tail(self._drives[0], oldest - excess)
+                total = self.params.risk_buffer
+
+    def _begin_rollout(self) -> None:
+        self._steps: list[tuple] = []  # this rollout's (frame, speed, action, car, left_road)
+        self._doubts: list[float] = []  # robot-driven states' doubt ...
+        self._risks: list[float] = []  # ... and Q_risk(s, pi(s))
+        self._episode = [0] * self.config.loop.rollout_cars
+        self._round = None
+
+    # -- the rollout ---------------------------------------------------------------------------
     def round_risk(self, frames, speeds, output):
+        self._round = frames, speeds
         if self._critic is None:
             return None
         return self._critic(frames, speeds, output.actions)
 
     def decide(self, step: StepView) -> Decision:
-        risk_on = step.risk is not None  # a Q_risk this iteration (round_risk)
+        rule = ""
         if not step.expert_in_control:
-            novel = step.doubt is not None and step.doubt > self._novelty
-            risky = risk_on and step.risk < self._risky
-            if not (novel or risky):
+            doubt = np.inf if step.doubt is None else step.doubt
+            self._doubts.append(doubt)
+            if step.risk is not None:
+                self._risks.append(step.risk)
+            if doubt > self._novelty:
+                rule = "novelty"
+            elif step.risk is not None and self._risky is not None and step.risk < self._risky:
+                rule = "risk"
+            else:
                 return Decision(expert_drives=False, query=False)
         error = float(scaled_l2(step.action, step.expert_action(), self.config.labels))
-        back = error < self._handback_l2 and (not risk_on or step.risk > self._safe)
-        return Decision(expert_drives=True, query=True, hand_back=back)
+        back = error**2 < self._handback and (
+            step.risk is None or self._safe is None or step.risk > self._safe)
+        return Decision(expert_drives=True, query=True, hand_back=back, rule=rule)
+
+    def after_step(self, car, step, decision, action, left_road):
+        """Keep the step for Q_risk; at an episode's end, re-estimate the thresholds."""
+        if self._round is not None:
+            frames, speeds = self._round
+            self._steps.append((frames[car], speeds[car], np.asarray(action, np.float64),
+                                car, bool(left_road)))
+        if car >= len(self._episode):
+            self._episode.extend([0] * (car + 1 - len(self._episode)))
+        self._episode[car] += 1
+        if left_road or self._episode[car] >= self.params.episode_steps:
+            self._episode[car] = 0
+            risks = self._risks if self._critic is not None else None
+            update = episode_thresholds(self._doubts, risks, self.target_rate)
+            if update is not None:
+                novelty, risky, safe = update
+                self._novelty = novelty
+                if risky is not None:
+                    self._risky, self._safe = risky, safe
