@@ -100,7 +100,7 @@ class StepView:
 
     def tracking_error(self) -> tuple[float, float]:
         """(lateral offset m, course error rad) of the car, signed as in sim/track.py: what an
-        expert watching the car sees (HG-DAgger's gate). It counts as consulting the expert."""
+        expert watching the car sees. It counts as consulting the expert."""
         self._watched = True
         state = self._car.state
         return state.lateral, wrap_angle(state.course - self._car.track.heading_at(state.s))
