@@ -27,7 +27,7 @@ from sdagger_cli.config.load import (
     load_config,
     recorded_config,
 )
-from sdagger_cli.config.schema import PROTOCOL_VERSION
+from sdagger_cli.config.schema import PROTOCOL_VERSION, RUN_ONLY_KEYS
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.runs.loop import run_experiment, with_seed
 from sdagger_cli.runs.rundir import RunDir
@@ -83,7 +83,7 @@ def test_an_override_the_command_would_ignore_is_one_line_and_nothing_is_written
 
 def test_defaults_are_the_protocol_version_and_one_thread():
     config = load_config([])
-    assert config.protocol_version == PROTOCOL_VERSION == 1
+    assert config.protocol_version == PROTOCOL_VERSION == 2
     assert config.train.threads == 1 == load_config(["experiment=paper"]).train.threads
     with pytest.raises(UserInputError, match="train.threads"):
         load_config(["train.threads=null"])
@@ -135,10 +135,10 @@ def test_resume_compares_the_protocol_version_and_a_record_without_it_is_version
     old = config.to_dict()
     del old["protocol_version"]
     saved.write_text(yaml.safe_dump(old, sort_keys=False))
-    check_same_config(config, saved)  # no key: version 1, this code's
-    saved.write_text(yaml.safe_dump({**config.to_dict(), "protocol_version": 2}))
-    with pytest.raises(UserInputError, match="protocol_version: 2 -> 1"):
-        check_same_config(config, saved)
+    with pytest.raises(UserInputError, match=f"protocol_version: 1 -> {PROTOCOL_VERSION}"):
+        check_same_config(config, saved)  # no key: version 1, older than this code's
+    saved.write_text(yaml.safe_dump({**config.to_dict(), "protocol_version": PROTOCOL_VERSION}))
+    check_same_config(config, saved)
 
 
 def test_compare_checks_each_seed_against_its_own_record(tmp_path):
@@ -259,9 +259,15 @@ def test_the_migration_changed_only_seed_threads_and_protocol_version():
                 path.parent / name
 
 
-def test_the_committed_records_are_what_todays_config_makes_for_their_seed():
-    """A study goes on where it stopped: each record's config.yaml equals today's config of
-    its preset, algorithm and seed, so compare reuses it instead of refusing it."""
+VERSION_1_CHANGED = ("hgdagger", "lazydagger", "thriftydagger")
+"""The algorithms whose rules version 2 changed (docs/CHANGELOG.md); the paper's five compute
+what they computed in version 1."""
+
+
+def test_the_committed_version_1_records_differ_from_todays_config_only_where_version_2_does():
+    """Each committed record's config.yaml is today's config of its preset, algorithm and seed
+    but for the protocol version and, for the three algorithms version 2 rewrote, their own
+    parameters; compare refuses to reuse any of them (the version differs)."""
     configs = {}
     for path in _migration().record_configs():
         study, algo = path.parent.parent.parent, path.parent.parent.name
@@ -271,9 +277,16 @@ def test_the_committed_records_are_what_todays_config_makes_for_their_seed():
                 overrides.append("loop.protocol=calibrated")
             configs[study, algo] = load_config(overrides, algo=algo)
         seed = int(path.parent.name.removeprefix("seed_"))
-        check_same_config(with_seed(configs[study, algo], seed), path)
+        today = with_seed(configs[study, algo], seed)
+        before = recorded_config(yaml.safe_load(path.read_text()))
+        changed = config_differences(before, recorded_config(today.to_dict()),
+                                     ignore=RUN_ONLY_KEYS)
+        own = [key for key in changed if key.startswith("algo.")]
+        assert [k for k in changed if k not in own] == ["protocol_version"], (path, changed)
+        assert bool(own) == (algo in VERSION_1_CHANGED), (path, own)
+        with pytest.raises(UserInputError, match="made with a different config"):
+            check_same_config(today, path)
     assert len(configs) == 8 + 5
-
 
 
 def test_the_seeds_study_refuses_a_seed_made_with_another_thread_count(tmp_path, monkeypatch):

@@ -22,11 +22,12 @@ from sdagger_cli.errors import UserInputError
 CAMERAS = ("front", "left", "right")
 PROTOCOLS = ("paper", "calibrated")
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 """The version of what a seed computes: bumped by any change that moves a metric of a run made
 with the same config and seed (a new default, a different random stream, a new rule), so that
 records made before and after it are never mixed. Recorded as ``protocol_version`` in each run's
-config.yaml (a config.yaml without the key is version 1) and compared by ``--resume``."""
+config.yaml (a config.yaml without the key is version 1) and compared by ``--resume``; each
+version's changes are in docs/CHANGELOG.md."""
 
 
 MAX_FRAME_PIXELS = 1 << 22
