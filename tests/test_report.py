@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 import csv
 import dataclasses
+import functools
 import json
 import math
 import shutil
@@ -13,11 +14,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from matplotlib.colors import to_hex
 from scipy import stats
 
 import sdagger_cli.report
 from sdagger_cli.algorithms import available, titles
+from sdagger_cli.config.load import load_config, save_config
+from sdagger_cli.config.schema import Config
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
 from sdagger_cli.report import paper_values
@@ -62,17 +66,49 @@ STATE_ALGOS = ("selective", "bc")
 
 
 def write_states(run: RunDir, iteration: int, x, y, unsafe) -> None:
-    """pi_i's closed-loop evaluation states, as the runner writes them."""
+    """pi_i's closed-loop evaluation states, as the runner writes them (and, once the run has
+    rows, its row's eval_unsafe_share to match)."""
     path = run.eval_states(iteration)
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez(path, x=np.asarray(x, np.float32), y=np.asarray(y, np.float32),
              unsafe=np.asarray(unsafe, bool), l2=np.where(unsafe, 0.9, 0.1).astype(np.float32))
+    if run.iterations.exists():
+        rows = records.read_iterations(run.iterations)
+        rows[iteration].eval_unsafe_share = round(float(np.mean(unsafe)), 6)
+        records.write_iterations(run.iterations, rows)
+
+
+@functools.cache
+def fixture_config(algo: str, iterations: int, queries: int, samples: int) -> Config:
+    """The resolved config of a fixture run, as `sdagger run` records it."""
+    return load_config([f"loop.iterations={iterations}", f"loop.queries_per_iteration={queries}",
+                        f"eval.samples={samples}", "eval.cars=1",
+                        f"loop.stress_tracks=[{','.join(STRESS_TRACKS)}]"], algo=algo)
+
+
+def track_result(samples: int, seed: int, mean_l2: float) -> dict:
+    """One test-track evaluation as summary.json keeps it: the maneuver classes partition
+    the ``samples`` states, half of them safe (learning.evaluate.class_statistics)."""
+    rng = np.random.default_rng(seed)
+    counts = dict(zip(UNSAFE_CLASS_NAMES, rng.multinomial(samples, [1 / 6] * 6).tolist(),
+                      strict=True)) | {"safe": samples - samples // 2}
+    per_class = {}
+    for name in CLASS_NAMES:
+        count = counts[name]
+        mean = round(float(rng.uniform(0.2, 1.0)), 4) if count else None
+        per_class[name] = {"count": count, "mean_l2": mean, "sigma": 0.1 if count else None,
+                           "n_within": count // 2,
+                           "weakness": (count // 2) / count * mean if count else 0.0}
+    return {"mean_l2": mean_l2, "unsafe_share": 0.5,
+            "detector": {"precision": 0.6, "recall": 0.5, "auroc": 0.7, "flagged_share": 0.4},
+            "offroad_per_km": 0.0, "mean_abs_lateral_m": 0.1, "distance_m": 900.0,
+            "per_class": per_class}
 
 
 def make_row(algo: str, iteration: int, rng: np.random.Generator, capped: bool,
              dominant: str, queries: int) -> IterationRow:
     """Row ``iteration`` of a plausible run: row 0 is pi_0's (no labels), rows >= 1 rounds."""
-    spent = (queries - 5 if capped else queries) if iteration > 0 else 0
+    spent = (max(queries - 5, 0) if capped else queries) if iteration > 0 else 0
     true_counts = rng.multinomial(spent, [0.2, 0.1, 0.2, 0.1, 0.3, 0.05, 0.05])
     if algo == "selective":  # the class its classifier predicted: never safe
         counts = rng.multinomial(spent, [0.0, 0.1, 0.3, 0.1, 0.4, 0.05, 0.05])
@@ -97,8 +133,9 @@ def make_row(algo: str, iteration: int, rng: np.random.Generator, capped: bool,
         detector_precision=round(rng.uniform(0.3, 1), 4),
         detector_recall=round(rng.uniform(0.3, 1), 4),
         detector_auroc=round(rng.uniform(0.5, 1), 4),
-        expert_calls=0 if algo == "bc" else int(rng.integers(0, 100)),
-        handovers=0 if algo == "bc" else int(rng.integers(0, 20)),
+        # row 0 is pi_0's: no aggregation round, so no expert calls or hand-overs
+        expert_calls=0 if algo == "bc" else int(rng.integers(0, 100)) * (iteration > 0),
+        handovers=0 if algo == "bc" else int(rng.integers(0, 20)) * (spent > 0),
         rollout_steps=steps, rollout_offroad_events=0, capped=capped,
         query_unsafe_share=1 - true_counts[0] / spent if spent else None,
         steps_per_query=steps / spent if spent else None,
@@ -113,39 +150,41 @@ def make_row(algo: str, iteration: int, rng: np.random.Generator, capped: bool,
 
 
 def write_run(root: Path, algo: str, seed: int, rng: np.random.Generator,
-              last: int = ITERATIONS, queries: int = QUERIES) -> dict:
+              last: int = ITERATIONS, queries: int = QUERIES, samples: int = STATES) -> dict:
     """One finished run directory as the runner leaves it (rows 0..last, every algorithm
-    bc included); returns what the tests check against: rows as read back, summary, states."""
+    bc included, ``samples`` closed-loop states per evaluation), written by the runner's own
+    writers; returns what the tests check against: rows as read back, summary, states."""
     run = RunDir.of(root, algo, seed)
     run.path.mkdir(parents=True)
-    run.config.write_text(f"algo: {algo}\nseed: {seed}\n")
+    save_config(fixture_config(algo, last, max(queries, 1), samples), run.config)
     rows, states, previous_top = [], {}, ""
     for iteration in range(last + 1):
-        capped = iteration in CAPPED.get((algo, seed), ())
+        # no queries at all: every round ended on the step cap before its first one
+        capped = iteration in CAPPED.get((algo, seed), ()) or (queries == 0 and iteration > 0)
         row = make_row(algo, iteration, rng, capped, previous_top, queries)
         top = sorted(np.argsort(-np.array(list(row.weakness.values())))[:2])
         previous_top = ";".join(UNSAFE_CLASS_NAMES[i] for i in top)
-        unsafe = rng.random(STATES) < rng.uniform(0.1, 0.6)
+        unsafe = rng.random(samples) < rng.uniform(0.1, 0.6)
         row.eval_unsafe_share = float(unsafe.mean())
-        states[iteration] = (rng.uniform(-60, 160, STATES), rng.uniform(-20, 200, STATES),
+        states[iteration] = (rng.uniform(-60, 160, samples), rng.uniform(-20, 200, samples),
                              unsafe)
         if algo in STATE_ALGOS:
             write_states(run, iteration, *states[iteration])
         rows.append(row.rounded())
     records.write_iterations(run.iterations, rows)
     best = min(rows, key=lambda row: (row.val_mean_l2, row.iteration))
-    tests = {t: {"mean_l2": round(rng.uniform(0.3, 0.6), 4), "unsafe_share": 0.5,
-                 "detector": {"auroc": 0.7}, "offroad_per_km": 0.0, "mean_abs_lateral_m": 0.1,
-                 "distance_m": 900.0, "per_class": {}} for t in TRACKS}
+    tests = {t: track_result(samples, 7 * seed + k, round(rng.uniform(0.3, 0.6), 4))
+             for k, t in enumerate(TRACKS)}
     stress = {t: {"mean_l2": round(rng.uniform(0.5, 2.0), 4), "unsafe_share": 0.6,
                   "offroad_events": int(rng.integers(0, 5)),
                   "offroad_per_km": round(rng.uniform(0.0, 4.0), 4),
                   "mean_abs_lateral_m": round(rng.uniform(0.1, 1.0), 4), "distance_m": 800.0,
                   "clean_laps": int(rng.integers(0, 4)),
                   "full_lap_share": round(rng.uniform(0.0, 1.0), 4)} for t in STRESS_TRACKS}
+    config = fixture_config(algo, last, max(queries, 1), samples)
     summary = records.build_summary(algo, seed, "paper", rows, best, tests, 12.5, stress)
-    summary["extra_key"] = [1, 2]  # keys the report does not know are left alone
-    records.write_summary(run.summary, summary)
+    records.write_summary(run.summary, summary, rows,
+                          records.run_facts(config.to_dict(), "config"), algo, seed)
     run.mark_done()
     assert records.read_iterations(run.iterations) == rows
     return {"rows": rows, "summary": summary, "states": states}
@@ -552,10 +591,11 @@ def test_an_algorithm_without_queries_gets_no_panel(tmp_path):
 def test_unsafe_map_plots_exactly_the_unsafe_states(tmp_path):
     root = tmp_path / "maps"
     rng = np.random.default_rng(2)
-    truth = {(a, s): write_run(root, a, s, rng, last=4) for a in ("selective", "bc") for s in SEEDS}
+    truth = {(a, s): write_run(root, a, s, rng, last=4, samples=4 if a == "selective" else
+                               STATES) for a in ("selective", "bc") for s in SEEDS}
     selective = RunDir.of(root, "selective", 0)
     write_states(selective, 1, [0, 10, 20, 30], [0, 0, 5, 5], [True, False, True, False])
-    write_states(selective, 4, [1, 2, 3, 4, 5], [9, 8, 7, 6, 5], [False] * 4 + [True])
+    write_states(selective, 4, [1, 2, 3, 5], [9, 8, 7, 5], [False] * 3 + [True])
     selective.eval_states(2).unlink()  # pi_2, N//2: no panel
     result = write_report(root, progress=False)
     for suffix in (".png", ".pdf"):
@@ -564,7 +604,7 @@ def test_unsafe_map_plots_exactly_the_unsafe_states(tmp_path):
     fig = unsafe_map_figure(discover_runs(root)[0])
     expected = [  # (title, safe states, unsafe states): the first seed of each algorithm
         ("$\\pi_{1}$: 50.0% unsafe", [[10, 0], [30, 5]], [[0, 0], [20, 5]]),
-        ("$\\pi_{4}$: 20.0% unsafe", [[1, 9], [2, 8], [3, 7], [4, 6]], [[5, 5]]),
+        ("$\\pi_{4}$: 25.0% unsafe", [[1, 9], [2, 8], [3, 7]], [[5, 5]]),
     ]
     for iteration in (1, 2, 4):  # bc: pi_1, pi_{N//2} and pi_N
         x, y, unsafe = truth["bc", 0]["states"][iteration]
@@ -600,8 +640,11 @@ def test_runs_without_the_new_columns_or_states_still_report(tmp_path):
         run = RunDir.of(root, algo, seed)
         drop_fields(run.iterations, NEW_FIELDS)
         summary = json.loads(run.summary.read_text())
-        del summary["stress"]  # written before the stress suite
+        del summary["stress"]  # written before the stress suite, by a config without it
         run.summary.write_text(json.dumps(summary))
+        config = yaml.safe_load(run.config.read_text())
+        del config["loop"]["stress_tracks"]
+        run.config.write_text(yaml.safe_dump(config))
         for iteration in range(ITERATIONS + 1):
             run.eval_states(iteration).unlink(missing_ok=True)
     result = write_report(root, progress=False)

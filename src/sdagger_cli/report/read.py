@@ -20,7 +20,18 @@ import pandas as pd
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.progress import progress_bar
 from sdagger_cli.report.names import algo_order
-from sdagger_cli.runs.records import COLUMN_KINDS, IterationRow, read_iterations, read_summary
+from sdagger_cli.runs.records import (
+    COLUMN_KINDS,
+    IterationRow,
+    check_run,
+    config_differences,
+    flat_config,
+    load_summary,
+    read_iterations,
+    read_run_config,
+    report_view,
+    run_facts,
+)
 from sdagger_cli.runs.records import rows_frame as records_frame
 from sdagger_cli.runs.rundir import RunDir, find_runs
 
@@ -95,9 +106,15 @@ def discover_runs(
     """Read every finished run under ``results_dir``: (algo -> runs by seed, missing items).
 
     A run directory (:func:`sdagger_cli.runs.rundir.find_runs`) that is unfinished, or lacks
-    its rows or summary, is missing, as ``"<run> (why)"``. An (algorithm, seed) pair with no
-    directory at all is not missing but not run (:func:`not_run`): a study may give some
-    algorithms fewer seeds.
+    its rows, summary or config, is missing, as ``"<run> (why)"``. An (algorithm, seed) pair
+    with no directory at all is not missing but not run (:func:`not_run`): a study may give
+    some algorithms fewer seeds.
+
+    Every finished run is checked in full before this returns, so that a damaged record stops
+    the report before it writes anything: its rows, summary and config against the run
+    record's schema (:func:`sdagger_cli.runs.records.check_run`), its evaluation states
+    (:func:`read_eval_states`); then the runs together: one ``protocol_version`` in the
+    folder, and one config for the seeds of each algorithm (:func:`check_alike`).
     """
     results_dir = Path(results_dir)
     if not results_dir.exists():
@@ -115,24 +132,80 @@ def discover_runs(
     candidates.sort(key=lambda run: (order.index(run.algo), run.seed))
     runs: dict[str, list[Run]] = {}
     missing: list[str] = []
+    configs: list[tuple[RunDir, dict]] = []
     for run_dir in progress_bar(candidates, desc="reading runs", unit="run", disable=not progress):
         if not run_dir.finished:
             missing.append(f"{run_dir.name} (no {run_dir.done.name}: unfinished run)")
             continue
-        absent = [p.name for p in (run_dir.iterations, run_dir.summary) if not p.exists()]
+        absent = [p.name for p in (run_dir.iterations, run_dir.summary, run_dir.config)
+                  if not p.exists()]
         if absent:
             missing.append(f"{run_dir.name} (no {' or '.join(absent)})")
             continue
-        run = Run(run_dir, read_iterations(run_dir.iterations), read_summary(run_dir.summary))
-        for iteration in run.iterations:  # read now, so a damaged one stops the report
-            if run_dir.eval_states(iteration).is_file():  # before it writes anything
-                read_eval_states(run_dir.eval_states(iteration))
+        run, config = read_run(run_dir)
+        configs.append((run_dir, config))
         runs.setdefault(run.algo, []).append(run)
     if not runs:
         raise UserInputError(
             f"no complete runs in {results_dir}: missing " + "; ".join(missing)
         )
+    check_alike(configs)
     return {algo: runs[algo] for algo in algo_order(runs)}, missing
+
+
+def read_run(run_dir: RunDir) -> tuple[Run, dict]:
+    """One finished run, every file checked (rows, summary, config and evaluation states,
+    alone and against each other); also its config.yaml as a mapping."""
+    rows = read_iterations(run_dir.iterations)
+    summary = load_summary(run_dir.summary)
+    config = read_run_config(run_dir.config)
+    facts = run_facts(config, str(run_dir.config))
+    check_run(rows, summary, facts, run_dir.algo, run_dir.seed, str(run_dir.iterations),
+              str(run_dir.summary))
+    for row in rows:
+        path = run_dir.eval_states(row.iteration)
+        if path.exists():
+            _, unsafe = read_eval_states(path, facts.eval_samples)
+            share = round(float(unsafe.mean()), 6)
+            if row.eval_unsafe_share is not None and abs(share - row.eval_unsafe_share) > 1e-6:
+                raise UserInputError(
+                    f"{path}: its unsafe states are a share {share}, but "
+                    f"{run_dir.iterations} row {row.iteration} has eval_unsafe_share "
+                    f"{row.eval_unsafe_share}")
+    return Run(run_dir, rows, report_view(summary)), config
+
+
+def check_alike(configs: list[tuple[RunDir, dict]]) -> None:
+    """Runs that one report may hold: all of one ``protocol_version`` (a config.yaml without
+    it is version 1), and the seeds of each algorithm of one config, but for the keys that
+    differ by seed (records.PER_SEED_KEYS). One line naming the two config files and the keys
+    otherwise."""
+    if not configs:
+        return
+    first, first_config = configs[0]
+    version = first_config.get("protocol_version", 1)
+    for run_dir, config in configs[1:]:
+        if config.get("protocol_version", 1) != version:
+            raise UserInputError(
+                f"{run_dir.config}: protocol_version {config.get('protocol_version', 1)}, "
+                f"but {first.config} has {version}: one report never mixes protocol versions "
+                "(report each version's runs from their own folder)")
+    by_algo: dict[str, tuple[RunDir, dict]] = {}
+    for run_dir, config in configs:
+        flat = flat_config(config, str(run_dir.config))
+        if run_dir.algo not in by_algo:
+            by_algo[run_dir.algo] = (run_dir, flat)
+            continue
+        other, other_flat = by_algo[run_dir.algo]
+        keys = config_differences(other_flat, flat)
+        if keys:
+            shown = ", ".join(f"{key} ({other_flat.get(key, '<absent>')!r} -> "
+                              f"{flat.get(key, '<absent>')!r})" for key in keys[:3])
+            more = f" and {len(keys) - 3} more" if len(keys) > 3 else ""
+            raise UserInputError(
+                f"{run_dir.config}: the seeds of {run_dir.algo} differ in config: {shown}{more}"
+                f" against {other.config}; a report averages the seeds of one config (rerun "
+                "them alike, or report them from separate folders)")
 
 
 def not_run(results_dir: Path) -> list[str]:
@@ -146,21 +219,46 @@ def not_run(results_dir: Path) -> list[str]:
             if (algo, seed) not in present]
 
 
-def read_eval_states(path: Path) -> tuple[np.ndarray, np.ndarray]:
+MAX_STATES_BYTES = 256 << 20
+"""A run's evaluation states are eval.samples states (10000: ~100 KiB); arrays over 256 MiB
+unpacked are refused unread."""
+
+
+def read_eval_states(path: Path, samples: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(positions (n, 2) [m], unsafe (n,) bool) of pi_i's closed-loop evaluation states
-    (:meth:`sdagger_cli.runs.rundir.RunDir.eval_states`)."""
+    (:meth:`sdagger_cli.runs.rundir.RunDir.eval_states`): finite positions, unsafe 0/1, and
+    ``samples`` states (the run's eval.samples) where given; one line naming the file else."""
+    path = Path(path)
+    where = f"{path}: not a readable {path.name}"
+    if path.is_dir() or (path.exists() and not path.is_file()):
+        raise UserInputError(f"{path}: is not a file ({path.name} expected)")
     try:
+        with zipfile.ZipFile(path) as archive:
+            unpacked = sum(info.file_size for info in archive.infolist())
+        if unpacked > MAX_STATES_BYTES:
+            raise UserInputError(f"{where} ({unpacked} bytes unpacked, at most "
+                                 f"{MAX_STATES_BYTES >> 20} MiB)")
         with np.load(path, allow_pickle=False) as data:
             x, y, unsafe = (np.asarray(data[key]) for key in ("x", "y", "unsafe"))
     except KeyError as error:
-        raise UserInputError(f"{path}: not a readable {path.name} (no array {error})") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
+        raise UserInputError(f"{where} (no array {error})") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile,
+            NotImplementedError) as error:
         reason = (str(error).splitlines() or [type(error).__name__])[0]
-        if "pickle" in reason:  # np.load's guess at a file that is no .npz
+        if "pickle" in reason or "zip file" in reason:  # a file that is no .npz
             reason = "not an .npz archive of x, y and unsafe"
-        raise UserInputError(f"{path}: not a readable {path.name} ({reason[:120]})") from None
+        raise UserInputError(f"{where} ({reason[:120]})") from None
     if not all(np.issubdtype(a.dtype, np.number) or a.dtype == bool for a in (x, y, unsafe)):
         raise UserInputError(f"{path}: x, y and unsafe are not numeric arrays")
     if x.ndim != 1 or not x.shape == y.shape == unsafe.shape:
         raise UserInputError(f"{path}: x, y and unsafe are not 1-d arrays of one length")
+    if samples is not None and len(x) != samples:
+        raise UserInputError(f"{path}: {len(x)} states, but the run's eval.samples is {samples}")
+    if not len(x):
+        raise UserInputError(f"{path}: no states")
+    if np.iscomplexobj(x) or np.iscomplexobj(y) or not (np.isfinite(x).all()
+                                                        and np.isfinite(y).all()):
+        raise UserInputError(f"{path}: x and y are not all finite positions")
+    if unsafe.dtype != bool and not np.isin(unsafe, (0, 1)).all():
+        raise UserInputError(f"{path}: unsafe is not all 0 or 1")
     return np.column_stack([x, y]).astype(np.float64), unsafe.astype(bool)

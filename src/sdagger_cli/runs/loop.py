@@ -36,6 +36,7 @@ from sdagger_cli.runs.records import (
     IterationRow,
     build_summary,
     read_iterations,
+    run_facts,
     write_iterations,
     write_summary,
 )
@@ -213,7 +214,8 @@ def _finish(config: Config, algo: str, seed: int, run: RunDir, state: _State, st
               for k, track in enumerate(config.loop.stress_tracks)}
     wall_s = state.earlier_wall_s + time.perf_counter() - start
     summary = build_summary(algo, seed, config.loop.protocol, rows, best, tests, wall_s, stress)
-    write_summary(run.summary, summary)
+    write_summary(run.summary, summary, rows, run_facts(config.to_dict(), "the config"),
+                  algo, seed)
     log(f"done: best iteration {best.iteration}, test l2 {summary['test_mean_l2']}")
     if summary["capped_iterations"]:
         log(f"WARNING: iterations {summary['capped_iterations']} ended on the step cap: "
