@@ -1,9 +1,19 @@
-"""Atomic file writes: write a temporary file beside the target, then replace it."""
+"""Atomic file writes: write a temporary file beside the target, then replace it.
+
+The temporary file is ``.<stem>.<8 random characters><suffix>`` (:data:`TEMP_NAME`), and its
+writer holds an exclusive ``flock`` on it until it is moved into place. A writer killed
+before that (SIGKILL, a power cut) leaves it behind, unlocked: the next atomic write into
+the same folder removes every such file that no live process holds
+(:func:`remove_stale_temps`), so a folder never keeps a killed write's leftovers.
+"""
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
+import re
+import stat
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -11,14 +21,62 @@ from typing import Any
 
 from sdagger_cli.errors import UserInputError
 
+TEMP_NAME = re.compile(r"^\.(?P<stem>.+)\.[a-z0-9_]{8}(?P<suffix>\.[^.]+)?$")
+"""The names :func:`atomic_write` gives its temporary files (tempfile.mkstemp's 8 random
+characters between the target's stem and suffix)."""
+
+
+def remove_stale_temps(folder: Path) -> list[Path]:
+    """Remove the temporary files of :func:`atomic_write` in ``folder`` whose writer is gone
+    (no process holds their lock); returns them. A file another process is writing, or one
+    that cannot be locked or removed, is left alone."""
+    removed = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for entry in entries:
+        if not TEMP_NAME.match(entry.name):
+            continue
+        try:
+            if not entry.is_file(follow_symlinks=False):
+                continue
+            fd = os.open(entry.path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # held: a live writer's
+            if os.fstat(fd).st_ino == os.stat(entry.path, follow_symlinks=False).st_ino:
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+        except OSError:
+            pass
+        finally:
+            os.close(fd)  # releases the lock
+    return removed
+
+
+def _locked_temp(path: Path) -> tuple[int, Path]:
+    """A new temporary file beside ``path``, flock-ed by this process (module docstring)."""
+    while True:
+        fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix,
+                                    dir=path.parent)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError:  # a file system without locks: no cleanup can take it either
+            return fd, Path(name)
+        if os.fstat(fd).st_nlink:  # not removed as stale between its creation and the lock
+            return fd, Path(name)
+        os.close(fd)
+
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    """Call ``write(tmp_path)``, then move the temporary file onto ``path`` in one step."""
+    """Call ``write(tmp_path)``, then move the temporary file onto ``path`` in one step; the
+    folder's stale temporary files (:func:`remove_stale_temps`) are removed first."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
+    remove_stale_temps(path.parent)
+    fd, tmp = _locked_temp(path)
     try:
         write(tmp)
         os.chmod(tmp, 0o666 & ~_umask())
@@ -26,6 +84,8 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    finally:
+        os.close(fd)
 
 
 def read_bounded(path: Path, limit: int, what: str) -> bytes:
@@ -35,7 +95,12 @@ def read_bounded(path: Path, limit: int, what: str) -> bytes:
     path = Path(path)
     too_big = f"is too big for {what} (at most {_size(limit)})"
     try:
-        size = path.stat().st_size
+        info = path.stat()
+        if stat.S_ISDIR(info.st_mode):
+            raise IsADirectoryError
+        if not stat.S_ISREG(info.st_mode):  # a FIFO or a device would block or never end
+            raise UserInputError(f"{path}: is not a regular file, not {what}")
+        size = info.st_size
         if size > limit:
             raise UserInputError(f"{path}: {size} bytes {too_big}")
         with open(path, "rb") as handle:

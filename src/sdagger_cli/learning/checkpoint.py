@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import pickle
 import platform
+import re
 import warnings
 import zipfile
 from dataclasses import asdict
@@ -196,6 +197,41 @@ def save_learner(learner: Learner, directory: Path, meta: dict) -> None:
         save_checkpoint(member, directory / f"policy_{k}.pt", meta)
 
 
+MEMBER_NAME = re.compile(r"^policy_(0|[1-9][0-9]{0,3})\.pt$")
+LEARNER_EXTRAS = ("eval_states.npz",)
+"""What else a run's iter_<i>/ (and so best/) holds besides its members (runs.rundir)."""
+
+
+def learner_members(folder: Path) -> list[Path]:
+    """The member checkpoints of a learner folder, in order: it must hold exactly
+    ``policy_0.pt`` .. ``policy_<k-1>.pt`` (:func:`save_learner`) and at most the files of
+    :data:`LEARNER_EXTRAS`; anything else (a stray copy, a gap in the numbering, a folder) is
+    one UserInputError line, so no stray file ever becomes an ensemble member."""
+    members: dict[int, Path] = {}
+    try:
+        entries = sorted(folder.iterdir())
+    except OSError as error:
+        raise UserInputError(f"{folder}: cannot be read ({error.strerror or error})") from None
+    for entry in entries:
+        match = MEMBER_NAME.match(entry.name)
+        if entry.name in LEARNER_EXTRAS and entry.is_file():
+            continue
+        if not match or not entry.is_file():
+            raise UserInputError(
+                f"{folder}: unexpected {'folder' if entry.is_dir() else 'file'} "
+                f"{entry.name!r} in a learner folder (it holds policy_0.pt ... policy_<k-1>.pt"
+                f" and {', '.join(LEARNER_EXTRAS)} only); remove it or give one .pt file")
+        members[int(match.group(1))] = entry
+    if not members:
+        raise UserInputError(f"{folder}: no policy_*.pt checkpoints in this folder (give a "
+                             "policy .pt, or a run's iter_<i>/ or best/ folder)")
+    gap = next((k for k in range(len(members)) if k not in members), None)
+    if gap is not None:
+        raise UserInputError(f"{folder}: no policy_{gap}.pt, but policy_{max(members)}.pt: a "
+                             "learner folder holds policy_0.pt ... policy_<k-1>.pt")
+    return [members[k] for k in range(len(members))]
+
+
 def load_learner(path: Path, config: Config):
     """A checkpoint file, or a folder of policy_*.pt (a run's iter_<i>/ or best/): one policy,
     or an ensemble when the folder holds several. Each must see the camera ROI of ``config``."""
@@ -203,10 +239,7 @@ def load_learner(path: Path, config: Config):
     if path.is_file():
         members = [load_checkpoint(path, config.train.device)]
     elif path.is_dir():
-        paths = sorted(path.glob("policy_*.pt"))
-        if not paths:
-            raise UserInputError(f"{path}: no policy_*.pt checkpoints in this folder (give a "
-                                 "policy .pt, or a run's iter_<i>/ or best/ folder)")
+        paths = learner_members(path)
         members = [load_checkpoint(p, config.train.device) for p in paths]
     else:
         raise UserInputError(f"checkpoint {path} does not exist")

@@ -283,7 +283,7 @@ def check_number(value: Any, kind: str, key: str, where: str, lo: float | None =
     if hi is None and kind == "int":
         hi = MAX_COUNT
     if (lo is not None and value < lo) or (hi is not None and value > hi):
-        bounds = f"[{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
+        bounds = f"[{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}]"
         raise UserInputError(f"{where}: {key} is {_shown(value)}, outside {bounds}")
 
 
@@ -844,7 +844,7 @@ def load_summary(path: Path) -> dict[str, Any]:
         payload = json.loads(text, object_pairs_hook=_no_duplicates)
     except json.JSONDecodeError as error:
         raise UserInputError(
-            f"{path}: not valid JSON ({error.msg} at line {error.lineno})"
+            f"{path}: not valid JSON ({error.msg}, line {error.lineno})"
         ) from None
     except _Duplicate as error:
         raise UserInputError(f"{path}: key {_short(str(error))} appears twice in one "
