@@ -253,6 +253,9 @@ CASES = [
     ("config_not_yaml", _text("config", lambda t: "loop: [unclosed\n"), "config.yaml",
      "YAML"),
     ("config_list", _text("config", lambda t: "- 1\n- 2\n"), "config.yaml", "mapping"),
+    ("config_alias", _text("config", lambda t: t + "bomb: &a [1, 2]\nmore: [*a, *a]\n"),
+     "config.yaml", "aliases"),
+    ("config_empty", _text("config", lambda t: ""), "config.yaml", "mapping"),
     ("config_no_iterations", _config(lambda c: c["loop"].pop("iterations")), "config.yaml",
      "loop.iterations"),
     # --- the evaluation states

@@ -219,8 +219,9 @@ def learner_members(folder: Path) -> list[Path]:
         if not match or not entry.is_file():
             raise UserInputError(
                 f"{folder}: unexpected {'folder' if entry.is_dir() else 'file'} "
-                f"{entry.name!r} in a learner folder (it holds policy_0.pt ... policy_<k-1>.pt"
-                f" and {', '.join(LEARNER_EXTRAS)} only); remove it or give one .pt file")
+                f"{entry.name!r} in a learner folder: it holds its policy_*.pt members, "
+                f"policy_0.pt ... policy_<k-1>.pt, and {', '.join(LEARNER_EXTRAS)} only; "
+                "remove it, or give one .pt file")
         members[int(match.group(1))] = entry
     if not members:
         raise UserInputError(f"{folder}: no policy_*.pt checkpoints in this folder (give a "

@@ -899,6 +899,9 @@ def read_run_config(path: Path) -> dict[str, Any]:
     text = _read_record(path, "a YAML config file")
     loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
     try:
+        if any(isinstance(event, yaml.AliasEvent) for event in yaml.parse(text, Loader=loader)):
+            raise UserInputError(f"{path}: not a config.yaml (it uses YAML aliases, which "
+                                 "save_config never writes)")
         config = yaml.load(text, Loader=loader)  # noqa: S506 (a safe loader)
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
