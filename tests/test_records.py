@@ -408,9 +408,9 @@ def test_a_killed_writes_temp_file_is_removed_by_the_next_write_into_its_folder(
                             env=os.environ | {"PYTHONPATH": os.pathsep.join(sys.path)})
     assert killed.returncode == -signal.SIGKILL
     stale = [p for p in report.iterdir() if TEMP_NAME.match(p.name)]
-    assert len(stale) == 1 and stale[0].name.startswith(".convergence.")
+    assert len(stale) == 1 and stale[0].name.startswith(".convergence.sdagger-")
     assert stale[0].suffix == ".png" and stale[0].read_bytes() == b"half a figure"
-    keep = report / ".notes.txt"  # a hidden file not named like ours stays
+    keep = report / ".env.template"  # a user's hidden file (not named like ours) stays
     keep.write_text("mine")
     write_report(root, progress=False)
     assert not any(TEMP_NAME.match(p.name) for p in report.iterdir())

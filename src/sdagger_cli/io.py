@@ -1,6 +1,7 @@
 """Atomic file writes: write a temporary file beside the target, then replace it.
 
-The temporary file is ``.<stem>.<8 random characters><suffix>`` (:data:`TEMP_NAME`), and its
+The temporary file is ``.<stem>.sdagger-<8 random characters><suffix>`` (:data:`TEMP_NAME`:
+a name no user file has, so only the project's own are ever removed), and its
 writer holds an exclusive ``flock`` on it until it is moved into place. A writer killed
 before that (SIGKILL, a power cut) leaves it behind, unlocked: the next atomic write into
 the same folder removes every such file that no live process holds
@@ -21,9 +22,10 @@ from typing import Any
 
 from sdagger_cli.errors import UserInputError
 
-TEMP_NAME = re.compile(r"^\.(?P<stem>.+)\.[a-z0-9_]{8}(?P<suffix>\.[^.]+)?$")
-"""The names :func:`atomic_write` gives its temporary files (tempfile.mkstemp's 8 random
-characters between the target's stem and suffix)."""
+TEMP_MARK = "sdagger-"
+TEMP_NAME = re.compile(r"^\.(?P<stem>.+)\.sdagger-[a-z0-9_]{8}(?P<suffix>\.[^.]+)?$")
+"""The names :func:`atomic_write` gives its temporary files (:data:`TEMP_MARK` and
+tempfile.mkstemp's 8 random characters between the target's stem and suffix)."""
 
 
 def remove_stale_temps(folder: Path) -> list[Path]:
@@ -59,7 +61,7 @@ def remove_stale_temps(folder: Path) -> list[Path]:
 def _locked_temp(path: Path) -> tuple[int, Path]:
     """A new temporary file beside ``path``, flock-ed by this process (module docstring)."""
     while True:
-        fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix,
+        fd, name = tempfile.mkstemp(prefix=f".{path.stem}.{TEMP_MARK}", suffix=path.suffix,
                                     dir=path.parent)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX)
