@@ -419,9 +419,7 @@ def report(
 
     folders = {doc: readme_folder(doc, directory) for doc in docs or []}
     for doc, folder in folders.items():  # one line, before any report output; so is a
-        check_markers(doc, folder)  # document without its markers
-        if not os.access(doc, os.W_OK):
-            raise UserInputError(f"--doc {escaped(doc)}: not writable")
+        check_markers(doc, folder)  # document without its markers, or one not writable
     from sdagger_cli.runs.rundir import report_dir
 
     _creatable(report_dir(directory), "report", directory, "the report")  # before any figure
