@@ -24,6 +24,7 @@ import pytest
 import yaml
 
 from conftest import call_main
+from sdagger_cli.config.schema import PROTOCOL_VERSION
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import TEMP_NAME, atomic_write, atomic_write_text
 from sdagger_cli.report.build import write_report
@@ -246,7 +247,8 @@ CASES = [
                                 run.iterations)[1], "iterations.csv", "UTF-8"),
     # --- config.yaml
     ("seeds_differ", _config(_set("train", "lr", 0.5)), "config.yaml", "train.lr"),
-    ("protocol_versions", _config(_set("protocol_version", 2), run=("bc", 0)),
+    ("protocol_versions",
+     _config(_set("protocol_version", PROTOCOL_VERSION + 1), run=("bc", 0)),
      "config.yaml", "protocol_version"),
     ("bad_version", _config(_set("protocol_version", "two")), "config.yaml",
      "protocol_version"),

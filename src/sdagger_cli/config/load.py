@@ -142,29 +142,44 @@ def save_config(config: Config, path: Path) -> None:
     atomic_write_text(path, yaml.safe_dump(config.to_dict(), sort_keys=False))
 
 
-def _flatten(tree, prefix: str = "") -> dict:
-    if not isinstance(tree, dict):
-        return {prefix: tree}
-    flat = {}
-    for key, value in tree.items():
-        flat.update(_flatten(value, f"{prefix}{key}." if isinstance(value, dict) else
-                             f"{prefix}{key}"))
+MAX_CONFIG_DEPTH = 16
+"""A config mapping nested deeper than this is not a config.yaml (save_config writes 3)."""
+
+
+def flat_config(tree: dict, where: str = "the config") -> dict:
+    """``group.key`` -> value of a config mapping (lists are values); a mapping nested deeper
+    than :data:`MAX_CONFIG_DEPTH` is one line naming ``where``."""
+    flat: dict = {}
+
+    def walk(node: dict, prefix: str, depth: int) -> None:
+        if depth > MAX_CONFIG_DEPTH or len(flat) > 100_000:
+            raise UserInputError(f"{where}: not a config.yaml (nested too deeply)")
+        for key, value in node.items():
+            if isinstance(value, dict):
+                walk(value, f"{prefix}{key}.", depth + 1)
+            else:
+                flat[f"{prefix}{key}"] = value
+
+    walk(tree, "", 0)
     return flat
 
 
-def recorded_config(tree: dict) -> dict:
-    """A run's config.yaml as ``{dotted key: value}``, with what a record made before a key
-    existed means: no ``protocol_version`` is version 1."""
-    flat = _flatten(tree)
+def recorded_config(tree: dict, where: str = "the config") -> dict:
+    """A run's config.yaml as ``{dotted key: value}`` (:func:`flat_config`), with what a record
+    made before a key existed means: no ``protocol_version`` is version 1."""
+    flat = flat_config(tree, where)
     flat.setdefault("protocol_version", 1)
     return flat
+
+
+_ABSENT = object()
 
 
 def config_differences(before: dict, after: dict, ignore: tuple[str, ...] = ()) -> list[str]:
     """The dotted keys whose values differ between two flattened configs (a key missing on one
     side differs), sorted, less ``ignore`` (e.g. ``seed`` between the seeds of a study)."""
     return sorted(k for k in before.keys() | after.keys()
-                  if k not in ignore and before.get(k) != after.get(k))
+                  if k not in ignore and before.get(k, _ABSENT) != after.get(k, _ABSENT))
 
 
 def check_same_config(config: Config, saved: Path,

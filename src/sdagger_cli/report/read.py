@@ -22,6 +22,7 @@ from sdagger_cli.progress import progress_bar
 from sdagger_cli.report.names import algo_order
 from sdagger_cli.runs.records import (
     COLUMN_KINDS,
+    SAME_CONFIG_IGNORES,
     IterationRow,
     check_run,
     config_differences,
@@ -197,7 +198,7 @@ def check_alike(configs: list[tuple[RunDir, dict]]) -> None:
             by_algo[run_dir.algo] = (run_dir, flat)
             continue
         other, other_flat = by_algo[run_dir.algo]
-        keys = config_differences(other_flat, flat)
+        keys = config_differences(other_flat, flat, ignore=SAME_CONFIG_IGNORES)
         if keys:
             shown = ", ".join(f"{key} ({other_flat.get(key, '<absent>')!r} -> "
                               f"{flat.get(key, '<absent>')!r})" for key in keys[:3])

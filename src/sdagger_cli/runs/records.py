@@ -35,6 +35,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from sdagger_cli.config.load import config_differences, flat_config  # noqa: F401 (the report's)
+from sdagger_cli.config.schema import RUN_ONLY_KEYS
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write_json, atomic_write_text, read_bounded
 from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
@@ -692,6 +694,9 @@ FACT_KEYS = {"algo": ("loop", "algo"), "iterations": ("loop", "iterations"),
              "stress_tracks": ("loop", "stress_tracks")}
 PER_SEED_KEYS = ("seed",)
 """config.yaml keys that legitimately differ between the seeds of one algorithm."""
+SAME_CONFIG_IGNORES = (*PER_SEED_KEYS, "protocol_version", *RUN_ONLY_KEYS)
+"""What the seeds of one algorithm may differ in: the seed, settings that move no metric, and
+the protocol version (compared on its own, across algorithms too)."""
 
 
 def run_facts(config: dict[str, Any], where: str) -> RunFacts:
@@ -905,7 +910,6 @@ def summary_metrics(summary: dict) -> dict:
 # --------------------------------------------------------------------- config.yaml
 
 MAX_CONFIG_BYTES = 1 << 20
-MAX_CONFIG_DEPTH = 16
 
 
 def read_run_config(path: Path) -> dict[str, Any]:
@@ -929,29 +933,3 @@ def read_run_config(path: Path) -> dict[str, Any]:
     if not isinstance(config, dict):
         raise UserInputError(f"{path}: not a config.yaml (not a mapping of config groups)")
     return config
-
-
-def flat_config(config: dict[str, Any], where: str) -> dict[str, Any]:
-    """``group.key`` -> value of a config mapping; lists are values."""
-    flat: dict[str, Any] = {}
-
-    def walk(tree: dict, prefix: str, depth: int) -> None:
-        if depth > MAX_CONFIG_DEPTH or len(flat) > 100_000:
-            raise UserInputError(f"{where}: not a config.yaml (nested too deeply)")
-        for key, value in tree.items():
-            name = f"{prefix}{key}"
-            if isinstance(value, dict):
-                walk(value, f"{name}.", depth + 1)
-            else:
-                flat[name] = value
-
-    walk(config, "", 0)
-    return flat
-
-
-def config_differences(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
-    """The flat keys (:func:`flat_config`) in which two runs' configs differ, but for
-    :data:`PER_SEED_KEYS` and protocol_version (compared on its own, default 1)."""
-    ignored = (*PER_SEED_KEYS, "protocol_version")
-    return sorted(key for key in a.keys() | b.keys()
-                  if key not in ignored and (key not in a or key not in b or a[key] != b[key]))
