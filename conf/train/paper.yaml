@@ -11,3 +11,5 @@ class_epochs: 10
 class_lr: 1.0e-5
 device: auto
 threads: null         # torch CPU threads; null: torch's default for run, cpus / workers per compare job
+precision: fp32       # fp32 | bf16 | auto (bf16 where the CPU has AMX/AVX512-BF16 or CUDA has bf16)
+member_workers: null  # processes training an ensemble's members (1 thread each); null: one per core

@@ -32,8 +32,8 @@ from sdagger_cli.algorithms.base import (
 )
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import scaled_l2
+from sdagger_cli.learning.members import train_members
 from sdagger_cli.learning.policy import EnsemblePolicy
-from sdagger_cli.learning.train import train_policy
 
 QUERY_STATES = ("visited", "handover")
 
@@ -82,10 +82,10 @@ class EnsembleDagger(Algorithm):
 
     def initial_learner(self, pi0, d0, generator, trained_on_d0=None):
         """pi_0 and K - 1 members trained on D0 from seeds of ``generator`` (the shared start
-        keeps them, so EnsembleDAgger and ThriftyDAgger of one seed start alike)."""
+        keeps them, so EnsembleDAgger and ThriftyDAgger of one seed start alike). Members
+        are trained side by side (learning.members, ``train.member_workers``)."""
         def train(seeds: list[int]):
-            return [train_policy(d0, self.config, torch.Generator().manual_seed(seed)).policy
-                    for seed in seeds]
+            return train_members(d0, self.config, seeds)
 
         others = (trained_on_d0 or train)(member_seeds(generator, self.params.members - 1))
         return EnsemblePolicy([pi0, *others], self.config.labels)
@@ -93,11 +93,8 @@ class EnsembleDagger(Algorithm):
     def fit(self, samples, generator, init, epochs):
         config = self.config_for(epochs)
         previous = init.members if init is not None else [None] * self.params.members
-        members = [
-            train_policy(samples, config, g, member).policy
-            for g, member in zip(member_generators(generator, len(previous)), previous,
-                                 strict=True)
-        ]
+        members = train_members(samples, config, member_seeds(generator, len(previous)),
+                                previous)
         return EnsemblePolicy(members, config.labels)
 
     def begin_iteration(self, iteration, validation, own_drive=None, generator=None):

@@ -16,6 +16,8 @@ from sdagger_cli.errors import UserInputError
 
 CAMERAS = ("front", "left", "right")
 PROTOCOLS = ("paper", "calibrated")
+PRECISIONS = ("fp32", "bf16", "auto")
+"""``train.precision``'s values (learning.precision)."""
 
 
 def _check(group: str, obj, test, words: str, names: tuple[str, ...]) -> None:
@@ -280,6 +282,17 @@ class TrainConfig:
     threads: int | None = None
     """torch's CPU threads for a run; null: torch's default for `run`, cpus / workers for each
     `compare` job. Results are bit-identical only at the same thread count."""
+    precision: str = "fp32"
+    """Forward passes of training, rollouts and evaluation: fp32; bf16 (our variant: bfloat16
+    autocast, float32 master weights and optimiser state; the losses, the LSTM and the class
+    probabilities stay fp32; it moves the metrics); or auto: bf16 where the hardware has it
+    natively (a CPU with AMX or AVX512-BF16, a CUDA device with bf16), else fp32. A run records
+    the precision it resolved to in its config.yaml."""
+    member_workers: int | None = None
+    """Processes that train an ensemble's members side by side (learning.members), one torch
+    thread each; 1: one after another in the run's process, still on one thread each. Members
+    are bit-identical whatever the value. null: one per CPU core, at most the members (1 on
+    CUDA); a run records the value it resolved to."""
 
     def validate(self) -> None:
         positive("train", self, "lr", "batch_size", "epochs", "holdout_block", "class_lr")
@@ -288,6 +301,12 @@ class TrainConfig:
         if self.threads is not None and self.threads < 1:
             raise UserInputError(f"config: train.threads must be at least 1 (or null), got "
                                  f"{self.threads}")
+        if self.precision not in PRECISIONS:
+            raise UserInputError(f"config: train.precision must be one of "
+                                 f"{', '.join(PRECISIONS)}, got {self.precision!r}")
+        if self.member_workers is not None and self.member_workers < 1:
+            raise UserInputError(f"config: train.member_workers must be at least 1 (or null), "
+                                 f"got {self.member_workers}")
         if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
             raise UserInputError(
                 f"config: train.device must be auto, cpu or cuda[:N], got {self.device!r}"

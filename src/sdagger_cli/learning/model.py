@@ -58,7 +58,10 @@ class MultiTaskNet(nn.Module):
     def features(self, images: torch.Tensor, speeds: torch.Tensor) -> torch.Tensor:
         """[visual, speed] features: (B, visual_fc[-1] + speed_fc[-1])."""
         visual = self.visual_fc(self.conv(images))
-        _, (hidden, _) = self.lstm(speeds.unsqueeze(-1))
+        # The LSTM stays fp32 under bf16 autocast (train.precision): its recurrence compounds
+        # bf16's 8-bit mantissa over the speed profile, and its few FLOPs gain nothing.
+        with torch.autocast(images.device.type, enabled=False):
+            _, (hidden, _) = self.lstm(speeds.float().unsqueeze(-1))
         return torch.cat([visual, self.speed_fc(hidden[-1])], dim=1)
 
     def heads(self, joint: torch.Tensor, n_visual: int):
@@ -94,7 +97,9 @@ def build_model(cfg: ModelConfig, generator: torch.Generator, roi_shape=(59, 255
 
 def multitask_loss(outputs, steering, speed, classes=None) -> dict[str, torch.Tensor]:
     """MAE steering + MAE speed (+ cross-entropy class when ``classes`` is given)."""
-    pred_steering, pred_speed, logits = outputs
+    # The losses are fp32 whatever the forward pass's precision: bf16 outputs are cast up
+    # first, so the loss (and the gradient it seeds) is not rounded to bf16.
+    pred_steering, pred_speed, logits = (t.float() for t in outputs)
     losses = {
         "steering": F.l1_loss(pred_steering, steering),
         "speed": F.l1_loss(pred_speed, speed),

@@ -18,6 +18,7 @@ from sdagger_cli.config.schema import LabelsConfig, ModelConfig
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.labels import action_scale
 from sdagger_cli.learning.model import MultiTaskNet
+from sdagger_cli.learning.precision import autocast, resolve_precision
 
 
 def resolve_device(name: str = "auto") -> torch.device:
@@ -115,7 +116,10 @@ class Learner(Protocol):
 
 
 class Policy:
-    """pi_i: a trained network plus its normalisation; inference only, no augmentation."""
+    """pi_i: a trained network plus its normalisation; inference only, no augmentation.
+
+    ``precision`` (fp32 or bf16) is that of its forward passes; by default the one its config
+    (``train.precision``) names, so a loaded checkpoint acts as it was trained."""
 
     def __init__(
         self,
@@ -125,6 +129,7 @@ class Policy:
         config: dict | None = None,
         device: torch.device | None = None,
         meta: dict | None = None,
+        precision: str | None = None,
     ):
         self.device = device or torch.device("cpu")
         self.model = model.to(self.device).eval()
@@ -132,6 +137,8 @@ class Policy:
         self.model_config = model_config
         self.config = config or {}
         self.meta = meta or {}
+        named = precision or self.config.get("train", {}).get("precision", "fp32")
+        self.precision = resolve_precision(named, self.device)
 
     @property
     def members(self) -> list[Policy]:
@@ -145,7 +152,11 @@ class Policy:
         if frames.ndim == 3:
             frames, speeds = frames[None], speeds[None]
         images = image_batch(torch.from_numpy(np.ascontiguousarray(frames)), self.device)
-        steering, speed, logits = self.model(images, self.norm.speeds(speeds).to(self.device))
+        with autocast(self.precision, self.device):
+            outputs = self.model(images, self.norm.speeds(speeds).to(self.device))
+        # Outputs and the class softmax in fp32: bf16 would round the probabilities that the
+        # rules' thresholds (P(unsafe) > 0.5) compare, and the actions the l2 metric scores.
+        steering, speed, logits = (t.float() for t in outputs)
         steering, speed = self.norm.undo(steering, speed)
         return PolicyOutput(steering, speed, torch.softmax(logits, dim=1).double().cpu().numpy())
 

@@ -28,6 +28,7 @@ from sdagger_cli.data.samples import Samples
 from sdagger_cli.labels import CLASS_NAMES, trajectory_class
 from sdagger_cli.learning.model import MultiTaskNet, build_model, multitask_loss
 from sdagger_cli.learning.policy import Normalisation, Policy, image_batch, resolve_device
+from sdagger_cli.learning.precision import autocast, resolve_precision
 
 
 @dataclass
@@ -76,10 +77,13 @@ def train_policy(
 
     ``init`` warm-starts from a policy (keeping its normalisation); otherwise a fresh network
     is initialised from ``generator``. ``progress(phase, epoch, logs)`` is called per epoch.
+    Forward passes run in ``train.precision`` (learning.precision); the weights, their
+    gradients and NAdam's state stay float32 (autocast casts copies, never the parameters).
     """
     start_time = time.perf_counter()
     train = config.train
     device = resolve_device(train.device)
+    precision = resolve_precision(train.precision, device)
     fit_idx, held_idx = holdout_split(len(samples), train.class_holdout, train.holdout_block)
     if init is None:
         norm = Normalisation.fit(samples.actions[fit_idx])
@@ -102,7 +106,8 @@ def train_policy(
         epoch_start = time.perf_counter()
         for idx in _batches(fit_idx, train.batch_size, generator):
             x = image_batch(images[idx], device, train.brightness, generator)
-            outputs = model(x, speeds[idx].to(device))
+            with autocast(precision, device):
+                outputs = model(x, speeds[idx].to(device))
             losses = multitask_loss(
                 outputs, target_steering[idx].to(device), target_speed[idx].to(device)
             )
@@ -127,7 +132,7 @@ def train_policy(
         if progress:
             progress("regression", epoch, logs)
 
-    policy = Policy(model, norm, config.model, config.to_dict(), device)
+    policy = Policy(model, norm, config.model, config.to_dict(), device, precision=precision)
     result = TrainResult(policy, history, train_samples_per_s=seen / max(busy, 1e-9))
     if len(held_idx) and train.class_epochs:
         _train_class_head(result, samples.take(held_idx), config, generator, progress)
@@ -140,7 +145,7 @@ def _train_class_head(result: TrainResult, held: Samples, config: Config, genera
     """Label the held-out split with the fitted regression heads, then fit the class head."""
     policy, train = result.policy, config.train
     model, norm, device = policy.model, policy.norm, policy.device
-    joint = _frozen_features(model, held, norm, device, train.batch_size)
+    joint = _frozen_features(model, held, norm, device, train.batch_size, policy.precision)
     with torch.no_grad():
         steering, speed, _ = model.heads(joint, model.steering.in_features)
     predicted = np.stack(norm.undo(steering, speed), axis=1)
@@ -156,6 +161,8 @@ def _train_class_head(result: TrainResult, held: Samples, config: Config, genera
     for epoch in range(train.class_epochs):
         total = 0.0
         for idx in _batches(np.arange(len(held)), train.batch_size, generator):
+            # fp32 (no autocast): the class head is small, and its softmax's probabilities
+            # near 0 and 1 decide P(unsafe) > 0.5, where bf16 would round them.
             loss = F.cross_entropy(model.class_head(joint[idx]), classes[idx].to(device))
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -170,18 +177,21 @@ def _train_class_head(result: TrainResult, held: Samples, config: Config, genera
 
 @torch.no_grad()
 def _frozen_features(model: MultiTaskNet, held: Samples, norm: Normalisation,
-                     device: torch.device, batch_size: int) -> torch.Tensor:
+                     device: torch.device, batch_size: int,
+                     precision: str = "fp32") -> torch.Tensor:
     """The frozen trunk's [visual, speed] features of the held-out split, computed once: they
     give the regression heads' predictions (the class labels) and the class head's inputs for
-    all its epochs (no augmentation, as at inference)."""
+    all its epochs (no augmentation, as at inference), in ``precision`` as at inference and
+    returned as float32."""
     model.eval()
     images, speeds = torch.from_numpy(held.images), norm.speeds(held.speeds)
-    chunks = [
-        model.features(image_batch(images[i : i + 4 * batch_size], device),
-                       speeds[i : i + 4 * batch_size].to(device))
-        for i in range(0, len(held), 4 * batch_size)
-    ]
-    return torch.cat(chunks)
+    with autocast(precision, device):
+        chunks = [
+            model.features(image_batch(images[i : i + 4 * batch_size], device),
+                           speeds[i : i + 4 * batch_size].to(device))
+            for i in range(0, len(held), 4 * batch_size)
+        ]
+    return torch.cat(chunks).float()
 
 
 def _clone(policy: Policy) -> MultiTaskNet:
@@ -196,4 +206,5 @@ def untrained_policy(config: Config, generator: torch.Generator, samples: Sample
     model = build_model(config.model, generator, samples.images.shape[1:3])
     device = resolve_device(config.train.device)
     norm = Normalisation.fit(samples.actions)
-    return Policy(model, norm, config.model, config.to_dict(), device)
+    return Policy(model, norm, config.model, config.to_dict(), device,
+                  precision=resolve_precision(config.train.precision, device))

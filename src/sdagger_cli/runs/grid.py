@@ -43,8 +43,9 @@ class Job:
 
 def job_config(job: Job):
     from sdagger_cli.config.load import load_config
+    from sdagger_cli.runs.loop import resolve_hardware
 
-    return load_config([*job.overrides], algo=job.algo)
+    return resolve_hardware(load_config([*job.overrides], algo=job.algo))
 
 
 def run_job(job: Job) -> dict:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import time
 from contextlib import nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 
@@ -30,7 +30,9 @@ from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write_npz
 from sdagger_cli.learning.checkpoint import load_learner, save_learner
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, torch_threads, validation_report
-from sdagger_cli.learning.policy import Learner
+from sdagger_cli.learning.members import resolve_member_workers
+from sdagger_cli.learning.policy import Learner, resolve_device
+from sdagger_cli.learning.precision import resolve_precision
 from sdagger_cli.progress import progress_bar
 from sdagger_cli.runs.records import (
     IterationRow,
@@ -50,6 +52,16 @@ def build_algorithm(config: Config) -> Algorithm:
     """The algorithm named by ``config.loop.algo``, its parameters checked up front."""
     cls = get_algorithm(config.loop.algo)
     return cls(config, parse_params(cls.Params, config.algo, cls.name))
+
+
+def resolve_hardware(config: Config) -> Config:
+    """``config`` with what the machine decides written in, as the run's config.yaml records
+    it: ``train.precision`` (auto: fp32 or bf16) and ``train.member_workers`` (null: a
+    count)."""
+    train = config.train
+    precision = resolve_precision(train.precision, resolve_device(train.device))
+    return replace(config, train=replace(train, precision=precision,
+                                         member_workers=resolve_member_workers(config)))
 
 
 TRAIN_TRACK = "train"
@@ -81,6 +93,7 @@ def run_experiment(config: Config, seed: int, results: Path, resume: bool = Fals
     checked (:func:`preflight`) before anything is written."""
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise UserInputError(f"--seed must be a non-negative integer, got {seed!r}")
+    config = resolve_hardware(config)
     algorithm = preflight(config)
     run = RunDir.of(results, algorithm.name, seed)
     run.check(resume, force)

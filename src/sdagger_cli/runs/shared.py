@@ -12,9 +12,8 @@ import dataclasses
 import hashlib
 import json
 import shutil
+from contextlib import ExitStack
 from pathlib import Path
-
-import torch
 
 from sdagger_cli.config.schema import Config
 from sdagger_cli.data.collect import collect_expert_data
@@ -23,6 +22,7 @@ from sdagger_cli.data.store import Dataset
 from sdagger_cli.io import atomic_write_json
 from sdagger_cli.learning.checkpoint import load_checkpoint, save_checkpoint
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, validation_report
+from sdagger_cli.learning.members import resolve_member_workers, train_members
 from sdagger_cli.learning.policy import Policy
 from sdagger_cli.learning.train import train_policy
 from sdagger_cli.runs.rundir import LockBusy, SharedDir
@@ -37,6 +37,7 @@ def shared_key(config: Config) -> str:
     """What the shared start depends on: the config (less the loop and the algorithm) and the
     source of :data:`SHARED_START_PACKAGES` and ``labels.py``."""
     parts = {k: v for k, v in config.to_dict().items() if k not in ("loop", "algo", "seed")}
+    parts["train"] = {k: v for k, v in parts["train"].items() if k != "member_workers"}
     parts["loop"] = {"validation_samples": config.loop.validation_samples}
     digest = hashlib.sha256(json.dumps(parts, sort_keys=True).encode())
     package = Path(__file__).resolve().parent.parent
@@ -90,31 +91,38 @@ def shared_members(config: Config, seed: int, results: Path, d0: Samples,
     """Policies trained on D0, one from each of ``member_seeds``: an ensemble's extra initial
     members (algorithms.ensembledagger), each trained once per seed, configuration and member
     seed and kept in the shared start, so that a second ensemble algorithm, a rerun or a
-    resume loads it. Two processes that need them at once (EnsembleDAgger and ThriftyDAgger of
-    a seed, started side by side) split the work: each trains the next member that nobody
-    holds, and waits only for those another process is still training. Always returned as
-    loaded from disk, as pi_0 is."""
+    resume loads it. A process takes as many members as it has member workers
+    (learning.members) among those nobody holds and trains them side by side; two processes
+    that need them at once (EnsembleDAgger and ThriftyDAgger of a seed, started side by side)
+    so split the work, and each waits only for those another process is still training.
+    Always returned as loaded from disk, as pi_0 is."""
     shared = SharedDir.of(results, shared_key(config), seed)
     pending = [s for s in member_seeds if not shared.member(s).exists()]
+    workers = resolve_member_workers(config, len(pending) or 1)
     while pending:
-        for member_seed in list(pending):
-            try:
-                with shared.member_locked(member_seed, wait=False):
-                    _train_member(config, seed, d0, member_seed, shared)
-                pending.remove(member_seed)
-            except LockBusy:
-                continue
-        if pending:  # every one left is being trained elsewhere: wait for the first
+        with ExitStack() as held:
+            mine = []
+            for member_seed in pending:
+                if len(mine) == workers:
+                    break
+                try:
+                    held.enter_context(shared.member_locked(member_seed, wait=False))
+                    mine.append(member_seed)
+                except LockBusy:
+                    continue
+            _train_members(config, seed, d0, mine, shared)
+        pending = [s for s in pending if s not in mine]
+        if pending and not mine:  # every one left is being trained elsewhere: wait
             with shared.member_locked(pending[0]):
-                _train_member(config, seed, d0, pending[0], shared)  # if its trainer died
+                _train_members(config, seed, d0, [pending[0]], shared)  # if its trainer died
             pending.pop(0)
     return [load_checkpoint(shared.member(s), config.train.device) for s in member_seeds]
 
 
-def _train_member(config: Config, seed: int, d0: Samples, member_seed: int,
-                  shared: SharedDir) -> None:
-    """Train and save one member unless it is there already (call with its lock held)."""
-    path = shared.member(member_seed)
-    if not path.exists():
-        policy = train_policy(d0, config, torch.Generator().manual_seed(member_seed)).policy
-        save_checkpoint(policy, path, {"seed": seed, "member_seed": member_seed})
+def _train_members(config: Config, seed: int, d0: Samples, member_seeds: list[int],
+                   shared: SharedDir) -> None:
+    """Train and save the members not there already (call with their locks held)."""
+    todo = [s for s in member_seeds if not shared.member(s).exists()]
+    for member_seed, policy in zip(todo, train_members(d0, config, todo), strict=True):
+        save_checkpoint(policy, shared.member(member_seed),
+                        {"seed": seed, "member_seed": member_seed})

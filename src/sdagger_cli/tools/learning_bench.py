@@ -1,10 +1,13 @@
 """Speed and learning checks of the learning core (issue: Speed, Learning must work).
 
 ``bench_learning(config)``: train samples/s through the real pipeline (train.train_policy:
-uint8 batches, /255, brightness augmentation, NAdam) and through a plain PyTorch loop over the
-same network on in-memory float tensors, in the same process; the FLOP utilisation of the real
-pipeline (its FLOP/s over an fp32 matmul peak measured in the same run, on the same threads);
-and the seconds to evaluate 10000 closed-loop samples (render, expert, policy inference).
+uint8 batches, /255, brightness augmentation, NAdam) in fp32 and in bf16 (``train.precision``)
+and their ratio, and through a plain PyTorch loop over the same network on in-memory float
+tensors, in the same process; the FLOP utilisation of the real pipeline (its FLOP/s over the
+matmul peak of the precision in use, fp32 and bf16 peaks both measured in the same run, on the
+same threads); the inference rate of Policy.act by batch (the eval batch ``eval.cars`` among
+them) on one thread, as evaluation and rollouts run it; and the seconds to evaluate 10000
+closed-loop samples (render, expert, policy inference).
 
 ``check_learning(config)``: BC on D0, then the mean l2 on the train track of the trained and of
 an untrained network, the trained one's closed-loop figures (off-road per km, ...) and
@@ -39,6 +42,7 @@ from sdagger_cli.errors import UserInputError
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, lap_test, torch_threads
 from sdagger_cli.learning.model import build_model, multitask_loss
 from sdagger_cli.learning.policy import Normalisation, resolve_device
+from sdagger_cli.learning.precision import cpu_has_bf16, resolve_precision
 from sdagger_cli.learning.train import train_policy, untrained_policy
 
 
@@ -58,10 +62,11 @@ def train_flops_per_sample(config: Config, roi_shape=(59, 255)) -> float:
     return counter.get_total_flops() / batch
 
 
-def matmul_peak_flops(seconds: float = 1.0, n: int = 1024) -> float:
-    """fp32 FLOP/s of an n x n torch.mm on the current torch threads: the best of repeated
-    timed rounds of 4 products, after one warm-up (2 n^3 FLOPs a product)."""
-    a, b = torch.rand(n, n), torch.rand(n, n)
+def matmul_peak_flops(seconds: float = 1.0, n: int = 1024,
+                      dtype: torch.dtype = torch.float32) -> float:
+    """FLOP/s of an n x n torch.mm in ``dtype`` on the current torch threads: the best of
+    repeated timed rounds of 4 products, after one warm-up (2 n^3 FLOPs a product)."""
+    a, b = torch.rand(n, n).to(dtype), torch.rand(n, n).to(dtype)
     torch.mm(a, b)
     best, start = 0.0, time.perf_counter()
     while time.perf_counter() - start < seconds:
@@ -98,30 +103,76 @@ def reference_samples_per_s(samples, config: Config, epochs: int, generator) -> 
     return epochs * len(samples) / (time.perf_counter() - start)
 
 
-def bench_learning(config: Config, samples: int = 1600, repeats: int = 2) -> dict:
-    """train_samples_per_s, train_reference_samples_per_s (best of ``repeats``, interleaved),
-    train_flop_utilization (the real pipeline's FLOP/s over matmul_peak_gflops, both on the
-    same threads), eval_10k_s; training on min(2, cpus) torch threads."""
+INFER_BATCHES = (1, 4, 8, 16, 32)
+"""Batches of the inference bench (``eval.cars`` is added when not among them)."""
+
+
+def inference_samples_per_s(policy, data, batch: int, seconds: float = 0.5) -> float:
+    """Policy.act's samples/s on batches of ``batch`` stored frames (numpy in, numpy out, as a
+    Fleet calls it), on the current torch threads: the best of timed rounds of 8 calls."""
+    frames, speeds = data.images[:batch], data.speeds[:batch]
+    policy.act(frames, speeds)
+    best, start = 0.0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        began = time.perf_counter()
+        for _ in range(8):
+            policy.act(frames, speeds)
+        best = max(best, 8 * batch / (time.perf_counter() - began))
+    return best
+
+
+def _median(values: list[float]) -> float:
+    return float(np.median(values))
+
+
+def bench_learning(config: Config, samples: int = 1600, repeats: int = 3,
+                   eval_samples: int = 10000) -> dict:
+    """train_samples_per_s (in ``train.precision``), train_samples_per_s_fp32 / _bf16 and
+    train_bf16_over_fp32 (medians of ``repeats``, interleaved), train_reference_samples_per_s,
+    train_flop_utilization (the real pipeline's FLOP/s over the matmul peak of the precision
+    in use, both on the same threads), matmul_peak_gflops (fp32) and matmul_peak_gflops_bf16,
+    infer_samples_per_s at the eval batch and infer_samples_per_s_by_batch, eval_10k_s;
+    training on min(2, cpus) torch threads, inference on one."""
     rng = np.random.default_rng(config.seed)
     data = collect_expert_data(config, samples, rng)
-    quick = replace(config, train=replace(config.train, epochs=1, class_holdout=0.0))
-    real, reference = [], []
+    precision = resolve_precision(config.train.precision, resolve_device(config.train.device))
+    quick = {p: replace(config, train=replace(config.train, epochs=1, class_holdout=0.0,
+                                              precision=p)) for p in ("fp32", "bf16")}
+    rates: dict[str, list[float]] = {"fp32": [], "bf16": []}
+    reference, policies = [], {}
     flops = train_flops_per_sample(config, data.images.shape[1:3])
     with torch_threads(min(2, os.cpu_count() or 1)):
-        peak = matmul_peak_flops()
+        peak = {"fp32": matmul_peak_flops(), "bf16": matmul_peak_flops(dtype=torch.bfloat16)}
         for repeat in range(repeats):
             generator = torch.Generator().manual_seed(config.seed + repeat)
-            reference.append(reference_samples_per_s(data, quick, 1, generator))
-            result = train_policy(data, quick, generator)
-            real.append(result.train_samples_per_s)
-    evaluation = evaluate_closed_loop(result.policy, config, rng, samples=10000)
+            reference.append(reference_samples_per_s(data, quick["fp32"], 1, generator))
+            for name in ("fp32", "bf16") if repeat % 2 == 0 else ("bf16", "fp32"):
+                generator = torch.Generator().manual_seed(config.seed + repeat)
+                result = train_policy(data, quick[name], generator)
+                rates[name].append(result.train_samples_per_s)
+                policies[name] = result.policy
+    batches = sorted({*INFER_BATCHES, config.eval.cars})
+    with torch_threads(1):
+        by_batch = {name: {str(b): round(inference_samples_per_s(policy, data, b), 1)
+                           for b in batches} for name, policy in policies.items()}
+    evaluation = evaluate_closed_loop(policies[precision], config, rng, samples=eval_samples)
+    train_rate = {name: _median(values) for name, values in rates.items()}
     return {
-        "train_samples_per_s": round(max(real), 1),
-        "train_reference_samples_per_s": round(max(reference), 1),
-        "train_pipeline_ratio": round(max(real) / max(reference), 3),
+        "train_precision": precision,
+        "train_samples_per_s": round(train_rate[precision], 1),
+        "train_samples_per_s_fp32": round(train_rate["fp32"], 1),
+        "train_samples_per_s_bf16": round(train_rate["bf16"], 1),
+        "train_bf16_over_fp32": round(train_rate["bf16"] / train_rate["fp32"], 3),
+        "train_reference_samples_per_s": round(_median(reference), 1),
+        "train_pipeline_ratio": round(train_rate["fp32"] / _median(reference), 3),
         "train_mflop_per_sample": round(flops / 1e6, 2),
-        "matmul_peak_gflops": round(peak / 1e9, 1),
-        "train_flop_utilization": round(max(real) * flops / peak, 3),
+        "matmul_peak_gflops": round(peak["fp32"] / 1e9, 1),
+        "matmul_peak_gflops_bf16": round(peak["bf16"] / 1e9, 1),
+        "train_flop_utilization": round(train_rate[precision] * flops / peak[precision], 3),
+        "cpu_native_bf16": cpu_has_bf16(),
+        "infer_batch": config.eval.cars,
+        "infer_samples_per_s": by_batch[precision][str(config.eval.cars)],
+        "infer_samples_per_s_by_batch": by_batch,
         "eval_10k_s": round(evaluation["wall_s"], 2),
     }
 
