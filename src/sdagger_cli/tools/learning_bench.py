@@ -42,7 +42,7 @@ from sdagger_cli.errors import UserInputError
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, lap_test, torch_threads
 from sdagger_cli.learning.model import build_model, multitask_loss
 from sdagger_cli.learning.policy import Normalisation, resolve_device
-from sdagger_cli.learning.precision import cpu_has_bf16, resolve_precision
+from sdagger_cli.learning.precision import cpu_has_bf16, device_has_bf16, resolve_precision
 from sdagger_cli.learning.train import train_policy, untrained_policy
 
 
@@ -135,7 +135,12 @@ def bench_learning(config: Config, samples: int = 1600, repeats: int = 3,
     training on min(2, cpus) torch threads, inference on one."""
     rng = np.random.default_rng(config.seed)
     data = collect_expert_data(config, samples, rng)
-    precision = resolve_precision(config.train.precision, resolve_device(config.train.device))
+    device = resolve_device(config.train.device)
+    precision = resolve_precision(config.train.precision, device)
+    # Emulated bf16 (a CPU without AMX or AVX512-BF16) is ~10x slower than fp32: time it on a
+    # fifth of the samples (the same batches, so the same samples/s), not for minutes.
+    subset = {"fp32": data, "bf16": data if device_has_bf16(device) else
+              data.take(np.arange(min(len(data), max(samples // 5, 2 * config.train.batch_size))))}
     quick = {p: replace(config, train=replace(config.train, epochs=1, class_holdout=0.0,
                                               precision=p)) for p in ("fp32", "bf16")}
     rates: dict[str, list[float]] = {"fp32": [], "bf16": []}
@@ -148,7 +153,7 @@ def bench_learning(config: Config, samples: int = 1600, repeats: int = 3,
             reference.append(reference_samples_per_s(data, quick["fp32"], 1, generator))
             for name in ("fp32", "bf16") if repeat % 2 == 0 else ("bf16", "fp32"):
                 generator = torch.Generator().manual_seed(config.seed + repeat)
-                result = train_policy(data, quick[name], generator)
+                result = train_policy(subset[name], quick[name], generator)
                 rates[name].append(result.train_samples_per_s)
                 policies[name] = result.policy
     batches = sorted({*INFER_BATCHES, config.eval.cars})
