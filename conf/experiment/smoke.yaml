@@ -16,6 +16,7 @@ train:
   epochs: 2
   class_epochs: 2
   holdout_block: 20
+  member_workers: 1  # members this tiny train in well under a second: no worker processes
 loop:
   iterations: 2
   queries_per_iteration: 16

@@ -67,13 +67,19 @@ def matmul_peak_flops(seconds: float = 1.0, n: int = 1024,
     """FLOP/s of an n x n torch.mm in ``dtype`` on the current torch threads: the best of
     repeated timed rounds of 4 products, after one warm-up (2 n^3 FLOPs a product)."""
     a, b = torch.rand(n, n).to(dtype), torch.rand(n, n).to(dtype)
-    torch.mm(a, b)
+    return best_rate(lambda: torch.mm(a, b), 2 * n**3, 4, seconds)
+
+
+def best_rate(work, units: float, calls: int, seconds: float) -> float:
+    """Units per second of ``work`` (``units`` a call): one warm-up call, then the best of
+    timed rounds of ``calls`` calls for ``seconds`` (at least one round)."""
+    work()
     best, start = 0.0, time.perf_counter()
     while time.perf_counter() - start < seconds:
         began = time.perf_counter()
-        for _ in range(4):
-            torch.mm(a, b)
-        best = max(best, 4 * 2 * n**3 / (time.perf_counter() - began))
+        for _ in range(calls):
+            work()
+        best = max(best, calls * units / (time.perf_counter() - began))
     return best
 
 
@@ -111,14 +117,7 @@ def inference_samples_per_s(policy, data, batch: int, seconds: float = 0.5) -> f
     """Policy.act's samples/s on batches of ``batch`` stored frames (numpy in, numpy out, as a
     Fleet calls it), on the current torch threads: the best of timed rounds of 8 calls."""
     frames, speeds = data.images[:batch], data.speeds[:batch]
-    policy.act(frames, speeds)
-    best, start = 0.0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        began = time.perf_counter()
-        for _ in range(8):
-            policy.act(frames, speeds)
-        best = max(best, 8 * batch / (time.perf_counter() - began))
-    return best
+    return best_rate(lambda: policy.act(frames, speeds), batch, 8, seconds)
 
 
 def _median(values: list[float]) -> float:
