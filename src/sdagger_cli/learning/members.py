@@ -67,10 +67,16 @@ def train_members(samples: Samples, config: Config, seeds: list[int],
                     zip(seeds, inits, strict=True)]
     tasks = [[(k, seeds[k], _pack(inits[k])) for k in range(w, len(seeds), workers)]
              for w in range(workers)]
-    futures = [_pool(workers).submit(_train_chunk, samples, config, chunk) for chunk in tasks]
+    pool = _pool(workers)
     trained: dict[int, bytes] = {}
-    for future in futures:
-        trained.update(future.result())
+    try:
+        futures = [pool.submit(_train_chunk, samples, config, chunk) for chunk in tasks]
+        for future in futures:
+            trained.update(future.result())
+    except BaseException:  # a dead or interrupted pool is not reused: the next call starts one
+        _POOL.pop(workers, None)
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
     return [_unpack(trained[k], config) for k in range(len(seeds))]
 
 
