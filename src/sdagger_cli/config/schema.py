@@ -320,7 +320,9 @@ class EvalConfig:
     samples: int = 10000
     """Steps the learned policy drives alone (the paper's 10000 samples)."""
     cars: int = 4
-    """Cars driving side by side (one batched inference per step), samples / cars steps each."""
+    """Cars driving side by side (one batched inference per step), samples / cars steps each.
+    16 (with ``loop.rollout_cars=16``) is the fast variant: 1.3x to 1.6x the inference rate of
+    4, but other cars visit other states, so the metrics move."""
 
     def validate(self) -> None:
         positive("eval", self, "samples", "cars")
@@ -356,7 +358,8 @@ class LoopConfig:
     about 10x what an iteration needs under ``calibrated``. An iteration that ends on it is
     logged as ``capped`` in iterations.csv, summary.json and the report."""
     rollout_cars: int = 4
-    """Cars driving side by side in the aggregation rollouts (one batched inference per step)."""
+    """Cars driving side by side in the aggregation rollouts (one batched inference per step),
+    decided in a fixed order (car 0, 1, ...), so the query budget is exact whatever the count."""
     protocol: str = "paper"
     """How the interactive algorithms decide to hand over. ``paper``: each one's own fixed rule
     (SafeDAgger and Selective SafeDAgger P(unsafe) > 0.5, EnsembleDAgger's doubt threshold);
