@@ -130,7 +130,8 @@ def test_bench_reports_both_precisions(config):
     assert figures["train_precision"] == "fp32"
     assert figures["train_samples_per_s"] == figures["train_samples_per_s_fp32"]
     assert figures["train_bf16_over_fp32"] == pytest.approx(
-        figures["train_samples_per_s_bf16"] / figures["train_samples_per_s_fp32"], abs=2e-3)
+        figures["train_samples_per_s_bf16"] / figures["train_samples_per_s_fp32"],
+        rel=0.02)  # both rates are rounded to 0.1 samples/s, the ratio is not
     assert 0 < figures["train_flop_utilization"] < 1
     by_batch = figures["infer_samples_per_s_by_batch"]
     assert set(by_batch) == {"fp32", "bf16"}
