@@ -11,3 +11,5 @@ class_epochs: 10
 class_lr: 1.0e-5
 device: auto
 threads: 1            # torch CPU threads for training, the same for run and compare
+precision: fp32       # fp32 | bf16 | auto (bf16 where the CPU has AMX/AVX512-BF16 or CUDA has bf16)
+member_workers: 1     # processes training an ensemble's members (1 thread each); null: one per core

@@ -166,9 +166,11 @@ def flat_config(tree: dict, where: str = "the config") -> dict:
 
 def recorded_config(tree: dict, where: str = "the config") -> dict:
     """A run's config.yaml as ``{dotted key: value}`` (:func:`flat_config`), with what a record
-    made before a key existed means: no ``protocol_version`` is version 1."""
+    made before a key existed means: no ``protocol_version`` is version 1, no ``train.precision``
+is fp32."""
     flat = flat_config(tree, where)
     flat.setdefault("protocol_version", 1)
+    flat.setdefault("train.precision", "fp32")  # the only precision before the key existed
     return flat
 
 

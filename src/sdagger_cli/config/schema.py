@@ -21,6 +21,8 @@ from sdagger_cli.errors import UserInputError
 
 CAMERAS = ("front", "left", "right")
 PROTOCOLS = ("paper", "calibrated")
+PRECISIONS = ("fp32", "bf16", "auto")
+"""``train.precision``'s values (learning.precision)."""
 
 PROTOCOL_VERSION = 2
 """The version of what a seed computes: bumped by any change that moves a metric of a run made
@@ -408,9 +410,24 @@ class TrainConfig:
     on any machine: results are bit-identical only at the same thread count, and the committed
     records ran at 1 (compare, 2 cpus / 2 workers). Recorded in config.yaml; --resume compares
     it."""
+    precision: str = "fp32"
+    """Forward passes of training, rollouts and evaluation: fp32 (the default); bf16 (our
+    variant: bfloat16 autocast, float32 master weights and optimiser state; the losses, the
+    LSTM and the class probabilities stay fp32; it moves the metrics); or auto: bf16 where the
+    hardware has it natively (a CPU with AMX or AVX512-BF16, a CUDA device with bf16), else
+    fp32. A run records the precision it resolved to in its config.yaml."""
+    member_workers: int | None = ranged(1, 1, 256)
+    """Processes that train an ensemble's members side by side (learning.members), one torch
+    thread each, in [1, 256]; 1 (the default): one after another in the run's process, still
+    on one thread each; null: one per CPU core, at most the members (1 on CUDA). Members are
+    bit-identical whatever the value, so it is not compared on resume (RUN_ONLY_KEYS). 2 paid
+    only at full scale on free cores (docs/speed.md)."""
 
     def validate(self) -> None:
         check_ranges("train", self)
+        if self.precision not in PRECISIONS:
+            raise UserInputError(f"config: train.precision must be one of "
+                                 f"{', '.join(PRECISIONS)}, got {self.precision!r}")
         name, _, index = self.device.partition(":")
         if not (self.device in ("auto", "cpu", "cuda")
                 or (name == "cuda" and index.isascii() and index.isdigit())):
@@ -427,7 +444,9 @@ class EvalConfig:
     """Steps the learned policy drives alone (the paper's 10000 samples), in [1, 1e7]."""
     cars: int = ranged(4, 1, 256)
     """Cars driving side by side (one batched inference per step), samples / cars steps each;
-    in [1, 256] and at most ``samples`` (and ``loop.stress_samples``)."""
+    in [1, 256] and at most ``samples`` (and ``loop.stress_samples``). 16 (with
+    ``loop.rollout_cars=16``) is the fast variant: 1.3x to 1.6x the inference rate of 4, but
+    other cars visit other states, so the metrics move."""
 
     def validate(self) -> None:
         check_ranges("eval", self)
@@ -469,7 +488,8 @@ class LoopConfig:
     never unsafe, about 10x what an iteration needs under ``calibrated``. An iteration that
     ends on it is logged as ``capped`` in iterations.csv, summary.json and the report."""
     rollout_cars: int = ranged(4, 1, 256)
-    """Cars driving side by side in the aggregation rollouts (one batched inference per step);
+    """Cars driving side by side in the aggregation rollouts (one batched inference per step),
+    decided in a fixed order (car 0, 1, ...), so the query budget is exact whatever the count;
     in [1, 256]."""
     protocol: str = "paper"
     """How the interactive algorithms decide to hand over. ``paper``: each one's own fixed rule
@@ -498,7 +518,7 @@ class LoopConfig:
 LOGGERS = ("none", "tensorboard")
 """The values of :attr:`Config.logger`."""
 
-RUN_ONLY_KEYS = ("logger",)
+RUN_ONLY_KEYS = ("logger", "train.member_workers")
 """Settings that change no metric: a run resumes, and compare reuses it, whatever they are."""
 
 

@@ -29,7 +29,9 @@ from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write_npz
 from sdagger_cli.learning.checkpoint import load_learner, save_learner
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, torch_threads, validation_report
-from sdagger_cli.learning.policy import Learner
+from sdagger_cli.learning.members import resolve_member_workers
+from sdagger_cli.learning.policy import Learner, resolve_device
+from sdagger_cli.learning.precision import resolve_precision
 from sdagger_cli.progress import progress_bar
 from sdagger_cli.runs.records import (
     IterationRow,
@@ -51,6 +53,16 @@ def build_algorithm(config: Config) -> Algorithm:
     """The algorithm named by ``config.loop.algo``, its parameters checked up front."""
     cls = get_algorithm(config.loop.algo)
     return cls(config, parse_params(cls.Params, config.algo, cls.name))
+
+
+def resolve_hardware(config: Config) -> Config:
+    """``config`` with what the machine decides written in, as the run's config.yaml records
+    it: ``train.precision`` (auto: fp32 or bf16) and ``train.member_workers`` (null: a
+    count)."""
+    train = config.train
+    precision = resolve_precision(train.precision, resolve_device(train.device))
+    return replace(config, train=replace(train, precision=precision,
+                                         member_workers=resolve_member_workers(config)))
 
 
 TRAIN_TRACK = "train"
@@ -109,7 +121,7 @@ def run_experiment(config: Config, seed: int, results: Path, resume: bool = Fals
     (config.yaml records the seed that ran), and torch trains on ``train.threads`` threads."""
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise UserInputError(f"--seed must be a non-negative integer, got {seed!r}")
-    config = with_seed(config, seed)
+    config = resolve_hardware(with_seed(config, seed))
     algorithm = preflight(config)
     run = RunDir.of(results, algorithm.name, seed)
     run.check(resume, force)
