@@ -11,15 +11,17 @@ import numpy as np
 import pytest
 
 import sdagger_cli.algorithms as algorithms
-from sdagger_cli.algorithms import available, get_algorithm, register, titles
+from sdagger_cli.algorithms import available, get_algorithm, register, rollout, titles
 from sdagger_cli.algorithms.base import (
     Algorithm,
     Decision,
+    Plan,
     StepView,
+    ThresholdPlan,
     calibrated_threshold,
-    drive_alone,
 )
-from sdagger_cli.algorithms.selective import choose_classes
+from sdagger_cli.algorithms.dagger import DaggerPlan
+from sdagger_cli.algorithms.selective import SelectivePlan, choose_classes
 from sdagger_cli.config.load import load_config, parse_params
 from sdagger_cli.config.schema import LabelsConfig
 from sdagger_cli.errors import UserInputError
@@ -136,39 +138,44 @@ SELECTIVE_VALIDATION = {"per_class": per_class({"HL": 2.0, "HR": 1.0, "LL": 0.5,
 
 @pytest.fixture(scope="module")
 def selective():
-    """Selective SafeDAgger at the paper's operating point, P(safe) >= 0.5."""
+    """Selective SafeDAgger at the paper's operating point, P(safe) >= 0.5, and its plan."""
     algo = make("selective", {"unsafe_threshold": 0.5})
-    info = algo.begin_iteration(1, SELECTIVE_VALIDATION)
-    assert info == {"dominant": "HL;HR", "allowable": "LL;HL;LS", "threshold": 0.5}
-    return algo
+    plan = algo.begin_iteration(1, SELECTIVE_VALIDATION, None)
+    assert plan == SelectivePlan(dominant=(HL, HR), allowable=(LL, HL, LS), threshold=0.5)
+    assert plan.log() == {"dominant": "HL;HR", "allowable": "LL;HL;LS", "threshold": 0.5}
+    return algo, plan
 
 
 def test_selective_dominant_class_hands_over_and_queries(selective):
+    algo, plan = selective
     for cls in (HL, HR):  # HL is dominant *and* allowable: dominant wins
         expert = CountingExpert()
-        decision = selective.decide(view(probs(cls), expert=expert))
+        decision = algo.decide(view(probs(cls), expert=expert), plan)
         assert decision == Decision(expert_drives=True, query=True, trigger_class=cls)
         assert expert.calls == 0  # deciding needs no expert call
 
 
 def test_selective_safe_and_allowable_classes_let_the_policy_drive(selective):
+    algo, plan = selective
     for cls in (SAFE, LL, LS):
         expert = CountingExpert()
-        decision = selective.decide(view(probs(cls), expert=expert))
+        decision = algo.decide(view(probs(cls), expert=expert), plan)
         assert decision.expert_drives is False and decision.query is False
         assert decision.trigger_class == -1
         assert expert.calls == 0
 
 
 def test_selective_other_unsafe_classes_hand_over_and_query(selective):
+    algo, plan = selective
     for cls in (LR, HS):
-        decision = selective.decide(view(probs(cls)))
+        decision = algo.decide(view(probs(cls)), plan)
         assert decision == Decision(expert_drives=True, query=True, trigger_class=cls)
 
 
 def test_selective_predicted_class_is_safe_first_then_the_likeliest_unsafe(selective):
     """The paper's sequential labels: safe iff P(safe) >= 0.5; otherwise the most probable
     unsafe class (ties by class order), even when P(safe) is the single largest entry."""
+    algo, plan = selective
     cases = [
         ([0.5, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0], SAFE),
         ([0.9, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0], SAFE),
@@ -180,7 +187,7 @@ def test_selective_predicted_class_is_safe_first_then_the_likeliest_unsafe(selec
     for p, expected in cases:
         step = view(np.array(p))
         assert step.predicted_class == expected, p
-        decision = selective.decide(step)
+        decision = algo.decide(step, plan)
         if expected in (SAFE, LL, LS):  # safe or allowable (not dominant)
             assert decision == Decision(expert_drives=False, query=False), p
         else:
@@ -190,24 +197,35 @@ def test_selective_predicted_class_is_safe_first_then_the_likeliest_unsafe(selec
 def test_selective_recomputes_its_classes_each_iteration():
     algo = make("selective", {"dominant_classes": 1, "allowable_l2": 0.5,
                               "unsafe_threshold": 0.5})
-    algo.begin_iteration(1, {"per_class": per_class({"LS": 1.0}, {"HS": 0.4})})
-    assert algo.decide(view(probs(LS))).trigger_class == LS
-    assert algo.decide(view(probs(HS))).query is False
-    assert algo.decide(view(probs(LL))).query is True
-    info = algo.begin_iteration(2, {"per_class": per_class({"LL": 1.0}, {"LS": 0.1})})
-    assert info == {"dominant": "LL", "allowable": "LS", "threshold": 0.5}
-    assert algo.decide(view(probs(LS))).query is False
-    assert algo.decide(view(probs(HS))).trigger_class == HS
+    plan = algo.begin_iteration(1, {"per_class": per_class({"LS": 1.0}, {"HS": 0.4})}, None)
+    assert algo.decide(view(probs(LS)), plan).trigger_class == LS
+    assert algo.decide(view(probs(HS)), plan).query is False
+    assert algo.decide(view(probs(LL)), plan).query is True
+    plan = algo.begin_iteration(2, {"per_class": per_class({"LL": 1.0}, {"LS": 0.1})}, None)
+    assert plan.log() == {"dominant": "LL", "allowable": "LS", "threshold": 0.5}
+    assert algo.decide(view(probs(LS)), plan).query is False
+    assert algo.decide(view(probs(HS)), plan).trigger_class == HS
+
+
+def test_a_selective_plan_built_directly_decides_as_one_from_begin_iteration():
+    """The plan is all decide reads: one constructed by hand decides the same."""
+    algo = make("selective")
+    plan = SelectivePlan(dominant=(HS,), allowable=(LL,), threshold=0.2)
+    assert plan.queried(HS) and plan.queried(HR) and not plan.queried(LL)
+    assert algo.decide(view(safe_probs(0.85)), plan).query is False  # P(unsafe) 0.15 <= 0.2
+    assert algo.decide(view(probs(HS, 0.3)), plan).trigger_class == HS
+    assert algo.decide(view(probs(LL, 0.3)), plan).query is False
 
 
 # ------------------------------------------------------------------------------ safedagger
 
 
 def fixed_safedagger(threshold: float = 0.5):
-    """SafeDAgger with a fixed threshold (0.5: Zhang and Cho's P(safe) >= 0.5), ready to decide."""
+    """SafeDAgger with a fixed threshold (0.5: Zhang and Cho's P(safe) >= 0.5), and its plan."""
     algo = make("safedagger", {"unsafe_threshold": threshold})
-    assert algo.begin_iteration(1, {}) == {"threshold": threshold}
-    return algo
+    plan = algo.begin_iteration(1, {}, None)
+    assert plan == ThresholdPlan(threshold) and plan.log() == {"threshold": threshold}
+    return algo, plan
 
 
 def safe_probs(p_safe: float) -> np.ndarray:
@@ -220,31 +238,32 @@ def safe_probs(p_safe: float) -> np.ndarray:
     (1.0, False),
 ])
 def test_safedagger_hands_over_exactly_when_p_unsafe_exceeds_threshold(p_safe, hands_over):
-    algo = fixed_safedagger()
+    algo, plan = fixed_safedagger()
     expert = CountingExpert()
-    decision = algo.decide(view(safe_probs(p_safe), expert=expert))
+    decision = algo.decide(view(safe_probs(p_safe), expert=expert), plan)
     assert decision.expert_drives is hands_over
     assert decision.query is hands_over
     assert expert.calls == 0
 
 
 def test_safedagger_and_the_predicted_class_agree_on_safe():
+    algo, plan = fixed_safedagger()
     for p_safe in (0.0, 0.3, 0.49, 0.4999, 0.5, 0.5001, 0.7, 1.0):
         step = view(safe_probs(p_safe))
-        assert fixed_safedagger().decide(step).query is (step.predicted_class != SAFE)
+        assert algo.decide(step, plan).query is (step.predicted_class != SAFE)
 
 
 def test_safedagger_collapses_the_unsafe_classes():
     # No single unsafe class beats "safe", but together they do: SafeDAgger is binary.
-    algo = fixed_safedagger()
+    algo, plan = fixed_safedagger()
     p = np.array([0.4, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1])
-    assert algo.decide(view(p)).expert_drives is True
+    assert algo.decide(view(p), plan).expert_drives is True
 
 
 def test_safedagger_threshold_is_a_parameter():
-    algo = fixed_safedagger(0.2)
-    assert algo.decide(view(safe_probs(0.79))).query is True
-    assert algo.decide(view(safe_probs(0.81))).query is False
+    algo, plan = fixed_safedagger(0.2)
+    assert algo.decide(view(safe_probs(0.79)), plan).query is True
+    assert algo.decide(view(safe_probs(0.81)), plan).query is False
 
 
 def stub_learner(class_probs: np.ndarray) -> StubPolicy:
@@ -275,16 +294,17 @@ def test_the_paper_protocol_is_the_default_and_never_drives_alone_to_calibrate()
     for name, threshold in (("safedagger", 0.5), ("selective", 0.5), ("ensembledagger", 0.05)):
         algo = make(name)
         validation = SELECTIVE_VALIDATION if name == "selective" else {}
-        assert algo.begin_iteration(1, validation, never)["threshold"] == threshold
+        assert algo.begin_iteration(1, validation, never).threshold == threshold
 
 
 def test_paper_protocol_safedagger_must_and_must_not_query():
     """A state the classifier calls unsafe (P(unsafe) 0.51) must be queried; one it calls safe
     (P(unsafe) 0.49) must not, however rarely it says unsafe."""
     algo = make("safedagger")
-    algo.begin_iteration(1, {})
-    assert algo.decide(view(safe_probs(0.49))) == Decision(expert_drives=True, query=True)
-    assert algo.decide(view(safe_probs(0.51))) == Decision(expert_drives=False, query=False)
+    plan = algo.begin_iteration(1, {}, None)
+    assert algo.decide(view(safe_probs(0.49)), plan) == Decision(expert_drives=True, query=True)
+    assert algo.decide(view(safe_probs(0.51)), plan) == Decision(expert_drives=False,
+                                                                 query=False)
 
 
 def test_calibrated_protocol_queries_a_state_the_paper_rule_would_not():
@@ -294,8 +314,8 @@ def test_calibrated_protocol_queries_a_state_the_paper_rule_would_not():
     learner = stub_learner(np.array([safe_probs(1.0 - p) for p in p_unsafe]))
     state = view(safe_probs(1.0 - 0.02))
     for algo, queried in ((make("safedagger"), False), (calibrated("safedagger", 0.2), True)):
-        algo.begin_iteration(1, {}, lambda: learner.predict(None))
-        assert algo.decide(state).query is queried
+        plan = algo.begin_iteration(1, {}, lambda: learner.predict(None))
+        assert algo.decide(state, plan).query is queried
 
 
 def test_safedagger_calibrates_its_threshold_on_the_learners_own_drive():
@@ -305,9 +325,9 @@ def test_safedagger_calibrates_its_threshold_on_the_learners_own_drive():
     p_unsafe = np.linspace(0.001, 0.02, 100)  # a classifier that never says unsafe at 0.5
     learner = stub_learner(np.array([safe_probs(1.0 - p) for p in p_unsafe]))
     algo = calibrated("safedagger", 0.2)
-    info = algo.begin_iteration(1, {}, lambda: learner.predict(None))
-    assert info["threshold"] == pytest.approx(np.quantile(p_unsafe, 0.8), abs=1e-6)
-    flagged = [algo.decide(view(safe_probs(1.0 - p))).query for p in p_unsafe]
+    plan = algo.begin_iteration(1, {}, lambda: learner.predict(None))
+    assert plan.log()["threshold"] == pytest.approx(np.quantile(p_unsafe, 0.8), abs=1e-6)
+    flagged = [algo.decide(view(safe_probs(1.0 - p)), plan).query for p in p_unsafe]
     assert np.mean(flagged) == pytest.approx(0.2, abs=0.011)
     assert flagged[-1] and not flagged[0]  # the least confident states are the ones queried
 
@@ -325,12 +345,12 @@ def test_selective_calibration_counts_only_states_it_would_query():
         rows.append(row)
     rows = np.array(rows)
     own_drive = stub_learner(rows).predict
-    info = algo.begin_iteration(1, SELECTIVE_VALIDATION, lambda: own_drive(None))
-    decisions = [algo.decide(view(row)) for row in rows]
+    plan = algo.begin_iteration(1, SELECTIVE_VALIDATION, lambda: own_drive(None))
+    decisions = [algo.decide(view(row), plan) for row in rows]
     queried = [d.query for d in decisions]
     assert np.mean(queried) == pytest.approx(0.25, abs=0.03)
     assert not any(q for q, row in zip(queried, rows, strict=True) if row[LL] > 0)  # allowable
-    assert 0.0 < info["threshold"] < 0.05
+    assert 0.0 < plan.threshold < 0.05
     assert {d.trigger_class for d in decisions if d.query} <= {HL, HR, LR}
 
 
@@ -338,13 +358,13 @@ def test_selective_calibration_floors_at_zero_when_few_states_can_be_queried():
     algo = calibrated("selective", 0.5)
     rows = np.array([probs(LL, 0.3)] * 9 + [probs(HR, 0.3)])  # only 10% queryable
     own_drive = stub_learner(rows).predict
-    info = algo.begin_iteration(1, SELECTIVE_VALIDATION, lambda: own_drive(None))
-    assert info["threshold"] == 0.0
+    plan = algo.begin_iteration(1, SELECTIVE_VALIDATION, lambda: own_drive(None))
+    assert plan.threshold == 0.0
     nearly_safe = np.zeros(7)
     nearly_safe[[SAFE, HR]] = 0.99, 0.01
-    assert algo.decide(view(nearly_safe)).query is True  # every queryable state is queried
+    assert algo.decide(view(nearly_safe), plan).query is True  # every queryable one is queried
     nearly_safe[[HR, LL]] = 0.0, 0.01
-    assert algo.decide(view(nearly_safe)).query is False
+    assert algo.decide(view(nearly_safe), plan).query is False
 
 
 # ------------------------------------------------------------------------------ ensembledagger
@@ -366,21 +386,22 @@ class StubPolicy:
 
 def ensemble(params: dict | None = None):
     """An EnsembleDAgger with a doubt threshold of 0.25, the doubt rule alone and only the
-    hand-over states labelled, unless ``params`` say otherwise; ready to decide."""
+    hand-over states labelled, unless ``params`` say otherwise; and its plan."""
     algo = make("ensembledagger", {"doubt_threshold": 0.25, "discrepancy": False,
                                    "query_states": "handover", **(params or {})})
-    assert algo.begin_iteration(1, {}) == {"threshold": algo.params.doubt_threshold}
-    return algo
+    plan = algo.begin_iteration(1, {}, None)
+    assert plan.log() == {"threshold": algo.params.doubt_threshold}
+    return algo, plan
 
 
 @pytest.mark.parametrize("doubt, hands_over", [
     (0.0, False), (0.2499, False), (0.25, False), (0.2501, True), (3.0, True), (None, False),
 ])
 def test_ensembledagger_doubt_threshold(doubt, hands_over):
-    algo = ensemble()
+    algo, plan = ensemble()
     expert = CountingExpert()
     step = view(doubt=doubt, expert=expert)
-    decision = algo.decide(step)
+    decision = algo.decide(step, plan)
     assert decision.expert_drives is hands_over and decision.query is hands_over
     assert expert.calls == 0 and not step.expert_consulted  # no discrepancy check
 
@@ -390,14 +411,14 @@ def test_ensembledagger_paper_rule_labels_every_visited_state():
     and every visited state is labelled (the expert is consulted at every step)."""
     algo = make("ensembledagger")
     assert (algo.params.doubt_threshold, algo.params.discrepancy_l2) == (0.05, 0.5)
-    algo.begin_iteration(1, {})
+    plan = algo.begin_iteration(1, {}, None)
     close = CountingExpert((math.radians(0.2), 10.0))  # scaled l2 0.4 <= tau
-    assert algo.decide(view(doubt=0.05, expert=close)) == Decision(False, True)
-    assert algo.decide(view(doubt=0.0501, expert=close)) == Decision(True, True)
+    assert algo.decide(view(doubt=0.05, expert=close), plan) == Decision(False, True)
+    assert algo.decide(view(doubt=0.0501, expert=close), plan) == Decision(True, True)
     near = CountingExpert((0.0, 10.6))  # 0.6 m/s of speed error: scaled l2 0.3 <= tau
-    assert algo.decide(view(doubt=0.0, expert=near)).expert_drives is False
+    assert algo.decide(view(doubt=0.0, expert=near), plan).expert_drives is False
     farther = CountingExpert((0.0, 11.01))  # scaled l2 0.505 > tau: the expert drives
-    assert algo.decide(view(doubt=0.0, expert=farther)) == Decision(True, True)
+    assert algo.decide(view(doubt=0.0, expert=farther), plan) == Decision(True, True)
 
 
 def test_ensembledagger_threshold_from_the_validation_doubt_quantile():
@@ -414,40 +435,40 @@ def test_ensembledagger_threshold_from_the_validation_doubt_quantile():
     doubt = (0.5 * spread) ** 2 / 2
     np.testing.assert_allclose(learner.predict(None).doubt, doubt)
     algo = calibrated("ensembledagger", 0.5)
-    info = algo.begin_iteration(1, {}, lambda: learner.predict(None))
-    assert info == {"threshold": pytest.approx(0.02)}  # the median of the doubt
-    assert algo.decide(view(doubt=0.021)) == Decision(expert_drives=True, query=True)
-    assert algo.decide(view(doubt=0.02)) == Decision(expert_drives=False, query=False)
+    plan = algo.begin_iteration(1, {}, lambda: learner.predict(None))
+    assert plan.log() == {"threshold": pytest.approx(0.02)}  # the median of the doubt
+    assert algo.decide(view(doubt=0.021), plan) == Decision(expert_drives=True, query=True)
+    assert algo.decide(view(doubt=0.02), plan) == Decision(expert_drives=False, query=False)
     high = calibrated("ensembledagger", 0.25)
-    assert high.begin_iteration(1, {}, lambda: learner.predict(None)) == {
-        "threshold": pytest.approx(np.quantile(doubt, 0.75))}
-    assert high.decide(view(doubt=0.1)).query is False
-    assert high.decide(view(doubt=0.16)).query is True
+    plan = high.begin_iteration(1, {}, lambda: learner.predict(None))
+    assert plan.threshold == pytest.approx(np.quantile(doubt, 0.75))
+    assert high.decide(view(doubt=0.1), plan).query is False
+    assert high.decide(view(doubt=0.16), plan).query is True
 
 
 def test_ensembledagger_discrepancy_consults_the_expert_only_when_enabled():
-    algo = ensemble({"discrepancy": True, "discrepancy_l2": 0.5})
+    algo, plan = ensemble({"discrepancy": True, "discrepancy_l2": 0.5})
     labels = algo.config.labels
     # 0.2 deg of steering error: scaled l2 0.4 <= 0.5 -> policy keeps driving
     close = CountingExpert((math.radians(0.2), 10.0))
     step = view(doubt=0.0, expert=close)
     assert scaled_l2([0.0, 10.0], close.action, labels) == pytest.approx(0.4)
-    assert algo.decide(step) == Decision(expert_drives=False, query=False)
+    assert algo.decide(step, plan) == Decision(expert_drives=False, query=False)
     assert step.expert_consulted and close.calls == 1
     # 2 m/s of speed error: scaled l2 1.0 > 0.5 -> expert takes over and labels
     far = CountingExpert((0.0, 12.0))
     step = view(doubt=0.0, expert=far)
-    assert algo.decide(step) == Decision(expert_drives=True, query=True)
+    assert algo.decide(step, plan) == Decision(expert_drives=True, query=True)
     assert step.expert_consulted and far.calls == 1
     # doubt above threshold hands over without asking the expert to decide
     quiet = CountingExpert((0.0, 10.0))
     step = view(doubt=1.0, expert=quiet)
-    assert algo.decide(step).query is True
+    assert algo.decide(step, plan).query is True
     assert not step.expert_consulted and quiet.calls == 0
     # disabled: never consulted, however far the expert is
-    off = ensemble({"discrepancy": False})
+    off, plan = ensemble({"discrepancy": False})
     step = view(doubt=0.0, expert=far)
-    assert off.decide(step).query is False and not step.expert_consulted
+    assert off.decide(step, plan).query is False and not step.expert_consulted
 
 
 def test_stepview_calls_the_expert_once_per_step():
@@ -490,24 +511,25 @@ def test_dagger_linear_beta_schedule():
     assert algo.params.beta_schedule == "linear"
     assert [algo.beta(i) for i in range(11)] == pytest.approx([1 - i / 10 for i in range(11)])
     assert algo.beta(12) == 0.0  # floored at 0
-    assert algo.begin_iteration(3, {}) == {"beta": 0.7}
+    assert algo.begin_iteration(3, {}, None).log() == {"beta": 0.7}
 
 
 def test_dagger_exponential_beta_schedule():
     algo = make("dagger", {"beta_schedule": "exponential", "beta_decay": 0.6})
     assert [algo.beta(i) for i in range(6)] == pytest.approx([0.6**i for i in range(6)])
-    assert algo.begin_iteration(2, {}) == {"beta": 0.36}
+    assert algo.begin_iteration(2, {}, None).log() == {"beta": 0.36}
 
 
 def test_dagger_beta_one_expert_always_drives_beta_zero_never():
     algo = make("dagger", {}, "loop.iterations=4")
-    algo.begin_iteration(0, {})  # beta 1
+    plan = algo.begin_iteration(0, {}, None)
+    assert plan == DaggerPlan(beta=1.0)
     rng = np.random.default_rng(1)
     expert = CountingExpert()
-    decisions = [algo.decide(StepView(output(), expert, rng)) for _ in range(500)]
+    decisions = [algo.decide(StepView(output(), expert, rng), plan) for _ in range(500)]
     assert all(d.expert_drives and d.query for d in decisions)
-    algo.begin_iteration(4, {})  # beta 0
-    decisions = [algo.decide(StepView(output(), expert, rng)) for _ in range(500)]
+    plan = algo.begin_iteration(4, {}, None)  # beta 0
+    decisions = [algo.decide(StepView(output(), expert, rng), plan) for _ in range(500)]
     assert not any(d.expert_drives for d in decisions)
     assert all(d.query for d in decisions)  # every visited state is labelled
     assert expert.calls == 0
@@ -515,9 +537,9 @@ def test_dagger_beta_one_expert_always_drives_beta_zero_never():
 
 def test_dagger_mixture_fraction_follows_beta():
     algo = make("dagger", {}, "loop.iterations=4")
-    algo.begin_iteration(1, {})  # beta 0.75
+    plan = algo.begin_iteration(1, {}, None)  # beta 0.75
     rng = np.random.default_rng(2)
-    drives = [algo.decide(StepView(output(), CountingExpert(), rng)).expert_drives
+    drives = [algo.decide(StepView(output(), CountingExpert(), rng), plan).expert_drives
               for _ in range(4000)]
     assert np.mean(drives) == pytest.approx(0.75, abs=0.03)
 
@@ -595,7 +617,7 @@ def test_parse_params_reads_the_shipped_defaults():
 def test_register_makes_a_new_algorithm_available():
     @register("test_always_expert")
     class AlwaysExpert(Algorithm):
-        def decide(self, step):
+        def decide(self, step, plan):
             return Decision(expert_drives=True, query=True)
 
     try:
@@ -620,7 +642,7 @@ def test_adding_an_algorithm_is_one_file(tmp_path, monkeypatch):
 
         @register("plugin")
         class Plugin(Algorithm):
-            def decide(self, step):
+            def decide(self, step, plan):
                 return Decision(expert_drives=False, query=False)
     """))
     monkeypatch.setattr(algorithms, "__path__", [*algorithms.__path__, str(tmp_path)])
@@ -629,7 +651,9 @@ def test_adding_an_algorithm_is_one_file(tmp_path, monkeypatch):
         assert "plugin" in available()
         cls = get_algorithm("plugin")
         algo = cls(load_config(["experiment=smoke"], algo="plugin"), params_of(cls, {}))
-        assert algo.decide(view()) == Decision(expert_drives=False, query=False)
+        plan = algo.begin_iteration(1, {}, None)
+        assert plan == Plan() and plan.log() == {}
+        assert algo.decide(view(), plan) == Decision(expert_drives=False, query=False)
     finally:
         algorithms._REGISTRY.pop("plugin", None)
         sys.modules.pop("sdagger_cli.algorithms.test_plugin_algo", None)
@@ -674,7 +698,7 @@ class Scripted(Algorithm):
         self.rule = rule
         self.n = 0
 
-    def decide(self, step):
+    def decide(self, step, plan):
         decision = self.rule(self.n, step)
         self.n += 1
         return decision
@@ -697,9 +721,14 @@ def expert(env):
     return CountedExpert(env)
 
 
-def collect(algo, env, learner, budget, max_steps, seed=0, expert=None):
+def collect(algo, env, learner, budget, max_steps, seed=0, expert=None, plan=None):
+    """The rollout of ``algo`` under ``plan`` (default: the one it prepares, with no own drive
+    and no validation)."""
     expert = expert or CountedExpert(env)
-    return algo.collect(env, learner, expert, budget, np.random.default_rng(seed), max_steps)
+    if plan is None:
+        plan = algo.begin_iteration(1, {}, None)
+    return rollout.collect(algo, plan, env, learner, expert, budget,
+                           np.random.default_rng(seed), max_steps)
 
 
 @pytest.mark.parametrize("expert_drives", [True, False])
@@ -721,14 +750,14 @@ def test_collect_stops_at_exactly_the_budget(env, expert, expert_drives):
 def test_collect_with_a_real_algorithm_stops_at_exactly_the_budget(env):
     # SafeDAgger with a learner that always says unsafe: every state is a query.
     algo = make("safedagger", {"unsafe_threshold": 0.5}, "loop.rollout_cars=1")
-    algo.begin_iteration(1, {})
     samples, stats = collect(algo, env, ExpertLikeLearner(env, cls=HR), budget=16,
                              max_steps=400)
     assert stats.queries == 16 == len(samples) == stats.steps
     # selective: a dominant predicted class is queried with its trigger class recorded
     algo = make("selective", {"unsafe_threshold": 0.5}, "loop.rollout_cars=1")
-    algo.begin_iteration(1, {"per_class": per_class({"LS": 1.0, "HS": 0.5}, {})})
-    samples, stats = collect(algo, env, ExpertLikeLearner(env, cls=LS), budget=5, max_steps=400)
+    plan = algo.begin_iteration(1, {"per_class": per_class({"LS": 1.0, "HS": 0.5}, {})}, None)
+    samples, stats = collect(algo, env, ExpertLikeLearner(env, cls=LS), budget=5, max_steps=400,
+                             plan=plan)
     assert stats.queries == 5 == len(samples)
     assert stats.queries_by_class == [0, 0, 0, 0, 0, 5, 0]
     assert stats.true_classes[SAFE] == 5
@@ -829,16 +858,15 @@ def test_bc_collects_exactly_the_budget_from_the_expert(env):
                                 np.tile(probs(SAFE), (len(samples), 1)))
 
     expert = CountedExpert(env)
-    samples, stats = algo.collect(env, Shifted(math.radians(3.0)), expert, 20,
-                                  np.random.default_rng(0), 400)
+    samples, stats = collect(algo, env, Shifted(math.radians(3.0)), 20, 400, expert=expert)
     assert len(samples) == 20 == stats.queries == sum(stats.queries_by_class)
     assert stats.queries_by_class == stats.true_classes  # the learner's class at each sample
     assert stats.true_classes[SAFE] == 0  # 3 degrees off: every state is unsafe
-    _, stats = algo.collect(env, Shifted(0.0), expert, 20, np.random.default_rng(0), 400)
+    _, stats = collect(algo, env, Shifted(0.0), 20, 400, expert=expert)
     assert stats.true_classes[SAFE] == 20  # a learner that acts as the expert: all safe
     assert stats.expert_calls == 0 and stats.handovers == 0
     with pytest.raises(AssertionError):
-        algo.decide(view())
+        algo.decide(view(), Plan())
 
 
 class ConstantLearner:
@@ -881,6 +909,6 @@ def test_collect_with_several_cars_batches_inference_and_stops_at_exactly_the_bu
 def test_drive_alone_returns_the_learners_outputs(env):
     config = config_for("selective", "loop.rollout_cars=4")
     learner = ConstantLearner()
-    drive = drive_alone(env, learner, config, np.random.default_rng(0), 10)
+    drive = rollout.drive_alone(env, learner, config, np.random.default_rng(0), 10)
     assert drive.class_probs.shape == (10, 7) and drive.doubt is None
     assert learner.batches == [4, 4, 2]

@@ -13,10 +13,14 @@ import pytest
 import torch
 
 from sdagger_cli.algorithms import get_algorithm
-from sdagger_cli.algorithms.base import Algorithm, Decision, OwnDrive, StepView
+from sdagger_cli.algorithms.base import Algorithm, Decision, Plan, StepView
 from sdagger_cli.algorithms.hgdagger import unsafe_rule
+from sdagger_cli.algorithms.lazydagger import LazyPlan
+from sdagger_cli.algorithms.rollout import OwnDrive, collect
 from sdagger_cli.algorithms.thriftydagger import (
     UNKNOWN,
+    RiskBuffer,
+    ThriftyPlan,
     bellman_targets,
     bootstrap_indices,
     drive_of,
@@ -131,7 +135,7 @@ def test_hgdagger_takes_over_when_the_car_is_near_or_heading_for_the_edge(latera
                                                                           rule):
     algo = make("hgdagger")
     view = step(car=FakeCar(lateral, course_deg))
-    decision = algo.decide(view)
+    decision = algo.decide(view, algo.begin_iteration(1, {}, None))
     assert decision == (Decision(True, True, rule=rule) if rule else LEARNER)
     assert view.expert_consulted  # the expert watched, either way
 
@@ -143,15 +147,15 @@ def test_hgdagger_takes_over_when_the_car_is_near_or_heading_for_the_edge(latera
 ])
 def test_hgdagger_keeps_control_until_recovered(lateral, course_deg, hands_back):
     algo = make("hgdagger")
-    decision = algo.decide(step(car=FakeCar(lateral, course_deg), in_control=True))
+    decision = algo.decide(step(car=FakeCar(lateral, course_deg), in_control=True), Plan())
     assert decision == Decision(True, True, hand_back=hands_back)
 
 
 def test_hgdagger_between_the_thresholds_the_driver_stays_who_it_was():
     algo = make("hgdagger")
     car = FakeCar(1.5, 0.0)  # 2 m from the edge: beyond hand-back, within take-over
-    assert algo.decide(step(car=car, in_control=False)) == LEARNER
-    assert algo.decide(step(car=car, in_control=True)).expert_drives
+    assert algo.decide(step(car=car, in_control=False), Plan()) == LEARNER
+    assert algo.decide(step(car=car, in_control=True), Plan()).expert_drives
 
 
 def test_hgdagger_thresholds_are_checked():
@@ -166,16 +170,24 @@ def test_hgdagger_thresholds_are_checked():
 
 
 def lazy(params=None):
-    algo = make("lazydagger", params)
-    assert algo.begin_iteration(1, {}) == {"threshold": 0.5, "handback_threshold": 0.25}
-    return algo
+    return make("lazydagger", params)
+
+
+def lazy_decides(view: StepView, params=None) -> Decision:
+    """LazyDAgger's decision at ``view`` under its plan of an iteration (the paper protocol:
+    switch at P(unsafe) > 0.5, switch back below 0.25)."""
+    algo = lazy(params)
+    plan = algo.begin_iteration(1, {}, None)
+    assert plan == LazyPlan(0.5, 0.25)
+    assert plan.log() == {"threshold": 0.5, "handback_threshold": 0.25}
+    return algo.decide(view, plan)
 
 
 @pytest.mark.parametrize("p_safe, takes_over", [(0.9, False), (0.51, False), (0.49, True),
                                                 (0.1, True)])
 def test_lazydagger_switches_to_the_expert_when_the_classifier_says_unsafe(p_safe, takes_over):
     expert = Expert1()
-    decision = lazy().decide(step(p_safe=p_safe, steering_deg=1.0, expert=expert))
+    decision = lazy_decides(step(p_safe=p_safe, steering_deg=1.0, expert=expert))
     assert (decision.expert_drives, decision.query) == (takes_over, takes_over)
     assert expert.calls == int(takes_over)  # no expert call to decide
     assert not decision.hand_back
@@ -184,19 +196,19 @@ def test_lazydagger_switches_to_the_expert_when_the_classifier_says_unsafe(p_saf
 def test_lazydagger_hysteresis_the_expert_keeps_control_while_the_discrepancy_is_large():
     """In control, the classifier no longer counts: P(safe) = 0.99, but ||pi - pi*|| = 0.4
     (0.2 deg) is above sqrt(tau_auto) * tau_safe = 0.25: the expert keeps driving."""
-    decision = lazy().decide(step(p_safe=0.99, steering_deg=0.2, in_control=True))
+    decision = lazy_decides(step(p_safe=0.99, steering_deg=0.2, in_control=True))
     assert decision == Decision(True, True)  # the reference's default: no noise
-    noisy = lazy({"noise": True}).decide(step(p_safe=0.99, steering_deg=0.2, in_control=True))
+    noisy = lazy_decides(step(p_safe=0.99, steering_deg=0.2, in_control=True), {"noise": True})
     assert noisy.expert_drives and noisy.executed is not None  # the variant's noise
 
 
 def test_lazydagger_hysteresis_the_expert_hands_back_once_the_discrepancy_is_small():
     """In control with P(safe) = 0.01 (the classifier still says unsafe), ||pi - pi*|| = 0.2
     < 0.25: the expert hands back, executing its clean action on the hand-back step."""
-    decision = lazy().decide(step(p_safe=0.01, steering_deg=0.1, in_control=True))
+    decision = lazy_decides(step(p_safe=0.01, steering_deg=0.1, in_control=True))
     assert decision == Decision(True, True, hand_back=True)
     # and on the hand-over step itself, a learner already close enough hands straight back
-    decision = lazy().decide(step(p_safe=0.01, steering_deg=0.1, in_control=False))
+    decision = lazy_decides(step(p_safe=0.01, steering_deg=0.1, in_control=False))
     assert decision == Decision(True, True, hand_back=True, rule="classifier")
 
 
@@ -211,7 +223,7 @@ def test_lazydagger_noise_is_gaussian_in_scaled_units_and_optional():
     for scaled in (steering, speed):
         assert np.std(scaled) == pytest.approx(0.5, rel=0.05)
         assert abs(np.mean(scaled)) < 0.03
-    off = lazy({"noise": False}).decide(step(p_safe=0.1, steering_deg=1.0))
+    off = lazy_decides(step(p_safe=0.1, steering_deg=1.0), {"noise": False})
     assert off == Decision(True, True, rule="classifier")
 
 
@@ -289,24 +301,24 @@ def test_bootstrap_indices_are_a_resample_fixed_by_the_seed():
 
 
 def test_thriftydagger_keeps_at_most_its_buffer_oldest_steps_dropped_first():
-    algo = make("thriftydagger", {"risk_buffer": 5})
+    buffer = RiskBuffer(5)
 
     def drive(first: int, n: int):
         steps = np.arange(first, first + n)
         return drive_of(np.zeros((n, 1, 1, 3), np.uint8), steps[:, None], np.zeros((n, 2)),
                         np.zeros(n, int), np.zeros(n, bool))
 
-    algo._keep(drive(0, 3))
-    algo._keep(drive(3, 4))
-    assert [d.speeds[:, 0].tolist() for d in algo._drives] == [[2], [3, 4, 5, 6]]
-    algo._keep(drive(7, 6))
-    assert [d.speeds[:, 0].tolist() for d in algo._drives] == [[8, 9, 10, 11, 12]]
+    buffer.add(drive(0, 3))
+    buffer.add(drive(3, 4))
+    assert [d.speeds[:, 0].tolist() for d in buffer.drives] == [[2], [3, 4, 5, 6]]
+    buffer.add(drive(7, 6))
+    assert [d.speeds[:, 0].tolist() for d in buffer.drives] == [[8, 9, 10, 11, 12]]
+    assert make("thriftydagger", {"risk_buffer": 5}).buffer.limit == 5
 
 
 def thrifty(novelty=0.5, handback=0.09, risky=0.2, safe=0.6):
-    algo = make("thriftydagger")
-    algo._novelty, algo._handback, algo._risky, algo._safe = novelty, handback, risky, safe
-    return algo
+    """ThriftyDAgger and a plan with these thresholds (no Q_risk)."""
+    return make("thriftydagger"), ThriftyPlan(novelty, risky, safe, handback)
 
 
 @pytest.mark.parametrize("doubt, risk, rule", [
@@ -319,10 +331,14 @@ def thrifty(novelty=0.5, handback=0.09, risky=0.2, safe=0.6):
 def test_thriftydagger_takes_over_on_novelty_or_risk(doubt, risk, rule):
     expert = Expert1()
     algo = thrifty()
-    decision = algo.decide(step(doubt=doubt, risk=risk, steering_deg=1.0, expert=expert))
+    algo, plan = thrifty()
+    view = step(doubt=doubt, risk=risk, steering_deg=1.0, expert=expert)
+    decision = algo.decide(view, plan)
     assert (decision.expert_drives, decision.query, decision.rule) == (bool(rule),) * 2 + (rule,)
     assert expert.calls == int(bool(rule))
-    assert algo._doubts == [doubt]  # a robot-driven state: kept for the thresholds
+    algo.after_step(0, view, decision, np.zeros(2), False, plan)
+    assert plan.rollout.doubts == [doubt]  # a robot-driven state: kept for the thresholds
+    assert plan.rollout.risks == ([] if risk is None else [risk])
 
 
 @pytest.mark.parametrize("steering_deg, risk, hands_back", [
@@ -332,31 +348,35 @@ def test_thriftydagger_takes_over_on_novelty_or_risk(doubt, risk, rule):
 ])
 def test_thriftydagger_hands_back_when_the_learner_agrees_and_the_state_is_safe(
         steering_deg, risk, hands_back):
-    algo = thrifty()
-    decision = algo.decide(step(doubt=0.9, risk=risk, steering_deg=steering_deg,
-                                in_control=True))
+    algo, plan = thrifty()
+    view = step(doubt=0.9, risk=risk, steering_deg=steering_deg, in_control=True)
+    decision = algo.decide(view, plan)
     assert decision == Decision(True, True, hand_back=hands_back)
-    assert algo._doubts == []  # the expert drove: not a robot-driven state
+    algo.after_step(0, view, decision, np.zeros(2), False, plan)
+    assert plan.rollout.doubts == []  # the expert drove: not a robot-driven state
 
 
 def test_thriftydagger_reestimates_its_thresholds_after_every_episode():
     """30 robot-driven steps of car 0 (episodes of 10 steps): the thresholds move at the first
     episode end after more than 25 estimates (step 30), not before; from those states."""
     algo = make("thriftydagger", {"episode_steps": 10, "target_rate": 0.1})
-    algo._novelty, algo._handback, algo._risky, algo._safe = 99.0, 0.0, -1.0, 2.0
-    algo._critic = object()  # a Q_risk this iteration
+    plan = ThriftyPlan(99.0, -1.0, 2.0, 0.0, critic=object())  # a Q_risk this iteration
+    now = plan.rollout
     for k in range(30):
         view = step(doubt=k / 100, risk=1 - k / 100)
-        algo.after_step(0, view, algo.decide(view), np.zeros(2), False)
+        algo.after_step(0, view, algo.decide(view, plan), np.zeros(2), False, plan)
         if k + 1 < 30:
-            assert algo._novelty == 99.0, k  # episodes ended at 10 and 20: too few states
-    assert algo._novelty == pytest.approx(0.27)  # sorted(doubts)[int(0.9 * 30)]
-    assert (algo._risky, algo._safe) == pytest.approx((0.73, 0.86))
+            assert now.novelty == 99.0, k  # episodes ended at 10 and 20: too few states
+    assert now.novelty == pytest.approx(0.27)  # sorted(doubts)[int(0.9 * 30)]
+    assert (now.risky, now.safe) == pytest.approx((0.73, 0.86))
+    # the row logs the thresholds the iteration started from
+    assert (plan.novelty, plan.risky, plan.safe) == (99.0, -1.0, 2.0)
+    assert plan.log()["threshold"] == 99.0
     # and a car leaving the road ends its episode at once
-    algo._novelty = 99.0
+    now.novelty = 99.0
     view = step(doubt=0.5, risk=0.5)
-    algo.after_step(1, view, algo.decide(view), np.zeros(2), True)
-    assert algo._novelty != 99.0
+    algo.after_step(1, view, algo.decide(view, plan), np.zeros(2), True, plan)
+    assert now.novelty != 99.0
 
 
 def ensemble(config, members=2):
@@ -391,30 +411,31 @@ class FakeDrive:
 
 def thrifty_on_a_drive(params: dict, seed: int = 0):
     algo = make("thriftydagger", {"target_rate": 0.05, "risk_updates": 300, **params})
-    algo._set_learner(ensemble(algo.config), Samples.empty(
+    algo.resumed(ensemble(algo.config), Samples.empty(  # the learner, on an empty D_i
         (algo.config.camera.roi_height, algo.config.camera.roi_width),
         algo.config.env.speed_history))
     fake = FakeDrive(algo.config)
-    info = algo.begin_iteration(1, {}, fake, torch.Generator().manual_seed(seed))
+    plan = algo.begin_iteration(1, {}, fake, torch.Generator().manual_seed(seed))
     drive = fake.drive
     q = algo.round_risk(drive.frames, drive.speeds, PolicyOutput(
-        drive.actions[:, 0], drive.actions[:, 1], drive.class_probs))
-    return algo, info, fake, q
+        drive.actions[:, 0], drive.actions[:, 1], drive.class_probs), plan)
+    return plan, fake, q
 
 
 @pytest.mark.parametrize("target", ["bellman", "horizon"])
 def test_thriftydagger_learns_q_risk_from_its_drive_failures_included(target):
-    algo, info, fake, q = thrifty_on_a_drive({"risk_target": target})
+    plan, fake, q = thrifty_on_a_drive({"risk_target": target})
+    info = plan.log()
     assert info["risk_failures"] == int(fake.drive.left_road.sum())
     assert q[fake.near].mean() < q[~fake.near].mean()  # the white frames are the risky ones
     # the iteration starts from the drive's order statistics (the reference's formulas)
     novelty, risky, safe = episode_thresholds(fake.drive.doubt, q, 0.05, minimum=0)
     assert info["threshold"] == pytest.approx(novelty, abs=1e-6)
     assert info["risk_threshold"] == pytest.approx(risky, abs=1e-6)
-    assert algo._safe == safe
+    assert plan.safe == plan.rollout.safe == safe
     assert info["handback_threshold"] == 0.0  # beta_r over its (empty) training buffer
     # the same generator, the same Q_risk
-    np.testing.assert_array_equal(q, thrifty_on_a_drive({"risk_target": target})[3])
+    np.testing.assert_array_equal(q, thrifty_on_a_drive({"risk_target": target})[2])
 
 
 # ------------------------------------------------------------------------------ the loop
@@ -449,18 +470,18 @@ class DriftingLearner:
 ])
 def test_each_gated_algorithm_spends_exactly_the_budget(env, algo, learner):
     algorithm = make(algo, None, "loop.rollout_cars=1")
-    if algo == "thriftydagger":
-        algorithm._novelty, algorithm._handback = 0.5, 0.09
+    if algo == "thriftydagger":  # no Q_risk: the novelty rule alone
+        plan = ThriftyPlan(novelty=0.5, risky=None, safe=None, handback=0.09)
     else:
-        algorithm.begin_iteration(1, {}, lambda **_: pytest.fail("needs no own drive"))
+        plan = algorithm.begin_iteration(1, {}, lambda **_: pytest.fail("needs no own drive"))
     decisions, decide = [], algorithm.decide
 
-    def recording(view):
-        decisions.append((view.expert_in_control, decide(view)))
+    def recording(view, plan):
+        decisions.append((view.expert_in_control, decide(view, plan)))
         return decisions[-1][1]
 
     algorithm.decide = recording
-    samples, stats = algorithm.collect(env, DriftingLearner(env, **learner), Expert(
+    samples, stats = collect(algorithm, plan, env, DriftingLearner(env, **learner), Expert(
         env.track, algorithm.config.expert), 12, np.random.default_rng(0), 2000)
     assert stats.queries == 12 == len(samples) and not stats.capped
     # every take-over counted once under its rule, every hand-back once
@@ -478,7 +499,7 @@ class Holding(Algorithm):
         super().__init__(config, None)
         self.n, self.seen = 0, []
 
-    def decide(self, view):
+    def decide(self, view, plan):
         self.seen.append(view.expert_in_control)
         self.n += 1
         if self.n == 2 or (view.expert_in_control and self.n < 4):
@@ -488,7 +509,7 @@ class Holding(Algorithm):
 
 def test_the_expert_keeps_the_car_until_it_hands_back(env):
     algo = Holding(load_config(["experiment=smoke", "loop.rollout_cars=1"]))
-    _, stats = algo.collect(env, DriftingLearner(env, 0.0), Expert(env.track, algo.config.expert),
-                            100, np.random.default_rng(0), 6)
+    _, stats = collect(algo, Plan(), env, DriftingLearner(env, 0.0),
+                       Expert(env.track, algo.config.expert), 100, np.random.default_rng(0), 6)
     assert algo.seen == [False, False, True, False, False, False]
     assert stats.queries == 2 and stats.handovers == 2

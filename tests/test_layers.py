@@ -11,7 +11,9 @@ and, within that order:
   registry ``sdagger_cli.algorithms`` itself, not its modules, for names and order), never
   torch directly;
 - ``runs.records`` and ``runs.rundir`` never import torch (the report imports them);
-- only ``config/load.py`` imports Hydra or OmegaConf; only ``cli.py`` imports Typer.
+- only ``config/load.py`` imports Hydra or OmegaConf; only ``cli.py`` imports Typer;
+- ``algorithms/base.py`` (the algorithm interface) runs without the rollout engine
+  (``algorithms/rollout.py``, ``sim/fleet.py``), which it names for type hints only.
 """
 
 from __future__ import annotations
@@ -117,6 +119,27 @@ def test_one_owner_per_framework(library, owner):
     users = sorted(m for m, targets in MODULES.items()
                    if any(_top(t) == library for t in targets))
     assert users == [owner]
+
+
+def test_the_algorithm_interface_holds_no_rollout_engine():
+    """base.py imports the engine only under TYPE_CHECKING and defines none of it; every
+    caller of the engine imports it from algorithms.rollout (the runner does)."""
+    import ast
+
+    base = PACKAGE / "algorithms" / "base.py"
+    tree = ast.parse(base.read_text())
+    typing_only = [node for node in tree.body if isinstance(node, ast.If)
+                   and getattr(node.test, "id", None) == "TYPE_CHECKING"]
+    for node in typing_only:
+        tree.body.remove(node)
+    runtime = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert not runtime & {"sdagger_cli.algorithms.rollout", "sdagger_cli.sim.fleet"}, runtime
+    defined = {n.name for n in tree.body
+               if isinstance(n, ast.ClassDef | ast.FunctionDef)}
+    assert not defined & {"collect", "drive_alone", "CollectStats", "OwnDrive"}, defined
+    engine_users = sorted(m for m, targets in MODULES.items()
+                          if "sdagger_cli.algorithms.rollout" in targets)
+    assert "sdagger_cli.runs.loop" in engine_users
 
 
 def test_the_walker_sees_function_local_imports(tmp_path):

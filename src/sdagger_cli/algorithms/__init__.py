@@ -38,7 +38,7 @@ def _discover() -> None:
     global _DISCOVERED
     if not _DISCOVERED:
         for module in pkgutil.iter_modules(__path__):
-            if module.name != "base":
+            if module.name not in ("base", "rollout"):  # the interface, the engine
                 importlib.import_module(f"{__name__}.{module.name}")
         _DISCOVERED = True
 

@@ -1,11 +1,14 @@
-"""What every algorithm shares: the learner it trains, and the interactive rollout of one
-aggregation iteration (Algorithm 1, lines "while k <= T").
+"""The algorithm interface (Algorithm 1's blue lines): what an algorithm prepares before an
+iteration, what it sees at each step, and what it decides there. The rollout engine that drives
+the cars and asks it is :mod:`sdagger_cli.algorithms.rollout`.
 
-An algorithm is a subclass of :class:`Algorithm` that says, at each step, who drives and
-whether the state is queried (labelled by the expert and added to D'). It can also change how
-its learner is trained (:meth:`Algorithm.fit`), what it prepares from the validation set before
-an iteration (:meth:`Algorithm.begin_iteration`), or how it collects data altogether
-(:meth:`Algorithm.collect`, as behaviour cloning does).
+An algorithm is a subclass of :class:`Algorithm` with a ``Params`` dataclass (``validate()``)
+and :meth:`Algorithm.decide`: at each step, who drives and whether the state is queried
+(labelled by the expert and added to D'). Everything ``decide`` needs beyond the step comes in
+the iteration's :class:`Plan`, which :meth:`Algorithm.begin_iteration` returns and whose
+:meth:`Plan.log` is the iteration row's record of it. An algorithm can also change how its
+learner is trained (:meth:`Algorithm.fit`), or collect its data without the rollout
+(:meth:`Algorithm.gather`, as behaviour cloning does).
 """
 
 from __future__ import annotations
@@ -13,20 +16,22 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import torch
 
 from sdagger_cli.config.schema import Config, ranged
-from sdagger_cli.data.samples import Samples, record_state
-from sdagger_cli.labels import CLASS_NAMES, SAFE, trajectory_class
+from sdagger_cli.data.samples import Samples
+from sdagger_cli.labels import SAFE
 from sdagger_cli.learning.policy import Policy, PolicyOutput
 from sdagger_cli.learning.train import train_policy
 from sdagger_cli.sim.env import TrackEnv
 from sdagger_cli.sim.expert import Expert, wrap_angle
-from sdagger_cli.sim.fleet import Fleet
+
+if TYPE_CHECKING:
+    from sdagger_cli.algorithms.rollout import CollectStats, OwnDrive
 
 
 @dataclass(frozen=True)
@@ -47,14 +52,15 @@ class Decision:
     rule: str = ""
     """Gated algorithms: the rule that made the expert take over at this step (one of the
     algorithm's :attr:`Algorithm.rules`, e.g. ThriftyDAgger's "novelty" or "risk"); counted in
-    :attr:`CollectStats.takeovers_by_rule`. Empty when no rule fired."""
+    the iteration's ``CollectStats.takeovers_by_rule`` (algorithms.rollout). Empty when no rule
+    fired."""
 
 
 class StepView:
     """What an algorithm sees at one step: the learner's output for the car's current
     observation (a batch of one), whether the expert is in control of the car, the
     algorithm's own risk score of the state (:meth:`Algorithm.round_risk`), and, on request,
-    the expert's action or the expert's view of the car's tracking error (calls the loop
+    the expert's action or the expert's view of the car's tracking error (calls the rollout
     counts)."""
 
     def __init__(self, output: PolicyOutput, expert_fn, rng: np.random.Generator,
@@ -111,41 +117,30 @@ class StepView:
 
 
 @dataclass
-class CollectStats:
-    """The bookkeeping of one aggregation iteration (section 2 of the budget rules)."""
-
-    queries: int = 0
-    queries_by_class: list[int] = field(default_factory=lambda: [0] * len(CLASS_NAMES))
-    """Per class at query time: the class that triggered the query (selective's prediction),
-    or, for an algorithm that does not classify, the state's true trajectory class."""
-    true_classes: list[int] = field(default_factory=lambda: [0] * len(CLASS_NAMES))
-    """Per true trajectory class (Eq. multi-class with the expert's label) of the state."""
-    expert_calls: int = 0
-    handovers: int = 0
-    steps: int = 0
-    offroad_events: int = 0
-    capped: bool = False
-    """The iteration ended on the step cap (``loop.max_rollout_steps``) with queries unspent."""
-    takeovers_by_rule: dict[str, int] = field(default_factory=dict)
-    """Per rule of the algorithm (:attr:`Algorithm.rules`): the steps at which it made the
-    expert take over (:attr:`Decision.rule`)."""
-    handbacks: int | None = None
-    """Steps at which the expert handed the car back (:attr:`Decision.hand_back`); counted
-    (from 0) for an algorithm with take-over rules only, else None."""
-
-    @property
-    def query_unsafe_share(self) -> float | None:
-        """The share of queried states that were truly unsafe (Eq. l2_norm_metric)."""
-        return 1.0 - self.true_classes[SAFE] / self.queries if self.queries else None
-
-    @property
-    def steps_per_query(self) -> float | None:
-        return self.steps / self.queries if self.queries else None
-
-
-@dataclass
 class EmptyParams:
     """An algorithm without parameters of its own."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What an algorithm prepares before an iteration's rollout and :meth:`Algorithm.decide`
+    reads at every step of it (:meth:`Algorithm.begin_iteration`): one small dataclass per
+    algorithm. This one is empty, for an algorithm that prepares nothing."""
+
+    def log(self) -> dict[str, Any]:
+        """What the iteration's row records of the plan (runs.records.IterationRow's
+        ``dominant``, ``threshold``, ...), as the plan was prepared."""
+        return {}
+
+
+@dataclass(frozen=True)
+class ThresholdPlan(Plan):
+    """An iteration's hand-over threshold (:meth:`Algorithm.hand_over_threshold`)."""
+
+    threshold: float
+
+    def log(self) -> dict[str, Any]:
+        return {"threshold": round(self.threshold, 6)}
 
 
 class Algorithm:
@@ -161,7 +156,7 @@ class Algorithm:
     Params: ClassVar[type] = EmptyParams
     rules: ClassVar[tuple[str, ...]] = ()
     """The names of its take-over rules (:attr:`Decision.rule`), each counted per iteration
-    from 0 (:attr:`CollectStats.takeovers_by_rule`)."""
+    from 0 (rollout.CollectStats.takeovers_by_rule)."""
 
     def __init__(self, config: Config, params: Any):
         self.config = config
@@ -190,33 +185,43 @@ class Algorithm:
         cached in the shared start (runs.shared.shared_members); None: train them here."""
         return pi0
 
+    # -- an iteration's rollout ---------------------------------------------------------------
     def begin_iteration(self, iteration: int, validation: dict,
                         own_drive: Callable[..., OwnDrive],
-                        generator: torch.Generator | None = None) -> dict[str, Any]:
-        """Prepare iteration ``iteration`` from the learner's validation report and, where it
-        needs them, ``own_drive()`` (always given; it drives only when called): its outputs
-        over ``loop.calibration_steps`` states it drives to alone (:func:`drive_alone`;
-        ``own_drive(keep_observations=True)`` keeps what it saw too). ``generator`` (the seed
-        stream ``risk``) is for what an algorithm trains here. What is returned is logged in
-        the iteration's row."""
-        return {}
+                        generator: torch.Generator | None = None) -> Plan:
+        """The plan of iteration ``iteration``, prepared from the learner's validation report
+        and, where it needs them, ``own_drive()`` (always given; it drives only when called):
+        its outputs over ``loop.calibration_steps`` states it drives to alone
+        (rollout.drive_alone; ``own_drive(keep_observations=True)`` keeps what it saw too).
+        ``generator`` (the seed stream ``risk``) is for what an algorithm trains here. Default:
+        the empty plan."""
+        return Plan()
 
-    def round_risk(self, frames: np.ndarray, speeds: np.ndarray,
-                   output: PolicyOutput) -> np.ndarray | None:
+    def round_risk(self, frames: np.ndarray, speeds: np.ndarray, output: PolicyOutput,
+                   plan: Plan) -> np.ndarray | None:
         """A risk score per car of one rollout round (:attr:`StepView.risk`), from the
         observations and the learner's output; None (the default) for an algorithm without
         one."""
         return None
 
-    def decide(self, step: StepView) -> Decision:
+    def decide(self, step: StepView, plan: Plan) -> Decision:
+        """Who drives at ``step`` and whether it is queried, under this iteration's ``plan``."""
         raise NotImplementedError
 
     def after_step(self, car: int, step: StepView, decision: Decision, action: np.ndarray,
-                   left_road: bool) -> None:
-        """Called by :meth:`collect` after car ``car`` (its index in the fleet) executed
-        ``action`` for ``decision``; ``left_road``: that step left the road (the car then
-        restarts). For an algorithm that learns from its rollouts as they happen
-        (ThriftyDAgger's per-episode thresholds and Q_risk transitions). Default: nothing."""
+                   left_road: bool, plan: Plan) -> None:
+        """Called by the rollout after car ``car`` (its index in the fleet) executed ``action``
+        for ``decision``; ``left_road``: that step left the road (the car then restarts). For an
+        algorithm whose plan follows its rollout as it happens (ThriftyDAgger's per-episode
+        thresholds, the mutable part of its plan) or that keeps its rollouts (its Q_risk
+        transitions). Default: nothing."""
+
+    def gather(self, plan: Plan, env: TrackEnv, learner, expert: Expert, budget: int,
+               rng: np.random.Generator, max_steps: int) -> tuple[Samples, CollectStats] | None:
+        """An iteration's data collected without the interactive rollout (rollout.collect
+        calls it first, with its own arguments), as behaviour cloning collects expert-driven
+        samples; None (the default): the rollout."""
+        return None
 
     def resumed(self, learner, samples: Samples) -> None:
         """Called when a run resumes with the learner it loaded and D_i, so an algorithm can
@@ -236,119 +241,10 @@ class Algorithm:
             return fixed
         return calibrated_threshold(own_scores(), self.config.loop.query_rate)
 
-    # -- data --------------------------------------------------------------------------------
-    def collect(self, env: TrackEnv, learner, expert: Expert, budget: int,
-                rng: np.random.Generator, max_steps: int) -> tuple[Samples, CollectStats]:
-        """Drive until ``budget`` states are queried (or ``max_steps`` car-steps in all): the
-        learner or ``expert`` drives as :meth:`decide` says; queried states are labelled by
-        ``expert``. ``loop.rollout_cars`` cars (``env`` the first) drive side by side, all
-        observed in every round and decided in order, so the query that reaches ``budget``
-        ends the iteration on the spot."""
-        config = self.config
-        fleet = Fleet.on_track(env.track, config, config.loop.rollout_cars, rng, first=env)
-        stats = CollectStats(takeovers_by_rule=dict.fromkeys(self.rules, 0),
-                             handbacks=0 if self.rules else None)
-        parts: list[Samples] = []
-        previous_driver: list[str | None] = [None] * len(fleet)
-        in_control = [False] * len(fleet)
-
-        def done() -> bool:
-            return stats.queries >= budget or stats.steps >= max_steps
-
-        while not done():
-            frames, speeds = fleet.observe()
-            output = learner.act(frames, speeds)
-            risks = self.round_risk(frames, speeds, output)
-            for k, car in enumerate(fleet.cars):
-                if done():
-                    break
-                step = StepView(output.row(k), lambda car=car: expert.act(car.state), rng, car,
-                                in_control[k], None if risks is None else float(risks[k]))
-                decision = self.decide(step)
-                if decision.query:
-                    expert_action = step.expert_action()
-                    parts.append(record_state(car, expert_action, config,
-                                              config.loop.query_cameras))
-                    true_class = int(trajectory_class(
-                        step.action, expert_action, expert.maneuver(car.state, config.labels),
-                        config.labels))
-                    stats.queries += 1
-                    stats.true_classes[true_class] += 1
-                    trigger = decision.trigger_class if decision.trigger_class >= 0 else true_class
-                    stats.queries_by_class[trigger] += 1
-                elif decision.expert_drives or step.expert_consulted:
-                    stats.expert_calls += 1
-                if decision.rule:
-                    stats.takeovers_by_rule[decision.rule] = (
-                        stats.takeovers_by_rule.get(decision.rule, 0) + 1)
-                if stats.handbacks is not None:
-                    stats.handbacks += decision.hand_back
-                driver = "expert" if decision.expert_drives else "policy"
-                if previous_driver[k] is not None and driver != previous_driver[k]:
-                    stats.handovers += 1
-                previous_driver[k] = driver
-                in_control[k] = decision.expert_drives and not decision.hand_back
-                if decision.executed is not None:
-                    action = decision.executed
-                else:
-                    action = step.expert_action() if decision.expert_drives else step.action
-                _, left_road = fleet.step(k, action)
-                self.after_step(k, step, decision, action, left_road)
-                stats.steps += 1
-                if left_road:
-                    stats.offroad_events += 1
-                    previous_driver[k] = None
-                    in_control[k] = False
-        stats.capped = stats.queries < budget
-        roi = config.camera.roi_height, config.camera.roi_width
-        samples = Samples.concat(parts) if parts else Samples.empty(roi, config.env.speed_history)
-        return samples, stats
-
-
-@dataclass
-class OwnDrive:
-    """The learner's outputs over the states it reaches driving alone (:func:`drive_alone`),
-    one row per car-step in the order driven; with ``keep_observations``, also what it saw,
-    which car drove, and whether that step left the road (the car then restarts)."""
-
-    class_probs: np.ndarray
-    doubt: np.ndarray | None
-    actions: np.ndarray | None = None
-    frames: np.ndarray | None = None
-    speeds: np.ndarray | None = None
-    car: np.ndarray | None = None
-    left_road: np.ndarray | None = None
-
-
-def drive_alone(env: TrackEnv, learner, config: Config, rng: np.random.Generator,
-                steps: int, keep_observations: bool = False) -> OwnDrive:
-    """Let the learner drive ``steps`` car-steps alone (``loop.rollout_cars`` cars, ``env`` the
-    first) and keep its class probabilities and doubt: the states its aggregation rollout will
-    meet, without asking the expert anything."""
-    fleet = Fleet.on_track(env.track, config, config.loop.rollout_cars, rng, first=env)
-    outputs, frames, speeds, cars, left = [], [], [], [], []
-    for count in fleet.batches(steps):
-        observation = fleet.observe(count)
-        outputs.append(learner.act(*observation))
-        if keep_observations:
-            frames.append(observation[0])
-            speeds.append(observation[1])
-            cars.extend(range(count))
-        for k in range(count):
-            left.append(fleet.step(k, outputs[-1].actions[k])[1])
-    doubt = None if outputs[0].doubt is None else np.concatenate([o.doubt for o in outputs])
-    drive = OwnDrive(np.concatenate([o.class_probs for o in outputs]), doubt)
-    if keep_observations:
-        drive.actions = np.concatenate([o.actions for o in outputs])
-        drive.frames, drive.speeds = np.concatenate(frames), np.concatenate(speeds)
-        drive.car, drive.left_road = np.array(cars), np.array(left, bool)
-    return drive
-
-
 def calibrated_threshold(scores: np.ndarray, query_rate: float) -> float:
     """The threshold that ``query_rate`` of ``scores`` exceed (their 1 - rate quantile): how the
     interactive algorithms set their hand-over rule before an iteration, on the learner's own
-    drive (:func:`drive_alone`), so that a policy that is rarely unsafe still spends its
+    drive (rollout.drive_alone), so that a policy that is rarely unsafe still spends its
     budget of T queries."""
     return float(np.quantile(np.asarray(scores, np.float64), 1.0 - query_rate))
 

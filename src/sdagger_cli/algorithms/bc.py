@@ -9,14 +9,15 @@ from __future__ import annotations
 import numpy as np
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Algorithm, CollectStats
+from sdagger_cli.algorithms.base import Algorithm
+from sdagger_cli.algorithms.rollout import CollectStats
 from sdagger_cli.data.collect import collect_expert_data
 from sdagger_cli.labels import CLASS_NAMES, trajectory_class
 
 
 @register("bc", title="BC", rank=50)
 class BehaviourCloning(Algorithm):
-    def collect(self, env, learner, expert, budget, rng, max_steps):
+    def gather(self, plan, env, learner, expert, budget, rng, max_steps):
         samples = collect_expert_data(self.config, budget, rng, env=env, expert=expert)
         stats = CollectStats(queries=len(samples))
         predicted = learner.predict(samples).actions
@@ -27,5 +28,5 @@ class BehaviourCloning(Algorithm):
         stats.true_classes = list(counts)
         return samples, stats
 
-    def decide(self, step):
+    def decide(self, step, plan):
         raise AssertionError("behaviour cloning never lets the learner drive")

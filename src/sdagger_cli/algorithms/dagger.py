@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Algorithm, Decision, StepView
+from sdagger_cli.algorithms.base import Algorithm, Decision, Plan, StepView
 from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.errors import UserInputError
 
@@ -31,6 +31,15 @@ class DaggerParams:
             )
 
 
+@dataclass(frozen=True)
+class DaggerPlan(Plan):
+    beta: float
+    """beta_i: the probability that the expert's action is executed at a step."""
+
+    def log(self) -> dict:
+        return {"beta": round(self.beta, 6)}
+
+
 @register("dagger", title="DAgger", rank=40, cite="Ross et al. 2011")
 class Dagger(Algorithm):
     Params = DaggerParams
@@ -40,10 +49,10 @@ class Dagger(Algorithm):
             return max(0.0, 1.0 - iteration / self.config.loop.iterations)
         return self.params.beta_decay**iteration
 
-    def begin_iteration(self, iteration, validation, own_drive=None, generator=None):
-        self._beta = self.beta(iteration)
-        return {"beta": round(self._beta, 6)}
+    def begin_iteration(self, iteration, validation, own_drive=None,
+                        generator=None) -> DaggerPlan:
+        return DaggerPlan(self.beta(iteration))
 
-    def decide(self, step: StepView) -> Decision:
-        expert_drives = bool(step.rng.random() < self._beta)
+    def decide(self, step: StepView, plan: DaggerPlan) -> Decision:
+        expert_drives = bool(step.rng.random() < plan.beta)
         return Decision(expert_drives=expert_drives, query=True)

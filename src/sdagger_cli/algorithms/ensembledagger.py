@@ -29,6 +29,7 @@ from sdagger_cli.algorithms.base import (
     Algorithm,
     Decision,
     StepView,
+    ThresholdPlan,
 )
 from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.errors import UserInputError
@@ -98,13 +99,13 @@ class EnsembleDagger(Algorithm):
         ]
         return EnsemblePolicy(members, config.labels)
 
-    def begin_iteration(self, iteration, validation, own_drive=None, generator=None):
-        self._threshold = self.hand_over_threshold(self.params.doubt_threshold,
-                                                   lambda: own_drive().doubt)
-        return {"threshold": round(self._threshold, 6)}
+    def begin_iteration(self, iteration, validation, own_drive=None,
+                        generator=None) -> ThresholdPlan:
+        return ThresholdPlan(self.hand_over_threshold(self.params.doubt_threshold,
+                                                      lambda: own_drive().doubt))
 
-    def decide(self, step: StepView) -> Decision:
-        hand_over = step.doubt is not None and step.doubt > self._threshold
+    def decide(self, step: StepView, plan: ThresholdPlan) -> Decision:
+        hand_over = step.doubt is not None and step.doubt > plan.threshold
         if self.calibrating:
             return Decision(expert_drives=hand_over, query=hand_over)
         if not hand_over and self.params.discrepancy:

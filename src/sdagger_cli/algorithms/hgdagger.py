@@ -35,7 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Algorithm, Decision, StepView
+from sdagger_cli.algorithms.base import Algorithm, Decision, Plan, StepView
 from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.errors import UserInputError
 
@@ -73,7 +73,7 @@ class HgDagger(Algorithm):
     Params = HgDaggerParams
     rules = ("margin", "heading")
 
-    def decide(self, step: StepView) -> Decision:
+    def decide(self, step: StepView, plan: Plan) -> Decision:
         params = self.params
         margin, seconds = step.edge_margin()
         rule = unsafe_rule(margin, seconds, params)

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Decision, StepView, unsafe_probability
+from sdagger_cli.algorithms.base import Decision, StepView, ThresholdPlan, unsafe_probability
 from sdagger_cli.algorithms.safedagger import SafeDagger, SafeDaggerParams
 from sdagger_cli.config.schema import ranged
 from sdagger_cli.errors import UserInputError
@@ -79,6 +79,17 @@ class LazyDaggerParams(SafeDaggerParams):
                                  f"{', '.join(CLASSIFIER_DATA)}, got {self.classifier_data!r}")
 
 
+@dataclass(frozen=True)
+class LazyPlan(ThresholdPlan):
+    """SafeDAgger's switch threshold on P(unsafe), and the hand-back discrepancy."""
+
+    handback: float
+    """Switch back when ||pi - pi*|| is below it (:attr:`LazyDagger.handback_l2`)."""
+
+    def log(self) -> dict:
+        return {**super().log(), "handback_threshold": round(self.handback, 6)}
+
+
 @register("lazydagger", title="LazyDAgger", rank=70, cite="Hoque et al. 2021")
 class LazyDagger(SafeDagger):
     """SafeDAgger's switch (its threshold, fixed or calibrated, is set as SafeDAgger sets it),
@@ -104,9 +115,10 @@ class LazyDagger(SafeDagger):
             return held[held < d0]
         return None
 
-    def begin_iteration(self, iteration, validation, own_drive=None, generator=None):
-        info = super().begin_iteration(iteration, validation, own_drive, generator)
-        return {**info, "handback_threshold": round(self.handback_l2, 6)}
+    def begin_iteration(self, iteration, validation, own_drive=None,
+                        generator=None) -> LazyPlan:
+        switch = super().begin_iteration(iteration, validation, own_drive, generator)
+        return LazyPlan(switch.threshold, self.handback_l2)
 
     @property
     def handback_l2(self) -> float:
@@ -121,13 +133,13 @@ class LazyDagger(SafeDagger):
         out[1] = max(out[1], 0.0)
         return out
 
-    def decide(self, step: StepView) -> Decision:
-        switch = float(unsafe_probability(step.class_probs)) > self._threshold
+    def decide(self, step: StepView, plan: LazyPlan) -> Decision:
+        switch = float(unsafe_probability(step.class_probs)) > plan.threshold
         if not (step.expert_in_control or switch):
             return Decision(expert_drives=False, query=False)
         expert = step.expert_action()
         error = float(scaled_l2(step.action, expert, self.config.labels))
-        back = error < self.handback_l2
+        back = error < plan.handback
         executed = None
         if self.params.noise and not back and self.params.noise_std > 0:
             executed = self.noisy(expert, step.rng)

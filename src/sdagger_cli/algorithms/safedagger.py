@@ -18,6 +18,7 @@ from sdagger_cli.algorithms.base import (
     Algorithm,
     Decision,
     StepView,
+    ThresholdPlan,
     unsafe_probability,
     unsafe_threshold_field,
 )
@@ -37,11 +38,11 @@ class SafeDaggerParams:
 class SafeDagger(Algorithm):
     Params = SafeDaggerParams
 
-    def begin_iteration(self, iteration, validation, own_drive=None, generator=None):
-        self._threshold = self.hand_over_threshold(
-            self.params.unsafe_threshold, lambda: unsafe_probability(own_drive().class_probs))
-        return {"threshold": round(self._threshold, 6)}
+    def begin_iteration(self, iteration, validation, own_drive=None,
+                        generator=None) -> ThresholdPlan:
+        return ThresholdPlan(self.hand_over_threshold(
+            self.params.unsafe_threshold, lambda: unsafe_probability(own_drive().class_probs)))
 
-    def decide(self, step: StepView) -> Decision:
-        unsafe = float(unsafe_probability(step.class_probs)) > self._threshold
+    def decide(self, step: StepView, plan: ThresholdPlan) -> Decision:
+        unsafe = float(unsafe_probability(step.class_probs)) > plan.threshold
         return Decision(expert_drives=unsafe, query=unsafe)

@@ -14,7 +14,7 @@ The safe/unsafe decision is SafeDAgger's: unsafe when P(unsafe) exceeds
 ``algo.unsafe_threshold`` (0.5, the paper's P(safe) >= 0.5), so the dominant and allowable rule
 is the only difference between the two. Under ``loop.protocol=calibrated`` the threshold is set
 before every iteration so that ``loop.query_rate`` of the states pi_i reaches driving alone
-would be queried by the rule above (:meth:`SelectiveSafeDagger.queryable_scores`).
+would be queried by the rule above (:func:`queryable_scores`).
 
 The classes are maneuver segments (labels.maneuver_class), and the weakness coefficients are
 taken over all validation samples of a maneuver, safe or not (evaluate.class_statistics): the
@@ -24,6 +24,7 @@ because D0 is biased towards them and their l2 is low.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +33,7 @@ from sdagger_cli.algorithms import register
 from sdagger_cli.algorithms.base import (
     Algorithm,
     Decision,
+    Plan,
     StepView,
     likeliest_unsafe_class,
     predicted_class,
@@ -75,38 +77,57 @@ def choose_classes(per_class: dict, dominant_count: int, allowable_l2: float):
     return dominant, allowable
 
 
-@register("selective", title="Selective SafeDAgger", rank=10, cite="Bicer et al., the paper")
-class SelectiveSafeDagger(Algorithm):
-    Params = SelectiveParams
+@dataclass(frozen=True)
+class SelectivePlan(Plan):
+    """An iteration's classes (indices into CLASS_NAMES) and its safe/unsafe threshold."""
 
-    def begin_iteration(self, iteration, validation, own_drive=None, generator=None):
-        dominant, allowable = choose_classes(
-            validation["per_class"], self.params.dominant_classes, self.params.allowable_l2
-        )
-        self._dominant = {CLASS_NAMES.index(name) for name in dominant}
-        self._allowable = {CLASS_NAMES.index(name) for name in allowable}
-        self._threshold = self.hand_over_threshold(
-            self.params.unsafe_threshold, lambda: self.queryable_scores(own_drive().class_probs))
-        return {"dominant": ";".join(dominant), "allowable": ";".join(allowable),
-                "threshold": round(self._threshold, 6)}
+    dominant: tuple[int, ...]
+    """The dominant unsafe classes, largest weakness coefficient first."""
+    allowable: tuple[int, ...]
+    """The allowable unsafe classes, in the paper's class order."""
+    threshold: float
+    """Unsafe when P(unsafe) exceeds it."""
 
     def queried(self, unsafe_class: int) -> bool:
         """Whether a state predicted unsafe with this class is queried: dominant, or not
         allowable."""
-        return unsafe_class in self._dominant or unsafe_class not in self._allowable
+        return unsafe_class in self.dominant or unsafe_class not in self.allowable
 
-    def queryable_scores(self, class_probs: np.ndarray) -> np.ndarray:
-        """``calibrated`` only: P(unsafe) of the states whose likeliest unsafe class would be
-        queried, 0 for the others (never queried). If fewer than ``loop.query_rate`` of the
-        states can be queried at all, the threshold comes out 0 and every one that can is."""
-        classes = likeliest_unsafe_class(class_probs)
-        return np.where([self.queried(int(c)) for c in classes],
-                        unsafe_probability(class_probs), 0.0)
+    def log(self) -> dict:
+        return {"dominant": ";".join(CLASS_NAMES[c] for c in self.dominant),
+                "allowable": ";".join(CLASS_NAMES[c] for c in self.allowable),
+                "threshold": round(self.threshold, 6)}
 
-    def decide(self, step: StepView) -> Decision:
-        predicted = predicted_class(step.class_probs, self._threshold)
-        if predicted in self._dominant:
+
+def queryable_scores(class_probs: np.ndarray, plan: SelectivePlan) -> np.ndarray:
+    """``calibrated`` only: P(unsafe) of the states whose likeliest unsafe class ``plan`` would
+    query, 0 for the others (never queried). If fewer than ``loop.query_rate`` of the states can
+    be queried at all, the threshold comes out 0 and every one that can is."""
+    classes = likeliest_unsafe_class(class_probs)
+    return np.where([plan.queried(int(c)) for c in classes],
+                    unsafe_probability(class_probs), 0.0)
+
+
+@register("selective", title="Selective SafeDAgger", rank=10, cite="Bicer et al., the paper")
+class SelectiveSafeDagger(Algorithm):
+    Params = SelectiveParams
+
+    def begin_iteration(self, iteration, validation, own_drive=None,
+                        generator=None) -> SelectivePlan:
+        dominant, allowable = choose_classes(
+            validation["per_class"], self.params.dominant_classes, self.params.allowable_l2
+        )
+        plan = SelectivePlan(tuple(CLASS_NAMES.index(name) for name in dominant),
+                             tuple(CLASS_NAMES.index(name) for name in allowable),
+                             self.params.unsafe_threshold)
+        return dataclasses.replace(plan, threshold=self.hand_over_threshold(
+            self.params.unsafe_threshold,
+            lambda: queryable_scores(own_drive().class_probs, plan)))
+
+    def decide(self, step: StepView, plan: SelectivePlan) -> Decision:
+        predicted = predicted_class(step.class_probs, plan.threshold)
+        if predicted in plan.dominant:
             return Decision(expert_drives=True, query=True, trigger_class=predicted)
-        if predicted == SAFE or predicted in self._allowable:
+        if predicted == SAFE or predicted in plan.allowable:
             return Decision(expert_drives=False, query=False)
         return Decision(expert_drives=True, query=True, trigger_class=predicted)

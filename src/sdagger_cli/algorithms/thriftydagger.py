@@ -67,7 +67,7 @@ Ours, and every departure as a named variant (``algo.NAME=VALUE``):
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -75,8 +75,9 @@ from torch import nn
 from torch.nn import functional as F
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Decision, OwnDrive, StepView
+from sdagger_cli.algorithms.base import Decision, Plan, StepView
 from sdagger_cli.algorithms.ensembledagger import EnsembleDagger, member_generators
+from sdagger_cli.algorithms.rollout import OwnDrive
 from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.errors import UserInputError
@@ -223,7 +224,7 @@ def mean_squared_discrepancy(learner, samples: Samples, labels) -> float:
 
 
 DRIVE_FIELDS = ("frames", "speeds", "actions", "car", "left_road")
-"""What Q_risk keeps of a drive (base.OwnDrive's fields, one row per step in the order driven:
+"""What Q_risk keeps of a drive (rollout.OwnDrive's fields, one row per step in the order driven:
 observation, executed action, which car, whether the step left the road)."""
 
 
@@ -237,6 +238,28 @@ def drive_tail(drive: OwnDrive, count: int) -> OwnDrive:
     """The last ``count`` steps of ``drive`` (a car's earlier steps dropped)."""
     cut = slice(max(len(drive.car) - count, 0), None)
     return drive_of(*(getattr(drive, name)[cut] for name in DRIVE_FIELDS))
+
+
+class RiskBuffer:
+    """Q_risk's data: the drives it learns from, oldest first, at most ``limit`` steps in all
+    (``algo.risk_buffer``)."""
+
+    def __init__(self, limit: int):
+        self.limit = limit
+        self.drives: list[OwnDrive] = []
+
+    def add(self, drive: OwnDrive) -> None:
+        """Add ``drive``, dropping the oldest steps beyond the limit."""
+        self.drives.append(drive)
+        total = sum(len(d.car) for d in self.drives)
+        while total > self.limit:
+            excess, oldest = total - self.limit, len(self.drives[0].car)
+            if oldest <= excess:
+                self.drives.pop(0)
+                total -= oldest
+            else:
+                self.drives[0] = drive_tail(self.drives[0], oldest - excess)
+                total = self.limit
 
 
 class RiskCritic:
@@ -383,6 +406,52 @@ def fit_risk_critic(learner: EnsemblePolicy, drives: list[OwnDrive], params: Thr
 # ------------------------------------------------------------------------- the algorithm
 
 
+@dataclass
+class ThriftyRollout:
+    """What an iteration's rollout has seen so far, kept up to date by
+    :meth:`ThriftyDagger.after_step`: the thresholds in force (delta_h, beta_h, eps_r; beta_h
+    and eps_r None without Q_risk), the robot-driven states' doubt and Q_risk(s, pi(s)) they are
+    re-estimated from after every episode, each car's steps into its episode, and the
+    observations of the current round."""
+
+    novelty: float
+    risky: float | None
+    safe: float | None
+    doubts: list[float] = field(default_factory=list)
+    risks: list[float] = field(default_factory=list)
+    episode: list[int] = field(default_factory=list)
+    round: tuple[np.ndarray, np.ndarray] | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class ThriftyPlan(Plan):
+    """An iteration's starting thresholds (those of the learner's solo drive), beta_r and
+    Q_risk; its :attr:`rollout` is the part the rollout updates, starting from them."""
+
+    novelty: float
+    """delta_h at the start: take over when doubt(s) exceeds it."""
+    risky: float | None
+    """beta_h at the start: take over when Q_risk(s, pi(s)) is below it; None without Q_risk."""
+    safe: float | None
+    """eps_r at the start: hand back only when Q_risk(s, pi(s)) exceeds it."""
+    handback: float
+    """beta_r: hand back only when ||pi(s) - pi*(s)||^2 is below it."""
+    critic: RiskCritic | None = None
+    """Q_risk (None: no risk rule, as before any is trained)."""
+    failures: int = 0
+    """The failures (steps off the road) among Q_risk's data."""
+    rollout: ThriftyRollout = field(init=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "rollout", ThriftyRollout(self.novelty, self.risky, self.safe))
+
+    def log(self) -> dict:
+        return {"threshold": round(self.novelty, 6),
+                "handback_threshold": round(self.handback, 6),
+                "risk_threshold": round(self.risky, 6),
+                "risk_failures": self.failures}
+
+
 @register("thriftydagger", title="ThriftyDAgger", rank=80, cite="Hoque et al. 2021")
 class ThriftyDagger(EnsembleDagger):
     Params = ThriftyParams
@@ -390,12 +459,10 @@ class ThriftyDagger(EnsembleDagger):
 
     def __init__(self, config, params):
         super().__init__(config, params)
-        self._drives: list[OwnDrive] = []  # Q_risk's data, oldest first
-        self._handback: float | None = None
+        self.buffer = RiskBuffer(params.risk_buffer)
+        self._rollout_steps: list[tuple] = []  # (frame, speed, action, car, left_road), for Q_risk
+        self._handback: float | None = None  # beta_r of the learner the next iteration drives
         self._learner: EnsemblePolicy | None = None
-        self._critic: RiskCritic | None = None
-        self._novelty, self._risky, self._safe = np.inf, None, None
-        self._begin_rollout()
 
     def relative_cost(self) -> float:
         return float(self.params.members) + 1.0
@@ -433,82 +500,63 @@ class ThriftyDagger(EnsembleDagger):
         self._handback = mean_squared_discrepancy(learner, samples, self.config.labels)
 
     # -- before the rollout: Q_risk and the starting thresholds -------------------------------
-    def begin_iteration(self, iteration, validation, own_drive=None, generator=None):
-        if self._steps:
-            self._keep(drive_of(*zip(*self._steps, strict=True)))
+    def begin_iteration(self, iteration, validation, own_drive=None,
+                        generator=None) -> ThriftyPlan:
+        if self._rollout_steps:
+            self.buffer.add(drive_of(*zip(*self._rollout_steps, strict=True)))
+            self._rollout_steps = []
         drive = own_drive(keep_observations=True)
-        self._keep(drive_of(*(getattr(drive, name) for name in DRIVE_FIELDS)))
-        self._critic, failures = fit_risk_critic(self._learner, self._drives, self.params,
-                                                 self.params.episode_steps, generator)
-        q = self._critic(drive.frames, drive.speeds, drive.actions)
-        self._novelty, self._risky, self._safe = episode_thresholds(
-            drive.doubt, q, self.target_rate, minimum=0)
-        self._begin_rollout()
-        return {"threshold": round(self._novelty, 6),
-                "handback_threshold": round(self._handback, 6),
-                "risk_threshold": round(self._risky, 6),
-                "risk_failures": failures}
-
-    def _keep(self, drive: OwnDrive) -> None:
-        """Add ``drive`` to Q_risk's data, dropping the oldest steps beyond algo.risk_buffer."""
-        self._drives.append(drive)
-        total = sum(len(d.car) for d in self._drives)
-        while total > self.params.risk_buffer:
-            excess, oldest = total - self.params.risk_buffer, len(self._drives[0].car)
-            if oldest <= excess:
-                self._drives.pop(0)
-                total -= oldest
-            else:
-                self._drives[0] = drive_tail(self._drives[0], oldest - excess)
-                total = self.params.risk_buffer
-
-    def _begin_rollout(self) -> None:
-        self._steps: list[tuple] = []  # this rollout's (frame, speed, action, car, left_road)
-        self._doubts: list[float] = []  # robot-driven states' doubt ...
-        self._risks: list[float] = []  # ... and Q_risk(s, pi(s))
-        self._episode = [0] * self.config.loop.rollout_cars
-        self._round = None
+        self.buffer.add(drive_of(*(getattr(drive, name) for name in DRIVE_FIELDS)))
+        critic, failures = fit_risk_critic(self._learner, self.buffer.drives, self.params,
+                                           self.params.episode_steps, generator)
+        q = critic(drive.frames, drive.speeds, drive.actions)
+        novelty, risky, safe = episode_thresholds(drive.doubt, q, self.target_rate, minimum=0)
+        return ThriftyPlan(novelty, risky, safe, self._handback, critic, failures)
 
     # -- the rollout ---------------------------------------------------------------------------
-    def round_risk(self, frames, speeds, output):
-        self._round = frames, speeds
-        if self._critic is None:
+    def round_risk(self, frames, speeds, output, plan: ThriftyPlan):
+        plan.rollout.round = frames, speeds
+        if plan.critic is None:
             return None
-        return self._critic(frames, speeds, output.actions)
+        return plan.critic(frames, speeds, output.actions)
 
-    def decide(self, step: StepView) -> Decision:
+    def decide(self, step: StepView, plan: ThriftyPlan) -> Decision:
+        now = plan.rollout
         rule = ""
         if not step.expert_in_control:
             doubt = np.inf if step.doubt is None else step.doubt
-            self._doubts.append(doubt)
-            if step.risk is not None:
-                self._risks.append(step.risk)
-            if doubt > self._novelty:
+            if doubt > now.novelty:
                 rule = "novelty"
-            elif step.risk is not None and self._risky is not None and step.risk < self._risky:
+            elif step.risk is not None and now.risky is not None and step.risk < now.risky:
                 rule = "risk"
             else:
                 return Decision(expert_drives=False, query=False)
         error = float(scaled_l2(step.action, step.expert_action(), self.config.labels))
-        back = error**2 < self._handback and (
-            step.risk is None or self._safe is None or step.risk > self._safe)
+        back = error**2 < plan.handback and (
+            step.risk is None or now.safe is None or step.risk > now.safe)
         return Decision(expert_drives=True, query=True, hand_back=back, rule=rule)
 
-    def after_step(self, car, step, decision, action, left_road):
-        """Keep the step for Q_risk; at an episode's end, re-estimate the thresholds."""
-        if self._round is not None:
-            frames, speeds = self._round
-            self._steps.append((frames[car], speeds[car], np.asarray(action, np.float64),
-                                car, bool(left_road)))
-        if car >= len(self._episode):
-            self._episode.extend([0] * (car + 1 - len(self._episode)))
-        self._episode[car] += 1
-        if left_road or self._episode[car] >= self.params.episode_steps:
-            self._episode[car] = 0
-            risks = self._risks if self._critic is not None else None
-            update = episode_thresholds(self._doubts, risks, self.target_rate)
+    def after_step(self, car, step, decision, action, left_road, plan: ThriftyPlan):
+        """Keep a robot-driven state's doubt and Q_risk for the thresholds and the step for
+        Q_risk; at an episode's end, re-estimate the plan's thresholds."""
+        now = plan.rollout
+        if not step.expert_in_control:
+            now.doubts.append(np.inf if step.doubt is None else step.doubt)
+            if step.risk is not None:
+                now.risks.append(step.risk)
+        if now.round is not None:
+            frames, speeds = now.round
+            self._rollout_steps.append((frames[car], speeds[car], np.asarray(action, np.float64),
+                                        car, bool(left_road)))
+        if car >= len(now.episode):
+            now.episode.extend([0] * (car + 1 - len(now.episode)))
+        now.episode[car] += 1
+        if left_road or now.episode[car] >= self.params.episode_steps:
+            now.episode[car] = 0
+            risks = now.risks if plan.critic is not None else None
+            update = episode_thresholds(now.doubts, risks, self.target_rate)
             if update is not None:
                 novelty, risky, safe = update
-                self._novelty = novelty
+                now.novelty = novelty
                 if risky is not None:
-                    self._risky, self._safe = risky, safe
+                    now.risky, now.safe = risky, safe

@@ -20,7 +20,8 @@ from functools import partial
 from pathlib import Path
 
 from sdagger_cli.algorithms import get_algorithm
-from sdagger_cli.algorithms.base import Algorithm, drive_alone
+from sdagger_cli.algorithms.base import Algorithm
+from sdagger_cli.algorithms.rollout import collect, drive_alone
 from sdagger_cli.config.load import check_same_config, parse_params, save_config
 from sdagger_cli.config.schema import Config, EnvConfig
 from sdagger_cli.data.samples import Samples
@@ -199,14 +200,15 @@ def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state
                disable=not progress, initial=completed, total=loop.iterations)
     for iteration in bar:
         began = time.perf_counter()
-        info = algorithm.begin_iteration(
+        plan = algorithm.begin_iteration(
             iteration, state.validation,
             partial(drive_alone, env, state.learner, config,
                     numpy_rng(seed, "calibrate", iteration), loop.calibration_steps),
             torch_rng(seed, "risk", iteration))
-        new, stats = algorithm.collect(env, state.learner, expert, loop.queries_per_iteration,
-                                       numpy_rng(seed, "collect", iteration),
-                                       loop.max_rollout_steps)
+        info = plan.log()
+        new, stats = collect(algorithm, plan, env, state.learner, expert,
+                             loop.queries_per_iteration, numpy_rng(seed, "collect", iteration),
+                             loop.max_rollout_steps)
         state.dataset.append(new, f"iteration_{iteration}")
         state.samples = Samples.concat([state.samples, new]) if len(new) else state.samples
         fit_rng = torch_rng(seed, "fit", iteration)

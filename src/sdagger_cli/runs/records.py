@@ -136,8 +136,8 @@ class IterationRow:
     @classmethod
     def build(cls, iteration: int, stats, info: dict, validation: dict, evaluation: dict,
               dataset_size: int, wall_s: float) -> IterationRow:
-        """A row from aggregation round ``iteration``'s ``stats`` (algorithms.base.CollectStats;
-        None for row 0), ``info`` (what the algorithm's begin_iteration returned), pi_i's
+        """A row from aggregation round ``iteration``'s ``stats`` (algorithms.rollout.CollectStats;
+        None for row 0), ``info`` (the log of the algorithm's iteration plan), pi_i's
         validation report and closed-loop evaluation (learning.evaluate)."""
         per_class, detector = validation["per_class"], evaluation["detector"]
         row = cls(
