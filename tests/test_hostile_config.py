@@ -88,7 +88,8 @@ CASES = [
     ("data_string_for_int", [*RUN, "data.d0_samples=abc"], ["data.d0_samples"]),
     ("vehicle_negative", ["drive", "vehicle.max_speed=-5"], ["vehicle.max_speed"]),
     ("expert_overflow", ["drive", "expert.k_speed=1e400"], ["expert.k_speed"]),
-    ("seed_negative", [*RUN, "seed=-1"], ["seed", "[0, 2147483647]"]),
+    ("seed_negative", ["run", "--algo", "bc", "--seed", "-1", *R], ["--seed"]),
+    ("seed_as_override", [*RUN, "seed=-1"], ["seed", "not a config override", "--seed"]),
     # --- each algorithm's Params, by the same mechanism
     ("algo_members_one", ["run", "--algo", "ensembledagger", *R, "algo.members=1"],
      ["algo.members", "[2, 64]"]),
@@ -195,7 +196,7 @@ def test_defaults_and_every_preset_load_for_every_algorithm():
     ["camera.pitch_deg=30"],  # the horizon just above the frame: the ROI starts at row 0
     ["camera.texture_resolution_m=0.05"],
     ["camera.width=320", "camera.height=180"],
-    ["loop.warm_start=false", "train.threads=2", "seed=2147483647"],
+    ["loop.warm_start=false", "train.threads=2"],
     ["data.cameras=[front,left,right]", "train=paper", "train.class_epochs=0"],
 ], ids=["horizon_above_frame", "fine_texture", "wider_frame", "edges", "three_cameras"])
 def test_odd_but_valid_values_pass(overrides):

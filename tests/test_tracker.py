@@ -25,7 +25,7 @@ def test_logger_is_validated_and_changes_no_run_identity(tmp_path):
     save_config(load_config(SMOKE), saved)
     check_same_config(load_config([*SMOKE, "logger=tensorboard"]), saved)  # may resume
     with pytest.raises(UserInputError, match="made with a different config"):
-        check_same_config(load_config([*SMOKE, "seed=1"]), saved)
+        check_same_config(load_config([*SMOKE, "train.epochs=7"]), saved)
 
 
 @pytest.fixture(scope="module")
