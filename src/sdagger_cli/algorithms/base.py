@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from sdagger_cli.config.schema import Config, ranged
-from sdagger_cli.data.samples import Samples, record_state
+from sdagger_cli.data.samples import Samples, profile_length, record_state
 from sdagger_cli.labels import CLASS_NAMES, SAFE, trajectory_class
 from sdagger_cli.learning.policy import Policy, PolicyOutput
 from sdagger_cli.learning.train import train_policy
@@ -301,7 +301,7 @@ class Algorithm:
                     in_control[k] = False
         stats.capped = stats.queries < budget
         roi = config.camera.roi_height, config.camera.roi_width
-        samples = Samples.concat(parts) if parts else Samples.empty(roi, config.env.speed_history)
+        samples = Samples.concat(parts) if parts else Samples.empty(roi, profile_length(config))
         return samples, stats
 
 

@@ -253,7 +253,8 @@ class RiskCritic:
             images = image_batch(torch.from_numpy(np.ascontiguousarray(frames[i:i + 256])),
                                  policy.device)
             out.append(policy.model.features(
-                images, policy.norm.speeds(np.asarray(speeds[i:i + 256], np.float32))
+                images, policy.norm.speeds(np.asarray(speeds[i:i + 256], np.float32),
+                                           policy.model_config.wheel_angle_input)
                 .to(policy.device)).float())
         return torch.cat(out)
 

@@ -152,11 +152,19 @@ def _flatten(tree, prefix: str = "") -> dict:
     return flat
 
 
+KEYS_ADDED_WITH_DEFAULT = {"expert.heading_feedback": "course", "model.wheel_angle_input": False}
+"""Named variants added after records were made, with the default every older record ran
+(issue 23's observable label): a config.yaml without the key is that default."""
+
+
 def recorded_config(tree: dict) -> dict:
     """A run's config.yaml as ``{dotted key: value}``, with what a record made before a key
-    existed means: no ``protocol_version`` is version 1."""
+    existed means: no ``protocol_version`` is version 1, and a variant's key missing is its
+    default (:data:`KEYS_ADDED_WITH_DEFAULT`)."""
     flat = _flatten(tree)
     flat.setdefault("protocol_version", 1)
+    for key, value in KEYS_ADDED_WITH_DEFAULT.items():
+        flat.setdefault(key, value)
     return flat
 
 

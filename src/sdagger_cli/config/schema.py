@@ -215,6 +215,10 @@ class CameraConfig:
                 f"{self.pitch_deg:g}) do not lie inside the {self.height}-row frame")
 
 
+HEADING_FEEDBACKS = ("course", "body")
+"""expert.heading_feedback's values (sim.expert.Expert)."""
+
+
 @dataclass
 class ExpertConfig:
     """The paper's rule-based expert (Eqs. SteeringCommand, RefDist, SpeedCommand) plus our
@@ -234,9 +238,17 @@ class ExpertConfig:
     """Ours: rad of steering per metre of lateral offset, in [0, 10]."""
     k_heading: float = ranged(0.25, 0.0, 10.0)
     """Ours: rad of steering per rad of heading error, in [0, 10]."""
+    heading_feedback: str = "course"
+    """Ours: the heading whose error k_heading feeds back: ``course`` (the direction of
+    travel, which holds the slip from the current wheel angle, i.e. from the previous executed
+    steering command, hidden from the policy) or ``body`` (the car's heading, which the
+    body-fixed camera sees), a named variant (issue 23's observable label)."""
 
     def validate(self) -> None:
         check_ranges("expert", self)
+        if self.heading_feedback not in HEADING_FEEDBACKS:
+            raise UserInputError("config: expert.heading_feedback must be course or body, got "
+                                 f"{self.heading_feedback!r}")
         if self.v_min > self.v_cruise:
             raise UserInputError("config: expert.v_min must not exceed expert.v_cruise")
 
@@ -353,6 +365,11 @@ class ModelConfig:
     """FCs after the LSTM."""
     head_fc: int = ranged(32, 1, 4096)
     """Hidden width of the speed and class heads on [visual, speed] features, in [1, 4096]."""
+    wheel_angle_input: bool = False
+    """Ours, a named variant (issue 23's observable label): the previous executed steering
+    command (alpha units; it sets the wheel angle, hence the slip the expert's course feedback
+    sees) enters beside the speed profile, as the last column of the speed-profile row
+    (sim.env.TrackEnv.policy_profile), and feeds the steering, speed and class heads."""
 
     def validate(self) -> None:
         check_ranges("model", self)

@@ -72,6 +72,12 @@ class Samples:
         )
 
 
+def profile_length(config: Config) -> int:
+    """Columns of a sample's speed row: ``env.speed_history``, one more under the named variant
+    ``model.wheel_angle_input`` (sim.env.TrackEnv.policy_profile)."""
+    return config.env.speed_history + int(config.model.wheel_angle_input)
+
+
 def camera_labels(action, cameras, offset: float, p_speed: float) -> np.ndarray:
     """Paper Eq. 3cam: (steering -/+ offset, speed - p_speed) for the left/right cameras.
 
@@ -120,7 +126,7 @@ def record_state(env: TrackEnv, expert_action, config: Config, cameras=None) -> 
         offset = math.radians(config.data.side_steering_offset_deg)
         labels = camera_labels(expert_action, cameras, offset, config.data.p_speed)
     images = np.stack([env.render_roi(name) for name in cameras])
-    speeds = env.speed_profile
+    speeds = env.policy_profile
     n = len(cameras)
     maneuver = Expert(env.track, config.expert).maneuver(state, config.labels)
     return Samples(

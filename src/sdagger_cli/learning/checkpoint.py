@@ -195,7 +195,8 @@ def save_learner(learner: Learner, directory: Path, meta: dict) -> None:
 
 def load_learner(path: Path, config: Config):
     """A checkpoint file, or a folder of policy_*.pt (a run's iter_<i>/ or best/): one policy,
-    or an ensemble when the folder holds several. Each must see the camera ROI of ``config``."""
+    or an ensemble when the folder holds several. Each must see the camera ROI of ``config``
+    and have been trained with its ``model.wheel_angle_input`` (the input the env gives)."""
     path = Path(path)
     if path.is_file():
         members = [load_checkpoint(path, config.train.device)]
@@ -215,4 +216,11 @@ def load_learner(path: Path, config: Config):
                 f"{member.model.roi_shape[1]} camera ROI, but camera.roi_height x roi_width is "
                 f"{roi[0]}x{roi[1]}"
             )
+        wheel = member.model_config.wheel_angle_input
+        if wheel != config.model.wheel_angle_input:
+            raise UserInputError(
+                f"checkpoint {source}: trained with model.wheel_angle_input={str(wheel).lower()}"
+                f" (the input the env gives it), but the config has "
+                f"{str(config.model.wheel_angle_input).lower()}: pass "
+                f"model.wheel_angle_input={str(wheel).lower()}")
     return members[0] if len(members) == 1 else EnsemblePolicy(members, config.labels)

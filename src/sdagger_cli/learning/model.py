@@ -9,6 +9,10 @@
 Inputs are normalised by the caller (train.Policy): images in [0, 1] as (B, 3, H, W), speeds
 standardised; outputs are standardised steering and speed, and class logits. Images enter in
 channels_last memory order (a permuted (B, H, W, 3) batch), which is the fast layout on CPU.
+
+Under the named variant ``model.wheel_angle_input`` (issue 23) the speed row carries one more
+column, the previous executed steering command (standardised as the steering target): it skips
+the LSTM and joins the visual features, so the steering head and both other heads see it.
 """
 
 from __future__ import annotations
@@ -47,18 +51,24 @@ class MultiTaskNet(nn.Module):
         with torch.no_grad():
             n_flat = self.conv(torch.zeros(1, 3, *roi_shape)).shape[1]
         self.visual_fc = mlp([n_flat, *cfg.visual_fc])
-        self.steering = nn.Linear(cfg.visual_fc[-1], 1)
+        self.wheel_angle_input = bool(cfg.wheel_angle_input)
+        n_visual = cfg.visual_fc[-1] + int(self.wheel_angle_input)
+        self.steering = nn.Linear(n_visual, 1)
         self.lstm = nn.LSTM(1, cfg.lstm_hidden, batch_first=True)
         self.speed_fc = mlp([cfg.lstm_hidden, *cfg.speed_fc])
-        n_joint = cfg.visual_fc[-1] + cfg.speed_fc[-1]
+        n_joint = n_visual + cfg.speed_fc[-1]
         self.speed_head = nn.Sequential(*mlp([n_joint, cfg.head_fc]), nn.Linear(cfg.head_fc, 1))
         self.class_head = nn.Sequential(
             *mlp([n_joint, cfg.head_fc]), nn.Linear(cfg.head_fc, len(CLASS_NAMES))
         )
 
     def features(self, images: torch.Tensor, speeds: torch.Tensor) -> torch.Tensor:
-        """[visual, speed] features: (B, visual_fc[-1] + speed_fc[-1])."""
+        """[visual, speed] features: (B, visual_fc[-1] + speed_fc[-1]); under
+        ``wheel_angle_input`` the speed row's last column joins the visual part (one more)."""
         visual = self.visual_fc(self.conv(images))
+        if self.wheel_angle_input:
+            visual = torch.cat([visual, speeds[:, -1:]], dim=1)
+            speeds = speeds[:, :-1]
         _, (hidden, _) = self.lstm(speeds.unsqueeze(-1))
         return torch.cat([visual, self.speed_fc(hidden[-1])], dim=1)
 

@@ -50,8 +50,14 @@ class Normalisation:
         mean = actions.mean(axis=0)
         return Normalisation(float(mean[0]), float(std[0]), float(mean[1]), float(std[1]))
 
-    def speeds(self, speeds) -> torch.Tensor:
-        return (torch.as_tensor(speeds, dtype=torch.float32) - self.speed_mean) / self.speed_std
+    def speeds(self, speeds, steering_column: bool = False) -> torch.Tensor:
+        """The standardised speed row; with ``steering_column`` (model.wheel_angle_input) its
+        last column is the executed steering command, standardised as the steering target."""
+        x = (torch.as_tensor(speeds, dtype=torch.float32) - self.speed_mean) / self.speed_std
+        if steering_column:
+            steering = torch.as_tensor(speeds, dtype=torch.float32)[..., -1]
+            x[..., -1] = (steering - self.steering_mean) / self.steering_std
+        return x
 
     def undo(self, steering: torch.Tensor, speed: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
         """Standardised network outputs -> steering (rad) and speed (m/s), as float64 arrays."""
@@ -153,7 +159,8 @@ class Policy:
         if frames.ndim == 3:
             frames, speeds = frames[None], speeds[None]
         images = image_batch(torch.from_numpy(np.ascontiguousarray(frames)), self.device)
-        steering, speed, logits = self.model(images, self.norm.speeds(speeds).to(self.device))
+        steering, speed, logits = self.model(images, self.norm.speeds(
+            speeds, self.model_config.wheel_angle_input).to(self.device))
         steering, speed = self.norm.undo(steering, speed)
         return PolicyOutput(steering, speed, torch.softmax(logits, dim=1).double().cpu().numpy())
 

@@ -93,7 +93,7 @@ def train_policy(
         norm, model = init.norm, _clone(init)
     model = model.to(device).train()
     images = torch.from_numpy(samples.images)
-    speeds = norm.speeds(samples.speeds)
+    speeds = norm.speeds(samples.speeds, config.model.wheel_angle_input)
     target_steering, target_speed = norm.targets(samples.actions)
 
     regression = [p for name, p in model.named_parameters() if not name.startswith("class_head")]
@@ -180,7 +180,8 @@ def _frozen_features(model: MultiTaskNet, held: Samples, norm: Normalisation,
     give the regression heads' predictions (the class labels) and the class head's inputs for
     all its epochs (no augmentation, as at inference)."""
     model.eval()
-    images, speeds = torch.from_numpy(held.images), norm.speeds(held.speeds)
+    images = torch.from_numpy(held.images)
+    speeds = norm.speeds(held.speeds, model.wheel_angle_input)
     chunks = [
         model.features(image_batch(images[i : i + 4 * batch_size], device),
                        speeds[i : i + 4 * batch_size].to(device))

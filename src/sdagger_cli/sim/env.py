@@ -123,6 +123,25 @@ class TrackEnv(gym.Env):
         return np.asarray(self._speeds, dtype=np.float32)
 
     @property
+    def executed_steering(self) -> float:
+        """The previous executed steering command (alpha units, after clipping), recovered
+        from the current wheel angle (the inverse of :func:`wheel_angle_for_curvature`); 0
+        after :meth:`place`."""
+        v = self.vehicle
+        assert v is not None, "call reset() first"
+        slip = math.atan(0.5 * math.tan(float(v.action["steering"])))
+        return 2 * math.sin(slip) / self.cfg.vehicle.length_m * self.cfg.expert.l_ref
+
+    @property
+    def policy_profile(self) -> np.ndarray:
+        """The policy's non-image input, float32: the speed profile, and under the named
+        variant ``model.wheel_angle_input`` the :attr:`executed_steering` appended as its last
+        column (issue 23)."""
+        if not self.cfg.model.wheel_angle_input:
+            return self.speed_profile
+        return np.append(self.speed_profile, np.float32(self.executed_steering))
+
+    @property
     def laps(self) -> int:
         return int(math.floor(self.progress / self.track.length))
 

@@ -11,6 +11,9 @@ alone is pure curvature feed-forward: any offset or heading error is never corre
 drifts off. We add the smallest feedback that keeps it on the road:
     steering = alpha - k_lateral * lateral_offset - k_heading * course_error,
 where the course error is the angle between the direction of travel and the road tangent.
+The course holds the slip from the current wheel angle (the previous executed steering
+command), which the policy's camera and speed profile do not show; the named variant
+``expert.heading_feedback=body`` feeds back the body heading's error instead (issue 23).
 """
 
 from __future__ import annotations
@@ -77,6 +80,7 @@ class Expert:
     def _with_feedback(self, state: CarState, feed_forward: tuple[float, float]):
         cfg = self.cfg
         alpha, speed = feed_forward
-        heading_error = wrap_angle(state.course - self.track.heading_at(state.s))
+        heading = state.course if cfg.heading_feedback == "course" else state.heading
+        heading_error = wrap_angle(heading - self.track.heading_at(state.s))
         steering = alpha - cfg.k_lateral * state.lateral - cfg.k_heading * heading_error
         return steering, speed

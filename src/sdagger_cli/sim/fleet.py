@@ -78,10 +78,11 @@ class Fleet:
         self.cars[k].place_at_random(self.rng, speed)
 
     def observe(self, count: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(front ROIs (B, 59, 255, 3) uint8, speed profiles (B, H)) of the first ``count``."""
+        """(front ROIs (B, 59, 255, 3) uint8, speed profiles (B, H); TrackEnv.policy_profile)
+        of the first ``count``."""
         cars = self.cars[:count]
         return (np.stack([car.render_roi("front") for car in cars]),
-                np.stack([car.speed_profile for car in cars]))
+                np.stack([car.policy_profile for car in cars]))
 
     def act(self, policy, count: int | None = None):
         """``policy.act`` on the first ``count`` cars' observations, one batch."""

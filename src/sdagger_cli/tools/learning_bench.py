@@ -35,6 +35,7 @@ import torch
 from sdagger_cli.config.load import load_config
 from sdagger_cli.config.schema import Config
 from sdagger_cli.data.collect import collect_expert_data
+from sdagger_cli.data.samples import profile_length
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import strict_json
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, lap_test, torch_threads
@@ -52,7 +53,7 @@ def train_flops_per_sample(config: Config, roi_shape=(59, 255)) -> float:
     batch = config.train.batch_size
     model = build_model(config.model, torch.Generator().manual_seed(0), roi_shape)
     images = torch.rand(batch, 3, *roi_shape).contiguous(memory_format=torch.channels_last)
-    speeds = torch.zeros(batch, config.env.speed_history)
+    speeds = torch.zeros(batch, profile_length(config))
     with FlopCounterMode(display=False) as counter:
         losses = multitask_loss(model(images, speeds), torch.zeros(batch), torch.zeros(batch))
         losses["total"].backward()
@@ -79,7 +80,7 @@ def reference_samples_per_s(samples, config: Config, epochs: int, generator) -> 
     model = build_model(config.model, generator, samples.images.shape[1:3]).to(device)
     norm = Normalisation.fit(samples.actions)
     images = torch.from_numpy(samples.images).permute(0, 3, 1, 2).float().div(255).to(device)
-    speeds = norm.speeds(samples.speeds).to(device)
+    speeds = norm.speeds(samples.speeds, config.model.wheel_angle_input).to(device)
     steering, speed = (t.to(device) for t in norm.targets(samples.actions))
     train = config.train
     params = [p for name, p in model.named_parameters() if not name.startswith("class_head")]
