@@ -94,7 +94,8 @@ def test_the_network_adds_one_input_to_the_three_heads_and_steering_reads_it():
     images = torch.rand(2, 3, 59, 255).contiguous(memory_format=torch.channels_last)
     speeds = torch.zeros(2, profile_length(wheel))
     speeds[1, -1] = 3.0
-    steering, _, _ = model(images[:1].expand(2, -1, -1, -1), speeds)
+    with torch.no_grad():
+        steering, _, _ = model(images[:1].expand(2, -1, -1, -1), speeds)
     weight = float(model.steering.weight[0, -1].detach())
     assert float(steering[1] - steering[0]) == pytest.approx(3.0 * weight, abs=1e-5)
 
