@@ -11,7 +11,7 @@ import numpy as np
 
 from sdagger_cli.algorithms.base import Algorithm, Plan, StepView
 from sdagger_cli.config.schema import Config
-from sdagger_cli.data.samples import Samples, record_state
+from sdagger_cli.data.samples import Samples, profile_length, record_state
 from sdagger_cli.labels import CLASS_NAMES, SAFE, trajectory_class
 from sdagger_cli.sim.env import TrackEnv
 from sdagger_cli.sim.expert import Expert
@@ -120,7 +120,7 @@ def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Ex
                 in_control[k] = False
     stats.capped = stats.queries < budget
     roi = config.camera.roi_height, config.camera.roi_width
-    samples = Samples.concat(parts) if parts else Samples.empty(roi, config.env.speed_history)
+    samples = Samples.concat(parts) if parts else Samples.empty(roi, profile_length(config))
     return samples, stats
 
 

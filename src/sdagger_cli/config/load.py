@@ -164,13 +164,20 @@ def flat_config(tree: dict, where: str = "the config") -> dict:
     return flat
 
 
+KEYS_ADDED_WITH_DEFAULT = {"train.precision": "fp32", "expert.heading_feedback": "course",
+                           "model.wheel_angle_input": False}
+"""Keys added after records were made, with the value every older record ran: a config.yaml
+without the key is that value (the observable-label variants, fp32 the only precision)."""
+
+
 def recorded_config(tree: dict, where: str = "the config") -> dict:
     """A run's config.yaml as ``{dotted key: value}`` (:func:`flat_config`), with what a record
-    made before a key existed means: no ``protocol_version`` is version 1, no ``train.precision``
-is fp32."""
+    made before a key existed means: no ``protocol_version`` is version 1, and a key of
+    :data:`KEYS_ADDED_WITH_DEFAULT` missing is its value there."""
     flat = flat_config(tree, where)
     flat.setdefault("protocol_version", 1)
-    flat.setdefault("train.precision", "fp32")  # the only precision before the key existed
+    for key, value in KEYS_ADDED_WITH_DEFAULT.items():
+        flat.setdefault(key, value)
     return flat
 
 

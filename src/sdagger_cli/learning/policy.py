@@ -51,8 +51,14 @@ class Normalisation:
         mean = actions.mean(axis=0)
         return Normalisation(float(mean[0]), float(std[0]), float(mean[1]), float(std[1]))
 
-    def speeds(self, speeds) -> torch.Tensor:
-        return (torch.as_tensor(speeds, dtype=torch.float32) - self.speed_mean) / self.speed_std
+    def speeds(self, speeds, steering_column: bool = False) -> torch.Tensor:
+        """The standardised speed row; with ``steering_column`` (model.wheel_angle_input) its
+        last column is the executed steering command, standardised as the steering target."""
+        x = (torch.as_tensor(speeds, dtype=torch.float32) - self.speed_mean) / self.speed_std
+        if steering_column:
+            steering = torch.as_tensor(speeds, dtype=torch.float32)[..., -1]
+            x[..., -1] = (steering - self.steering_mean) / self.steering_std
+        return x
 
     def undo(self, steering: torch.Tensor, speed: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
         """Standardised network outputs -> steering (rad) and speed (m/s), as float64 arrays."""
@@ -161,7 +167,8 @@ class Policy:
             frames, speeds = frames[None], speeds[None]
         images = image_batch(torch.from_numpy(np.ascontiguousarray(frames)), self.device)
         with autocast(self.precision, self.device):
-            outputs = self.model(images, self.norm.speeds(speeds).to(self.device))
+            outputs = self.model(images, self.norm.speeds(
+                speeds, self.model_config.wheel_angle_input).to(self.device))
         # Outputs and the class softmax in fp32: bf16 would round the probabilities that the
         # rules' thresholds (P(unsafe) > 0.5) compare, and the actions the l2 metric scores.
         steering, speed, logits = (t.float() for t in outputs)

@@ -97,7 +97,7 @@ def train_policy(
         norm, model = init.norm, _clone(init)
     model = model.to(device).train()
     images = torch.from_numpy(samples.images)
-    speeds = norm.speeds(samples.speeds)
+    speeds = norm.speeds(samples.speeds, config.model.wheel_angle_input)
     target_steering, target_speed = norm.targets(samples.actions)
 
     regression = [p for name, p in model.named_parameters() if not name.startswith("class_head")]
@@ -189,7 +189,8 @@ def _frozen_features(model: MultiTaskNet, held: Samples, norm: Normalisation,
     all its epochs (no augmentation, as at inference), in ``precision`` as at inference and
     returned as float32."""
     model.eval()
-    images, speeds = torch.from_numpy(held.images), norm.speeds(held.speeds)
+    images = torch.from_numpy(held.images)
+    speeds = norm.speeds(held.speeds, model.wheel_angle_input)
     with autocast(precision, device):
         chunks = [
             model.features(image_batch(images[i : i + 4 * batch_size], device),
