@@ -781,7 +781,8 @@ def test_paired_differences_pair_seeds_and_use_scipys_tests():
     assert result.t_p == pytest.approx(scipy_stats.ttest_rel([0.40, 0.35, 0.30, 0.33],
                                                              [0.50, 0.47, 0.38, 0.45]).pvalue)
     assert result.wilcoxon_p == pytest.approx(scipy_stats.wilcoxon(expected).pvalue)
-    assert result.verdict == "Selective lower"
+    assert result.verdict(result.t_p) == "Selective lower"
+    assert result.verdict(0.05) == "inconclusive at 4 seeds"  # the family's correction binds
     assert paired(selective, other, "test2").n == 3  # seed 4 has no test2
 
 
@@ -797,7 +798,40 @@ def test_a_difference_is_called_only_when_its_interval_excludes_zero(differences
     selective = [_run_with_tests("selective", s, {"test1": 1.0 + d})
                  for s, d in enumerate(differences)]
     other = [_run_with_tests("dagger", s, {"test1": 1.0}) for s in range(len(differences))]
-    assert paired(selective, other, "test1").verdict == verdict
+    result = paired(selective, other, "test1")
+    assert result.verdict(result.t_p) == verdict  # a family of one: Holm's p is the t-test's
+
+
+def _paired_study(rng, shift: float, seeds: int = 6) -> tuple[list[str], list[str]]:
+    """One simulated study's paired table, Selective against six others on three tracks (a
+    shared per-seed effect plus independent noise per algorithm; ``shift`` moves DAgger's l2
+    on every track): its verdicts, and those of reading each unadjusted interval."""
+    from sdagger_cli.report.paired import family_verdicts, paired_values
+
+    base = rng.normal(0.5, 0.1, size=(seeds, 3))
+    l2 = {algo: base + rng.normal(0, 0.05, size=base.shape) + (shift if algo == "dagger" else 0)
+          for algo in ("selective", "safedagger", "ensembledagger", "dagger", "bc",
+                       "hgdagger", "lazydagger")}
+    results = [paired_values(dict(enumerate(l2["selective"][:, k])), dict(enumerate(v[:, k])))
+               for k in range(3) for algo, v in l2.items() if algo != "selective"]
+    return ([verdict for _, verdict in family_verdicts(results)],
+            [result.verdict(result.t_p) for result in results])
+
+
+def test_the_paired_table_is_calibrated_as_one_family():
+    """Null: all seven alike. Over 200 studies of 18 comparisons, fewer than 10% give any
+    verdict under Holm (it holds the family-wise rate at 5%), where reading each unadjusted
+    interval gives one in more than a quarter; a true shift of 0.3 on every track is found in
+    every study."""
+    rng = np.random.default_rng(7)
+    studies = [_paired_study(rng, 0.0) for _ in range(200)]
+    called = [sum(any(not v.startswith("inconclusive") for v in s[k]) for s in studies)
+              for k in (0, 1)]
+    assert called[0] < 20 and called[1] > 50
+    dagger = [k for k in range(18) if k % 6 == 2]  # the rows of the shifted algorithm
+    for _ in range(20):
+        verdicts = _paired_study(rng, 0.3)[0]
+        assert [verdicts[k] for k in dagger] == ["Selective lower"] * 3
 
 
 def test_paired_table_lists_every_other_algorithm_per_track(report):

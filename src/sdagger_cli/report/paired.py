@@ -4,14 +4,22 @@ The seeds are paired: for one seed every algorithm starts from the same D0 and p
 comparison that the paper's claim needs is the per-seed difference d_s = l2(Selective) -
 l2(other) on each test track (negative: Selective drives closer to the expert). Over the
 seeds both algorithms finished: the mean difference with its two-sided 95% Student-t interval
-(stats.mean_ci), the paired t-test (scipy.stats.ttest_1samp of d against 0, the same as
-ttest_rel; it assumes the differences are roughly normal) and the Wilcoxon signed-rank test
-(scipy.stats.wilcoxon, which does not). A difference whose interval does not exclude zero is
-not called a win: its verdict reads "inconclusive at n seeds".
+(stats.mean_ci), the paired t-test (of d against 0, the same as scipy's ttest_rel; it assumes
+the differences are roughly normal) and the Wilcoxon signed-rank test (scipy.stats.wilcoxon,
+which does not).
+
+The table is one family of comparisons (every track x algorithm), so a verdict is read from
+the paired t-test's p after Holm's step-down correction over the family (stats.holm): "Selective
+lower/higher" needs a Holm-adjusted p below 0.05, which implies that the unadjusted 95%
+interval, printed beside it, excludes zero. Null: every comparison's mean difference is zero;
+then the chance that any row of the table gets a verdict is at most 5%, where reading each
+unadjusted interval of 18 alike comparisons gave one in 108 of 200 simulated studies (the
+calibration test). Otherwise the verdict reads "inconclusive at n seeds".
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -21,10 +29,19 @@ from scipy import stats as scipy_stats
 from sdagger_cli.report.fmt import fmt_ci, fmt_float
 from sdagger_cli.report.names import display_name
 from sdagger_cli.report.read import Run
-from sdagger_cli.report.stats import NAN, inconclusive, interval_side, mean_ci
+from sdagger_cli.report.stats import (
+    NAN,
+    holm,
+    inconclusive,
+    interval_side,
+    mean_ci,
+    one_sided_p,
+)
 from sdagger_cli.report.table import Table, frame
 
 REFERENCE = "selective"
+FAMILY_ALPHA = 0.05
+"""The family-wise error rate of the table's verdicts (Holm-adjusted p below it)."""
 
 
 @dataclass(frozen=True)
@@ -37,17 +54,26 @@ class Paired:
     half_width: float
     t_p: float
     """Two-sided p of the paired t-test; NaN below 2 seeds or when every d_s is the same."""
-    wilcoxon_p: float
-    """Two-sided p of the Wilcoxon signed-rank test; NaN below 2 seeds, 1 when all d_s = 0."""
 
     @property
     def n(self) -> int:
         return len(self.differences)
 
-    @property
-    def verdict(self) -> str:
-        """Lower or higher when the 95% interval excludes zero, else inconclusive."""
+    @functools.cached_property
+    def wilcoxon_p(self) -> float:
+        """Two-sided p of the Wilcoxon signed-rank test; NaN below 2 seeds, 1 when all d_s =
+        0 (computed when asked: scipy's test costs more than the rest of the comparison)."""
+        d = np.asarray(self.differences)
+        if len(d) < 2:
+            return NAN
+        return 1.0 if not d.any() else float(scipy_stats.wilcoxon(d).pvalue)
+
+    def verdict(self, adjusted_p: float) -> str:
+        """Lower or higher when the Holm-adjusted p of the family is below FAMILY_ALPHA (and so
+        the 95% interval excludes zero), else inconclusive."""
         side = interval_side(self.mean, self.half_width, self.n)
+        if not (math.isfinite(adjusted_p) and adjusted_p < FAMILY_ALPHA):
+            side = 0
         return {-1: "Selective lower", 1: "Selective higher"}.get(side, inconclusive(self.n))
 
 
@@ -55,16 +81,27 @@ def paired(reference: list[Run], other: list[Run], track: str) -> Paired:
     """The per-seed differences of ``track``'s test l2 over the seeds both have finished."""
     ours = {run.seed: run.summary["test_mean_l2"].get(track, NAN) for run in reference}
     theirs = {run.seed: run.summary["test_mean_l2"].get(track, NAN) for run in other}
+    return paired_values(ours, theirs)
+
+
+def paired_values(ours: dict[int, float], theirs: dict[int, float]) -> Paired:
+    """The comparison of two {seed: value} maps over the seeds where both are finite."""
     differences = tuple(float(ours[s]) - float(theirs[s]) for s in sorted(ours.keys() & theirs)
                         if math.isfinite(ours[s]) and math.isfinite(theirs[s]))
     mean, half, _ = mean_ci(differences)
-    t_p = wilcoxon_p = NAN
+    t_p = NAN
     if len(differences) >= 2:
         d = np.asarray(differences)
-        spread = np.ptp(d) > 1e-9 * np.abs(d).max()  # equal up to rounding: no t statistic
-        t_p = float(scipy_stats.ttest_1samp(d, 0.0).pvalue) if spread else NAN
-        wilcoxon_p = 1.0 if not d.any() else float(scipy_stats.wilcoxon(d).pvalue)
-    return Paired(differences, mean, half, t_p, wilcoxon_p)
+        if np.ptp(d) > 1e-9 * np.abs(d).max():  # equal up to rounding: no t statistic
+            t_p = min(1.0, 2 * min(one_sided_p(differences, 1), one_sided_p(differences, -1)))
+    return Paired(differences, mean, half, t_p)
+
+
+def family_verdicts(results: list[Paired]) -> list[tuple[float, str]]:
+    """(Holm-adjusted p, verdict) of each comparison, the list being one family (module
+    doc)."""
+    adjusted = holm([result.t_p for result in results])
+    return [(p, result.verdict(p)) for result, p in zip(results, adjusted, strict=True)]
 
 
 def paired_table(runs: dict[str, list[Run]]) -> Table:
@@ -72,27 +109,31 @@ def paired_table(runs: dict[str, list[Run]]) -> Table:
     tracks = sorted({t for run in runs[REFERENCE] for t in run.summary["test_mean_l2"]})
     others = [algo for algo in runs if algo != REFERENCE]
     header = ["Track", "Algorithm", "paired seeds", f"{display_name(REFERENCE)} − it",
-              "paired t p", "Wilcoxon p", "verdict"]
-    csv_header = ["track", "algo", "n", "diff_mean", "diff_ci95", "t_p", "wilcoxon_p",
-                  "verdict"]
+              "paired t p", "Holm p", "Wilcoxon p", "verdict"]
+    csv_header = ["track", "algo", "n", "diff_mean", "diff_ci95", "t_p", "holm_p",
+                  "wilcoxon_p", "verdict"]
+    rows = [(track, position, algo, paired(runs[REFERENCE], runs[algo], track))
+            for track in tracks for position, algo in enumerate(others)]
+    verdicts = family_verdicts([result for *_, result in rows])
     shown, data, bold = [], [], []
-    for track in tracks:
-        for position, algo in enumerate(others):
-            result = paired(runs[REFERENCE], runs[algo], track)
-            cells = [str(result.n), fmt_ci(result.mean, result.half_width, 4),
-                     fmt_float(result.t_p, 3), fmt_float(result.wilcoxon_p, 3), result.verdict]
-            shown.append([track if position == 0 else "", display_name(algo), *cells])
-            bold.append([False] * 6 + [not result.verdict.startswith("inconclusive")])
-            data.append([track, algo, str(result.n), fmt_float(result.mean, 4),
-                         fmt_float(result.half_width, 4), fmt_float(result.t_p, 4),
-                         fmt_float(result.wilcoxon_p, 4), result.verdict])
+    for (track, position, algo, result), (holm_p, verdict) in zip(rows, verdicts, strict=True):
+        cells = [str(result.n), fmt_ci(result.mean, result.half_width, 4),
+                 fmt_float(result.t_p, 3), fmt_float(holm_p, 3),
+                 fmt_float(result.wilcoxon_p, 3), verdict]
+        shown.append([track if position == 0 else "", display_name(algo), *cells])
+        bold.append([False] * 7 + [not verdict.startswith("inconclusive")])
+        data.append([track, algo, str(result.n), fmt_float(result.mean, 4),
+                     fmt_float(result.half_width, 4), fmt_float(result.t_p, 4),
+                     fmt_float(holm_p, 4), fmt_float(result.wilcoxon_p, 4), verdict])
     notes = [
         f"Paired over seeds (one D0 and pi_0 per seed): the per-seed difference of test-track "
         f"mean l2, {display_name(REFERENCE)} minus the algorithm (negative: "
         f"{display_name(REFERENCE)} is closer to the expert); mean ± half-width of the 95% "
         "t-interval, the paired t-test (assumes roughly normal differences) and the Wilcoxon "
-        "signed-rank test (scipy.stats), two-sided. A verdict is given only when the interval "
-        "excludes zero (bold); otherwise it is inconclusive at that many seeds.",
+        "signed-rank test (scipy.stats), two-sided. The table is one family: a verdict (bold) "
+        "needs the paired t p after Holm's correction over every row (Holm p) below 0.05; "
+        "otherwise it is inconclusive at that many seeds. The intervals are per comparison, "
+        "not adjusted.",
     ]
     return Table("paired_table", f"Paired differences against {display_name(REFERENCE)}",
                  notes, frame(header, shown), frame(csv_header, data),
