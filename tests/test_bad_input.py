@@ -399,7 +399,19 @@ def call_main(monkeypatch, capsys, args: list[str]) -> tuple[int, str, str, list
 
 @pytest.fixture
 def sentinels(monkeypatch):
-    """The work of every command replaced: reaching it means the input was not refused."""
+    """The work of every command replaced: reaching it means the input was not refused.
+
+    Every module of the package is imported first, so that none binds a sentinel by name
+    (``from ... import evaluate_closed_loop``) and keeps it for the tests after this one."""
+    import importlib
+    import pkgutil
+
+    import sdagger_cli
+
+    for module in pkgutil.walk_packages(sdagger_cli.__path__, "sdagger_cli."):
+        if not module.name.endswith("__main__"):  # that one runs the CLI
+            importlib.import_module(module.name)
+
     import sdagger_cli.learning.evaluate as evaluate
     import sdagger_cli.report.build as build
     import sdagger_cli.runs.grid as grid

@@ -181,15 +181,40 @@ def test_hostile_value_is_one_line_exit_2_nothing_written(tmp_path, monkeypatch,
 
 def test_defaults_and_every_preset_load_for_every_algorithm():
     """Not over-refused: the defaults, each preset, each algorithm's parameters, each derived
-    check (device, network against the ROI, textures) pass."""
+    check (device, network against the ROI, textures) pass. Every preset with every
+    algorithm that preset names in its algo_presets and one that it does not, and every
+    algorithm under the paper preset (a preset and an algorithm meet nowhere else)."""
+    import yaml
+
     from sdagger_cli.algorithms import available
     from sdagger_cli.config.load import load_config
     from sdagger_cli.runs.loop import preflight
 
-    for preset in sorted(p.stem for p in (Path(__file__).parents[1] / "conf" /
-                                          "experiment").glob("*.yaml")):
-        for algo in available():
-            preflight(load_config([f"experiment={preset}"], algo=algo))
+    for path in sorted((Path(__file__).parents[1] / "conf" / "experiment").glob("*.yaml")):
+        named = sorted((yaml.safe_load(path.read_text()) or {}).get("algo_presets", {}))
+        for algo in [*named, "selective"]:
+            preflight(load_config([f"experiment={path.stem}"], algo=algo))
+    for algo in available():
+        preflight(load_config(["experiment=paper"], algo=algo))
+
+
+def test_a_presets_algorithm_parameters_apply_to_that_algorithm_only_and_yield_to_overrides():
+    """conf/experiment/*.yaml's algo_presets: every name is a registered algorithm; its values
+    reach config.algo under that preset only; algo.KEY=... on the command line wins."""
+    import yaml
+
+    from sdagger_cli.algorithms import available
+    from sdagger_cli.config.load import load_config
+
+    presets = {p.stem: (yaml.safe_load(p.read_text()) or {}).get("algo_presets", {})
+               for p in (Path(__file__).parents[1] / "conf" / "experiment").glob("*.yaml")}
+    assert presets["smoke"] == {"thriftydagger": {"risk_updates": 1000}}
+    assert all(name in available() for chosen in presets.values() for name in chosen)
+    assert load_config(["experiment=smoke"], "thriftydagger").algo["risk_updates"] == 1000
+    assert load_config(["experiment=paper"], "thriftydagger").algo["risk_updates"] == 12500
+    given = load_config(["experiment=smoke", "algo.risk_updates=7"], "thriftydagger")
+    assert given.algo["risk_updates"] == 7
+    assert "risk_updates" not in load_config(["experiment=smoke"], "lazydagger").algo
 
 
 @pytest.mark.parametrize("overrides", [

@@ -123,7 +123,8 @@ def test_members_trained_side_by_side_are_bit_identical_to_one_after_another(con
 def test_bench_reports_both_precisions(config):
     from sdagger_cli.tools.learning_bench import bench_learning
 
-    figures = bench_learning(config, samples=80, repeats=1, eval_samples=40)
+    # a 256 x 256 product: emulated bf16 (no AMX) runs a 1024 one at about 1 GFLOP/s
+    figures = bench_learning(config, samples=80, repeats=1, eval_samples=40, matmul_n=256)
     for key in ("matmul_peak_gflops", "matmul_peak_gflops_bf16", "train_samples_per_s_fp32",
                 "train_samples_per_s_bf16", "train_samples_per_s", "infer_samples_per_s"):
         assert math.isfinite(figures[key]) and figures[key] > 0, key

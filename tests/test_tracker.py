@@ -15,7 +15,7 @@ from sdagger_cli.runs.grid import compare
 from sdagger_cli.runs.records import read_iterations, summary_metrics
 
 SMOKE = ["experiment=smoke", "loop.stress_tracks=[stress_tight]", "loop.stress_samples=100"]
-ALGOS = ["bc", "dagger"]
+ALGOS = ["dagger"]  # the tracker reads the loop's rows; every algorithm writes the same
 
 
 def test_logger_is_validated_and_changes_no_run_identity(tmp_path):

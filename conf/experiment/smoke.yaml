@@ -28,3 +28,6 @@ loop:
 eval:
   samples: 100
   cars: 4
+algo_presets:
+  thriftydagger:
+    risk_updates: 1000  # Q_risk's 12 500 updates per iteration would take 9/10 of the smoke grid

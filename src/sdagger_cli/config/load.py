@@ -71,6 +71,7 @@ def load_config(overrides: list[str] | None = None, algo: str | None = None) -> 
         overrides = prefix + overrides
     try:
         composed = _hydra_compose(overrides)
+        _apply_algo_presets(composed, algo, overrides)
         strict_bools(Config, OmegaConf.to_container(composed, resolve=False), "config: ")
         schema = OmegaConf.structured(Config)
         merged = OmegaConf.merge(schema, composed)
@@ -79,6 +80,29 @@ def load_config(overrides: list[str] | None = None, algo: str | None = None) -> 
         raise UserInputError(f"config: {_one_line(error)}") from None
     assert isinstance(config, Config)
     return config.validate()
+
+
+PRESET_ALGO_KEY = "algo_presets"
+"""An experiment preset's per-algorithm parameters: ``algo_presets: {NAME: {KEY: VALUE}}``
+sets ``algo.KEY`` when ``NAME`` runs under that preset, over the algorithm's own default
+(``conf/algo/NAME.yaml``); an override ``algo.KEY=...`` still wins. Not a config field: the
+values it sets are recorded in ``algo`` as any other."""
+
+
+def _apply_algo_presets(composed: Any, algo: str | None, overrides: list[str]) -> None:
+    """Move the preset's ``algo_presets`` entry for ``algo`` into ``composed.algo`` (keys the
+    user did not override) and drop the section (PRESET_ALGO_KEY)."""
+    from omegaconf import open_dict
+
+    with open_dict(composed):
+        presets = composed.pop(PRESET_ALGO_KEY, None) or {}
+        chosen = presets.get(algo) if algo is not None else None
+        if not chosen:
+            return
+        given = {item.lstrip("+~").split("=", 1)[0] for item in overrides}
+        for key, value in chosen.items():
+            if f"algo.{key}" not in given:
+                composed.algo[key] = value
 
 
 def strict_bools(cls: type, raw: Any, where: str, prefix: str = "") -> None:

@@ -127,7 +127,7 @@ def _median(values: list[float]) -> float:
 
 
 def bench_learning(config: Config, samples: int = 1600, repeats: int = 3,
-                   eval_samples: int = 10000) -> dict:
+                   eval_samples: int = 10000, matmul_n: int = 1024) -> dict:
     """train_samples_per_s (in ``train.precision``), train_samples_per_s_fp32 / _bf16 and
     train_bf16_over_fp32 (medians of ``repeats``, interleaved), train_reference_samples_per_s,
     train_flop_utilization (the real pipeline's FLOP/s over the matmul peak of the precision
@@ -148,7 +148,8 @@ def bench_learning(config: Config, samples: int = 1600, repeats: int = 3,
     reference, policies = [], {}
     flops = train_flops_per_sample(config, data.images.shape[1:3])
     with torch_threads(min(2, os.cpu_count() or 1)):
-        peak = {"fp32": matmul_peak_flops(), "bf16": matmul_peak_flops(dtype=torch.bfloat16)}
+        peak = {"fp32": matmul_peak_flops(n=matmul_n),
+                "bf16": matmul_peak_flops(n=matmul_n, dtype=torch.bfloat16)}
         for repeat in range(repeats):
             generator = torch.Generator().manual_seed(config.seed + repeat)
             reference.append(reference_samples_per_s(data, quick["fp32"], 1, generator))
