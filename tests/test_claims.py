@@ -273,3 +273,54 @@ def test_claims_table_has_the_stress_row():
     verdicts = {"supported", "not supported", "inconclusive at 0 seeds",
                 f"inconclusive at {STRESS_SEEDS} seeds"}
     assert set(data["verdict"]) <= verdicts
+
+
+# ------------------------------------------------------------------ the premise: DAgger beats BC
+
+
+def _premise_runs(dagger_shift: float, seeds: int = 4, noise: float = 0.05):
+    """DAgger and BC per seed: test-track l2 (two tracks) and stress off-road/km with a shared
+    seed effect; ``dagger_shift`` moves DAgger's l2 and off-road."""
+    rng = np.random.default_rng(5)
+    runs = {"dagger": [], "bc": []}
+    for s in range(seeds):
+        base = rng.normal(0.5, 0.1)
+        for algo in runs:
+            shift = dagger_shift if algo == "dagger" else 0.0
+            l2 = base + shift + noise * rng.normal()
+            runs[algo].append(_run(algo, s, tests={"test1": l2, "test2": l2 + 0.2},
+                                   offroad=max(0.0, 8 * base + 10 * shift
+                                               + 10 * noise * rng.normal())))
+    return runs
+
+
+def test_the_premise_is_read_on_test_l2_or_stress_offroad_and_in_the_claims_table():
+    from sdagger_cli.report.claims import PREMISE_CLAIM, premise_claim
+
+    better = _premise_runs(-0.3)
+    reading = premise_claim(better["dagger"], better["bc"])
+    assert reading.verdict == "supported" and reading.n == 4 and "Holm over 2" in reading.shown
+    worse = _premise_runs(0.3)
+    assert premise_claim(worse["dagger"], worse["bc"]).verdict == "not supported"
+    alike = _premise_runs(0.0, noise=0.0)
+    assert premise_claim(alike["dagger"], alike["bc"]).verdict == "inconclusive at 4 seeds"
+    one = premise_claim(better["dagger"][:1], better["bc"][:1])
+    assert one.verdict == "inconclusive at 1 seed"
+    table = claims_table(better)  # no Selective runs: the premise alone, no stress claim
+    assert list(table.data["claim"]) == [PREMISE_CLAIM]
+    assert list(table.data["verdict"]) == ["supported"]
+
+
+def test_the_premise_is_calibrated_when_dagger_and_bc_are_alike():
+    """Null: test-track l2 and stress off-road of DAgger and BC from one distribution, the two
+    measures correlated through the seed; each verdict in at most 5% of 200 studies."""
+    from sdagger_cli.report.claims import any_of
+
+    def study(rng):
+        seed = rng.normal(0, 1, (SEEDS, 1))
+        l2 = 0.5 + 0.1 * seed + rng.normal(0, 0.05, (SEEDS, 2))
+        offroad = 8 + 2 * seed + rng.normal(0, 1, (SEEDS, 2)) + 5 * (l2 - 0.5)
+        return any_of([l2[:, 0] - l2[:, 1], offroad[:, 0] - offroad[:, 1]], -1, ["l2", "off"])
+
+    against, supported = _null_rate(study)
+    assert against <= 0.05 * STUDIES and supported <= 0.05 * STUDIES

@@ -385,7 +385,10 @@ def test_tables_needing_an_absent_algorithm_are_skipped(tmp_path):
     shutil.rmtree(root / "selective")
     result = write_report(root, progress=False)
     assert [item.split(" ")[0] for item in result.skipped] == [
-        "query_table", "weakness_table", "paired_table", "claims_table", "per_class_l2"]
+        "query_table", "weakness_table", "paired_table", "per_class_l2"]
+    claims = [row["claim"] for row in read_csv(root / "report" / "claims_table.csv")]
+    assert claims[0].startswith("DAgger beats BC")  # DAgger and BC ran: the premise is read
+    assert not any("Selective" in claim for claim in claims)
     assert result.missing == []
     assert not (root / "report" / "query_table.md").exists(), "stale table left behind"
     assert (root / "report" / "test_tracks_table.md").is_file()
@@ -935,6 +938,7 @@ def test_claims_table_has_one_row_per_claim(report):
         *(f"Selective's {t} l2 below SafeDAgger's" for t in TRACKS),
         "Selective better than SafeDAgger in all iterations (train-track eval l2)",
         "LS and HS have the lowest weakness", "Queries concentrate in the turn classes",
+        "DAgger beats BC (the premise: interaction repairs what D0 lacks)",
         "The interactive methods leave the road less than BC and DAgger on unseen stress "
         "tracks (ours)"]
     assert all(r["n"] == str(len(SEEDS)) for r in rows)

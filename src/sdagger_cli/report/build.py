@@ -39,7 +39,7 @@ from pathlib import Path
 from sdagger_cli.io import atomic_write, atomic_write_text
 from sdagger_cli.progress import progress_bar
 from sdagger_cli.report.aggregate import aggregate_table
-from sdagger_cli.report.claims import claims_table
+from sdagger_cli.report.claims import claims_table, has_claims
 from sdagger_cli.report.figures import (
     closed_loop_figure,
     convergence_figure,
@@ -150,7 +150,8 @@ def _artifacts(runs: dict[str, list[Run]]) -> list[tuple[str, str, Callable | No
         ("paired_table", "table",
          *need(has_selective and has_tracks and len(runs) > 1, paired_table,
                "needs complete selective runs, another algorithm and test tracks")),
-        ("claims_table", "table", *need(has_selective, claims_table, no_selective)),
+        ("claims_table", "table", *need(has_claims(runs), claims_table,
+                                        "no complete selective runs, nor dagger and bc")),
         ("iterations_table", "table", iterations_table, ""),
         ("summary_table", "table", summary_table, ""),
         ("per_class_l2", "figure", *need(has_selective, per_class_l2_figure, no_selective)),

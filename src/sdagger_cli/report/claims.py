@@ -40,6 +40,9 @@ null:
    expert": 98%).
 5. :func:`stress_claim` (ours): the interactive methods leave the road less than BC and
    DAgger on the unseen stress tracks.
+6. :func:`premise_claim`: DAgger beats BC, the premise of the paper's introduction (a policy
+   trained on expert data drifts into states the data lack, and interaction repairs this):
+   a testbed where it fails cannot test a claim about DAgger's variants.
 """
 
 from __future__ import annotations
@@ -234,32 +237,94 @@ def stress_claim(runs: dict[str, list[Run]]) -> Reading | None:
                  [f"{display_name(m)} - {display_name(b)}" for m, b in pairs])
 
 
+def test_mean_l2(run: Run) -> float:
+    """The run's test-track l2, mean over its test tracks (NaN without any)."""
+    values = [v for v in run.summary["test_mean_l2"].values() if math.isfinite(v)]
+    return float(np.mean(values)) if values else NAN
+
+
+def any_of(comparisons: Sequence[Sequence[float]], side: int,
+           labels: Sequence[str]) -> Reading:
+    """At least one of several comparisons (per-seed paired differences) claimed above zero
+    (``side`` +1) or below (-1), the others not against it: "supported" when one is on the
+    claim's side after Holm's correction over the comparisons (one-sided p <= 2.5%
+    adjusted) and none is on the other side after it; "not supported" when one is on the
+    other side and none on the claim's. Null: every comparison has mean zero; each verdict
+    then comes out in at most 2.5% of studies. The interval shown is the most decisive
+    comparison's at 1 - 5%/m."""
+    stats = [mean_ci(d) for d in comparisons]
+    fewest = min((n for _, _, n in stats), default=0)
+    if not stats:
+        return Reading(inconclusive(0), NAN, NAN, 0)
+    m = len(comparisons)
+    toward = holm([one_sided_p(d, side) for d in comparisons])
+    against = holm([one_sided_p(d, -side) for d in comparisons])
+    hit = [j for j in range(m) if math.isfinite(toward[j]) and toward[j] <= SIDE_LEVEL]
+    miss = [j for j in range(m) if math.isfinite(against[j]) and against[j] <= SIDE_LEVEL]
+    if hit and not miss:
+        words, k = "supported", min(hit, key=lambda j: toward[j])
+    elif miss and not hit:
+        words, k = "not supported", min(miss, key=lambda j: against[j])
+    else:
+        words = inconclusive(fewest)
+        finite = [j for j in range(m) if math.isfinite(toward[j])]
+        k = min(finite, key=lambda j: toward[j]) if finite else 0
+    mean, half, n = mean_ci(comparisons[k], confidence=1 - 2 * SIDE_LEVEL / m)
+    return Reading(words, mean, half, fewest, f"{labels[k]} (n={n}), Holm over {m}")
+
+
+def premise_claim(dagger: list[Run], bc: list[Run]) -> Reading:
+    """DAgger - BC per seed, paired, claimed below zero on the test-track l2 (mean over the
+    test tracks) or on the stress suite's off-road events per km (:func:`any_of` over the
+    two that the runs have). Null: both paired differences have mean zero (interaction
+    repairs nothing that BC's expert data lack)."""
+    comparisons, labels = [], []
+    for label, value in (("test-track l2", test_mean_l2),
+                         ("stress off-road/km", lambda r: run_value(r, ALL, "offroad_per_km"))):
+        d = _paired(_by_seed(dagger, value), _by_seed(bc, value))
+        if d:
+            comparisons.append(d)
+            labels.append(f"DAgger - BC {label}")
+    return any_of(comparisons, -1, labels)
+
+
+PREMISE_CLAIM = "DAgger beats BC (the premise: interaction repairs what D0 lacks)"
+
 STRESS_CLAIM = ("The interactive methods leave the road less than BC and DAgger on unseen "
                 "stress tracks (ours)")
 
 
+def has_claims(runs: dict[str, list[Run]]) -> bool:
+    """Whether the claims table has a row to read: Selective's runs, or DAgger's and BC's."""
+    return "selective" in runs or all(algo in runs for algo in BASELINES)
+
+
 def claims_table(runs: dict[str, list[Run]]) -> Table:
-    """The claims, measured (module docstring): needs Selective's runs; the claims against
-    SafeDAgger read "no SafeDAgger runs" without them, the stress claim is there when the
-    runs drove the stress suite."""
-    selective, safedagger = runs["selective"], runs.get("safedagger", [])
+    """The claims, measured (module docstring), for :func:`has_claims` runs: Selective's claims
+    when it ran (those against SafeDAgger read "no SafeDAgger runs" without it), the premise
+    when DAgger and BC ran, the stress claim when the runs drove the stress suite."""
+    selective, safedagger = runs.get("selective", []), runs.get("safedagger", [])
     rows: list[tuple[str, str, Reading | str]] = []
     none = "no SafeDAgger runs"
-    tracks = sorted({t for run in selective for t in run.summary["test_mean_l2"]})
-    readings = track_claims(selective, safedagger) if safedagger else {}
-    for track in tracks:
-        rows.append((f"Selective's {track} l2 below SafeDAgger's",
-                     "Selective - SafeDAgger, paired", readings.get(track, none)))
-    rows.append(("Selective better than SafeDAgger in all iterations (train-track eval l2)",
-                 "Selective - SafeDAgger per iteration, paired",
-                 all_iterations_claim(selective, safedagger) if safedagger else none))
-    rows.append(("LS and HS have the lowest weakness",
-                 "turn-class - straight-class mean weakness, per pair",
-                 straight_weakness_claim(selective)))
-    rows.append(("Queries concentrate in the turn classes",
-                 "turn classes' share of Selective's queries - 2/3",
-                 turn_share_claim(selective)))
-    if has_stress(runs):
+    if selective:
+        tracks = sorted({t for run in selective for t in run.summary["test_mean_l2"]})
+        readings = track_claims(selective, safedagger) if safedagger else {}
+        for track in tracks:
+            rows.append((f"Selective's {track} l2 below SafeDAgger's",
+                         "Selective - SafeDAgger, paired", readings.get(track, none)))
+        rows.append(("Selective better than SafeDAgger in all iterations (train-track eval "
+                     "l2)", "Selective - SafeDAgger per iteration, paired",
+                     all_iterations_claim(selective, safedagger) if safedagger else none))
+        rows.append(("LS and HS have the lowest weakness",
+                     "turn-class - straight-class mean weakness, per pair",
+                     straight_weakness_claim(selective)))
+        rows.append(("Queries concentrate in the turn classes",
+                     "turn classes' share of Selective's queries - 2/3",
+                     turn_share_claim(selective)))
+    if all(algo in runs for algo in BASELINES):
+        rows.append((PREMISE_CLAIM, "DAgger - BC, paired, test-track l2 or stress off-road/km",
+                     premise_claim(runs["dagger"], runs["bc"])))
+    if has_stress(runs) and interactive(runs):
         rows.append((STRESS_CLAIM, "interactive - BC or DAgger off-road/km, paired",
                      stress_claim(runs) or "no BC or DAgger stress runs"))
     header = ["Claim", "measured", "mean ± 95% CI", "seeds", "verdict"]

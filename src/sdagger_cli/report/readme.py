@@ -26,7 +26,7 @@ from pathlib import Path
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write_text, read_bounded
 from sdagger_cli.report.aggregate import aggregate_table
-from sdagger_cli.report.claims import claims_table
+from sdagger_cli.report.claims import claims_table, has_claims
 from sdagger_cli.report.names import display_name
 from sdagger_cli.report.paired import paired_table
 from sdagger_cli.report.read import Run
@@ -91,7 +91,7 @@ def results_block(runs: dict[str, list[Run]], folder: str,
              "of every (seed, track) score, 95% stratified-bootstrap interval; lowest in bold "
              "among the algorithms with the most seeds):", "",
              table("aggregate_table", aggregate_table)]
-    if "selective" in runs:
+    if has_claims(runs):
         lines += ["**The paper's claims, measured** (`claims_table`: a verdict only when "
                   "the paired 95% intervals, Holm-corrected over a claim's comparisons, "
                   "exclude zero; the readings and their null hypotheses are in "

@@ -1,0 +1,117 @@
+"""The regime study: BC against DAgger under the paper's protocol, per D0 setting.
+
+Each setting is a results folder of `sdagger compare experiment=paper --algos bc,dagger`
+with that setting's overrides. Per setting and algorithm: the returned policy's test-track
+l2 (mean over the test tracks) and its off-road events per km over the stress suite, each a
+mean with its 95% t-interval over seeds; then DAgger - BC paired by seed, and the premise
+claim's verdict (report.claims.premise_claim: Holm over the two measures). Writes a
+markdown table to stdout and, with --figure, the `regime` figure (png and pdf).
+
+    PYTHONPATH=src .venv/bin/python scripts/regime_study.py \
+        off=results/regime/off/paper small=results/regime/small/paper \
+        today=results/paper --figure docs/figures/regime
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from sdagger_cli.report.claims import premise_claim, test_mean_l2
+from sdagger_cli.report.fmt import fmt_ci
+from sdagger_cli.report.read import discover_runs
+from sdagger_cli.report.stats import mean_ci
+from sdagger_cli.report.stress import ALL, run_value
+
+ALGOS = ("bc", "dagger")
+MEASURES = {
+    "test-track l2": test_mean_l2,
+    "stress off-road/km": lambda run: run_value(run, ALL, "offroad_per_km"),
+}
+
+
+def per_seed(runs, value) -> dict[int, float]:
+    return {r.seed: v for r in runs if math.isfinite(v := value(r))}
+
+
+def paired(ours, theirs, value) -> list[float]:
+    """ours - theirs per seed, over the seeds both have."""
+    a, b = per_seed(ours, value), per_seed(theirs, value)
+    return [a[s] - b[s] for s in sorted(a.keys() & b.keys())]
+
+
+def settings(pairs: list[str]) -> dict[str, dict]:
+    out = {}
+    for pair in pairs:
+        name, _, folder = pair.partition("=")
+        runs, _ = discover_runs(Path(folder))
+        out[name] = {algo: runs.get(algo, []) for algo in ALGOS}
+        out[name]["folder"] = folder
+    return out
+
+
+def table(study: dict[str, dict]) -> str:
+    head = ["setting", "folder", "seeds", *(f"{a} {m}" for m in MEASURES for a in ("BC", "DAgger")),
+            *(f"DAgger - BC {m}" for m in MEASURES), "DAgger beats BC"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, runs in study.items():
+        cells = [name, f"`{runs['folder']}`"]
+        seeds = sorted({r.seed for r in runs["bc"]} & {r.seed for r in runs["dagger"]})
+        cells.append(f"{len(seeds)} ({', '.join(map(str, seeds))})")
+        for value in MEASURES.values():
+            for algo in ALGOS:
+                values = list(per_seed(runs[algo], value).values())
+                cells.append(fmt_ci(*mean_ci(values)[:2], 3))
+        for value in MEASURES.values():
+            d = paired(runs["dagger"], runs["bc"], value)
+            cells.append(fmt_ci(*mean_ci(d)[:2], 3))
+        cells.append(premise_claim(runs["dagger"], runs["bc"]).verdict)
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def figure(study: dict[str, dict], stem: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(MEASURES), figsize=(9, 3.4))
+    names = list(study)
+    for ax, (measure, value) in zip(axes, MEASURES.items(), strict=True):
+        for k, algo in enumerate(ALGOS):
+            for j, name in enumerate(names):
+                values = list(per_seed(study[name][algo], value).values())
+                mean, half, _ = mean_ci(values)
+                x = j + (k - 0.5) * 0.3
+                ax.scatter([x] * len(values), values, s=12, alpha=0.5,
+                           color=f"C{k}", label=None)
+                ax.errorbar([x], [mean], yerr=[0 if math.isnan(half) else half], fmt="o",
+                            color=f"C{k}", capsize=4, label=algo.upper() if j == 0 else None)
+        ax.set_xticks(range(len(names)), names)
+        ax.set_xlabel("D0 perturbations")
+        ax.set_ylabel(measure)
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.suptitle("BC against DAgger per D0 setting (paper preset; mean, 95% CI, seeds)")
+    fig.tight_layout()
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    for suffix in (".png", ".pdf"):
+        fig.savefig(stem.with_suffix(suffix), dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("settings", nargs="+", help="NAME=FOLDER, one per D0 setting")
+    parser.add_argument("--figure", type=Path, help="write the figure to this stem")
+    args = parser.parse_args()
+    study = settings(args.settings)
+    print(table(study))
+    if args.figure:
+        figure(study, args.figure)
+
+
+if __name__ == "__main__":
+    main()
