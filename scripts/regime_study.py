@@ -25,6 +25,7 @@ from sdagger_cli.report.stats import mean_ci
 from sdagger_cli.report.stress import ALL, run_value
 
 ALGOS = ("bc", "dagger")
+NAMES = {"bc": "BC", "dagger": "DAgger"}
 MEASURES = {
     "test-track l2": test_mean_l2,
     "stress off-road/km": lambda run: run_value(run, ALL, "offroad_per_km"),
@@ -80,6 +81,8 @@ def figure(study: dict[str, dict], stem: Path) -> None:
     fig, axes = plt.subplots(1, len(MEASURES), figsize=(9, 3.4))
     names = list(study)
     for ax, (measure, value) in zip(axes, MEASURES.items(), strict=True):
+        if measure == "test-track l2":
+            ax.set_yscale("log")  # the unperturbed D0's l2 is 4-15x the others'
         for k, algo in enumerate(ALGOS):
             for j, name in enumerate(names):
                 values = list(per_seed(study[name][algo], value).values())
@@ -87,8 +90,10 @@ def figure(study: dict[str, dict], stem: Path) -> None:
                 x = j + (k - 0.5) * 0.3
                 ax.scatter([x] * len(values), values, s=12, alpha=0.5,
                            color=f"C{k}", label=None)
-                ax.errorbar([x], [mean], yerr=[0 if math.isnan(half) else half], fmt="o",
-                            color=f"C{k}", capsize=4, label=algo.upper() if j == 0 else None)
+                low = min(half, 0.999 * mean) if ax.get_yscale() == "log" else half
+                ax.errorbar([x], [mean], yerr=[[0 if math.isnan(half) else low],
+                                               [0 if math.isnan(half) else half]], fmt="o",
+                            color=f"C{k}", capsize=4, label=NAMES[algo] if j == 0 else None)
         ax.set_xticks(range(len(names)), names)
         ax.set_xlabel("D0 perturbations")
         ax.set_ylabel(measure)
