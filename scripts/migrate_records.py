@@ -5,8 +5,8 @@
 Before issue 21 every run recorded ``seed: 0`` (``Config.seed`` was never set from the run's
 seed) and ``train.threads: null`` (torch's default for ``run``, cpus / workers for a
 ``compare`` job). The committed records were all made by ``compare --workers 2`` on a 2-core
-machine, so they ran at 1 thread. In every git-tracked ``results/**/seed_<N>/config.yaml``
-this rewrites only:
+machine, so they ran at 1 thread. In every git-tracked ``seed_<N>/config.yaml`` of the
+MIGRATED studies this rewrites only:
 
 - ``seed``: N, the seed of its folder;
 - ``train.threads``: null becomes 1 (a number stays);
@@ -34,9 +34,15 @@ RECORDED_THREADS = 1
 """What the committed records ran at: compare's cpus // workers = 2 // 2."""
 
 
+MIGRATED = ("results/paper", "results/calibrated")
+"""The study folders whose version-1 records this migration corrected; later records (the
+regime study, the gate checks) were written with the fields it adds."""
+
+
 def record_configs(root: Path = ROOT) -> list[Path]:
-    """The git-tracked config.yaml of every run (``results/**/seed_<N>/config.yaml``)."""
-    listed = subprocess.run(["git", "ls-files", "-z", "--", "results"], cwd=root, check=True,
+    """The git-tracked config.yaml of every run of the MIGRATED studies
+    (``<study>/**/seed_<N>/config.yaml``)."""
+    listed = subprocess.run(["git", "ls-files", "-z", "--", *MIGRATED], cwd=root, check=True,
                             capture_output=True, text=True).stdout.split("\0")
     return sorted(root / path for path in listed
                   if path.endswith("/config.yaml") and Path(path).parent.name.startswith("seed_"))
