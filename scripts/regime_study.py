@@ -18,7 +18,7 @@ import argparse
 import math
 from pathlib import Path
 
-from sdagger_cli.report.claims import premise_claim, test_mean_l2
+from sdagger_cli.report.claims import by_seed, mean_test_l2, paired_by_seed, premise_claim
 from sdagger_cli.report.fmt import fmt_ci
 from sdagger_cli.report.read import discover_runs
 from sdagger_cli.report.stats import mean_ci
@@ -27,19 +27,9 @@ from sdagger_cli.report.stress import ALL, run_value
 ALGOS = ("bc", "dagger")
 NAMES = {"bc": "BC", "dagger": "DAgger"}
 MEASURES = {
-    "test-track l2": test_mean_l2,
+    "test-track l2": mean_test_l2,
     "stress off-road/km": lambda run: run_value(run, ALL, "offroad_per_km"),
 }
-
-
-def per_seed(runs, value) -> dict[int, float]:
-    return {r.seed: v for r in runs if math.isfinite(v := value(r))}
-
-
-def paired(ours, theirs, value) -> list[float]:
-    """ours - theirs per seed, over the seeds both have."""
-    a, b = per_seed(ours, value), per_seed(theirs, value)
-    return [a[s] - b[s] for s in sorted(a.keys() & b.keys())]
 
 
 def settings(pairs: list[str]) -> dict[str, dict]:
@@ -62,10 +52,10 @@ def table(study: dict[str, dict]) -> str:
         cells.append(f"{len(seeds)} ({', '.join(map(str, seeds))})")
         for value in MEASURES.values():
             for algo in ALGOS:
-                values = list(per_seed(runs[algo], value).values())
+                values = list(by_seed(runs[algo], value).values())
                 cells.append(fmt_ci(*mean_ci(values)[:2], 3))
         for value in MEASURES.values():
-            d = paired(runs["dagger"], runs["bc"], value)
+            d = paired_by_seed(by_seed(runs["dagger"], value), by_seed(runs["bc"], value))
             cells.append(fmt_ci(*mean_ci(d)[:2], 3))
         cells.append(premise_claim(runs["dagger"], runs["bc"]).verdict)
         lines.append("| " + " | ".join(cells) + " |")
@@ -85,7 +75,7 @@ def figure(study: dict[str, dict], stem: Path) -> None:
             ax.set_yscale("log")  # the unperturbed D0's l2 is 4-15x the others'
         for k, algo in enumerate(ALGOS):
             for j, name in enumerate(names):
-                values = list(per_seed(study[name][algo], value).values())
+                values = list(by_seed(study[name][algo], value).values())
                 mean, half, _ = mean_ci(values)
                 x = j + (k - 0.5) * 0.3
                 ax.scatter([x] * len(values), values, s=12, alpha=0.5,

@@ -129,11 +129,11 @@ def every(comparisons: Sequence[Sequence[float]], side: int,
     return Reading(words, mean, half, fewest, f"{labels[k]} (n={n}), Holm over {m}{of}")
 
 
-def _by_seed(runs: Sequence[Run], value: Callable[[Run], float]) -> dict[int, float]:
+def by_seed(runs: Sequence[Run], value: Callable[[Run], float]) -> dict[int, float]:
     return {run.seed: v for run in runs if math.isfinite(v := value(run))}
 
 
-def _paired(ours: dict[int, float], theirs: dict[int, float]) -> list[float]:
+def paired_by_seed(ours: dict[int, float], theirs: dict[int, float]) -> list[float]:
     """ours - theirs over the seeds both have, in seed order."""
     return [ours[s] - theirs[s] for s in sorted(ours.keys() & theirs.keys())]
 
@@ -153,9 +153,9 @@ def iteration_differences(selective: list[Run], safedagger: list[Run]
                           ) -> dict[int, list[float]]:
     """Per iteration 1..N, the paired per-seed Selective - SafeDAgger train-track eval l2."""
     iterations = sorted({i for run in selective for i in run.iterations if i >= 1})
-    return {i: d for i in iterations if (d := _paired(
-        _by_seed(selective, lambda r, i=i: r.value(i, "eval_mean_l2")),
-        _by_seed(safedagger, lambda r, i=i: r.value(i, "eval_mean_l2"))))}
+    return {i: d for i in iterations if (d := paired_by_seed(
+        by_seed(selective, lambda r, i=i: r.value(i, "eval_mean_l2")),
+        by_seed(safedagger, lambda r, i=i: r.value(i, "eval_mean_l2"))))}
 
 
 def all_iterations_claim(selective: list[Run], safedagger: list[Run]) -> Reading:
@@ -202,7 +202,7 @@ def turn_share_claim(selective: list[Run]) -> Reading:
     """Per seed, the turn classes' share of Selective's queries (by the class that triggered
     them) minus 2/3, claimed above zero. Null: the share has mean 2/3, what queries spread
     evenly over the six unsafe classes give."""
-    return single(list(_by_seed(selective, turn_share_margin).values()), 1)
+    return single(list(by_seed(selective, turn_share_margin).values()), 1)
 
 
 def interactive(runs: dict[str, list[Run]]) -> list[str]:
@@ -216,7 +216,7 @@ def interactive(runs: dict[str, list[Run]]) -> list[str]:
 def stress_offroad(runs: Sequence[Run]) -> dict[int, float]:
     """Per seed, the returned policy's off-road events per km, mean over the stress tracks
     (the stress table's 'all')."""
-    return _by_seed(runs, lambda run: run_value(run, ALL, "offroad_per_km"))
+    return by_seed(runs, lambda run: run_value(run, ALL, "offroad_per_km"))
 
 
 def stress_claim(runs: dict[str, list[Run]]) -> Reading | None:
@@ -233,11 +233,11 @@ def stress_claim(runs: dict[str, list[Run]]) -> Reading | None:
     if not baselines or not methods:
         return None
     pairs = [(m, b) for m in methods for b in baselines]
-    return every([_paired(offroad[m], offroad[b]) for m, b in pairs], -1,
+    return every([paired_by_seed(offroad[m], offroad[b]) for m, b in pairs], -1,
                  [f"{display_name(m)} - {display_name(b)}" for m, b in pairs])
 
 
-def test_mean_l2(run: Run) -> float:
+def mean_test_l2(run: Run) -> float:
     """The run's test-track l2, mean over its test tracks (NaN without any)."""
     values = [v for v in run.summary["test_mean_l2"].values() if math.isfinite(v)]
     return float(np.mean(values)) if values else NAN
@@ -279,9 +279,9 @@ def premise_claim(dagger: list[Run], bc: list[Run]) -> Reading:
     two that the runs have). Null: both paired differences have mean zero (interaction
     repairs nothing that BC's expert data lack)."""
     comparisons, labels = [], []
-    for label, value in (("test-track l2", test_mean_l2),
+    for label, value in (("test-track l2", mean_test_l2),
                          ("stress off-road/km", lambda r: run_value(r, ALL, "offroad_per_km"))):
-        d = _paired(_by_seed(dagger, value), _by_seed(bc, value))
+        d = paired_by_seed(by_seed(dagger, value), by_seed(bc, value))
         if d:
             comparisons.append(d)
             labels.append(f"DAgger - BC {label}")
