@@ -586,11 +586,30 @@ def test_a_killed_ray_worker_fails_its_job_only_and_the_same_compare_resumes_it(
         read_rows(reference.iterations))
 
 
+def full_disk_at(commit: int, real):
+    """io.atomic_write, except that the ``commit``-th write of an iterations.csv fails with
+    OSError(ENOSPC) after its temporary file is written."""
+    import errno
+
+    writes = []
+
+    def full_disk(path, write):
+        if Path(path).name == "iterations.csv":
+            writes.append(path)
+            if len(writes) == commit:
+                def fail(tmp):
+                    write(tmp)
+                    raise OSError(errno.ENOSPC, "No space left on device", str(tmp))
+                return real(path, fail)
+        return real(path, write)
+
+    return full_disk
+
+
 def test_a_full_disk_mid_run_keeps_earlier_files_and_resume_continues(grid, tmp_path,
                                                                       monkeypatch):
     """OSError(ENOSPC) on committing iteration 2: rows 0-1 and every file before stay intact,
     no temporary file is left, and --resume ends with the uninterrupted run's metrics."""
-    import errno
 
     import sdagger_cli.io as io_module
 
@@ -598,19 +617,7 @@ def test_a_full_disk_mid_run_keeps_earlier_files_and_resume_continues(grid, tmp_
     copy_shared(grid, results)
     run = RunDir.of(results, "dagger", 0)
     real = io_module.atomic_write
-    writes = []
-
-    def full_disk(path, write):
-        if Path(path).name == "iterations.csv":
-            writes.append(path)
-            if len(writes) == 3:  # row 0, iteration 1, then iteration 2 fails
-                def fail(tmp):
-                    write(tmp)
-                    raise OSError(errno.ENOSPC, "No space left on device", str(tmp))
-                return real(path, fail)
-        return real(path, write)
-
-    monkeypatch.setattr(io_module, "atomic_write", full_disk)
+    monkeypatch.setattr(io_module, "atomic_write", full_disk_at(3, real))  # row 0, 1, then 2
     with pytest.raises(OSError, match="No space left"):
         run_experiment(config("dagger"), 0, results, progress=False)
     monkeypatch.setattr(io_module, "atomic_write", real)

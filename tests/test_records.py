@@ -233,6 +233,8 @@ CASES = [
     ("class_sum", _cell("queries_true_LL", 2, "999"), "iterations.csv", "queries_true_"),
     ("bool_two", _cell("capped", 2, "2"), "iterations.csv", "capped"),
     ("over_budget", _cell("queries", 1, "999"), "iterations.csv", "queries"),
+    ("own_drive_over_budget", _cell("detector_labels", 1, "5"), "iterations.csv",
+     "detector_labels"),
     ("not_a_class", _cell("dominant", 2, "LL;XX"), "iterations.csv", "dominant"),
     ("extra_column", _lines(_extra_column), "iterations.csv", "bonus"),
     ("column_twice", _lines(_twice_column), "iterations.csv", "queries"),
@@ -378,7 +380,8 @@ def test_the_committed_records_pass_the_schema():
     the folders together)."""
     from sdagger_cli.report.read import read_run
 
-    runs = sorted(Path(__file__).resolve().parents[1].glob("results/**/seed_*/DONE"))
+    runs = sorted(done for done in Path(__file__).resolve().parents[1].glob(
+        "results/**/seed_*/DONE") if "_shared" not in done.parts)  # a local shared start
     assert runs
     for done in runs:
         read_run(RunDir(done.parent))

@@ -22,8 +22,9 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 import torch
 
-from sdagger_cli.config.schema import Config, ranged
+from sdagger_cli.config.schema import Config, check_ranges, ranged
 from sdagger_cli.data.samples import Samples
+from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import SAFE
 from sdagger_cli.learning.policy import Policy, PolicyOutput
 from sdagger_cli.learning.train import train_policy
@@ -121,6 +122,38 @@ class EmptyParams:
     """An algorithm without parameters of its own."""
 
 
+DETECTORS = ("holdout", "own_drive")
+"""``algo.detector``'s values: where the class head learns (algorithms.detector)."""
+
+
+@dataclass
+class DetectorParams:
+    """The parameters of an algorithm gated by the class head as an unsafe detector
+    (SafeDAgger, Selective SafeDAgger): where that head learns (algorithms.detector)."""
+
+    detector: str = "holdout"
+    """holdout: on D_i's held-out split, labelled by pi_i's error there (learning.train; the
+    paper's reading); own_drive: also on expert-labelled drives of the learner itself, each
+    drive's labels charged to the next round's budget T (algorithms.detector)."""
+    detector_labels: int = ranged(100, 1, 10**6)
+    """own_drive: the car-steps of each drive, one expert label each; fewer than
+    ``loop.queries_per_iteration``. Unused under holdout."""
+    detector_stride: int = ranged(10, 1, 10**4)
+    """own_drive: the drive labels one car-step in every ``detector_stride`` (of all cars, in
+    the rollout's order); the steps between cost no label."""
+    detector_epochs: int = ranged(50, 1, 10**4)
+    """own_drive: epochs of the class head's retraining on the drives (trunk frozen)."""
+    detector_lr: float = ranged(1e-3, 0.0, 1.0, lo_open=True)
+    """own_drive: the learning rate of that retraining (NAdam, as learning.train's); in
+    (0, 1]."""
+
+    def validate(self) -> None:
+        check_ranges("algo", self)
+        if self.detector not in DETECTORS:
+            raise UserInputError(f"config: algo.detector must be one of {', '.join(DETECTORS)}, "
+                                 f"got {self.detector!r}")
+
+
 @dataclass(frozen=True)
 class Plan:
     """What an algorithm prepares before an iteration's rollout and :meth:`Algorithm.decide`
@@ -165,6 +198,15 @@ class Algorithm:
     def relative_cost(self) -> float:
         """Its run's cost relative to one policy's (compare starts the costliest jobs first)."""
         return 1.0
+
+    def own_drive_detector(self) -> DetectorParams | None:
+        """Its parameters when its class head learns on its own drives after every fit
+        (``algo.detector=own_drive``, algorithms.detector); None, the default, when it
+        learns on D_i's held-out split only."""
+        params = self.params
+        if isinstance(params, DetectorParams) and params.detector == "own_drive":
+            return params
+        return None
 
     # -- learning ----------------------------------------------------------------------------
     def fit(self, samples: Samples, generator: torch.Generator, init, epochs: int | None):

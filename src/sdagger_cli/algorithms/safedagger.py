@@ -6,7 +6,8 @@ unsafe iff P(unsafe) = 1 - P(safe) exceeds ``algo.unsafe_threshold`` (0.5, the p
 P(safe) >= 0.5 for safe). This way SafeDAgger and Selective SafeDAgger differ only in which
 unsafe states they query (Algorithm 1's blue lines). Under ``loop.protocol=calibrated`` the
 threshold is instead set before every iteration so that ``loop.query_rate`` of the states pi_i
-reaches driving alone would be flagged (base.calibrated_threshold).
+reaches driving alone would be flagged (base.calibrated_threshold). Where the class head learns
+is ``algo.detector`` (algorithms.detector).
 """
 
 from __future__ import annotations
@@ -17,21 +18,18 @@ from sdagger_cli.algorithms import register
 from sdagger_cli.algorithms.base import (
     Algorithm,
     Decision,
+    DetectorParams,
     StepView,
     ThresholdPlan,
     unsafe_probability,
     unsafe_threshold_field,
 )
-from sdagger_cli.config.schema import check_ranges
 
 
 @dataclass
-class SafeDaggerParams:
+class SafeDaggerParams(DetectorParams):
     unsafe_threshold: float = unsafe_threshold_field()
     """The paper protocol's rule: unsafe when P(unsafe) exceeds it; in (0, 1)."""
-
-    def validate(self) -> None:
-        check_ranges("algo", self)
 
 
 @register("safedagger", title="SafeDAgger", rank=20, cite="Zhang and Cho 2017")

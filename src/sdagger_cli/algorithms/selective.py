@@ -14,7 +14,8 @@ The safe/unsafe decision is SafeDAgger's: unsafe when P(unsafe) exceeds
 ``algo.unsafe_threshold`` (0.5, the paper's P(safe) >= 0.5), so the dominant and allowable rule
 is the only difference between the two. Under ``loop.protocol=calibrated`` the threshold is set
 before every iteration so that ``loop.query_rate`` of the states pi_i reaches driving alone
-would be queried by the rule above (:func:`queryable_scores`).
+would be queried by the rule above (:func:`queryable_scores`). Where the class head learns is
+``algo.detector``, as for SafeDAgger (algorithms.detector).
 
 The classes are maneuver segments (labels.maneuver_class), and the weakness coefficients are
 taken over all validation samples of a maneuver, safe or not (evaluate.class_statistics): the
@@ -33,6 +34,7 @@ from sdagger_cli.algorithms import register
 from sdagger_cli.algorithms.base import (
     Algorithm,
     Decision,
+    DetectorParams,
     Plan,
     StepView,
     likeliest_unsafe_class,
@@ -40,12 +42,12 @@ from sdagger_cli.algorithms.base import (
     unsafe_probability,
     unsafe_threshold_field,
 )
-from sdagger_cli.config.schema import check_ranges, ranged
+from sdagger_cli.config.schema import ranged
 from sdagger_cli.labels import CLASS_NAMES, SAFE, UNSAFE_CLASS_NAMES
 
 
 @dataclass
-class SelectiveParams:
+class SelectiveParams(DetectorParams):
     dominant_classes: int = ranged(2, 1, len(UNSAFE_CLASS_NAMES))
     """The two largest weakness coefficients are dominant (section Training); in [1, 6]."""
     allowable_l2: float = ranged(1.0, 0.0, 1e6, lo_open=True)
@@ -54,9 +56,6 @@ class SelectiveParams:
     unsafe_threshold: float = unsafe_threshold_field()
     """The paper protocol's safe/unsafe rule, SafeDAgger's: unsafe when P(unsafe) exceeds it;
     in (0, 1)."""
-
-    def validate(self) -> None:
-        check_ranges("algo", self)
 
 
 def choose_classes(per_class: dict, dominant_count: int, allowable_l2: float):

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from sdagger_cli.algorithms import get_algorithm
 from sdagger_cli.algorithms.base import Algorithm
+from sdagger_cli.algorithms.detector import check_detector, label_own_drive, retrain_class_head
 from sdagger_cli.algorithms.rollout import collect, drive_alone
 from sdagger_cli.config.load import check_same_config, parse_params, save_config
 from sdagger_cli.config.schema import Config, EnvConfig
@@ -92,7 +93,9 @@ def preflight(config: Config) -> Algorithm:
                 raise UserInputError(f"config: {option}: {error}") from None
     load_track_for(TRAIN_TRACK, config.vehicle)
     check_derived(config, [TRAIN_TRACK, *config.loop.test_tracks, *config.loop.stress_tracks])
-    return build_algorithm(config)
+    algorithm = build_algorithm(config)
+    check_detector(algorithm, config)
+    return algorithm
 
 
 def check_derived(config: Config, tracks: list[str]) -> None:
@@ -131,9 +134,50 @@ def run_experiment(config: Config, seed: int, results: Path, resume: bool = Fals
                            progress)
 
 
+class _OwnDrives:
+    """``algo.detector=own_drive`` (algorithms.detector): the run's own drives, kept as one
+    ``detector_data/`` shard per drive (the drive after pi_i's fit is shard i), and the step
+    after every fit. With no own-drive labels (every other algorithm and setting) it does
+    nothing and hands the learner back as it was."""
+
+    def __init__(self, config: Config, algorithm: Algorithm, run: RunDir, seed: int):
+        self.config, self.seed = config, seed
+        self.params = algorithm.own_drive_detector()
+        self.labels = self.params.detector_labels if self.params else 0
+        self.drives = Dataset(run.detector_data) if self.labels else None
+        self._env = self._expert = None
+
+    def keep(self, rows: int) -> None:
+        """Keep the drives of the ``rows`` completed rows' learners (drop a killed run's
+        partial one)."""
+        if self.drives is not None:
+            self.drives.truncate(rows)
+
+    def charged(self, iteration: int) -> int:
+        """The labels round ``iteration``'s budget paid for: pi_{iteration-1}'s drive."""
+        return self.labels if iteration >= 1 else 0
+
+    def after_fit(self, learner: Learner, iteration: int) -> Learner:
+        """pi_i drives (unless i = N), then its class head is retrained on every drive."""
+        if not self.labels:
+            return learner
+        if iteration < self.config.loop.iterations:
+            if self._env is None:
+                self._env = make_env(TRAIN_TRACK, self.config)
+                self._expert = Expert(self._env.track, self.config.expert)
+            drive = label_own_drive(learner, self._env, self._expert, self.config,
+                                    numpy_rng(self.seed, "detector", iteration), self.labels,
+                                    self.params.detector_stride)
+            self.drives.append(drive, f"pi_{iteration}")
+        return retrain_class_head(learner, self.drives.samples, self.config,
+                                  torch_rng(self.seed, "detector", iteration),
+                                  self.params.detector_epochs, self.params.detector_lr)
+
+
 @dataclass
 class _State:
-    """Where the loop stands: the rows so far, D_i, and the current learner and its report."""
+    """Where the loop stands: the rows so far, D_i, the current learner and its report, and
+    its own drives."""
 
     rows: list[IterationRow]
     dataset: Dataset
@@ -141,6 +185,7 @@ class _State:
     learner: Learner
     validation: dict
     earlier_wall_s: float
+    own_drives: _OwnDrives
 
 
 def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, run: RunDir,
@@ -177,6 +222,8 @@ def _start(config, algorithm, seed, results: Path, run: RunDir, d0, validation_s
     dataset = Dataset(run.data)
     completed = max(len(rows) - 1, 0)
     dataset.truncate(completed)
+    own_drives = _OwnDrives(config, algorithm, run, seed)
+    own_drives.keep(len(rows))
     resuming = bool(rows)
     if resuming:
         learner = load_learner(run.iteration_dir(completed), config)
@@ -186,6 +233,7 @@ def _start(config, algorithm, seed, results: Path, run: RunDir, d0, validation_s
         log("the initial learner: pi_0, or what the algorithm builds from it and D0")
         learner = algorithm.initial_learner(
             pi0, d0, torch_rng(seed, "init"), partial(shared_members, config, seed, results, d0))
+        learner = own_drives.after_fit(learner, 0)
         validation = (pi0_val if learner is pi0 else
                       validation_report(learner, validation_set, config.labels))
         evaluation = pi0_eval if learner is pi0 else evaluate_closed_loop(
@@ -199,7 +247,7 @@ def _start(config, algorithm, seed, results: Path, run: RunDir, d0, validation_s
     if resuming:
         algorithm.resumed(learner, samples)
     earlier = sum(row.wall_s for row in rows)
-    return _State(rows, dataset, samples, learner, validation, earlier)
+    return _State(rows, dataset, samples, learner, validation, earlier, own_drives)
 
 
 def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state: _State,
@@ -219,9 +267,10 @@ def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state
                     numpy_rng(seed, "calibrate", iteration), loop.calibration_steps),
             torch_rng(seed, "risk", iteration))
         info = plan.log()
+        charged = state.own_drives.charged(iteration)
         new, stats = collect(algorithm, plan, env, state.learner, expert,
-                             loop.queries_per_iteration, numpy_rng(seed, "collect", iteration),
-                             loop.max_rollout_steps)
+                             loop.queries_per_iteration - charged,
+                             numpy_rng(seed, "collect", iteration), loop.max_rollout_steps)
         state.dataset.append(new, f"iteration_{iteration}")
         state.samples = Samples.concat([state.samples, new]) if len(new) else state.samples
         fit_rng = torch_rng(seed, "fit", iteration)
@@ -230,6 +279,7 @@ def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state
                                           loop.retrain_epochs)
         else:
             state.learner = algorithm.fit(state.samples, fit_rng, None, None)
+        state.learner = state.own_drives.after_fit(state.learner, iteration)
         state.validation = validation_report(state.learner, validation_set, config.labels)
         evaluation = evaluate_closed_loop(state.learner, config,
                                           numpy_rng(seed, "eval", iteration), "train",
@@ -239,7 +289,7 @@ def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state
         atomic_write_npz(run.eval_states(iteration), evaluation.pop("states"))
         state.rows.append(IterationRow.build(iteration, stats, info, state.validation,
                                              evaluation, len(state.samples),
-                                             time.perf_counter() - began))
+                                             time.perf_counter() - began, charged))
         write_iterations(run.iterations, state.rows)
         tracker.iteration(state.rows[-1])
         log(f"iteration {iteration}: {stats.queries} queries in {stats.steps} steps, val l2 "
@@ -247,7 +297,7 @@ def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state
         if stats.capped:
             log(f"WARNING: iteration {iteration} ended on loop.max_rollout_steps "
                 f"({loop.max_rollout_steps}) with {stats.queries} of "
-                f"{loop.queries_per_iteration} queries spent")
+                f"{loop.queries_per_iteration - charged} queries spent")
         bar.set_postfix(val_l2=f"{state.validation['mean_l2']:.3f}")
 
 

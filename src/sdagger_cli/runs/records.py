@@ -84,7 +84,11 @@ class IterationRow:
     iteration: int = field(metadata={"kind": "int", "digits": None, "lo": 0, "hi": None})
     """0: the initial learner; i >= 1: aggregation round i and the pi_i trained after it."""
     queries: int = _value("int", default=0)
-    """Expert labels added to the dataset this round (the budget T, unless capped)."""
+    """Expert labels added to the dataset this round (the budget T less ``detector_labels``,
+    unless capped)."""
+    detector_labels: int | None = _value("int", default=0)
+    """``algo.detector=own_drive``: the expert labels of pi_{i-1}'s own drive, which its class
+    head learned on (algorithms.detector) and this round's budget T paid for; else 0."""
     queries_by_class: dict[str, int | None] = _per_class("queries_", CLASS_NAMES, "int")
     """Per class at query time: the class that triggered the query (Selective's prediction),
     or, for an algorithm that does not classify, the state's true trajectory class."""
@@ -157,10 +161,11 @@ class IterationRow:
 
     @classmethod
     def build(cls, iteration: int, stats, info: dict, validation: dict, evaluation: dict,
-              dataset_size: int, wall_s: float) -> IterationRow:
+              dataset_size: int, wall_s: float, detector_labels: int = 0) -> IterationRow:
         """A row from aggregation round ``iteration``'s ``stats`` (algorithms.rollout.CollectStats;
         None for row 0), ``info`` (the log of the algorithm's iteration plan), pi_i's
-        validation report and closed-loop evaluation (learning.evaluate)."""
+        validation report and closed-loop evaluation (learning.evaluate), and the own-drive
+        labels the round's budget paid for."""
         per_class, detector = validation["per_class"], evaluation["detector"]
         row = cls(
             iteration=iteration,
@@ -191,6 +196,7 @@ class IterationRow:
             row.queries_true = dict.fromkeys(CLASS_NAMES, 0)
             return row.rounded()
         row.queries = stats.queries
+        row.detector_labels = detector_labels
         row.queries_by_class = dict(zip(CLASS_NAMES, stats.queries_by_class, strict=True))
         row.queries_true = dict(zip(CLASS_NAMES, stats.true_classes, strict=True))
         row.expert_calls = stats.expert_calls
@@ -248,6 +254,12 @@ class IterationRow:
     def value(self, column: str) -> Any:
         """One column's value by its CSV name (None where undefined or absent)."""
         return self.flat().get(column)
+
+    @property
+    def spent(self) -> int:
+        """The expert labels of this round's budget T: its queries and its own-drive labels
+        (``detector_labels``; absent from a file of before the column: 0)."""
+        return self.queries + (self.detector_labels or 0)
 
 
 def columns() -> list[str]:
@@ -643,18 +655,19 @@ def build_summary(algo: str, seed: int, protocol: str, rows: list[IterationRow],
     val_mean_l2) and that learner's test-track evaluations; with ``loop.stress_tracks``, also
     ``stress``: per stress track the closed-loop safety figures (:data:`STRESS_KEYS`)."""
     rounds = rows[1:]
-    queries = [row.queries for row in rounds]
+    spent = [row.spent for row in rounds]
+    queried = sum(row.queries for row in rounds)
     capped = [row.iteration for row in rounds if row.capped]
     truly_unsafe = sum(row.queries - row.queries_true["safe"] for row in rounds)
     summary = {
         "algo": algo,
         "seed": seed,
         "protocol": protocol,
-        "queries_total": sum(queries),
-        "queries_per_iteration": queries,
+        "queries_total": sum(spent),
+        "queries_per_iteration": spent,
         "budget_spent": not capped,
         "capped_iterations": capped,
-        "query_unsafe_share": truly_unsafe / sum(queries) if sum(queries) else None,
+        "query_unsafe_share": truly_unsafe / queried if queried else None,
         "expert_calls_total": sum(row.expert_calls for row in rounds),
         "handovers_total": sum(row.handovers for row in rounds),
         "best_iteration": best.iteration,
@@ -739,13 +752,15 @@ def check_run(rows: list[IterationRow], summary: dict[str, Any], facts: RunFacts
         raise UserInputError(f"{rows_file}: rows 0..{last}, but loop.iterations is "
                              f"{facts.iterations} (rows 0..{facts.iterations})")
     for row in rows[1:]:
-        if row.queries > facts.budget or (row.capped is False and row.queries != facts.budget):
+        if row.spent > facts.budget or (row.capped is False and row.spent != facts.budget):
             state = "ended on the step cap" if row.capped else "did not end on the step cap"
+            what = (f"column 'queries' is {row.queries}" if not row.detector_labels else
+                    f"columns 'queries' and 'detector_labels' sum to {row.spent}")
             raise UserInputError(
-                f"{rows_file} row {row.iteration}: column 'queries' is {row.queries}, but "
+                f"{rows_file} row {row.iteration}: {what}, but "
                 f"the budget loop.queries_per_iteration is {facts.budget} and the round "
                 f"{state} (column 'capped')")
-        if row.capped and row.queries == facts.budget:
+        if row.capped and row.spent == facts.budget:
             raise UserInputError(f"{rows_file} row {row.iteration}: column 'capped' is 1, but "
                                  f"the round spent its whole budget ({facts.budget})")
 
@@ -758,11 +773,11 @@ def check_run(rows: list[IterationRow], summary: dict[str, Any], facts: RunFacts
     same("algo", summary["algo"], algo, "its folder is")
     same("seed", summary["seed"], seed, "its folder is seed")
     same("protocol", summary["protocol"], facts.protocol, "config.yaml's loop.protocol is")
-    queries = [row.queries for row in rounds]
-    same("queries_per_iteration", summary["queries_per_iteration"], queries,
-         "iterations.csv's rows 1..N give")
-    same("queries_total", summary["queries_total"], sum(queries),
-         "iterations.csv's rows 1..N sum to")
+    spent = [row.spent for row in rounds]
+    same("queries_per_iteration", summary["queries_per_iteration"], spent,
+         "iterations.csv's rows 1..N give (queries and detector_labels)")
+    same("queries_total", summary["queries_total"], sum(spent),
+         "iterations.csv's rows 1..N sum to (queries and detector_labels)")
     if all(row.capped is not None for row in rounds):
         capped = [row.iteration for row in rounds if row.capped]
         same("capped_iterations", summary["capped_iterations"], capped,
@@ -776,7 +791,8 @@ def check_run(rows: list[IterationRow], summary: dict[str, Any], facts: RunFacts
             same(key, summary[key], sum(values), f"iterations.csv's column {column!r} sums to")
     if all(row.queries_true["safe"] is not None for row in rounds):
         unsafe = sum(row.queries - row.queries_true["safe"] for row in rounds)
-        share = unsafe / sum(queries) if sum(queries) else None
+        queried = sum(row.queries for row in rounds)
+        share = unsafe / queried if queried else None
         recorded = summary["query_unsafe_share"]
         if (share is None) != (recorded is None) or (
                 share is not None and not _close(recorded, share, 9)):

@@ -10,6 +10,7 @@
         iter_<i>/eval_states.npz  pi_i's closed-loop states on the train track (x, y, l2, unsafe)
         best/                   a copy of the best iter_<i>/
         data/                   the D' shards (data.store)
+        detector_data/          own drives' shards, algo.detector=own_drive (algorithms.detector)
         log.txt  summary.json
         DONE                    written last
       _shared/<key>/seed_<S>/   SharedDir: D0, the validation set and pi_0 of one seed
@@ -103,6 +104,10 @@ class RunDir:
     @property
     def data(self) -> Path:
         return self.path / "data"
+
+    @property
+    def detector_data(self) -> Path:
+        return self.path / "detector_data"
 
     @property
     def best(self) -> Path:

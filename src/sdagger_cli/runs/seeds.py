@@ -12,7 +12,8 @@ import numpy as np
 import torch
 
 STREAMS = {"d0": 0, "validation": 1, "pi0": 2, "eval0": 3, "collect": 4, "fit": 5, "eval": 6,
-           "test": 7, "init": 8, "calibrate": 9, "stress": 10, "risk": 11}
+           "test": 7, "init": 8, "calibrate": 9, "stress": 10, "risk": 11,
+           "detector": 12}
 """Stream name -> its id in the SeedSequence spawn key. Append-only: a new stream takes the
 next free id; an id is never renumbered or reused, which would change every seed's results."""
 

@@ -1,0 +1,98 @@
+"""The unsafe detector trained where it is used (issue 23): ``algo.detector=own_drive``.
+
+SafeDAgger's safety network (Zhang and Cho 2017) and the paper's classifier predict where *the
+policy* fails. Under ``algo.detector=holdout`` (the default, the paper's reading) the class head
+learns on D_i's held-out split (learning.train): where pi_i fails on the expert's own states.
+The states the gate meets are the learner's, and there that head ranks them near chance.
+
+Under ``algo.detector=own_drive`` (SafeDAgger, Selective SafeDAgger), after pi_i is trained
+(pi_0 included), and before the round it gates:
+
+1. pi_i drives alone on the train track from the seed stream ("detector", i), and the expert
+   labels ``algo.detector_labels`` of the states it visits, one in every ``algo.detector_stride``
+   car-steps (consecutive frames are near-duplicates, so a stride spreads the labels over the
+   track), with the front camera, what the policy sees (:func:`label_own_drive`, through the one
+   rollout loop). These labels are
+   queries: they are charged to round i + 1's budget T (its row's ``detector_labels``; the
+   rollout then spends T minus them). They are kept apart from D_i, as SafeDAgger keeps its
+   safety set apart: the policy never trains on them.
+2. pi_i's class head is retrained (trunk and regression heads frozen, from its held-out-trained
+   weights, ``algo.detector_epochs`` at ``algo.detector_lr``) on every drive so far, each state
+   labelled by Eq. multi-class with pi_i's own prediction (:func:`retrain_class_head`). The
+   expert's label does not depend on the policy, so earlier drives need no new labels.
+
+pi_N, which no round follows, does not drive: its head is retrained on the drives of
+pi_0..pi_{N-1}, so N rounds spend N x T labels in all. The drives are kept in the run's
+``detector_data/`` (runs.rundir), one shard per drive, so a resumed run retrains exactly as
+the uninterrupted one (runs.loop keeps them and names the seed streams). The per-iteration
+AUROC (iterations.csv's ``detector_auroc``) is measured on pi_i's evaluation drive (stream
+"eval"), which never trains it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from sdagger_cli.algorithms.base import Algorithm, Decision, EmptyParams, Plan, StepView
+from sdagger_cli.algorithms.rollout import collect
+from sdagger_cli.config.schema import Config
+from sdagger_cli.data.samples import Samples
+from sdagger_cli.errors import UserInputError
+from sdagger_cli.learning.policy import Policy
+from sdagger_cli.learning.train import train_policy
+from sdagger_cli.sim.env import TrackEnv
+from sdagger_cli.sim.expert import Expert
+
+
+class _LabelEveryKth(Algorithm):
+    """The learner drives alone; every ``stride``-th car-step (over all cars, in the rollout's
+    order) is queried: an own drive's labels."""
+
+    name = "own_drive"
+
+    def __init__(self, config: Config, stride: int):
+        super().__init__(config, EmptyParams())
+        self.stride, self.steps = stride, 0
+
+    def decide(self, step: StepView, plan: Plan) -> Decision:
+        query = self.steps % self.stride == 0
+        self.steps += 1
+        return Decision(expert_drives=False, query=query)
+
+
+def label_own_drive(learner: Policy, env: TrackEnv, expert: Expert, config: Config,
+                    rng: np.random.Generator, labels: int, stride: int = 1) -> Samples:
+    """``labels`` front-camera samples of the states ``learner`` drives to alone on ``env``'s
+    track (``loop.rollout_cars`` cars, ``labels * stride`` car-steps), one in every ``stride``
+    car-steps, each labelled by ``expert``."""
+    front = dataclasses.replace(config, loop=dataclasses.replace(config.loop,
+                                                                 query_cameras=["front"]))
+    samples, _ = collect(_LabelEveryKth(front, stride), Plan(), env, learner, expert, labels,
+                         rng, labels * stride)
+    return samples
+
+
+def retrain_class_head(learner: Policy, drives: Samples, config: Config, generator,
+                       epochs: int, lr: float) -> Policy:
+    """A copy of ``learner`` whose class head alone is retrained on ``drives`` for ``epochs``
+    at learning rate ``lr``, each state labelled by Eq. multi-class with ``learner``'s own
+    prediction (learning.train's class-head fit, with no regression epoch)."""
+    no_fit = dataclasses.replace(config, train=dataclasses.replace(
+        config.train, epochs=0, class_epochs=epochs, class_lr=lr))
+    policy = train_policy(drives, no_fit, generator, init=learner,
+                          class_rows=np.arange(len(drives))).policy
+    policy.config = learner.config
+    return policy
+
+
+def check_detector(algorithm: Algorithm, config: Config) -> None:
+    """An own drive's labels leave the round some of its budget: fewer than T."""
+    params = algorithm.own_drive_detector()
+    labels = params.detector_labels if params else 0
+    if labels >= config.loop.queries_per_iteration:
+        raise UserInputError(
+            f"config: algo.detector_labels ({labels}) must be fewer than "
+            f"loop.queries_per_iteration ({config.loop.queries_per_iteration}): an own drive's "
+            "labels are charged to the next round's budget")

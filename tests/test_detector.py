@@ -1,0 +1,141 @@
+"""The unsafe detector trained where it is used: ``algo.detector=own_drive`` (algorithms.detector,
+issue 23). A smoke run's bookkeeping (each drive charged to the round it gates, pi_N not
+driving, front-camera labels, the summary's totals), the class head learning the learner's own
+error and nothing else changing, resume after a failed commit, and bad values refused."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import call_main
+from sdagger_cli.algorithms.detector import retrain_class_head
+from sdagger_cli.data.store import Dataset
+from sdagger_cli.labels import SAFE
+from sdagger_cli.learning.checkpoint import load_checkpoint, load_learner
+from sdagger_cli.runs.records import check_run, read_iterations, run_facts, summary_metrics
+from sdagger_cli.runs.rundir import RunDir, SharedDir
+from sdagger_cli.runs.shared import shared_key
+from test_experiment import (
+    N,
+    T,
+    config,
+    copy_shared,
+    full_disk_at,
+    read_rows,
+    summary,
+    without_wall,
+)
+
+L = 6
+OWN_DRIVE = ("algo.detector=own_drive", f"algo.detector_labels={L}")
+
+
+@pytest.fixture(scope="module")
+def own_drive(smoke_grid, tmp_path_factory) -> tuple[Path, RunDir]:
+    """SafeDAgger seed 0 on the smoke preset under own_drive, from the grid's shared start."""
+    from sdagger_cli.runs.loop import run_experiment
+
+    assert smoke_grid["compare"].returncode == 0, smoke_grid["compare"].stderr
+    results = tmp_path_factory.mktemp("own_drive") / "smoke"
+    copy_shared(smoke_grid["results"], results)
+    run_experiment(config("safedagger", *OWN_DRIVE), 0, results, progress=False)
+    return results, RunDir.of(results, "safedagger", 0)
+
+
+def shared_pi0(results: Path):
+    shared = SharedDir.of(results, shared_key(config("safedagger")), 0)
+    return load_checkpoint(shared.pi0, "cpu")
+
+
+def test_each_drive_is_charged_to_the_round_it_gates(own_drive):
+    _, run = own_drive
+    rows = read_iterations(run.iterations)
+    assert [row.detector_labels for row in rows] == [0] + [L] * N
+    for row in rows[1:]:
+        assert row.queries + L == T or (row.capped and row.queries + L < T)
+    drives = Dataset(run.detector_data)
+    assert drives.rounds == [f"pi_{i}" for i in range(N)]  # pi_N gates no round: no drive
+    assert len(drives) == N * L
+    assert set(drives.samples.camera.tolist()) == {0}  # the front camera: what the policy sees
+    result = summary(run.path)
+    assert result["queries_per_iteration"] == [row.queries + L for row in rows[1:]]
+    assert result["queries_total"] == sum(result["queries_per_iteration"])
+    check_run(rows, result, run_facts(run_config(run), "config"), "safedagger", 0, "rows",
+              "summary")
+
+
+def run_config(run: RunDir) -> dict:
+    import yaml
+
+    return yaml.safe_load(run.config.read_text())
+
+
+def test_the_drive_retrains_the_class_head_and_nothing_else(own_drive):
+    results, run = own_drive
+    pi0 = shared_pi0(results)
+    learner = load_learner(run.iteration_dir(0), config("safedagger", *OWN_DRIVE))
+    before, after = pi0.model.state_dict(), learner.model.state_dict()
+    changed = {name for name in before if not torch.equal(before[name], after[name])}
+    assert changed and all(name.startswith("class_head") for name in changed)
+
+
+@pytest.mark.parametrize("error_deg, expect_safe", [(0.0, True), (10.0, False)])
+def test_the_class_head_learns_the_learners_own_error(own_drive, error_deg, expect_safe):
+    """Relabelled drives whose expert actions are the learner's own predictions (l2 = 0: safe)
+    or 10 degrees of steering away (unsafe): the retrained head says so on every state."""
+    results, run = own_drive
+    pi0 = shared_pi0(results)
+    drives = Dataset(run.detector_data).samples
+    predicted = pi0.predict(drives).actions.copy()
+    predicted[:, 0] += np.radians(error_deg)
+    labelled = dataclasses.replace(drives, actions=predicted)
+    head = retrain_class_head(pi0, labelled, config("safedagger"),
+                              torch.Generator().manual_seed(0), epochs=200, lr=1e-2)
+    p_safe = head.predict(labelled).class_probs[:, SAFE]
+    assert (p_safe > 0.5).all() if expect_safe else (p_safe < 0.5).all(), p_safe
+
+
+def test_a_failed_commit_resumes_to_the_uninterrupted_run(own_drive, tmp_path, monkeypatch):
+    """The commit of row 1 fails after pi_1's drive was kept: the resumed run drops that drive,
+    draws it again from its seed stream and ends as the uninterrupted run did."""
+    import sdagger_cli.io as io_module
+    from sdagger_cli.runs.loop import run_experiment
+
+    reference_results, reference = own_drive
+    results = tmp_path / "smoke"
+    copy_shared(reference_results, results)
+    real = io_module.atomic_write
+    monkeypatch.setattr(io_module, "atomic_write", full_disk_at(2, real))  # row 0, then row 1
+    with pytest.raises(OSError, match="No space left"):
+        run_experiment(config("safedagger", *OWN_DRIVE), 0, results, progress=False)
+    monkeypatch.setattr(io_module, "atomic_write", real)
+    run = RunDir.of(results, "safedagger", 0)
+    assert Dataset(run.detector_data).rounds == ["pi_0", "pi_1"]
+    resumed = run_experiment(config("safedagger", *OWN_DRIVE), 0, results, resume=True,
+                             progress=False)
+    assert summary_metrics(resumed) == summary_metrics(summary(reference.path))
+    assert without_wall(read_rows(run.iterations)) == without_wall(
+        read_rows(reference.iterations))
+    ours, theirs = Dataset(run.detector_data), Dataset(reference.detector_data)
+    assert ours.rounds == theirs.rounds
+    assert np.array_equal(ours.samples.images, theirs.samples.images)
+    assert np.array_equal(ours.samples.actions, theirs.samples.actions)
+
+
+@pytest.mark.parametrize("overrides, field", [
+    (["algo.detector=everywhere"], "algo.detector"),
+    (["algo.detector=own_drive", f"algo.detector_labels={T}"], "algo.detector_labels"),
+    (["algo.detector_labels=0"], "algo.detector_labels"),
+])
+def test_a_bad_detector_setting_is_one_line_before_any_work(monkeypatch, capsys, tmp_path,
+                                                            overrides, field):
+    code, out, err = call_main(monkeypatch, capsys, "run", "--algo", "selective", "--results",
+                               str(tmp_path / "r"), "experiment=smoke", *overrides)
+    assert code == 2 and err.startswith("sdagger: error: ") and err.count("\n") == 1, err
+    assert field in err and "Traceback" not in err
+    assert not (tmp_path / "r").exists()
