@@ -11,7 +11,8 @@ pi_0's mean l2, unsafe share and the class head's AUROC; on pi_0's own drive its
 unsafe share, the detector's AUROC and recall at P(unsafe) > 0.5 (Eq. l2_norm_metric's true
 label), and off-road events per km. The settings are today's default, the two observable-label
 variants (a: ``model.wheel_angle_input=true``; b: ``expert.heading_feedback=body``), each with
-and without ``data.steering_noise=0``. Shared starts are cached under ``--results`` (a rerun
+and without ``data.steering_noise=0``, and each under ``data=expert_only`` (the regime
+without perturbations, ``off``). Shared starts are cached under ``--results`` (a rerun
 only prints). One seed is one sample: it says which variant to measure over seeds, no more.
 """
 
@@ -36,6 +37,9 @@ SETTINGS = {
     "default_noise0": ["data.steering_noise=0"],
     "a_wheel_noise0": ["model.wheel_angle_input=true", "data.steering_noise=0"],
     "b_body_noise0": ["expert.heading_feedback=body", "data.steering_noise=0"],
+    "off": ["data=expert_only"],
+    "a_wheel_off": ["model.wheel_angle_input=true", "data=expert_only"],
+    "b_body_off": ["expert.heading_feedback=body", "data=expert_only"],
 }
 
 

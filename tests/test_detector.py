@@ -139,3 +139,16 @@ def test_a_bad_detector_setting_is_one_line_before_any_work(monkeypatch, capsys,
     assert code == 2 and err.startswith("sdagger: error: ") and err.count("\n") == 1, err
     assert field in err and "Traceback" not in err
     assert not (tmp_path / "r").exists()
+
+
+def test_the_report_counts_the_own_drive_labels_among_the_queries(own_drive):
+    import csv
+
+    from sdagger_cli.report.build import write_report
+
+    results, run = own_drive
+    write_report(results)
+    with open(results / "report" / "summary_table.csv", newline="") as handle:
+        row = next(r for r in csv.DictReader(handle) if r["algo"] == "safedagger")
+    assert float(row["detector_labels_total"]) == N * L
+    assert float(row["queries_total"]) == summary(run.path)["queries_total"]

@@ -281,14 +281,23 @@ def iterations_table(runs: dict[str, list[Run]]) -> Table:
                  rules=rules)
 
 
+def _own_drive_labels(run: Run) -> float:
+    """The run's expert labels of own drives for its detector (algo.detector=own_drive; 0 for
+    a file of before the column)."""
+    total = run.total("detector_labels")
+    return 0.0 if math.isnan(total) else total
+
+
 def summary_table(runs: dict[str, list[Run]]) -> Table:
     """Budget and cost per algorithm: queries and what they bought, capped iterations, l2."""
-    header = ["Algorithm", "seeds", "n", "queries", "expert calls", "hand-overs", "rollout steps",
+    header = ["Algorithm", "seeds", "n", "queries", "of them own-drive labels", "expert calls",
+              "hand-overs", "rollout steps",
               "capped", "capped iterations", "unsafe share of queries", "steps/query",
               "detector AUROC", "π0 unsafe share (val)", "π0 unsafe share (drive)",
               "best iteration", "final dataset size", "final eval l2", "final off-road/km",
               "wall s"]
-    csv_header = ["algo", "seeds", "n", "queries_total", "expert_calls", "handovers",
+    csv_header = ["algo", "seeds", "n", "queries_total", "detector_labels_total", "expert_calls",
+                  "handovers",
                   "rollout_steps_total", "capped_count", "capped_iterations",
                   "query_unsafe_share", "steps_per_query", "detector_auroc_mean",
                   "pi0_val_unsafe_share", "pi0_eval_unsafe_share", "best_iteration",
@@ -309,7 +318,8 @@ def summary_table(runs: dict[str, list[Run]]) -> Table:
         capped = over(_capped_count)
         cells = [
             ";".join(str(run.seed) for run in algo_runs), str(len(algo_runs)),
-            fmt_count(queries), fmt_count(calls), fmt_count(handovers),
+            fmt_count(queries), fmt_count(over(_own_drive_labels)), fmt_count(calls),
+            fmt_count(handovers),
             fmt_count(over(lambda run: run.total("rollout_steps", first=1))),
             fmt_count(capped), _capped_text(algo_runs),
             fmt_float(over(query_unsafe_share), 3),
@@ -328,7 +338,9 @@ def summary_table(runs: dict[str, list[Run]]) -> Table:
         bold.append([capped > 0 and name in ("capped", "capped iterations") for name in header])
         data.append([algo, *cells, fmt_float(final_l2[0], 4), fmt_float(final_l2[1], 4), *tail])
     notes = [
-        "Per algorithm, mean over its n seeds: labels added (queries), expert calls made only "
+        "Per algorithm, mean over its n seeds: expert labels of the budget (queries; of them "
+        "own-drive labels, which train the detector under algo.detector=own_drive and are "
+        "kept out of D_i), expert calls made only "
         "to decide, hand-overs of control, car-steps driven in the aggregation rollouts, the "
         "dataset size |D_N| after the last round and the closed-loop figures of the last "
         "iteration's policy on the train track (± 95% t-interval).",
