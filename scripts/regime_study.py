@@ -76,6 +76,18 @@ def table(study: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def save(fig, title: str, stem: Path) -> None:
+    """The figure, titled, as ``stem``.png and .pdf."""
+    import matplotlib.pyplot as plt
+
+    fig.suptitle(title)
+    fig.tight_layout()
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    for suffix in (".png", ".pdf"):
+        fig.savefig(stem.with_suffix(suffix), dpi=120)
+    plt.close(fig)
+
+
 def figure(study: dict[str, dict], stem: Path) -> None:
     import matplotlib
 
@@ -103,12 +115,7 @@ def figure(study: dict[str, dict], stem: Path) -> None:
         ax.set_ylabel(measure)
         ax.grid(alpha=0.3)
     axes[0].legend()
-    fig.suptitle("BC against DAgger per D0 setting (paper preset; mean, 95% CI, seeds)")
-    fig.tight_layout()
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    for suffix in (".png", ".pdf"):
-        fig.savefig(stem.with_suffix(suffix), dpi=120)
-    plt.close(fig)
+    save(fig, "BC against DAgger per D0 setting (paper preset; mean, 95% CI, seeds)", stem)
 
 
 def mean_auroc(run) -> float:
@@ -163,12 +170,7 @@ def auroc_figure(folders: dict[str, dict], stem: Path) -> None:
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("detector AUROC on pi_i's own drive")
     axes[0].legend(fontsize=7)
-    fig.suptitle("Where the unsafe detector learns (paper preset; mean over seeds)")
-    fig.tight_layout()
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    for suffix in (".png", ".pdf"):
-        fig.savefig(stem.with_suffix(suffix), dpi=120)
-    plt.close(fig)
+    save(fig, "Where the unsafe detector learns (paper preset; mean over seeds)", stem)
 
 
 NAMES_GATED = {"safedagger": "SafeDAgger", "selective": "Selective SafeDAgger"}
