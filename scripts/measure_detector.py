@@ -24,7 +24,7 @@ from pathlib import Path
 
 from sdagger_cli.algorithms.detector import label_own_drive, retrain_class_head
 from sdagger_cli.config.load import load_config
-from sdagger_cli.learning.evaluate import evaluate_closed_loop
+from sdagger_cli.learning.evaluate import evaluate_closed_loop, torch_threads
 from sdagger_cli.runs.loop import with_seed
 from sdagger_cli.runs.seeds import numpy_rng, torch_rng
 from sdagger_cli.runs.shared import shared_start
@@ -82,4 +82,5 @@ def main() -> None:
                       f"{wall:.1f} |", flush=True)
 
 if __name__ == "__main__":
-    main()
+    with torch_threads(load_config([]).train.threads):  # as runs pin it (train.threads: 1)
+        main()

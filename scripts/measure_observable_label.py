@@ -26,7 +26,7 @@ from pathlib import Path
 
 from sdagger_cli.config.load import load_config
 from sdagger_cli.labels import SAFE, scaled_l2
-from sdagger_cli.learning.evaluate import detector_metrics
+from sdagger_cli.learning.evaluate import detector_metrics, torch_threads
 from sdagger_cli.runs.loop import with_seed
 from sdagger_cli.runs.shared import shared_start
 
@@ -98,4 +98,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with torch_threads(load_config([]).train.threads):  # as runs pin it (train.threads: 1)
+        main()
