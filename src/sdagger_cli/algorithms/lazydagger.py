@@ -43,9 +43,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Decision, StepView, ThresholdPlan, unsafe_probability
-from sdagger_cli.algorithms.safedagger import SafeDagger, SafeDaggerParams
-from sdagger_cli.config.schema import ranged
+from sdagger_cli.algorithms.base import (
+    Decision,
+    StepView,
+    ThresholdPlan,
+    unsafe_probability,
+    unsafe_threshold_field,
+)
+from sdagger_cli.algorithms.safedagger import SafeDagger
+from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import action_scale, scaled_l2
 from sdagger_cli.learning.train import holdout_split, train_policy
@@ -54,10 +60,13 @@ CLASSIFIER_DATA = ("d0", "d0_all", "held_out")
 
 
 @dataclass
-class LazyDaggerParams(SafeDaggerParams):
-    """SafeDAgger's ``unsafe_threshold`` (switch to the expert when P(unsafe) exceeds it: the
-    predicted discrepancy is above tau_sup), and:"""
+class LazyDaggerParams:
+    """SafeDAgger's ``unsafe_threshold`` (not its detector's settings: the class head learns
+    on ``classifier_data``, as the reference's), and:"""
 
+    unsafe_threshold: float = unsafe_threshold_field()
+    """Switch to the expert when P(unsafe) exceeds it (the predicted discrepancy is above
+    tau_sup); in (0, 1)."""
     tau_auto: float = ranged(0.25, 0.0, 1.0, lo_open=True)
     """Switch back when ||pi - pi*||^2 < tau_auto * tau_safe^2 (the reference's default); in
     (0, 1]."""
@@ -73,7 +82,7 @@ class LazyDaggerParams(SafeDaggerParams):
     earlier)."""
 
     def validate(self) -> None:
-        super().validate()
+        check_ranges("algo", self)
         if self.classifier_data not in CLASSIFIER_DATA:
             raise UserInputError(f"config: algo.classifier_data must be one of "
                                  f"{', '.join(CLASSIFIER_DATA)}, got {self.classifier_data!r}")
