@@ -1,7 +1,8 @@
 """The unsafe detector trained where it is used: ``algo.detector=own_drive`` (algorithms.detector,
-issue 23). A smoke run's bookkeeping (each drive charged to the round it gates, pi_N not
-driving, front-camera labels, the summary's totals), the class head learning the learner's own
-error and nothing else changing, resume after a failed commit, and bad values refused."""
+issue 23; a named variant). A smoke run's bookkeeping (each drive charged to
+the round it gates, pi_N not driving, front-camera labels, the summary's totals), the class head
+learning the learner's own error and nothing else changing, resume after a failed commit,
+``holdout`` one override away, and bad values refused."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from sdagger_cli.algorithms.detector import retrain_class_head
 from sdagger_cli.data.store import Dataset
 from sdagger_cli.labels import SAFE
 from sdagger_cli.learning.checkpoint import load_checkpoint, load_learner
+from sdagger_cli.runs.loop import build_algorithm
 from sdagger_cli.runs.records import check_run, read_iterations, run_facts, summary_metrics
 from sdagger_cli.runs.rundir import RunDir, SharedDir
 from sdagger_cli.runs.shared import shared_key
@@ -32,7 +34,7 @@ from test_experiment import (
 )
 
 L = 6
-OWN_DRIVE = ("algo.detector=own_drive", f"algo.detector_labels={L}")
+OWN_DRIVE = ("algo.detector=own_drive",)  # the smoke preset charges L labels per drive
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +47,29 @@ def own_drive(smoke_grid, tmp_path_factory) -> tuple[Path, RunDir]:
     copy_shared(smoke_grid["results"], results)
     run_experiment(config("safedagger", *OWN_DRIVE), 0, results, progress=False)
     return results, RunDir.of(results, "safedagger", 0)
+
+
+def test_holdout_is_the_default_and_own_drive_one_override_of_the_two_gated_by_the_class_head():
+    for algo in ("safedagger", "selective"):
+        assert build_algorithm(config(algo)).own_drive_detector() is None
+        params = build_algorithm(config(algo, "algo.detector=own_drive")).own_drive_detector()
+        assert params is not None and params.detector_labels == L  # the smoke preset's
+    for algo in ("dagger", "bc", "ensembledagger", "lazydagger"):
+        assert build_algorithm(config(algo)).own_drive_detector() is None
+
+
+def test_holdout_spends_no_label_on_the_detector(own_drive, tmp_path):
+    from sdagger_cli.runs.loop import run_experiment
+
+    reference_results, _ = own_drive
+    results = tmp_path / "smoke"
+    copy_shared(reference_results, results)
+    run_experiment(config("safedagger", "algo.detector=holdout"), 0, results, progress=False)
+    run = RunDir.of(results, "safedagger", 0)
+    rows = read_iterations(run.iterations)
+    assert [row.detector_labels for row in rows] == [0] * (N + 1)
+    assert all(row.queries == T or row.capped for row in rows[1:])
+    assert not run.detector_data.exists()
 
 
 def shared_pi0(results: Path):

@@ -117,7 +117,7 @@ def test_summary_contents(grid, algo):
     assert SUMMARY_KEYS <= set(result)
     assert result["algo"] == algo and result["seed"] == 0
     rows = read_rows(run / "iterations.csv")
-    queries = [int(r["queries"]) for r in rows[1:]]
+    queries = [spent(r) for r in rows[1:]]  # the labels of each round's budget
     assert result["queries_per_iteration"] == queries
     assert result["queries_total"] == sum(queries)
     assert set(result["test_mean_l2"]) == {"test1"}
@@ -145,7 +145,7 @@ def test_budget_is_exact_or_the_iteration_says_it_was_capped(grid, algo):
     run = RunDir.of(grid, algo, 0).path
     result = summary(run)
     rows = read_rows(run / "iterations.csv")[1:]
-    short = [int(r["iteration"]) for r in rows if int(r["queries"]) != T]
+    short = [int(r["iteration"]) for r in rows if spent(r) != T]
     assert [int(r["iteration"]) for r in rows if r["capped"] == "1"] == short
     assert result["capped_iterations"] == short and result["budget_spent"] is (not short)
     assert result["protocol"] == "paper"
@@ -156,14 +156,24 @@ def test_budget_is_exact_or_the_iteration_says_it_was_capped(grid, algo):
         assert result["queries_per_iteration"] == [T] * N
 
 
+def spent(row: dict) -> int:
+    """A round's expert labels of its budget T: its queries and its detector's own-drive
+    labels (algorithms.detector; SafeDAgger's and Selective's by default)."""
+    return int(row["queries"]) + int(row["detector_labels"])
+
+
 @pytest.mark.parametrize("algo", ALGOS)
 def test_queries_per_iteration_within_budget_and_counted_by_class(grid, algo):
     rows = read_rows(RunDir.of(grid, algo, 0).path / "iterations.csv")
     assert int(rows[0]["queries"]) == 0 and int(rows[0]["dataset_size"]) == D0
+    own_drive = build_algorithm(config(algo)).own_drive_detector()
+    charged = own_drive.detector_labels if own_drive else 0
+    assert int(rows[0]["detector_labels"]) == 0
     size = D0
     for row in rows[1:]:
         queries = int(row["queries"])
-        assert 0 <= queries <= T
+        assert int(row["detector_labels"]) == charged
+        assert 0 <= queries <= T - charged
         assert sum(int(row[f"queries_{c}"]) for c in CLASS_NAMES) == queries
         assert sum(int(row[f"queries_true_{c}"]) for c in CLASS_NAMES) == queries
         size += queries  # one front-camera sample per query (loop.query_cameras)
@@ -171,7 +181,7 @@ def test_queries_per_iteration_within_budget_and_counted_by_class(grid, algo):
         assert int(row["rollout_steps"]) <= config(algo).loop.max_rollout_steps
         if algo == "dagger":  # every visited state is labelled
             assert int(row["rollout_steps"]) == queries
-        if algo != "bc" and queries < T:  # stopped by the step cap, not the budget
+        if algo != "bc" and queries < T - charged:  # stopped by the step cap, not the budget
             assert int(row["rollout_steps"]) == config(algo).loop.max_rollout_steps
 
 

@@ -40,6 +40,7 @@ def csv_rows(path: Path) -> list[dict]:
     for row in rows:
         row.pop("wall_s")
         assert {row.pop(column) for column in NEW_COLUMNS} == {""}, path
+        assert row.pop("detector_labels") == "0", path  # added with algo.detector=own_drive
     return rows
 
 

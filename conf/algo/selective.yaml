@@ -2,7 +2,8 @@
 dominant_classes: 2
 allowable_l2: 1.0
 unsafe_threshold: 0.5        # SafeDAgger's safe/unsafe rule, P(safe) >= 0.5 is safe; loop.protocol=calibrated sets it per iteration
-detector: holdout            # where the class head learns: holdout (D_i's held-out split, the paper's reading) or own_drive (algorithms/detector.py)
+detector: holdout            # where the class head learns: holdout (D_i's held-out split) or own_drive (also the learner's expert-labelled drives, algorithms/detector.py)
 detector_labels: 100         # own_drive: expert labels per own drive, charged to the next round's budget
+detector_stride: 10          # own_drive: one label in every 10 car-steps of the drive
 detector_epochs: 50          # own_drive: epochs of the class head's retraining on the drives
 detector_lr: 1.0e-3          # own_drive: its learning rate

@@ -14,3 +14,8 @@ loop:
   test_tracks: [test1, test2, test3]
 eval:
   samples: 1000
+algo_presets:
+  safedagger:
+    detector_labels: 50  # algo.detector=own_drive: 50 of T = 160 (the paper preset: 100 of 320)
+  selective:
+    detector_labels: 50

@@ -132,9 +132,10 @@ class DetectorParams:
     (SafeDAgger, Selective SafeDAgger): where that head learns (algorithms.detector)."""
 
     detector: str = "holdout"
-    """holdout: on D_i's held-out split, labelled by pi_i's error there (learning.train; the
-    paper's reading); own_drive: also on expert-labelled drives of the learner itself, each
-    drive's labels charged to the next round's budget T (algorithms.detector)."""
+    """holdout (the default): on D_i's held-out split, labelled by pi_i's error there
+    (learning.train); own_drive (a named variant, issue 23): also on expert-labelled drives of
+    the learner itself, each drive's labels charged to the next round's budget T
+    (algorithms.detector)."""
     detector_labels: int = ranged(100, 1, 10**6)
     """own_drive: the car-steps of each drive, one expert label each; fewer than
     ``loop.queries_per_iteration``. Unused under holdout."""

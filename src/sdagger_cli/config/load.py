@@ -192,16 +192,29 @@ KEYS_ADDED_WITH_DEFAULT = {"train.precision": "fp32", "expert.heading_feedback":
                            "model.wheel_angle_input": False}
 """Keys added after records were made, with the value every older record ran: a config.yaml
 without the key is that value (the observable-label variants, fp32 the only precision)."""
+ALGO_KEYS_ADDED_WITH_DEFAULT = {
+    ("safedagger", "selective"): {"algo.detector": "holdout", "algo.detector_labels": 100,
+                                  "algo.detector_stride": 10, "algo.detector_epochs": 50,
+                                  "algo.detector_lr": 1e-3},
+}
+"""The same for algorithm parameters, per the algorithms that have them (``loop.algo``): the
+class head's own-drive detector (algorithms.detector), which every older record of SafeDAgger
+and Selective SafeDAgger ran as ``holdout``."""
 
 
 def recorded_config(tree: dict, where: str = "the config") -> dict:
     """A run's config.yaml as ``{dotted key: value}`` (:func:`flat_config`), with what a record
     made before a key existed means: no ``protocol_version`` is version 1, and a key of
-    :data:`KEYS_ADDED_WITH_DEFAULT` missing is its value there."""
+    :data:`KEYS_ADDED_WITH_DEFAULT` (or of :data:`ALGO_KEYS_ADDED_WITH_DEFAULT`, for its
+    algorithms) missing is its value there."""
     flat = flat_config(tree, where)
     flat.setdefault("protocol_version", 1)
     for key, value in KEYS_ADDED_WITH_DEFAULT.items():
         flat.setdefault(key, value)
+    for algos, keys in ALGO_KEYS_ADDED_WITH_DEFAULT.items():
+        if flat.get("loop.algo") in algos:
+            for key, value in keys.items():
+                flat.setdefault(key, value)
     return flat
 
 

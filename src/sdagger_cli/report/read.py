@@ -26,10 +26,10 @@ from sdagger_cli.runs.records import (
     IterationRow,
     check_run,
     config_differences,
-    flat_config,
     load_summary,
     read_iterations,
     read_run_config,
+    recorded_config,
     report_view,
     run_facts,
 )
@@ -193,7 +193,7 @@ def check_alike(configs: list[tuple[RunDir, dict]]) -> None:
                 "(report each version's runs from their own folder)")
     by_algo: dict[str, tuple[RunDir, dict]] = {}
     for run_dir, config in configs:
-        flat = flat_config(config, str(run_dir.config))
+        flat = recorded_config(config, str(run_dir.config))
         if run_dir.algo not in by_algo:
             by_algo[run_dir.algo] = (run_dir, flat)
             continue

@@ -35,7 +35,11 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from sdagger_cli.config.load import config_differences, flat_config  # noqa: F401 (the report's)
+from sdagger_cli.config.load import (  # noqa: F401 (the report's)
+    config_differences,
+    flat_config,
+    recorded_config,
+)
 from sdagger_cli.config.schema import RUN_ONLY_KEYS
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write_json, atomic_write_text, read_bounded
