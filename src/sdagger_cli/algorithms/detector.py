@@ -12,10 +12,9 @@ Under ``algo.detector=own_drive`` (SafeDAgger, Selective SafeDAgger), after pi_i
    labels ``algo.detector_labels`` of the states it visits, one in every ``algo.detector_stride``
    car-steps (consecutive frames are near-duplicates, so a stride spreads the labels over the
    track), with the front camera, what the policy sees (:func:`label_own_drive`, through the one
-   rollout loop). These labels are
-   queries: they are charged to round i + 1's budget T (its row's ``detector_labels``; the
-   rollout then spends T minus them). They are kept apart from D_i, as SafeDAgger keeps its
-   safety set apart: the policy never trains on them.
+   rollout loop). These labels are queries: they are charged to round i + 1's budget T (its
+   row's ``detector_labels``; the rollout then spends T minus them). They are kept apart from
+   D_i, as SafeDAgger keeps its safety set apart: the policy never trains on them.
 2. pi_i's class head is retrained (trunk and regression heads frozen, from its held-out-trained
    weights, ``algo.detector_epochs`` at ``algo.detector_lr``) on every drive so far, each state
    labelled by Eq. multi-class with pi_i's own prediction (:func:`retrain_class_head`). The
