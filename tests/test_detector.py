@@ -2,7 +2,8 @@
 issue 23; a named variant). A smoke run's bookkeeping (each drive charged to
 the round it gates, pi_N not driving, front-camera labels, the summary's totals), the class head
 learning the learner's own error and nothing else changing, resume after a failed commit,
-``holdout`` one override away, and bad values refused."""
+``holdout`` one override away, Selective SafeDAgger's weakness coefficients on the drives
+(``algo.weakness_on=own_drive``), and bad values refused."""
 
 from __future__ import annotations
 
@@ -15,9 +16,11 @@ import torch
 
 from conftest import call_main
 from sdagger_cli.algorithms.detector import retrain_class_head
+from sdagger_cli.algorithms.selective import choose_classes
 from sdagger_cli.data.store import Dataset
-from sdagger_cli.labels import SAFE
+from sdagger_cli.labels import SAFE, UNSAFE_CLASS_NAMES
 from sdagger_cli.learning.checkpoint import load_checkpoint, load_learner
+from sdagger_cli.learning.evaluate import validation_report
 from sdagger_cli.runs.loop import build_algorithm
 from sdagger_cli.runs.records import check_run, read_iterations, run_facts, summary_metrics
 from sdagger_cli.runs.rundir import RunDir, SharedDir
@@ -152,8 +155,39 @@ def test_a_failed_commit_resumes_to_the_uninterrupted_run(own_drive, tmp_path, m
     assert np.array_equal(ours.samples.actions, theirs.samples.actions)
 
 
+def test_weakness_on_own_drive_picks_the_classes_from_the_drives(own_drive, tmp_path):
+    """Round i's dominant and allowable classes are choose_classes over pi_{i-1}'s report on
+    the drives so far (pi_0..pi_{i-1}, i x L states); under the default they come from the
+    validation set's weakness columns, and the two differ in some round of this run."""
+    from sdagger_cli.runs.loop import run_experiment
+
+    reference_results, _ = own_drive
+    results = tmp_path / "smoke"
+    copy_shared(reference_results, results)
+    overrides = (*OWN_DRIVE, "algo.weakness_on=own_drive")
+    cfg = config("selective", *overrides)
+    run_experiment(cfg, 0, results, progress=False)
+    run = RunDir.of(results, "selective", 0)
+    rows, drives = read_iterations(run.iterations), Dataset(run.detector_data).samples
+    params = build_algorithm(cfg).params
+    by_validation = []
+    for i in range(1, N + 1):
+        learner = load_learner(run.iteration_dir(i - 1), cfg)
+        report = validation_report(learner, drives.take(np.arange(i * L)), cfg.labels)
+        dominant, allowable = choose_classes(report["per_class"], params.dominant_classes,
+                                             params.allowable_l2)
+        assert rows[i].dominant == ";".join(dominant)
+        assert rows[i].allowable == ";".join(allowable)
+        weakness = {name: rows[i - 1].weakness[name] for name in UNSAFE_CLASS_NAMES}
+        by_validation.append(sorted(UNSAFE_CLASS_NAMES, key=lambda n: (
+            -weakness[n], UNSAFE_CLASS_NAMES.index(n)))[:params.dominant_classes])
+    assert by_validation != [row.dominant.split(";") for row in rows[1:]]
+
+
 @pytest.mark.parametrize("overrides, field", [
     (["algo.detector=everywhere"], "algo.detector"),
+    (["algo.weakness_on=everywhere"], "algo.weakness_on"),
+    (["algo.weakness_on=own_drive"], "algo.weakness_on"),
     (["algo.detector=own_drive", f"algo.detector_labels={T}"], "algo.detector_labels"),
     (["algo.detector_labels=0"], "algo.detector_labels"),
 ])

@@ -17,6 +17,14 @@ before every iteration so that ``loop.query_rate`` of the states pi_i reaches dr
 would be queried by the rule above (:func:`queryable_scores`). Where the class head learns is
 ``algo.detector``, as for SafeDAgger (algorithms.detector).
 
+Where the weakness coefficients (and the allowable classes' mean l2) are taken is
+``algo.weakness_on``: ``validation``, the paper's pre-collected validation set (the default);
+or ``own_drive`` (a named variant, with ``algo.detector=own_drive``; issue 23), pi_i's own-drive
+labels, every drive so far (the set its class head is retrained on), so that the classes the
+rule queries are those where the states the learner visits are weak. iterations.csv's
+``weakness_*`` columns stay the validation set's; its ``dominant`` and ``allowable`` are what
+the plan used.
+
 The classes are maneuver segments (labels.maneuver_class), and the weakness coefficients are
 taken over all validation samples of a maneuver, safe or not (evaluate.class_statistics): the
 reading the paper's table "Coefficient of weakness" supports, where LS and HS stay near 0
@@ -43,6 +51,7 @@ from sdagger_cli.algorithms.base import (
     unsafe_threshold_field,
 )
 from sdagger_cli.config.schema import ranged
+from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import CLASS_NAMES, SAFE, UNSAFE_CLASS_NAMES
 
 
@@ -56,6 +65,22 @@ class SelectiveParams(DetectorParams):
     unsafe_threshold: float = unsafe_threshold_field()
     """The paper protocol's safe/unsafe rule, SafeDAgger's: unsafe when P(unsafe) exceeds it;
     in (0, 1)."""
+    weakness_on: str = "validation"
+    """Where the weakness coefficients and the allowable classes' mean l2 are measured:
+    validation (the default, the paper's pre-collected validation set) or own_drive (a named
+    variant, needs ``algo.detector=own_drive``: pi_i's own-drive labels, every drive so far)."""
+
+    def validate(self) -> None:
+        super().validate()
+        if self.weakness_on not in WEAKNESS_SOURCES:
+            raise UserInputError(f"config: algo.weakness_on must be one of "
+                                 f"{', '.join(WEAKNESS_SOURCES)}, got {self.weakness_on!r}")
+        if self.weakness_on == "own_drive" and self.detector != "own_drive":
+            raise UserInputError("config: algo.weakness_on=own_drive needs "
+                                 "algo.detector=own_drive (the drives it is measured on)")
+
+
+WEAKNESS_SOURCES = ("validation", "own_drive")
 
 
 def choose_classes(per_class: dict, dominant_count: int, allowable_l2: float):
@@ -110,6 +135,9 @@ def queryable_scores(class_probs: np.ndarray, plan: SelectivePlan) -> np.ndarray
 @register("selective", title="Selective SafeDAgger", rank=10, cite="Bicer et al., the paper")
 class SelectiveSafeDagger(Algorithm):
     Params = SelectiveParams
+
+    def weakness_on_own_drives(self) -> bool:
+        return self.params.weakness_on == "own_drive"
 
     def begin_iteration(self, iteration, validation, own_drive=None,
                         generator=None) -> SelectivePlan:

@@ -196,10 +196,12 @@ ALGO_KEYS_ADDED_WITH_DEFAULT = {
     ("safedagger", "selective"): {"algo.detector": "holdout", "algo.detector_labels": 100,
                                   "algo.detector_stride": 10, "algo.detector_epochs": 50,
                                   "algo.detector_lr": 1e-3},
+    ("selective",): {"algo.weakness_on": "validation"},
 }
 """The same for algorithm parameters, per the algorithms that have them (``loop.algo``): the
 class head's own-drive detector (algorithms.detector), which every older record of SafeDAgger
-and Selective SafeDAgger ran as ``holdout``."""
+and Selective SafeDAgger ran as ``holdout``, and Selective SafeDAgger's weakness coefficients,
+which every older record took on the validation set."""
 
 
 def recorded_config(tree: dict, where: str = "the config") -> dict:

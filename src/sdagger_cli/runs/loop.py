@@ -157,6 +157,12 @@ class _OwnDrives:
         """The labels round ``iteration``'s budget paid for: pi_{iteration-1}'s drive."""
         return self.labels if iteration >= 1 else 0
 
+    def report(self, learner: Learner) -> dict:
+        """``learner``'s report on every drive so far, each state labelled by the expert
+        (learning.evaluate.validation_report): where ``algo.weakness_on=own_drive`` takes
+        Selective SafeDAgger's weakness coefficients."""
+        return validation_report(learner, self.drives.samples, self.config.labels)
+
     def after_fit(self, learner: Learner, iteration: int) -> Learner:
         """pi_i drives (unless i = N), then its class head is retrained on every drive."""
         if not self.labels:
@@ -262,7 +268,8 @@ def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state
     for iteration in bar:
         began = time.perf_counter()
         plan = algorithm.begin_iteration(
-            iteration, state.validation,
+            iteration, state.own_drives.report(state.learner)
+            if algorithm.weakness_on_own_drives() else state.validation,
             partial(drive_alone, env, state.learner, config,
                     numpy_rng(seed, "calibrate", iteration), loop.calibration_steps),
             torch_rng(seed, "risk", iteration))
