@@ -84,24 +84,26 @@ def preflight(config: Config) -> Algorithm:
         raise UserInputError(
             f"config: env.cameras={config.env.cameras} is not used by a run (its envs render "
             "on request: data.cameras for D0, loop.query_cameras for queries); set those")
+    loaded = {}  # each track is loaded (built and checked) once
     for option, tracks in (("loop.test_tracks", config.loop.test_tracks),
                            ("loop.stress_tracks", config.loop.stress_tracks)):
         for track in tracks:
             try:
-                load_track_for(track, config.vehicle)
+                loaded.setdefault(track, load_track_for(track, config.vehicle))
             except UserInputError as error:
                 raise UserInputError(f"config: {option}: {error}") from None
-    load_track_for(TRAIN_TRACK, config.vehicle)
-    check_derived(config, [TRAIN_TRACK, *config.loop.test_tracks, *config.loop.stress_tracks])
+    loaded.setdefault(TRAIN_TRACK, load_track_for(TRAIN_TRACK, config.vehicle))
+    check_derived(config, list(loaded), loaded)
     algorithm = build_algorithm(config)
     check_detector(algorithm, config)
     return algorithm
 
 
-def check_derived(config: Config, tracks: list[str]) -> None:
+def check_derived(config: Config, tracks: list[str], loaded: dict | None = None) -> None:
     """What the config implies beyond its ranges, checked before any work: the device exists,
     the network fits the camera ROI (built on the meta device), and each track's ground
-    texture fits its bound (sim.camera.texture_shape)."""
+    texture fits its bound (sim.camera.texture_shape); ``loaded`` holds tracks already loaded
+    for ``config.vehicle``, by name."""
     from sdagger_cli.learning.model import check_model
     from sdagger_cli.learning.policy import resolve_device
     from sdagger_cli.sim.camera import texture_shape
@@ -109,8 +111,10 @@ def check_derived(config: Config, tracks: list[str]) -> None:
 
     resolve_device(config.train.device)
     check_model(config.model, (config.camera.roi_height, config.camera.roi_width))
-    for track in dict.fromkeys(tracks):
-        texture_shape(load_track_for(track, config.vehicle), config.camera.texture_resolution_m)
+    loaded = loaded or {}
+    for name in dict.fromkeys(tracks):
+        track = loaded[name] if name in loaded else load_track_for(name, config.vehicle)
+        texture_shape(track, config.camera.texture_resolution_m)
 
 
 def with_seed(config: Config, seed: int) -> Config:
