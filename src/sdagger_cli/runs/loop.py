@@ -93,7 +93,8 @@ def preflight(config: Config) -> Algorithm:
             except UserInputError as error:
                 raise UserInputError(f"config: {option}: {error}") from None
     loaded.setdefault(TRAIN_TRACK, load_track_for(TRAIN_TRACK, config.vehicle))
-    check_derived(config, list(loaded), loaded)
+    check_derived(config, [TRAIN_TRACK, *config.loop.test_tracks, *config.loop.stress_tracks],
+                  loaded)
     algorithm = build_algorithm(config)
     check_detector(algorithm, config)
     return algorithm
