@@ -14,17 +14,33 @@ each detector is scored (AUROC, recall at P(unsafe) > 0.5, flagged share) on a s
 of ``--eval`` states from the stream ("eval", 0), which trains nothing. The first row is pi_0's
 class head as trained on D0's held-out split (``algo.detector=holdout``). One seed is one
 sample.
+
+With ``--dedicated EPOCHS:LR`` (issue 23: "where a dedicated safety network beats the shared
+class head"), a second table on one expert-labelled drive of ``--eval`` states of pi_0 (stream
+("eval", 0), every car-step; both detectors are scored on the same states, whose truth is
+pi_0's own error): per ``--labels`` (first stride), the shared class head retrained as above
+(first ``--fits``) against a dedicated safety network (EPOCHS:LR, each given one or more,
+comma-separated), a separate copy of pi_0's whole network (initialised from
+it; Zhang and Cho's safety network reads the primary policy's features) trained end to end on
+the class loss alone, with the same labels. pi_0 drives either way; only P(unsafe) differs.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import time
 from pathlib import Path
 
+import numpy as np
+import torch
+import torch.nn.functional as F
+
 from sdagger_cli.algorithms.detector import label_own_drive, retrain_class_head
 from sdagger_cli.config.load import load_config
-from sdagger_cli.learning.evaluate import evaluate_closed_loop, torch_threads
+from sdagger_cli.labels import SAFE, is_unsafe, trajectory_class
+from sdagger_cli.learning.evaluate import detector_metrics, evaluate_closed_loop, torch_threads
+from sdagger_cli.learning.policy import image_batch
 from sdagger_cli.runs.loop import with_seed
 from sdagger_cli.runs.seeds import numpy_rng, torch_rng
 from sdagger_cli.runs.shared import shared_start
@@ -43,6 +59,8 @@ def main() -> None:
     parser.add_argument("--eval", type=int, default=3000)
     parser.add_argument("--strides", default="1",
                         help="label one car-step in every k of the own drive, per k listed")
+    parser.add_argument("--dedicated", default=None,
+                        help="EPOCHS:LR,... of a dedicated safety network against the shared head")
     args = parser.parse_args()
     config = with_seed(load_config(args.overrides, algo="safedagger"), args.seed)
     _, _, pi0, _, _ = shared_start(config, args.seed, args.results, log=lambda _: None)
@@ -80,6 +98,61 @@ def main() -> None:
                       f"{result['auroc']:.3f} | {result['recall']:.3f} | "
                       f"{result['flagged_share']:.3f} | {result['unsafe_share']:.3f} | "
                       f"{wall:.1f} |", flush=True)
+    if args.dedicated:
+        compare_dedicated(args, config, pi0, env, expert)
+
+
+def dedicated_network(pi0, drive, config, generator, epochs: int, lr: float):
+    """A copy of pi_0's whole network trained end to end (trunk included, no augmentation) on
+    the class loss alone, each drive state labelled by Eq. multi-class with pi_0's own error."""
+    policy = copy.deepcopy(pi0)
+    model, norm, device = policy.model, policy.norm, policy.device
+    classes = torch.from_numpy(trajectory_class(pi0.predict(drive).actions, drive.actions,
+                                                drive.classes, config.labels))
+    images = torch.from_numpy(drive.images)
+    speeds = norm.speeds(drive.speeds, model.wheel_angle_input)
+    optimizer = torch.optim.NAdam(model.parameters(), lr=lr)
+    model.train()
+    for _ in range(epochs):
+        order = torch.randperm(len(drive), generator=generator)
+        for start in range(0, len(order), config.train.batch_size):
+            idx = order[start:start + config.train.batch_size]
+            joint = model.features(image_batch(images[idx], device), speeds[idx].to(device))
+            loss = F.cross_entropy(model.class_head(joint), classes[idx].to(device))
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+    model.eval()
+    return policy
+
+
+def compare_dedicated(args, config, pi0, env, expert) -> None:
+    shared_fit = args.fits.split(",")[0]
+    fits = [("shared class head", retrain_class_head, shared_fit)] + [
+        ("dedicated network", dedicated_network, fit) for fit in args.dedicated.split(",")]
+    stride = int(args.strides.split(",")[0])
+    scored = label_own_drive(pi0, env, expert, config, numpy_rng(args.seed, "eval", 0),
+                             args.eval)
+    truth = is_unsafe(pi0.predict(scored).actions, scored.actions, config.labels)
+    print(f"\nscored on {len(scored)} expert-labelled states of pi_0's own drive (stream eval "
+          f"0), unsafe share {truth.mean():.3f}")
+    print("| labels | detector | epochs | lr | AUROC | recall | flagged share | wall s |")
+    print("|---|---|---|---|---|---|---|---|")
+    for n in (int(n) for n in args.labels.split(",")):
+        drive = label_own_drive(pi0, env, expert, config, numpy_rng(args.seed, "detector", 0),
+                                n, stride)
+        for name, fit, epochs_lr in fits:
+            epochs, lr = epochs_lr.split(":")
+            start = time.perf_counter()
+            detector = fit(pi0, drive, config, torch_rng(args.seed, "detector", 0), int(epochs),
+                           float(lr))
+            wall = time.perf_counter() - start
+            p_unsafe = 1.0 - detector.predict(scored).class_probs[:, SAFE]
+            m = detector_metrics(p_unsafe, truth)
+            print(f"| {n} | {name} | {epochs} | {float(lr):g} | {m['auroc']:.3f} | "
+                  f"{m['recall']:.3f} | {np.mean(p_unsafe > 0.5):.3f} | {wall:.1f} |",
+                  flush=True)
+
 
 if __name__ == "__main__":
     with torch_threads(load_config([]).train.threads):  # as runs pin it (train.threads: 1)
