@@ -28,19 +28,19 @@ the class loss alone, with the same labels. pi_0 drives either way; only P(unsaf
 from __future__ import annotations
 
 import argparse
-import copy
 import time
 from pathlib import Path
 
 import numpy as np
-import torch
-import torch.nn.functional as F
 
-from sdagger_cli.algorithms.detector import label_own_drive, retrain_class_head
+from sdagger_cli.algorithms.detector import (
+    label_own_drive,
+    retrain_class_head,
+    train_dedicated_detector,
+)
 from sdagger_cli.config.load import load_config
-from sdagger_cli.labels import SAFE, is_unsafe, trajectory_class
+from sdagger_cli.labels import SAFE, is_unsafe
 from sdagger_cli.learning.evaluate import detector_metrics, evaluate_closed_loop, torch_threads
-from sdagger_cli.learning.policy import image_batch
 from sdagger_cli.runs.loop import with_seed
 from sdagger_cli.runs.seeds import numpy_rng, torch_rng
 from sdagger_cli.runs.shared import shared_start
@@ -102,34 +102,10 @@ def main() -> None:
         compare_dedicated(args, config, pi0, env, expert)
 
 
-def dedicated_network(pi0, drive, config, generator, epochs: int, lr: float):
-    """A copy of pi_0's whole network trained end to end (trunk included, no augmentation) on
-    the class loss alone, each drive state labelled by Eq. multi-class with pi_0's own error."""
-    policy = copy.deepcopy(pi0)
-    model, norm, device = policy.model, policy.norm, policy.device
-    classes = torch.from_numpy(trajectory_class(pi0.predict(drive).actions, drive.actions,
-                                                drive.classes, config.labels))
-    images = torch.from_numpy(drive.images)
-    speeds = norm.speeds(drive.speeds, model.wheel_angle_input)
-    optimizer = torch.optim.NAdam(model.parameters(), lr=lr)
-    model.train()
-    for _ in range(epochs):
-        order = torch.randperm(len(drive), generator=generator)
-        for start in range(0, len(order), config.train.batch_size):
-            idx = order[start:start + config.train.batch_size]
-            joint = model.features(image_batch(images[idx], device), speeds[idx].to(device))
-            loss = F.cross_entropy(model.class_head(joint), classes[idx].to(device))
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-    model.eval()
-    return policy
-
-
 def compare_dedicated(args, config, pi0, env, expert) -> None:
     shared_fit = args.fits.split(",")[0]
     fits = [("shared class head", retrain_class_head, shared_fit)] + [
-        ("dedicated network", dedicated_network, fit) for fit in args.dedicated.split(",")]
+        ("dedicated network", train_dedicated_detector, fit) for fit in args.dedicated.split(",")]
     stride = int(args.strides.split(",")[0])
     scored = label_own_drive(pi0, env, expert, config, numpy_rng(args.seed, "eval", 0),
                              args.eval)

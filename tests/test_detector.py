@@ -3,7 +3,8 @@ issue 23; a named variant). A smoke run's bookkeeping (each drive charged to
 the round it gates, pi_N not driving, front-camera labels, the summary's totals), the class head
 learning the learner's own error and nothing else changing, resume after a failed commit,
 ``holdout`` one override away, Selective SafeDAgger's weakness coefficients on the drives
-(``algo.weakness_on=own_drive``), and bad values refused."""
+(``algo.weakness_on=own_drive``), the dedicated safety network
+(``algo.detector_network=dedicated``), and bad values refused."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from sdagger_cli.data.store import Dataset
 from sdagger_cli.labels import SAFE, UNSAFE_CLASS_NAMES
 from sdagger_cli.learning.checkpoint import load_checkpoint, load_learner
 from sdagger_cli.learning.evaluate import validation_report
+from sdagger_cli.learning.policy import GatedPolicy
 from sdagger_cli.runs.loop import build_algorithm
 from sdagger_cli.runs.records import check_run, read_iterations, run_facts, summary_metrics
 from sdagger_cli.runs.rundir import RunDir, SharedDir
@@ -49,6 +51,20 @@ def own_drive(smoke_grid, tmp_path_factory) -> tuple[Path, RunDir]:
     results = tmp_path_factory.mktemp("own_drive") / "smoke"
     copy_shared(smoke_grid["results"], results)
     run_experiment(config("safedagger", *OWN_DRIVE), 0, results, progress=False)
+    return results, RunDir.of(results, "safedagger", 0)
+
+
+DEDICATED = (*OWN_DRIVE, "algo.detector_network=dedicated")
+
+
+@pytest.fixture(scope="module")
+def dedicated(own_drive, tmp_path_factory) -> tuple[Path, RunDir]:
+    """SafeDAgger seed 0 on the smoke preset with a dedicated safety network."""
+    from sdagger_cli.runs.loop import run_experiment
+
+    results = tmp_path_factory.mktemp("dedicated") / "smoke"
+    copy_shared(own_drive[0], results)
+    run_experiment(config("safedagger", *DEDICATED), 0, results, progress=False)
     return results, RunDir.of(results, "safedagger", 0)
 
 
@@ -112,39 +128,73 @@ def test_the_drive_retrains_the_class_head_and_nothing_else(own_drive):
     assert changed and all(name.startswith("class_head") for name in changed)
 
 
+def test_a_dedicated_network_gates_pi_i_and_learns_its_whole_copy(dedicated):
+    """pi_0 drives unchanged; its safety network, saved beside it, is a copy of its whole
+    network with the trunk retrained too; the loaded learner drives with pi_0's actions and
+    gates with the copy's class probabilities."""
+    results, run = dedicated
+    pi0 = shared_pi0(results)
+    learner = load_learner(run.iteration_dir(0), config("safedagger", *DEDICATED))
+    assert isinstance(learner, GatedPolicy)
+    driver, detector = learner.driver.model.state_dict(), learner.detector.model.state_dict()
+    assert all(torch.equal(pi0.model.state_dict()[name], driver[name]) for name in driver)
+    changed = {name.split(".")[0] for name in driver
+               if not torch.equal(driver[name], detector[name])}
+    assert "class_head" in changed and changed - {"class_head"}, changed
+    drives = Dataset(run.detector_data).samples
+    gated, alone, safety = (n.predict(drives) for n in (learner, pi0, learner.detector))
+    assert np.array_equal(gated.actions, alone.actions)
+    assert np.array_equal(gated.class_probs, safety.class_probs)
+    assert not np.array_equal(gated.class_probs, alone.class_probs)
+    assert (run.best / "detector.pt").is_file()
+    for i in range(N + 1):
+        assert (run.iteration_dir(i) / "detector.pt").is_file()
+
+
+@pytest.mark.parametrize("network", ["shared_head", "dedicated"])
 @pytest.mark.parametrize("error_deg, expect_safe", [(0.0, True), (10.0, False)])
-def test_the_class_head_learns_the_learners_own_error(own_drive, error_deg, expect_safe):
+def test_the_detector_learns_the_learners_own_error(own_drive, network, error_deg, expect_safe):
     """Relabelled drives whose expert actions are the learner's own predictions (l2 = 0: safe)
-    or 10 degrees of steering away (unsafe): the retrained head says so on every state."""
+    or 10 degrees of steering away (unsafe): the retrained head, or the dedicated network,
+    says so on every state."""
+    from sdagger_cli.algorithms.detector import train_dedicated_detector
+
     results, run = own_drive
     pi0 = shared_pi0(results)
     drives = Dataset(run.detector_data).samples
     predicted = pi0.predict(drives).actions.copy()
     predicted[:, 0] += np.radians(error_deg)
     labelled = dataclasses.replace(drives, actions=predicted)
-    head = retrain_class_head(pi0, labelled, config("safedagger"),
-                              torch.Generator().manual_seed(0), epochs=200, lr=1e-2)
-    p_safe = head.predict(labelled).class_probs[:, SAFE]
+    fit, epochs, lr = ((train_dedicated_detector, 100, 1e-3) if network == "dedicated"
+                       else (retrain_class_head, 200, 1e-2))
+    detector = fit(pi0, labelled, config("safedagger"), torch.Generator().manual_seed(0),
+                   epochs=epochs, lr=lr)
+    p_safe = detector.predict(labelled).class_probs[:, SAFE]
     assert (p_safe > 0.5).all() if expect_safe else (p_safe < 0.5).all(), p_safe
 
 
-def test_a_failed_commit_resumes_to_the_uninterrupted_run(own_drive, tmp_path, monkeypatch):
+@pytest.mark.parametrize("network", ["shared_head", "dedicated"])
+def test_a_failed_commit_resumes_to_the_uninterrupted_run(request, network, tmp_path,
+                                                          monkeypatch):
     """The commit of row 1 fails after pi_1's drive was kept: the resumed run drops that drive,
-    draws it again from its seed stream and ends as the uninterrupted run did."""
+    draws it again from its seed stream and ends as the uninterrupted run did (with either
+    network)."""
     import sdagger_cli.io as io_module
     from sdagger_cli.runs.loop import run_experiment
 
-    reference_results, reference = own_drive
+    overrides = DEDICATED if network == "dedicated" else OWN_DRIVE
+    reference_results, reference = request.getfixturevalue(
+        "dedicated" if network == "dedicated" else "own_drive")
     results = tmp_path / "smoke"
     copy_shared(reference_results, results)
     real = io_module.atomic_write
     monkeypatch.setattr(io_module, "atomic_write", full_disk_at(2, real))  # row 0, then row 1
     with pytest.raises(OSError, match="No space left"):
-        run_experiment(config("safedagger", *OWN_DRIVE), 0, results, progress=False)
+        run_experiment(config("safedagger", *overrides), 0, results, progress=False)
     monkeypatch.setattr(io_module, "atomic_write", real)
     run = RunDir.of(results, "safedagger", 0)
     assert Dataset(run.detector_data).rounds == ["pi_0", "pi_1"]
-    resumed = run_experiment(config("safedagger", *OWN_DRIVE), 0, results, resume=True,
+    resumed = run_experiment(config("safedagger", *overrides), 0, results, resume=True,
                              progress=False)
     assert summary_metrics(resumed) == summary_metrics(summary(reference.path))
     assert without_wall(read_rows(run.iterations)) == without_wall(
@@ -187,6 +237,7 @@ def test_weakness_on_own_drive_picks_the_classes_from_the_drives(own_drive, tmp_
 @pytest.mark.parametrize("overrides, field", [
     (["algo.detector=everywhere"], "algo.detector"),
     (["algo.weakness_on=everywhere"], "algo.weakness_on"),
+    (["algo.detector_network=both"], "algo.detector_network"),
     (["algo.weakness_on=own_drive"], "algo.weakness_on"),
     (["algo.detector=own_drive", f"algo.detector_labels={T}"], "algo.detector_labels"),
     (["algo.detector_labels=0"], "algo.detector_labels"),

@@ -7,4 +7,5 @@ detector_labels: 100         # own_drive: expert labels per own drive, charged t
 detector_stride: 10          # own_drive: one label in every 10 car-steps of the drive
 detector_epochs: 50          # own_drive: epochs of the class head's retraining on the drives
 detector_lr: 1.0e-3          # own_drive: its learning rate
+detector_network: shared_head  # own_drive: what learns on the drives: shared_head (pi_i's class head) or dedicated (a copy of pi_i's whole network)
 weakness_on: validation      # where the weakness coefficients are measured: validation (the paper's set) or own_drive (the learner's own-drive labels; needs detector=own_drive)

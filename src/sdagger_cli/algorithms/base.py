@@ -124,6 +124,8 @@ class EmptyParams:
 
 DETECTORS = ("holdout", "own_drive")
 """``algo.detector``'s values: where the class head learns (algorithms.detector)."""
+DETECTOR_NETWORKS = ("shared_head", "dedicated")
+"""``algo.detector_network``'s values: what learns on the own drives (algorithms.detector)."""
 
 
 @dataclass
@@ -147,12 +149,19 @@ class DetectorParams:
     detector_lr: float = ranged(1e-3, 0.0, 1.0, lo_open=True)
     """own_drive: the learning rate of that retraining (NAdam, as learning.train's); in
     (0, 1]."""
+    detector_network: str = "shared_head"
+    """own_drive: what learns on the drives: shared_head (the default: pi_i's class head, its
+    trunk frozen, Zhang and Cho's shared features) or dedicated (a named variant: a copy of
+    pi_i's whole network trained on the class loss alone; algorithms.detector)."""
 
     def validate(self) -> None:
         check_ranges("algo", self)
         if self.detector not in DETECTORS:
             raise UserInputError(f"config: algo.detector must be one of {', '.join(DETECTORS)}, "
                                  f"got {self.detector!r}")
+        if self.detector_network not in DETECTOR_NETWORKS:
+            raise UserInputError(f"config: algo.detector_network must be one of "
+                                 f"{', '.join(DETECTOR_NETWORKS)}, got {self.detector_network!r}")
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,14 @@ Under ``algo.detector=own_drive`` (SafeDAgger, Selective SafeDAgger), after pi_i
    labelled by Eq. multi-class with pi_i's own prediction (:func:`retrain_class_head`). The
    expert's label does not depend on the policy, so earlier drives need no new labels.
 
+Under ``algo.detector_network=dedicated`` (a named variant) step 2 instead trains a dedicated
+safety network: a copy of pi_i's whole network, trunk included, trained end to end on the class
+loss alone on the same relabelled drives (:func:`train_dedicated_detector`). pi_i drives; the
+copy's class probabilities gate it (learning.policy.GatedPolicy, saved as ``detector.pt``
+beside pi_i). Zhang and Cho's safety network reads the primary policy's features, as the
+default shared head (``shared_head``) does; on pi_0's own drives the dedicated copy ranks
+better once it has a few hundred labels (docs/results.md).
+
 pi_N, which no round follows, does not drive: its head is retrained on the drives of
 pi_0..pi_{N-1}, so N rounds spend N x T labels in all. The drives are kept in the run's
 ``detector_data/`` (runs.rundir), one shard per drive, so a resumed run retrains exactly as
@@ -30,16 +38,20 @@ AUROC (iterations.csv's ``detector_auroc``) is measured on pi_i's evaluation dri
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import numpy as np
+import torch
+import torch.nn.functional as F
 
 from sdagger_cli.algorithms.base import Algorithm, Decision, EmptyParams, Plan, StepView
 from sdagger_cli.algorithms.rollout import collect
 from sdagger_cli.config.schema import Config
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.learning.policy import Policy
+from sdagger_cli.labels import trajectory_class
+from sdagger_cli.learning.policy import GatedPolicy, Policy, image_batch
 from sdagger_cli.learning.train import train_policy
 from sdagger_cli.sim.env import TrackEnv
 from sdagger_cli.sim.expert import Expert
@@ -84,6 +96,33 @@ def retrain_class_head(learner: Policy, drives: Samples, config: Config, generat
                           class_rows=np.arange(len(drives))).policy
     policy.config = learner.config
     return policy
+
+
+def train_dedicated_detector(learner: Policy, drives: Samples, config: Config,
+                             generator: torch.Generator, epochs: int, lr: float) -> GatedPolicy:
+    """``learner`` gated by a dedicated safety network: a copy of its whole network trained
+    end to end (fp32, no augmentation, NAdam at ``lr``, ``train.batch_size``) for ``epochs`` on
+    the class loss alone over ``drives``, each state labelled by Eq. multi-class with
+    ``learner``'s own prediction."""
+    detector = copy.deepcopy(learner)
+    model, device = detector.model, detector.device
+    classes = torch.from_numpy(trajectory_class(learner.predict(drives).actions, drives.actions,
+                                                drives.classes, config.labels))
+    images = torch.from_numpy(drives.images)
+    speeds = detector.norm.speeds(drives.speeds, model.wheel_angle_input)
+    optimizer = torch.optim.NAdam(model.parameters(), lr=lr, foreach=True)
+    model.train()
+    for _ in range(epochs):
+        order = torch.randperm(len(drives), generator=generator)
+        for start in range(0, len(order), config.train.batch_size):
+            idx = order[start:start + config.train.batch_size]
+            joint = model.features(image_batch(images[idx], device), speeds[idx].to(device))
+            loss = F.cross_entropy(model.class_head(joint), classes[idx].to(device))
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+    model.eval()
+    return GatedPolicy(learner, detector)
 
 
 def check_detector(algorithm: Algorithm, config: Config) -> None:

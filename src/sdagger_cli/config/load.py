@@ -195,7 +195,8 @@ without the key is that value (the observable-label variants, fp32 the only prec
 ALGO_KEYS_ADDED_WITH_DEFAULT = {
     ("safedagger", "selective"): {"algo.detector": "holdout", "algo.detector_labels": 100,
                                   "algo.detector_stride": 10, "algo.detector_epochs": 50,
-                                  "algo.detector_lr": 1e-3},
+                                  "algo.detector_lr": 1e-3,
+                                  "algo.detector_network": "shared_head"},
     ("selective",): {"algo.weakness_on": "validation"},
 }
 """The same for algorithm parameters, per the algorithms that have them (``loop.algo``): the

@@ -25,6 +25,7 @@ from sdagger_cli.io import atomic_write
 from sdagger_cli.learning.model import MultiTaskNet, check_model
 from sdagger_cli.learning.policy import (
     EnsemblePolicy,
+    GatedPolicy,
     Learner,
     Normalisation,
     Policy,
@@ -189,13 +190,19 @@ def load_checkpoint(path: Path, device: str = "auto") -> Policy:
 
 
 def save_learner(learner: Learner, directory: Path, meta: dict) -> None:
+    """Its members as ``policy_<k>.pt``, and a :class:`GatedPolicy`'s safety network as
+    :data:`DETECTOR_FILE`."""
     members = learner.members
     for k, member in enumerate(members):
         save_checkpoint(member, directory / f"policy_{k}.pt", meta)
+    if isinstance(learner, GatedPolicy):
+        save_checkpoint(learner.detector, directory / DETECTOR_FILE, meta)
 
 
 MEMBER_NAME = re.compile(r"^policy_(0|[1-9][0-9]{0,3})\.pt$")
-LEARNER_EXTRAS = ("eval_states.npz",)
+DETECTOR_FILE = "detector.pt"
+"""A gated learner's dedicated safety network (``algo.detector_network=dedicated``)."""
+LEARNER_EXTRAS = ("eval_states.npz", DETECTOR_FILE)
 """What else a run's iter_<i>/ (and so best/) holds besides its members (runs.rundir)."""
 
 
@@ -232,8 +239,10 @@ def learner_members(folder: Path) -> list[Path]:
 
 def load_learner(path: Path, config: Config):
     """A checkpoint file, or a folder of policy_*.pt (a run's iter_<i>/ or best/): one policy,
-    or an ensemble when the folder holds several. Each must see the camera ROI of ``config``
-    and have been trained with its ``model.wheel_angle_input`` (the input the env gives)."""
+    or an ensemble when the folder holds several, gated by the folder's dedicated safety
+    network where it holds :data:`DETECTOR_FILE` (:class:`GatedPolicy`). Each network must see
+    the camera ROI of ``config`` and have been trained with its ``model.wheel_angle_input``
+    (the input the env gives)."""
     path = Path(path)
     if path.is_file():
         members = [load_checkpoint(path, config.train.device)]
@@ -242,8 +251,12 @@ def load_learner(path: Path, config: Config):
         members = [load_checkpoint(p, config.train.device) for p in paths]
     else:
         raise UserInputError(f"checkpoint {path} does not exist")
+    sources = [path] if path.is_file() else paths
+    detector = path / DETECTOR_FILE if path.is_dir() else None
+    networks = members + ([load_checkpoint(detector, config.train.device)]
+                          if detector and detector.is_file() else [])
     roi = (config.camera.roi_height, config.camera.roi_width)
-    for member, source in zip(members, [path] if path.is_file() else paths, strict=True):
+    for member, source in zip(networks, sources + [detector], strict=False):
         if tuple(member.model.roi_shape) != roi:
             raise UserInputError(
                 f"checkpoint {source}: trained on a {member.model.roi_shape[0]}x"
@@ -257,4 +270,5 @@ def load_learner(path: Path, config: Config):
                 f" (the input the env gives it), but the config has "
                 f"{str(config.model.wheel_angle_input).lower()}: pass "
                 f"model.wheel_angle_input={str(wheel).lower()}")
-    return members[0] if len(members) == 1 else EnsemblePolicy(members, config.labels)
+    learner = members[0] if len(members) == 1 else EnsemblePolicy(members, config.labels)
+    return GatedPolicy(learner, networks[-1]) if len(networks) > len(members) else learner

@@ -117,8 +117,9 @@ class PolicyOutput:
 
 
 class Learner(Protocol):
-    """What an algorithm trains and drives with: one :class:`Policy` or an
-    :class:`EnsemblePolicy`."""
+    """What an algorithm trains and drives with: one :class:`Policy`, an
+    :class:`EnsemblePolicy`, or either gated by a dedicated safety network
+    (:class:`GatedPolicy`)."""
 
     device: torch.device
     members: list[Policy]
@@ -183,6 +184,37 @@ class Policy:
         ]
         return PolicyOutput(*(np.concatenate([getattr(o, k) for o in outs])
                               for k in ("steering", "speed", "class_probs")))
+
+
+class GatedPolicy:
+    """A driver and its dedicated safety network (``algo.detector_network=dedicated``,
+    algorithms.detector): the driver's actions (and doubt), the safety network's class
+    probabilities. It is saved as the driver's members plus ``detector.pt``
+    (learning.checkpoint)."""
+
+    def __init__(self, driver: Learner, detector: Policy):
+        self.driver, self.detector = driver, detector
+        self.device = driver.device
+
+    @property
+    def members(self) -> list[Policy]:
+        return self.driver.members
+
+    def _gate(self, driven: PolicyOutput, detected: PolicyOutput) -> PolicyOutput:
+        return PolicyOutput(driven.steering, driven.speed, detected.class_probs, driven.doubt)
+
+    def act(self, frames, speeds) -> PolicyOutput:
+        return self._gate(self.driver.act(frames, speeds), self.detector.act(frames, speeds))
+
+    def predict(self, samples: Samples, batch_size: int = 256) -> PolicyOutput:
+        return self._gate(self.driver.predict(samples, batch_size),
+                          self.detector.predict(samples, batch_size))
+
+
+def driver_of(learner: Learner) -> Learner:
+    """What drives: ``learner`` itself, or a :class:`GatedPolicy`'s driver (what the next fit
+    warm-starts from)."""
+    return learner.driver if isinstance(learner, GatedPolicy) else learner
 
 
 class EnsemblePolicy:

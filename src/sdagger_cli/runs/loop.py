@@ -21,7 +21,12 @@ from pathlib import Path
 
 from sdagger_cli.algorithms import get_algorithm
 from sdagger_cli.algorithms.base import Algorithm
-from sdagger_cli.algorithms.detector import check_detector, label_own_drive, retrain_class_head
+from sdagger_cli.algorithms.detector import (
+    check_detector,
+    label_own_drive,
+    retrain_class_head,
+    train_dedicated_detector,
+)
 from sdagger_cli.algorithms.rollout import collect, drive_alone
 from sdagger_cli.config.load import check_same_config, parse_params, save_config
 from sdagger_cli.config.schema import Config, EnvConfig
@@ -32,7 +37,7 @@ from sdagger_cli.io import atomic_write_npz
 from sdagger_cli.learning.checkpoint import load_learner, save_learner
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, torch_threads, validation_report
 from sdagger_cli.learning.members import resolve_member_workers
-from sdagger_cli.learning.policy import Learner, resolve_device
+from sdagger_cli.learning.policy import Learner, driver_of, resolve_device
 from sdagger_cli.learning.precision import resolve_precision
 from sdagger_cli.progress import progress_bar
 from sdagger_cli.runs.records import (
@@ -180,9 +185,11 @@ class _OwnDrives:
                                     numpy_rng(self.seed, "detector", iteration), self.labels,
                                     self.params.detector_stride)
             self.drives.append(drive, f"pi_{iteration}")
-        return retrain_class_head(learner, self.drives.samples, self.config,
-                                  torch_rng(self.seed, "detector", iteration),
-                                  self.params.detector_epochs, self.params.detector_lr)
+        fit = (train_dedicated_detector if self.params.detector_network == "dedicated"
+               else retrain_class_head)
+        return fit(learner, self.drives.samples, self.config,
+                   torch_rng(self.seed, "detector", iteration), self.params.detector_epochs,
+                   self.params.detector_lr)
 
 
 @dataclass
@@ -287,7 +294,7 @@ def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state
         state.samples = Samples.concat([state.samples, new]) if len(new) else state.samples
         fit_rng = torch_rng(seed, "fit", iteration)
         if loop.warm_start:
-            state.learner = algorithm.fit(state.samples, fit_rng, state.learner,
+            state.learner = algorithm.fit(state.samples, fit_rng, driver_of(state.learner),
                                           loop.retrain_epochs)
         else:
             state.learner = algorithm.fit(state.samples, fit_rng, None, None)

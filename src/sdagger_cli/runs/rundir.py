@@ -8,6 +8,7 @@
         iterations.csv          one row per completed iteration (runs.records), its commit point
         iter_<i>/policy_*.pt    the learner of iteration i (learning.checkpoint)
         iter_<i>/eval_states.npz  pi_i's closed-loop states on the train track (x, y, l2, unsafe)
+        iter_<i>/detector.pt    its dedicated safety network, algo.detector_network=dedicated
         best/                   a copy of the best iter_<i>/
         data/                   the D' shards (data.store)
         detector_data/          own drives' shards, algo.detector=own_drive (algorithms.detector)
