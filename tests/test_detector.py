@@ -58,12 +58,14 @@ DEDICATED = (*OWN_DRIVE, "algo.detector_network=dedicated")
 
 
 @pytest.fixture(scope="module")
-def dedicated(own_drive, tmp_path_factory) -> tuple[Path, RunDir]:
-    """SafeDAgger seed 0 on the smoke preset with a dedicated safety network."""
+def dedicated(smoke_grid, tmp_path_factory) -> tuple[Path, RunDir]:
+    """SafeDAgger seed 0 on the smoke preset with a dedicated safety network (its own xdist
+    group: it needs no other module fixture)."""
     from sdagger_cli.runs.loop import run_experiment
 
+    assert smoke_grid["compare"].returncode == 0, smoke_grid["compare"].stderr
     results = tmp_path_factory.mktemp("dedicated") / "smoke"
-    copy_shared(own_drive[0], results)
+    copy_shared(smoke_grid["results"], results)
     run_experiment(config("safedagger", *DEDICATED), 0, results, progress=False)
     return results, RunDir.of(results, "safedagger", 0)
 
@@ -173,18 +175,23 @@ def test_the_detector_learns_the_learners_own_error(own_drive, network, error_de
     assert (p_safe > 0.5).all() if expect_safe else (p_safe < 0.5).all(), p_safe
 
 
-@pytest.mark.parametrize("network", ["shared_head", "dedicated"])
-def test_a_failed_commit_resumes_to_the_uninterrupted_run(request, network, tmp_path,
-                                                          monkeypatch):
+def test_a_failed_commit_resumes_to_the_uninterrupted_run(own_drive, tmp_path, monkeypatch):
     """The commit of row 1 fails after pi_1's drive was kept: the resumed run drops that drive,
-    draws it again from its seed stream and ends as the uninterrupted run did (with either
-    network)."""
+    draws it again from its seed stream and ends as the uninterrupted run did."""
+    resumes_to_the_reference(*own_drive, OWN_DRIVE, tmp_path, monkeypatch)
+
+
+def test_a_failed_commit_resumes_to_the_uninterrupted_run_with_a_dedicated_network(
+        dedicated, tmp_path, monkeypatch):
+    """The same with a dedicated safety network: detector.pt is rebuilt as it was."""
+    resumes_to_the_reference(*dedicated, DEDICATED, tmp_path, monkeypatch)
+
+
+def resumes_to_the_reference(reference_results: Path, reference: RunDir, overrides, tmp_path,
+                             monkeypatch) -> None:
     import sdagger_cli.io as io_module
     from sdagger_cli.runs.loop import run_experiment
 
-    overrides = DEDICATED if network == "dedicated" else OWN_DRIVE
-    reference_results, reference = request.getfixturevalue(
-        "dedicated" if network == "dedicated" else "own_drive")
     results = tmp_path / "smoke"
     copy_shared(reference_results, results)
     real = io_module.atomic_write
@@ -203,6 +210,13 @@ def test_a_failed_commit_resumes_to_the_uninterrupted_run(request, network, tmp_
     assert ours.rounds == theirs.rounds
     assert np.array_equal(ours.samples.images, theirs.samples.images)
     assert np.array_equal(ours.samples.actions, theirs.samples.actions)
+    for i in range(N + 1):  # a dedicated network's weights, where there is one
+        theirs_pt = reference.iteration_dir(i) / "detector.pt"
+        ours_pt = run.iteration_dir(i) / "detector.pt"
+        assert ours_pt.is_file() == theirs_pt.is_file()
+        if theirs_pt.is_file():
+            a, b = (load_checkpoint(f, "cpu").model.state_dict() for f in (ours_pt, theirs_pt))
+            assert all(torch.equal(a[name], b[name]) for name in a)
 
 
 def test_weakness_on_own_drive_picks_the_classes_from_the_drives(own_drive, tmp_path):
