@@ -154,7 +154,7 @@ def auroc_figure(folders: dict[str, dict], stem: Path) -> None:
     import matplotlib.pyplot as plt
 
     gated = ("safedagger", "selective")
-    fig, axes = plt.subplots(1, len(gated), figsize=(9, 3.4), sharey=True)
+    fig, axes = plt.subplots(1, len(gated), figsize=(10, 4.2), sharey=True)
     for ax, algo in zip(axes, gated, strict=True):
         for k, (name, runs) in enumerate(folders.items()):
             if algo not in runs:
@@ -169,8 +169,8 @@ def auroc_figure(folders: dict[str, dict], stem: Path) -> None:
         ax.set_title(NAMES_GATED[algo])
         ax.set_xlabel("iteration i")
         ax.grid(alpha=0.3)
+        ax.legend(fontsize=6, loc="lower right")  # each panel its own folders and seeds
     axes[0].set_ylabel("detector AUROC on pi_i's own drive")
-    axes[0].legend(fontsize=7)
     save(fig, "Where the unsafe detector learns (paper preset; mean over seeds)", stem)
 
 
