@@ -79,12 +79,11 @@ def test_holdout_is_the_default_and_own_drive_one_override_of_the_two_gated_by_t
         assert build_algorithm(config(algo)).own_drive_detector() is None
 
 
-def test_holdout_spends_no_label_on_the_detector(own_drive, tmp_path):
+def test_holdout_spends_no_label_on_the_detector(smoke_grid, tmp_path):
     from sdagger_cli.runs.loop import run_experiment
 
-    reference_results, _ = own_drive
     results = tmp_path / "smoke"
-    copy_shared(reference_results, results)
+    copy_shared(smoke_grid["results"], results)  # no module fixture: any xdist worker
     run_experiment(config("safedagger", "algo.detector=holdout"), 0, results, progress=False)
     run = RunDir.of(results, "safedagger", 0)
     rows = read_iterations(run.iterations)
@@ -219,15 +218,14 @@ def resumes_to_the_reference(reference_results: Path, reference: RunDir, overrid
             assert all(torch.equal(a[name], b[name]) for name in a)
 
 
-def test_weakness_on_own_drive_picks_the_classes_from_the_drives(own_drive, tmp_path):
+def test_weakness_on_own_drive_picks_the_classes_from_the_drives(smoke_grid, tmp_path):
     """Round i's dominant and allowable classes are choose_classes over pi_{i-1}'s report on
     the drives so far (pi_0..pi_{i-1}, i x L states); under the default they come from the
     validation set's weakness columns, and the two differ in some round of this run."""
     from sdagger_cli.runs.loop import run_experiment
 
-    reference_results, _ = own_drive
     results = tmp_path / "smoke"
-    copy_shared(reference_results, results)
+    copy_shared(smoke_grid["results"], results)  # no module fixture: any xdist worker
     overrides = (*OWN_DRIVE, "algo.weakness_on=own_drive")
     cfg = config("selective", *overrides)
     run_experiment(cfg, 0, results, progress=False)
