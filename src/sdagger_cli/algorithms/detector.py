@@ -43,7 +43,6 @@ import dataclasses
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from sdagger_cli.algorithms.base import Algorithm, Decision, EmptyParams, Plan, StepView
 from sdagger_cli.algorithms.rollout import collect
@@ -51,8 +50,8 @@ from sdagger_cli.config.schema import Config
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import trajectory_class
-from sdagger_cli.learning.policy import GatedPolicy, Policy, image_batch
-from sdagger_cli.learning.train import train_policy
+from sdagger_cli.learning.policy import GatedPolicy, Policy
+from sdagger_cli.learning.train import fit_class_loss, train_policy
 from sdagger_cli.sim.env import TrackEnv
 from sdagger_cli.sim.expert import Expert
 
@@ -105,23 +104,9 @@ def train_dedicated_detector(learner: Policy, drives: Samples, config: Config,
     the class loss alone over ``drives``, each state labelled by Eq. multi-class with
     ``learner``'s own prediction."""
     detector = copy.deepcopy(learner)
-    model, device = detector.model, detector.device
     classes = torch.from_numpy(trajectory_class(learner.predict(drives).actions, drives.actions,
                                                 drives.classes, config.labels))
-    images = torch.from_numpy(drives.images)
-    speeds = detector.norm.speeds(drives.speeds, model.wheel_angle_input)
-    optimizer = torch.optim.NAdam(model.parameters(), lr=lr, foreach=True)
-    model.train()
-    for _ in range(epochs):
-        order = torch.randperm(len(drives), generator=generator)
-        for start in range(0, len(order), config.train.batch_size):
-            idx = order[start:start + config.train.batch_size]
-            joint = model.features(image_batch(images[idx], device), speeds[idx].to(device))
-            loss = F.cross_entropy(model.class_head(joint), classes[idx].to(device))
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-    model.eval()
+    fit_class_loss(detector, drives, classes, config.train.batch_size, generator, epochs, lr)
     return GatedPolicy(learner, detector)
 
 

@@ -251,12 +251,12 @@ def load_learner(path: Path, config: Config):
         members = [load_checkpoint(p, config.train.device) for p in paths]
     else:
         raise UserInputError(f"checkpoint {path} does not exist")
-    sources = [path] if path.is_file() else paths
-    detector = path / DETECTOR_FILE if path.is_dir() else None
-    networks = members + ([load_checkpoint(detector, config.train.device)]
-                          if detector and detector.is_file() else [])
+    checked = list(zip(members, [path] if path.is_file() else paths, strict=True))
+    detector = path / DETECTOR_FILE
+    if path.is_dir() and detector.is_file():
+        checked.append((load_checkpoint(detector, config.train.device), detector))
     roi = (config.camera.roi_height, config.camera.roi_width)
-    for member, source in zip(networks, sources + [detector], strict=False):
+    for member, source in checked:
         if tuple(member.model.roi_shape) != roi:
             raise UserInputError(
                 f"checkpoint {source}: trained on a {member.model.roi_shape[0]}x"
@@ -271,4 +271,4 @@ def load_learner(path: Path, config: Config):
                 f"{str(config.model.wheel_angle_input).lower()}: pass "
                 f"model.wheel_angle_input={str(wheel).lower()}")
     learner = members[0] if len(members) == 1 else EnsemblePolicy(members, config.labels)
-    return GatedPolicy(learner, networks[-1]) if len(networks) > len(members) else learner
+    return GatedPolicy(learner, checked[-1][0]) if len(checked) > len(members) else learner

@@ -180,6 +180,27 @@ def _train_class_head(result: TrainResult, held: Samples, config: Config, genera
     model.eval()
 
 
+def fit_class_loss(policy: Policy, samples: Samples, classes: torch.Tensor, batch_size: int,
+                   generator: torch.Generator, epochs: int, lr: float) -> None:
+    """Train ``policy``'s whole network, trunk included, in place on the class loss alone
+    (cross-entropy against ``classes``; fp32, no augmentation, NAdam at ``lr``, batches as
+    :func:`_batches` draws them) for ``epochs``: a dedicated safety network
+    (algorithms.detector)."""
+    model, device = policy.model, policy.device
+    images = torch.from_numpy(samples.images)
+    speeds = policy.norm.speeds(samples.speeds, model.wheel_angle_input)
+    optimizer = torch.optim.NAdam(model.parameters(), lr=lr, foreach=True)
+    model.train()
+    for _ in range(epochs):
+        for idx in _batches(np.arange(len(samples)), batch_size, generator):
+            joint = model.features(image_batch(images[idx], device), speeds[idx].to(device))
+            loss = F.cross_entropy(model.class_head(joint), classes[idx].to(device))
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+    model.eval()
+
+
 @torch.no_grad()
 def _frozen_features(model: MultiTaskNet, held: Samples, norm: Normalisation,
                      device: torch.device, batch_size: int,

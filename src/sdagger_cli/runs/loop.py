@@ -94,10 +94,12 @@ def preflight(config: Config) -> Algorithm:
                            ("loop.stress_tracks", config.loop.stress_tracks)):
         for track in tracks:
             try:
-                loaded.setdefault(track, load_track_for(track, config.vehicle))
+                if track not in loaded:
+                    loaded[track] = load_track_for(track, config.vehicle)
             except UserInputError as error:
                 raise UserInputError(f"config: {option}: {error}") from None
-    loaded.setdefault(TRAIN_TRACK, load_track_for(TRAIN_TRACK, config.vehicle))
+    if TRAIN_TRACK not in loaded:
+        loaded[TRAIN_TRACK] = load_track_for(TRAIN_TRACK, config.vehicle)
     check_derived(config, [TRAIN_TRACK, *config.loop.test_tracks, *config.loop.stress_tracks],
                   loaded)
     algorithm = build_algorithm(config)
