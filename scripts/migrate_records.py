@@ -34,9 +34,16 @@ RECORDED_THREADS = 1
 """What the committed records ran at: compare's cpus // workers = 2 // 2."""
 
 
-MIGRATED = ("results/paper", "results/calibrated")
-"""The study folders whose version-1 records this migration corrected; later records (the
-regime study, the gate checks) were written with the fields it adds."""
+MIGRATED = ("results/v1/paper", "results/v1/calibrated")
+"""The study folders whose version-1 records this migration corrected (then at
+``results/paper`` and ``results/calibrated``; moved under ``results/v1/`` since, see
+:func:`path_at_migration`); later records (the regime study, the gate checks, the version-2
+study) were written with the fields it adds."""
+
+
+def path_at_migration(path: str) -> str:
+    """Where a record of MIGRATED (a path from the project root) was when it was migrated."""
+    return path.replace("results/v1/", "results/", 1)
 
 
 def record_configs(root: Path = ROOT) -> list[Path]:

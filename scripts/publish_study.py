@@ -2,15 +2,17 @@
 
     .venv/bin/python scripts/publish_study.py
 
-For each study folder (``STUDIES``), a seed is complete when every algorithm of the study
-has finished it (DONE). The committed record files (what .gitignore keeps) of complete
-seeds, and of the extra algorithms' seed 0, are copied into a clean tree beside the README;
-``sdagger report <folder> --readme README.md`` runs there, so that the report and the
-README's blocks come from exactly the records that will be committed, not from the runs in
-progress; the report, the README and the records are then copied back and staged with
-``git add``. Nothing is committed: review ``git diff --cached`` and commit. The seeds of one
-algorithm must have one config less their seed (``train.threads`` and ``protocol_version``
-included): a seed made otherwise is refused, naming the keys.
+For each study folder (``STUDIES``) that holds runs, a seed is complete when every algorithm
+of the study has finished it (DONE): all eight under the paper protocol, the paper's five
+under ``calibrated``. The committed record files (what .gitignore keeps) of complete seeds
+are copied into a clean tree beside the README and docs/results.md;
+``sdagger report <folder> --doc docs/results.md --doc README.md`` runs there, so that the
+report and the documents' generated blocks come from exactly the records that will be
+committed, not from the runs in progress; the report, the two documents and the records are
+then copied back and staged with ``git add``. Nothing is committed: review
+``git diff --cached`` and commit. The seeds of one algorithm must have one config less their
+seed (``train.threads`` and ``protocol_version`` included): a seed made otherwise is
+refused, naming the keys.
 """
 
 from __future__ import annotations
@@ -23,9 +25,12 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 FIVE = ("bc", "dagger", "safedagger", "selective", "ensembledagger")
-EXTRA = ("hgdagger", "lazydagger", "thriftydagger")
-STUDIES = {"results/paper": FIVE, "results/calibrated/paper": FIVE}
-"""Study folder -> the algorithms every seed must have finished."""
+EIGHT = (*FIVE, "hgdagger", "lazydagger", "thriftydagger")
+STUDIES = {"results/paper": EIGHT, "results/calibrated/paper": FIVE}
+"""Study folder (the final study, protocol version 2) -> the algorithms every seed must have
+finished. Version 1's records are under results/v1/, committed and not touched here."""
+DOCUMENTS = ("README.md", "docs/results.md")
+"""The documents whose generated blocks the report rewrites."""
 
 
 def git(*args: str) -> list[str]:
@@ -71,12 +76,20 @@ def main() -> int:
     kept = git("ls-files", "--cached", "--others", "--exclude-standard", "results")
     with tempfile.TemporaryDirectory() as tmp:
         clean = Path(tmp)
-        shutil.copy2(ROOT / "README.md", clean / "README.md")
-        staged = []
+        for document in DOCUMENTS:
+            (clean / document).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / document, clean / document)
+        staged, reported = [], []
         for folder, algos in STUDIES.items():
+            if not (ROOT / folder / algos[0]).is_dir():
+                print(f"{folder}: not begun")
+                continue
             seeds = complete_seeds(folder, algos)
+            if not seeds:
+                print(f"{folder}: no complete seed yet")
+                continue
             print(f"{folder}: complete seeds {seeds}")
-            mismatches = config_mismatches(folder, algos, seeds) if seeds else []
+            mismatches = config_mismatches(folder, algos, seeds)
             if mismatches:
                 print(*mismatches, sep="\n")
                 return 1
@@ -87,22 +100,27 @@ def main() -> int:
                 if run is None or not (ROOT / path).is_file():
                     continue
                 algo, seed = run
-                if (algo in algos and seed in seeds) or (algo in EXTRA and seed == 0):
+                if algo in algos and seed in seeds:
                     (clean / path).parent.mkdir(parents=True, exist_ok=True)
                     shutil.copy2(ROOT / path, clean / path)
                     staged.append(path)
             report = subprocess.run(
-                [sys.executable, "-m", "sdagger_cli", "report", folder, "--readme", "README.md"],
+                [sys.executable, "-m", "sdagger_cli", "report", folder,
+                 *(arg for document in DOCUMENTS for arg in ("--doc", document))],
                 cwd=clean, capture_output=True, text=True)
             print(report.stdout.strip(), report.stderr.strip(), sep="\n")
             if report.returncode:
                 return report.returncode
             shutil.rmtree(ROOT / folder / "report", ignore_errors=True)
             shutil.copytree(clean / folder / "report", ROOT / folder / "report")
-        shutil.copy2(clean / "README.md", ROOT / "README.md")
-    git("add", "README.md", *staged, *(f"{folder}/report" for folder in STUDIES))
-    git("add", "-u", *(f"{folder}/report" for folder in STUDIES))  # removed report files
-    print(f"staged {len(staged)} record files, the reports and README.md")
+            reported.append(folder)
+        for document in DOCUMENTS:
+            shutil.copy2(clean / document, ROOT / document)
+    reports = [f"{folder}/report" for folder in reported]
+    git("add", *DOCUMENTS, *staged, *reports)
+    if reports:
+        git("add", "-u", *reports)  # removed report files
+    print(f"staged {len(staged)} record files, the reports and {', '.join(DOCUMENTS)}")
     return 0
 
 

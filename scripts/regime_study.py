@@ -17,7 +17,7 @@ with --figure also ``<stem>_auroc``: that AUROC per iteration, mean over seeds.
     PYTHONPATH=src .venv/bin/python scripts/regime_study.py \
         off=results/regime/off/paper "off, body feedback=results/regime/off_body/paper" \
         "off, wheel input=results/regime/off_wheel/paper" small=results/regime/small/paper \
-        today=results/paper --figure docs/figures/regime \
+        today=results/v1/paper --figure docs/figures/regime \
         --gated off/holdout=results/regime/off/paper \
                 off/own_drive=results/regime/off_own_drive/paper \
                 today/holdout=results/regime/today/paper \

@@ -1,8 +1,10 @@
 """The documents' results against the committed run records, so the two cannot drift apart:
 each generated block (`sdagger report <folder> --doc docs/results.md`, and the README's small
-headline block, `--doc README.md`) is what the report computes from `results/paper/` and
-`results/calibrated/paper/` now, every number of docs/results.md's typed seed-0 tables is
-seed 0's record, and the README's algorithm table is the registry's."""
+headline block, `--doc README.md`) is what the report computes from its study's committed
+records now (the final study, and version 1's under `results/v1/`), every committed report
+is what `sdagger report` regenerates from them byte for byte, every number of
+docs/results.md's typed seed-0 tables is version 1's seed-0 record, and the README's
+algorithm table is the registry's."""
 
 from __future__ import annotations
 
@@ -11,8 +13,10 @@ import subprocess
 from pathlib import Path
 
 import pytest
+import yaml
 
 from sdagger_cli.algorithms import available, get_algorithm
+from sdagger_cli.config.schema import PROTOCOL_VERSION
 from sdagger_cli.report.build import FIGURE_SUFFIXES, FIGURES, TABLE_SUFFIXES, TABLES, write_report
 from sdagger_cli.report.read import discover_runs
 from sdagger_cli.report.readme import headline_block, readme_blocks, results_block
@@ -21,8 +25,14 @@ from sdagger_cli.report.stress import stress_table
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 RESULTS_DOC = (ROOT / "docs" / "results.md").read_text()
-STUDIES = ("results/paper", "results/calibrated/paper")
+FINAL = ()
+"""The final study's folders (protocol version 2, issue 26) that hold committed seeds."""
+V1 = ("results/v1/paper", "results/v1/calibrated/paper")
+"""The version-1 study, kept as committed (moved from results/paper and results/calibrated)."""
+STUDIES = (*FINAL, *V1)
 """On disk, from the project root; docs/results.md's markers name them from docs/."""
+HEADLINE = FINAL[0] if FINAL else V1[0]
+"""The study the README's headline block is made from."""
 FIVE = ("selective", "safedagger", "ensembledagger", "dagger", "bc")
 EIGHT = (*FIVE, "hgdagger", "lazydagger", "thriftydagger")
 
@@ -62,8 +72,8 @@ def readme_table(first_label: str, occurrence: int = 0) -> dict[str, list[str]]:
 
 @pytest.fixture(scope="module")
 def study(committed):
-    """Every committed run of the paper protocol, by algorithm."""
-    runs, missing = discover_runs(committed / "results" / "paper")
+    """Every committed run of version 1's paper protocol, by algorithm."""
+    runs, missing = discover_runs(committed / V1[0])
     assert not missing, missing
     return runs
 
@@ -75,11 +85,27 @@ def paper(study):
     return {algo: runs[:1] for algo, runs in study.items()}
 
 
-def test_the_committed_records_hold_all_eight_algorithms(study):
+def test_the_version_1_records_hold_all_eight_algorithms(study):
     assert list(study) == list(EIGHT)  # the registry's order
     seeds = {algo: [run.seed for run in runs] for algo, runs in study.items()}
     assert all(seeds[a] == seeds["selective"] for a in FIVE)  # the study's five: one grid
     assert seeds["selective"] == list(range(len(seeds["selective"])))  # seeds 0..n-1
+    assert all(seeds[a] == [0] for a in EIGHT if a not in FIVE)
+
+
+@pytest.mark.parametrize("folder", FINAL)
+def test_the_final_study_holds_every_algorithm_on_one_grid_of_seeds(committed, folder):
+    """Seed by seed (scripts/publish_study.py): every committed seed has all its algorithms,
+    seeds 0..n-1, one protocol version, the current one."""
+    runs, missing = discover_runs(committed / folder)
+    assert not missing, missing
+    algos = EIGHT if folder == "results/paper" else FIVE
+    assert list(runs) == list(algos)
+    seeds = {algo: [run.seed for run in algo_runs] for algo, algo_runs in runs.items()}
+    assert all(seeds[a] == list(range(len(seeds[algos[0]]))) for a in algos), seeds
+    versions = {yaml.safe_load(run.run_dir.config.read_text())["protocol_version"]
+                for algo_runs in runs.values() for run in algo_runs}
+    assert versions == {PROTOCOL_VERSION}
 
 
 @pytest.mark.parametrize("folder", STUDIES)
@@ -97,11 +123,11 @@ def test_the_readme_headline_block_is_what_report_computes_from_the_records(comm
     """The README keeps one small generated table, and no full results block."""
     assert readme_blocks(README) == {}
     blocks = readme_blocks(README, "headline")
-    assert set(blocks) == {"results/paper"}
-    runs, missing = discover_runs(committed / "results" / "paper")
+    assert set(blocks) == {HEADLINE}
+    runs, missing = discover_runs(committed / HEADLINE)
     assert not missing, missing
-    assert blocks["results/paper"] == headline_block(runs, "results/paper"), (
-        "stale: run `sdagger report results/paper --doc README.md`")
+    assert blocks[HEADLINE] == headline_block(runs, HEADLINE), (
+        f"stale: run `sdagger report {HEADLINE} --doc README.md`")
 
 
 def test_the_readme_algorithm_table_is_the_registry():
@@ -154,7 +180,7 @@ def test_readme_queries_row_is_the_records(paper):
 
 
 def test_readme_calibrated_table_is_its_records(committed):
-    runs, missing = discover_runs(committed / "results" / "calibrated" / "paper")
+    runs, missing = discover_runs(committed / V1[1])
     assert not missing, missing
     table = readme_table("test1 mean l2", 1)
     for track in ("test1", "test2", "test3"):

@@ -57,8 +57,8 @@ CAPPED = {("ensembledagger", 1): (1, 3)}
 TABLES = ("query_table", "weakness_table", "test_tracks_table", "aggregate_table",
           "paired_table", "claims_table", "iterations_table",
           "summary_table", "stress_table")
-FIGURES = ("per_class_l2", "convergence", "queries_per_class", "unsafe_map", "closed_loop",
-           "stress")
+FIGURES = ("per_class_l2", "convergence", "detector_auroc", "queries_per_class", "unsafe_map",
+           "closed_loop", "stress")
 STATES = 40
 """Closed-loop evaluation states per iteration."""
 STATE_ALGOS = ("selective", "bc")
@@ -991,6 +991,35 @@ def test_per_class_figure_draws_the_95_percent_band_over_seeds():
     assert ys.max() == pytest.approx(2.4 + half)
     single = per_class_l2_figure({"selective": [run(0, 0.2)]})
     assert not single.axes[0].collections  # one seed: no interval, no band
+
+
+def test_detector_figure_splits_the_gated_algorithms_and_bands_each_over_seeds():
+    """Left the algorithms that gate their queries on the unsafe head, right the others; each
+    line is the per-iteration mean AUROC over seeds, its band the 95% t-interval, its colour
+    the algorithm's in every figure (its place in the registry's order)."""
+    from scipy import stats as scipy_stats
+
+    from sdagger_cli.report.figures import detector_auroc_figure
+    from sdagger_cli.report.read import Run
+
+    def run(algo, seed, first):
+        rows = [IterationRow(iteration=i, detector_auroc=first + 0.1 * i) for i in range(3)]
+        return Run(RunDir.of(Path("/nowhere"), algo, seed), rows, {"test_mean_l2": {}})
+
+    runs = {"selective": [run("selective", 0, 0.5), run("selective", 1, 0.7)],
+            "safedagger": [run("safedagger", 0, 0.6)],
+            "dagger": [run("dagger", 0, 0.55), run("dagger", 1, 0.65)]}
+    gated, other = detector_auroc_figure(runs).axes
+    lines = {ax: {line.get_label(): line for line in ax.get_lines()} for ax in (gated, other)}
+    assert set(lines[gated]) == {"Selective SafeDAgger (n=2)", "SafeDAgger", "chance"}
+    assert set(lines[other]) == {"DAgger (n=2)", "chance"}
+    selective = lines[gated]["Selective SafeDAgger (n=2)"]
+    assert list(selective.get_ydata()) == pytest.approx([0.6, 0.7, 0.8])
+    assert lines[other]["DAgger (n=2)"].get_color() == "C2"  # third in runs, as elsewhere
+    half = scipy_stats.t.ppf(0.975, 1) * scipy_stats.sem([0.5, 0.7])
+    (band,) = gated.collections  # SafeDAgger has one seed: no band
+    ys = band.get_paths()[0].vertices[:, 1]
+    assert ys.min() == 0.0 and ys.max() == pytest.approx(0.8 + half)  # clipped at 0
 
 
 def test_report_readme_rewrites_only_its_folders_block(report, tmp_path, monkeypatch, capsys):

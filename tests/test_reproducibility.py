@@ -228,7 +228,8 @@ def _migration():
 
 def _at_migration(path: Path) -> bytes | None:
     """The file as commit MIGRATED_FROM had it (None without that commit, a shallow clone)."""
-    done = subprocess.run(["git", "show", f"{MIGRATED_FROM}:{path.relative_to(ROOT)}"],
+    then = _migration().path_at_migration(path.relative_to(ROOT).as_posix())
+    done = subprocess.run(["git", "show", f"{MIGRATED_FROM}:{then}"],
                           cwd=ROOT, capture_output=True)
     return done.stdout if done.returncode == 0 else None
 

@@ -16,7 +16,8 @@ evaluation states of its iterations. Output, in its report folder
   rounds: labels by true class, rollout steps, |D_i|, beta and threshold) and
   ``summary_table`` (budget and cost per algorithm);
 - figures (:mod:`sdagger_cli.report.figures`) as .png and .pdf: ``per_class_l2``,
-  ``convergence``, ``queries_per_class``, ``unsafe_map`` and ``closed_loop``;
+  ``convergence``, ``detector_auroc``, ``queries_per_class``, ``unsafe_map``,
+  ``closed_loop`` and ``stress``;
 - ``index.md``: what was written, skipped and missing, and warnings (iterations that ended
   on the step cap before spending their queries).
 
@@ -43,6 +44,8 @@ from sdagger_cli.report.claims import claims_table, has_claims
 from sdagger_cli.report.figures import (
     closed_loop_figure,
     convergence_figure,
+    detector_auroc_figure,
+    has_detector,
     per_class_l2_figure,
     queried,
     queries_per_class_figure,
@@ -66,8 +69,8 @@ from sdagger_cli.runs.rundir import report_dir as report_dir_of
 
 TABLES = ("query_table", "weakness_table", "test_tracks_table", "aggregate_table",
           "paired_table", "claims_table", "iterations_table", "summary_table", "stress_table")
-FIGURES = ("per_class_l2", "convergence", "queries_per_class", "unsafe_map", "closed_loop",
-           "stress")
+FIGURES = ("per_class_l2", "convergence", "detector_auroc", "queries_per_class", "unsafe_map",
+           "closed_loop", "stress")
 TABLE_SUFFIXES = (".md", ".csv", ".tex")
 FIGURE_SUFFIXES = (".png", ".pdf")
 
@@ -157,6 +160,8 @@ def _artifacts(runs: dict[str, list[Run]]) -> list[tuple[str, str, Callable | No
         ("per_class_l2", "figure", *need(has_selective, per_class_l2_figure, no_selective)),
         ("convergence", "figure",
          *need(has_eval, convergence_figure, "no eval_mean_l2 values in any run")),
+        ("detector_auroc", "figure",
+         *need(has_detector(runs), detector_auroc_figure, "no detector_auroc in any run")),
         ("queries_per_class", "figure",
          *need(has_queries, queries_per_class_figure, "no queries in any run")),
         ("unsafe_map", "figure",

@@ -7,6 +7,8 @@
   (Selective SafeDAgger by predicted and by true class);
 - :func:`unsafe_map_figure`: its Fig. 3 "Convergence rate of the proposed model": the states
   pi_i reaches on the train track, unsafe in red;
+- :func:`detector_auroc_figure` (the paper has none): the unsafe detector's AUROC per
+  iteration, mean and 95% t-interval over seeds;
 - :func:`closed_loop_figure` (the paper has none): off-road events per km and mean |lateral
   offset| of each algorithm's returned policy on each test track, with 95% intervals.
 """
@@ -75,26 +77,32 @@ def per_class_l2_figure(runs: dict[str, list[Run]]) -> Figure:
     return fig
 
 
-def _band(ax, iterations, stats, color) -> None:
+def _band(ax, iterations, stats, color, floor: float = 0.0) -> None:
     """The 95% t-interval over seeds around a line of (mean, half-width, n) per iteration,
-    where any half-width is defined (two or more seeds); clipped at 0, as an l2 is never
-    negative."""
+    where any half-width is defined (two or more seeds); clipped at ``floor`` (0: neither an
+    l2 nor an AUROC is ever negative)."""
     if any(math.isfinite(s[1]) for s in stats):
-        low = [max(0.0, m - (h if math.isfinite(h) else 0.0)) for m, h, _ in stats]
+        low = [max(floor, m - (h if math.isfinite(h) else 0.0)) for m, h, _ in stats]
         high = [m + (h if math.isfinite(h) else 0.0) for m, h, _ in stats]
         ax.fill_between(iterations, low, high, color=color, alpha=0.2, linewidth=0)
 
 
-def convergence_figure(runs: dict[str, list[Run]]) -> Figure:
-    """The paper's figure "(b) l2-Norm ... over 10000 samples at each iteration", all algos."""
-    fig = _figure(6.4, 4.0)
-    ax = fig.subplots()
+def _per_iteration_lines(ax, runs: dict[str, list[Run]], column: str, floor: float,
+                         only: Sequence[str] | None = None) -> bool:
+    """One line per algorithm (of ``only``, if given; its colour by its place in ``runs``) of
+    ``column``'s mean over seeds per iteration, with its 95% t-interval band; a column with
+    one iteration only (BC's l2) is a dotted level. False when no algorithm has a finite value
+    of ``column``."""
+    drawn = False
     for index, (algo, algo_runs) in enumerate(runs.items()):
+        if only is not None and algo not in only:
+            continue
         iterations = sorted({i for run in algo_runs for i in run.iterations
-                             if math.isfinite(run.value(i, "eval_mean_l2"))})
+                             if math.isfinite(run.value(i, column))})
         if not iterations:
             continue
-        stats = [mean_ci(run.value(i, "eval_mean_l2") for run in algo_runs) for i in iterations]
+        drawn = True
+        stats = [mean_ci(run.value(i, column) for run in algo_runs) for i in iterations]
         means = [s[0] for s in stats]
         color = f"C{index}"
         label = display_name(algo) + (f" (n={len(algo_runs)})" if len(algo_runs) > 1 else "")
@@ -102,14 +110,52 @@ def convergence_figure(runs: dict[str, list[Run]]) -> Figure:
             ax.axhline(means[0], color=color, linestyle=":", label=label + ", no interaction")
             continue
         ax.plot(iterations, means, marker="o", color=color, label=label)
-        _band(ax, iterations, stats, color)
+        _band(ax, iterations, stats, color, floor)
     ax.set_xlabel("iteration")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.grid(alpha=0.3)
+    return drawn
+
+
+def convergence_figure(runs: dict[str, list[Run]]) -> Figure:
+    """The paper's figure "(b) l2-Norm ... over 10000 samples at each iteration", all algos."""
+    fig = _figure(6.4, 4.0)
+    ax = fig.subplots()
+    _per_iteration_lines(ax, runs, "eval_mean_l2", floor=0.0)
     ax.set_ylim(bottom=0.0)
     ax.set_ylabel("mean l2 over the evaluation samples")
     ax.set_title("Convergence on the train track (mean and 95% CI over seeds)")
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.grid(alpha=0.3)
     ax.legend(fontsize="small")
+    return fig
+
+
+DETECTOR_GATED = ("safedagger", "selective")
+"""The algorithms whose queries the policy's unsafe head gates (paper Eq. safe_dagger and
+its classes); every other policy has the head too, and its AUROC is measured, not used."""
+
+
+def has_detector(runs: dict[str, list[Run]]) -> bool:
+    """Whether any run has a detector AUROC (the policy's unsafe head, iterations.csv)."""
+    return any(math.isfinite(run.value(i, "detector_auroc"))
+               for rs in runs.values() for run in rs for i in run.iterations)
+
+
+def detector_auroc_figure(runs: dict[str, list[Run]]) -> Figure:
+    """The unsafe detector's AUROC per iteration (the paper has none): how well each policy's
+    unsafe head ranks truly unsafe states above safe ones on pi_i's evaluation drive; mean and
+    95% t-interval over seeds, chance at 0.5. Left the algorithms that gate on it, right the
+    others."""
+    fig = _figure(11.0, 4.0)
+    panels = fig.subplots(1, 2, sharey=True)
+    for ax, gated in zip(panels, (True, False), strict=True):
+        chosen = [algo for algo in runs if (algo in DETECTOR_GATED) == gated]
+        _per_iteration_lines(ax, runs, "detector_auroc", floor=0.0, only=chosen)
+        ax.axhline(0.5, color="black", linewidth=0.8, linestyle="--", label="chance")
+        ax.set_ylim(0.0, 1.0)
+        ax.set_title("gates its queries on it" if gated else "measured, not used to query")
+        ax.legend(fontsize="small", loc="lower center", ncol=2)
+    panels[0].set_ylabel("unsafe detector AUROC")
+    fig.suptitle("The unsafe detector per iteration (mean and 95% CI over seeds)")
     return fig
 
 
