@@ -652,8 +652,8 @@ def test_runs_without_the_new_columns_or_states_still_report(tmp_path):
         for iteration in range(ITERATIONS + 1):
             run.eval_states(iteration).unlink(missing_ok=True)
     result = write_report(root, progress=False)
-    assert [item.split(" ")[0] for item in result.skipped] == ["unsafe_map", "stress_table",
-                                                               "stress"]
+    assert [item.split(" ")[0] for item in result.skipped] == [
+        "detector_auroc", "unsafe_map", "stress_table", "stress"]  # no column: no figure
     assert result.missing == [] and result.warnings == []
     new = ("rollout_steps_total", "capped_count", "capped_iterations", "query_unsafe_share",
            "steps_per_query", "detector_auroc_mean", "pi0_val_unsafe_share",

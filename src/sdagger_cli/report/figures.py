@@ -135,7 +135,7 @@ its classes); every other policy has the head too, and its AUROC is measured, no
 
 
 def has_detector(runs: dict[str, list[Run]]) -> bool:
-    """Whether any run has a detector AUROC (the policy's unsafe head, iterations.csv)."""
+    """Whether any run has a detector AUROC (the policy's unsafe head) in its rows."""
     return any(math.isfinite(run.value(i, "detector_auroc"))
                for rs in runs.values() for run in rs for i in run.iterations)
 
