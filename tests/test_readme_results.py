@@ -130,6 +130,21 @@ def test_the_readme_headline_block_is_what_report_computes_from_the_records(comm
         f"stale: run `sdagger report {HEADLINE} --doc README.md`")
 
 
+def test_the_readme_headline_states_every_claims_verdict(committed):
+    """Each claim of the committed claims table, with its verdict, is a row of the README's
+    headline block (its first screen)."""
+    import pandas as pd
+
+    claims = pd.read_csv(committed / HEADLINE / "report" / "claims_table.csv", dtype=str)
+    rows = {cells[0]: cells for cells in (
+        [c.strip().replace("**", "") for c in line.strip().strip("|").split("|")]
+        for line in readme_blocks(README, "headline")[HEADLINE].splitlines()
+        if line.startswith("|"))}
+    assert len(claims) >= 8
+    for claim, verdict, n in zip(claims["claim"], claims["verdict"], claims["n"], strict=True):
+        assert rows[claim][-1] == verdict and rows[claim][-2] == n, claim
+
+
 def test_the_readme_algorithm_table_is_the_registry():
     """Name, title and citation of every registered algorithm, in `sdagger algos` order."""
     lines = README.splitlines()

@@ -107,16 +107,31 @@ def results_block(runs: dict[str, list[Run]], folder: str,
     return "\n".join(lines).rstrip("\n") + "\n"
 
 
+CLAIM_COLUMNS = ("Claim", "mean ± 95% CI", "seeds", "verdict")
+"""The claims table's columns the headline keeps (the measure of each is in the full block)."""
+
+
 def headline_block(runs: dict[str, list[Run]], folder: str,
                    tables: Mapping[str, Table] | None = None) -> str:
     """The README's small block: each algorithm's interquartile mean test-track l2 over
-    seeds and tracks (``aggregate_table``, the second table of :func:`results_block`)."""
+    seeds and tracks (``aggregate_table``, the second table of :func:`results_block`), then
+    each claim's interval and verdict (``claims_table``, less its measure column)."""
     built = dict(tables or {})
     aggregate = built["aggregate_table"] if "aggregate_table" in built else (
         aggregate_table(runs))
-    return (f"Mean l2 on the unseen test tracks (`{folder}/`): the interquartile mean of every "
-            "(seed, track) score, with its 95% stratified-bootstrap interval; lowest in "
-            "bold:\n\n" + aggregate.pipe_table()).rstrip("\n") + "\n"
+    lines = [f"Mean l2 on the unseen test tracks (`{folder}/`): the interquartile mean of every "
+             "(seed, track) score, with its 95% stratified-bootstrap interval; lowest in "
+             "bold:", "", aggregate.pipe_table()]
+    if has_claims(runs):
+        claims = built["claims_table"] if "claims_table" in built else claims_table(runs)
+        kept = [list(claims.shown.columns).index(name) for name in CLAIM_COLUMNS]
+        compact = Table(claims.name, claims.title, [], claims.shown[list(CLAIM_COLUMNS)],
+                        claims.data, None if claims.bold is None else claims.bold[:, kept])
+        lines += ["The paper's claims, and ours, measured (`claims_table`: a verdict only when "
+                  "the paired 95% intervals, Holm-corrected over a claim's comparisons, "
+                  "exclude zero; what each measures is in docs/results.md):", "",
+                  compact.pipe_table()]
+    return "\n".join(lines).rstrip("\n") + "\n"
 
 
 BUILDERS: dict[str, Callable[..., str]] = {"results": results_block,
