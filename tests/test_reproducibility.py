@@ -20,6 +20,7 @@ import yaml
 
 import sdagger_cli.runs.loop as loop
 from conftest import call_main
+from sdagger_cli.algorithms import available
 from sdagger_cli.config.load import (
     NOT_OVERRIDES,
     check_same_config,
@@ -290,12 +291,31 @@ def test_the_committed_version_1_records_differ_from_todays_config_only_where_ve
     assert len(configs) == 8 + 5
 
 
-def test_the_seeds_study_refuses_a_seed_made_with_another_thread_count(tmp_path, monkeypatch):
+def _publish_study(root: Path, monkeypatch):
     spec = importlib.util.spec_from_file_location("publish_study",
                                                   ROOT / "scripts" / "publish_study.py")
     publish = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(publish)
-    monkeypatch.setattr(publish, "ROOT", tmp_path)
+    monkeypatch.setattr(publish, "ROOT", root)
+    return publish
+
+
+def test_the_final_study_publishes_a_seed_once_all_eight_algorithms_finished_it(
+        tmp_path, monkeypatch):
+    publish = _publish_study(tmp_path, monkeypatch)
+    algos = publish.STUDIES["results/paper"]
+    assert algos == tuple(sorted(available(), key=algos.index)) and len(algos) == 8
+    for seed, finished in ((0, algos), (1, algos[:-1]), (2, algos)):
+        for algo in algos:
+            run = RunDir.of(tmp_path / "results" / "paper", algo, seed).config.parent
+            run.mkdir(parents=True)
+            if algo in finished:
+                (run / "DONE").touch()
+    assert publish.complete_seeds("results/paper", algos) == [0, 2]  # seed 1 lacks one
+
+
+def test_the_seeds_study_refuses_a_seed_made_with_another_thread_count(tmp_path, monkeypatch):
+    publish = _publish_study(tmp_path, monkeypatch)
     config = load_config(SMOKE, algo="bc")
     for seed, threads in ((0, 1), (1, 1), (2, 2)):
         made = replace(with_seed(config, seed), train=replace(config.train, threads=threads))
