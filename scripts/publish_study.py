@@ -81,7 +81,7 @@ def main() -> int:
             shutil.copy2(ROOT / document, clean / document)
         staged, reported = [], []
         for folder, algos in STUDIES.items():
-            if not (ROOT / folder / algos[0]).is_dir():
+            if not (ROOT / folder).is_dir():
                 print(f"{folder}: not begun")
                 continue
             seeds = complete_seeds(folder, algos)
@@ -114,12 +114,14 @@ def main() -> int:
             shutil.rmtree(ROOT / folder / "report", ignore_errors=True)
             shutil.copytree(clean / folder / "report", ROOT / folder / "report")
             reported.append(folder)
+        if not reported:
+            print("nothing to publish")
+            return 0
         for document in DOCUMENTS:
             shutil.copy2(clean / document, ROOT / document)
     reports = [f"{folder}/report" for folder in reported]
     git("add", *DOCUMENTS, *staged, *reports)
-    if reports:
-        git("add", "-u", *reports)  # removed report files
+    git("add", "-u", *reports)  # removed report files
     print(f"staged {len(staged)} record files, the reports and {', '.join(DOCUMENTS)}")
     return 0
 
