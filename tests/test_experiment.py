@@ -98,6 +98,10 @@ def test_run_directory_layout(grid, algo):
     saved = yaml.safe_load((run / "config.yaml").read_text())
     assert saved["loop"]["algo"] == algo and saved["experiment"] == "smoke"
     assert saved["loop"]["queries_per_iteration"] == T
+    first = (run / "log.txt").read_text().splitlines()[0]  # the machine its floats come from
+    capability = torch.backends.cpu.get_cpu_capability()
+    assert first[20:].startswith("host: ") and f"torch {torch.__version__}, CPU capability " \
+        f"{capability}, {saved['train']['threads']} thread(s)" in first, first
     rows = read_rows(run / "iterations.csv")
     assert list(rows[0]) == columns()
     assert [int(r["iteration"]) for r in rows] == list(range(N + 1))

@@ -8,7 +8,9 @@ targets (and the speed profile input) are standardised with the fitted data's me
 
 from __future__ import annotations
 
+import platform
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -34,6 +36,24 @@ def resolve_device(name: str = "auto") -> torch.device:
             raise UserInputError(f"config: train.device={name}: this machine has {count} CUDA "
                                  f"device{'' if count == 1 else 's'} (use auto or cpu)")
     return torch.device(name)
+
+
+def describe_host(device: torch.device) -> str:
+    """The machine that computes a run's floats, as one line: CPU model, torch build, torch's
+    CPU kernel level and thread count, and the CUDA device where one is used. Records compare
+    bit for bit only on one kind of CPU (docs/CHANGELOG.md, version 2), so each run logs it."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        cpu = next((line.split(":", 1)[1].strip()
+                    for line in Path("/proc/cpuinfo").read_text().splitlines()
+                    if line.startswith("model name")), cpu)
+    except OSError:  # not Linux
+        pass
+    line = (f"{cpu}; torch {torch.__version__}, CPU capability "
+            f"{torch.backends.cpu.get_cpu_capability()}, {torch.get_num_threads()} thread(s)")
+    if device.type == "cuda":
+        line += f"; {torch.cuda.get_device_name(device)}"
+    return line
 
 
 @dataclass

@@ -37,7 +37,7 @@ from sdagger_cli.io import atomic_write_npz
 from sdagger_cli.learning.checkpoint import load_learner, save_learner
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, torch_threads, validation_report
 from sdagger_cli.learning.members import resolve_member_workers
-from sdagger_cli.learning.policy import Learner, driver_of, resolve_device
+from sdagger_cli.learning.policy import Learner, describe_host, driver_of, resolve_device
 from sdagger_cli.learning.precision import resolve_precision
 from sdagger_cli.progress import progress_bar
 from sdagger_cli.runs.records import (
@@ -221,6 +221,7 @@ def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, 
             log_file.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {message}\n")
             log_file.flush()
 
+        log(f"host: {describe_host(resolve_device(config.train.device))}")
         start = time.perf_counter()
         d0, validation_set, pi0, pi0_val, pi0_eval = shared_start(config, seed, results,
                                                                   log=log)
