@@ -1008,11 +1008,14 @@ def test_detector_figure_splits_the_gated_algorithms_and_bands_each_over_seeds()
 
     runs = {"selective": [run("selective", 0, 0.5), run("selective", 1, 0.7)],
             "safedagger": [run("safedagger", 0, 0.6)],
-            "dagger": [run("dagger", 0, 0.55), run("dagger", 1, 0.65)]}
+            "dagger": [run("dagger", 0, 0.55), run("dagger", 1, 0.65)],
+            "lazydagger": [run("lazydagger", 0, 0.6)],
+            "thriftydagger": [run("thriftydagger", 0, 0.6)]}
     gated, other = detector_auroc_figure(runs).axes
     lines = {ax: {line.get_label(): line for line in ax.get_lines()} for ax in (gated, other)}
-    assert set(lines[gated]) == {"Selective SafeDAgger (n=2)", "SafeDAgger", "chance"}
-    assert set(lines[other]) == {"DAgger (n=2)", "chance"}
+    assert set(lines[gated]) == {"Selective SafeDAgger (n=2)", "SafeDAgger", "LazyDAgger",
+                                 "chance"}  # LazyDAgger's switch is SafeDAgger's P(unsafe)
+    assert set(lines[other]) == {"DAgger (n=2)", "ThriftyDAgger", "chance"}
     selective = lines[gated]["Selective SafeDAgger (n=2)"]
     assert list(selective.get_ydata()) == pytest.approx([0.6, 0.7, 0.8])
     assert lines[other]["DAgger (n=2)"].get_color() == "C2"  # third in runs, as elsewhere

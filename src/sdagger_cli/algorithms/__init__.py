@@ -54,6 +54,12 @@ def titles() -> dict[str, str]:
     return {name: _REGISTRY[name].title for name in available()}
 
 
+def gated_on_class_head() -> list[str]:
+    """The algorithms whose queries the policy's P(unsafe) gates (Algorithm.gates_on_class_head),
+    by rank."""
+    return [name for name in available() if _REGISTRY[name].gates_on_class_head]
+
+
 def get_algorithm(name: str) -> type[Algorithm]:
     _discover()
     if name not in _REGISTRY:

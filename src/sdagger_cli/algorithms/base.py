@@ -197,6 +197,9 @@ class Algorithm:
     cite: ClassVar[str] = ""
     """Its paper, as ``sdagger algos`` lists it (set by ``@register``)."""
     Params: ClassVar[type] = EmptyParams
+    gates_on_class_head: ClassVar[bool] = False
+    """Whether its queries are gated on the policy's P(unsafe) (the class head): the report
+    draws these algorithms' detector AUROC apart from the others', where it is only measured."""
     rules: ClassVar[tuple[str, ...]] = ()
     """The names of its take-over rules (:attr:`Decision.rule`), each counted per iteration
     from 0 (rollout.CollectStats.takeovers_by_rule)."""

@@ -35,6 +35,7 @@ class SafeDaggerParams(DetectorParams):
 @register("safedagger", title="SafeDAgger", rank=20, cite="Zhang and Cho 2017")
 class SafeDagger(Algorithm):
     Params = SafeDaggerParams
+    gates_on_class_head = True
 
     def begin_iteration(self, iteration, validation, own_drive=None,
                         generator=None) -> ThresholdPlan:

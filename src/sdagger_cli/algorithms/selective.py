@@ -135,6 +135,7 @@ def queryable_scores(class_probs: np.ndarray, plan: SelectivePlan) -> np.ndarray
 @register("selective", title="Selective SafeDAgger", rank=10, cite="Bicer et al., the paper")
 class SelectiveSafeDagger(Algorithm):
     Params = SelectiveParams
+    gates_on_class_head = True
 
     def weakness_on_own_drives(self) -> bool:
         return self.params.weakness_on == "own_drive"

@@ -24,7 +24,7 @@ from matplotlib.ticker import MaxNLocator
 
 from sdagger_cli.labels import CLASS_NAMES
 from sdagger_cli.report.fmt import fmt_count, fmt_float
-from sdagger_cli.report.names import display_name
+from sdagger_cli.report.names import display_name, gates_on_class_head
 from sdagger_cli.report.read import Run, mean_over_seeds, read_eval_states
 from sdagger_cli.report.stats import NAN, mean, mean_ci
 from sdagger_cli.sim.track import Track
@@ -129,11 +129,6 @@ def convergence_figure(runs: dict[str, list[Run]]) -> Figure:
     return fig
 
 
-DETECTOR_GATED = ("safedagger", "selective")
-"""The algorithms whose queries the policy's unsafe head gates (paper Eq. safe_dagger and
-its classes); every other policy has the head too, and its AUROC is measured, not used."""
-
-
 def has_detector(runs: dict[str, list[Run]]) -> bool:
     """Whether any run has a detector AUROC (the policy's unsafe head) in its rows."""
     return any(math.isfinite(run.value(i, "detector_auroc"))
@@ -148,7 +143,7 @@ def detector_auroc_figure(runs: dict[str, list[Run]]) -> Figure:
     fig = _figure(11.0, 4.0)
     panels = fig.subplots(1, 2, sharey=True)
     for ax, gated in zip(panels, (True, False), strict=True):
-        chosen = [algo for algo in runs if (algo in DETECTOR_GATED) == gated]
+        chosen = [algo for algo in runs if gates_on_class_head(algo) == gated]
         _per_iteration_lines(ax, runs, "detector_auroc", floor=0.0, only=chosen)
         ax.axhline(0.5, color="black", linewidth=0.8, linestyle="--", label="chance")
         ax.set_ylim(0.0, 1.0)

@@ -21,6 +21,13 @@ def algo_order(names: Iterable[str]) -> list[str]:
     return known + sorted(names - set(known))
 
 
+def gates_on_class_head(algo: str) -> bool:
+    """Whether the registered algorithm gates its queries on P(unsafe); False if unknown."""
+    from sdagger_cli.algorithms import gated_on_class_head
+
+    return algo in gated_on_class_head()
+
+
 def display_name(algo: str) -> str:
     """The algorithm's registered title; an unregistered name as it is."""
     return _titles().get(algo, algo)
