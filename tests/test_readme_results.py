@@ -161,13 +161,17 @@ def test_the_readme_algorithm_table_is_the_registry():
 @pytest.mark.parametrize("folder", STUDIES)
 def test_the_committed_records_regenerate_the_committed_report(committed, folder, tmp_path):
     """`sdagger report` on a fresh clone: every table and figure is made from the records
-    alone, none skipped, and every table is byte-identical to the committed one."""
+    alone, none skipped (but the beyond-paper table of a study of the paper's five), and every
+    table is byte-identical to the committed one."""
     fresh = tmp_path / "fresh"
     shutil.copytree(committed / folder, fresh, ignore=shutil.ignore_patterns("report"))
     result = write_report(fresh, progress=False)
     assert result.complete, result.missing
-    assert result.skipped == []
-    for name in TABLES:
+    five_only = set(result.runs) == set(FIVE)
+    assert [item.split(" ")[0] for item in result.skipped] == (["beyond_table"] if five_only
+                                                               else [])
+    assert not (committed / folder / "report" / "beyond_table.md").exists() or not five_only
+    for name in (t for t in TABLES if not (five_only and t == "beyond_table")):
         for suffix in TABLE_SUFFIXES:
             made = (fresh / "report" / name).with_suffix(suffix).read_bytes()
             kept = (committed / folder / "report" / name).with_suffix(suffix).read_bytes()

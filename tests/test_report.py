@@ -55,7 +55,7 @@ NEW_FIELDS = ("queries_true", "rollout_steps", "rollout_offroad_events", "datase
 CAPPED = {("ensembledagger", 1): (1, 3)}
 """Iterations that end on the step cap, with 5 queries short of QUERIES."""
 TABLES = ("query_table", "weakness_table", "test_tracks_table", "aggregate_table",
-          "paired_table", "claims_table", "iterations_table",
+          "paired_table", "beyond_table", "claims_table", "iterations_table",
           "summary_table", "stress_table")
 FIGURES = ("per_class_l2", "convergence", "detector_auroc", "queries_per_class", "unsafe_map",
            "closed_loop", "stress")
@@ -385,7 +385,7 @@ def test_tables_needing_an_absent_algorithm_are_skipped(tmp_path):
     shutil.rmtree(root / "selective")
     result = write_report(root, progress=False)
     assert [item.split(" ")[0] for item in result.skipped] == [
-        "query_table", "weakness_table", "paired_table", "per_class_l2"]
+        "query_table", "weakness_table", "paired_table", "beyond_table", "per_class_l2"]
     claims = [row["claim"] for row in read_csv(root / "report" / "claims_table.csv")]
     assert claims[0].startswith("DAgger beats BC")  # DAgger and BC ran: the premise is read
     assert not any("Selective" in claim for claim in claims)
@@ -653,7 +653,7 @@ def test_runs_without_the_new_columns_or_states_still_report(tmp_path):
             run.eval_states(iteration).unlink(missing_ok=True)
     result = write_report(root, progress=False)
     assert [item.split(" ")[0] for item in result.skipped] == [
-        "detector_auroc", "unsafe_map", "stress_table", "stress"]  # no column: no figure
+        "beyond_table", "detector_auroc", "unsafe_map", "stress_table", "stress"]
     assert result.missing == [] and result.warnings == []
     new = ("rollout_steps_total", "capped_count", "capped_iterations", "query_unsafe_share",
            "steps_per_query", "detector_auroc_mean", "pi0_val_unsafe_share",
@@ -835,6 +835,42 @@ def test_the_paired_table_is_calibrated_as_one_family():
     for _ in range(20):
         verdicts = _paired_study(rng, 0.3)[0]
         assert [verdicts[k] for k in dagger] == ["Selective lower"] * 3
+
+
+def test_the_beyond_table_pairs_each_new_algorithm_with_each_paper_variant_as_one_family():
+    """Per seed the test-track l2 averaged over the tracks, the new algorithm minus the
+    paper's; every (new, variant) pair is a row, BC none, and Holm's correction runs over all
+    rows: a shift of -0.2 over 6 seeds is found, no shift is not."""
+    from scipy import stats as scipy_stats
+
+    from sdagger_cli.report.paired import beyond_table, has_beyond
+
+    noise = np.random.default_rng(3).normal(0, 0.02, size=(6, 2))
+    base = {s: {"test1": 0.5 + noise[s, 0], "test2": 0.6 + noise[s, 1]} for s in range(6)}
+    runs = {"selective": [_run_with_tests("selective", s, l2) for s, l2 in base.items()],
+            "dagger": [_run_with_tests("dagger", s, {t: v + 0.01 * s for t, v in l2.items()})
+                       for s, l2 in base.items()],
+            "bc": [_run_with_tests("bc", s, l2) for s, l2 in base.items()],
+            "thriftydagger": [_run_with_tests("thriftydagger", s, {t: v - 0.2 + 0.003 * s
+                                                                   for t, v in l2.items()})
+                              for s, l2 in base.items()],
+            "lazydagger": [_run_with_tests("lazydagger", s, l2) for s, l2 in base.items()]}
+    assert has_beyond(runs) and not has_beyond({"selective": runs["selective"]})
+    rows = beyond_table(runs).data.to_dict("records")
+    assert [(r["algo"], r["against"]) for r in rows] == [
+        ("thriftydagger", "selective"), ("thriftydagger", "dagger"),
+        ("lazydagger", "selective"), ("lazydagger", "dagger")]
+    thrifty_dagger = np.array([np.mean(list(runs["thriftydagger"][s].summary["test_mean_l2"]
+                                            .values()))
+                               - np.mean(list(runs["dagger"][s].summary["test_mean_l2"].values()))
+                               for s in range(6)])
+    assert float(rows[1]["diff_mean"]) == pytest.approx(thrifty_dagger.mean(), abs=1e-4)
+    p = scipy_stats.ttest_1samp(thrifty_dagger, 0).pvalue
+    assert float(rows[1]["t_p"]) == pytest.approx(p, abs=1e-4)
+    finite = sorted(float(r["t_p"]) for r in rows if r["t_p"])
+    assert float(rows[1]["holm_p"]) <= min(1.0, len(finite) * p) + 1e-4  # Holm over the family
+    assert [r["verdict"] for r in rows[:2]] == ["ThriftyDAgger lower"] * 2
+    assert rows[2]["verdict"] == "inconclusive at 6 seeds"  # identical to Selective's
 
 
 def test_paired_table_lists_every_other_algorithm_per_track(report):

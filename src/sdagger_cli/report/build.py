@@ -11,9 +11,10 @@ evaluation states of its iterations. Output, in its report folder
   values (:mod:`sdagger_cli.report.paper_values`) beside ours, ``aggregate_table`` (the
   IQM over seeds and tracks with a stratified-bootstrap interval: :mod:`.aggregate`),
   ``paired_table`` (each algorithm against Selective SafeDAgger, paired over seeds:
-  :mod:`.paired`), ``claims_table`` (each claim of the paper, and ours on the stress suite,
-  with its measured verdict: :mod:`.claims`), ``iterations_table`` (every algorithm's
-  rounds: labels by true class, rollout steps, |D_i|, beta and threshold) and
+  :mod:`.paired`), ``beyond_table`` (each algorithm beyond the paper against the paper's four
+  DAgger variants, paired over seeds), ``claims_table`` (each claim of the paper, and ours on
+  the stress suite, with its measured verdict: :mod:`.claims`), ``iterations_table`` (every
+  algorithm's rounds: labels by true class, rollout steps, |D_i|, beta and threshold) and
   ``summary_table`` (budget and cost per algorithm);
 - figures (:mod:`sdagger_cli.report.figures`) as .png and .pdf: ``per_class_l2``,
   ``convergence``, ``detector_auroc``, ``queries_per_class``, ``unsafe_map``,
@@ -53,7 +54,7 @@ from sdagger_cli.report.figures import (
     unsafe_map_iterations,
 )
 from sdagger_cli.report.names import display_name
-from sdagger_cli.report.paired import paired_table
+from sdagger_cli.report.paired import beyond_table, has_beyond, paired_table
 from sdagger_cli.report.read import Run, discover_runs, not_run
 from sdagger_cli.report.stress import has_stress, stress_figure, stress_table
 from sdagger_cli.report.table import Table
@@ -68,7 +69,8 @@ from sdagger_cli.report.tables import (
 from sdagger_cli.runs.rundir import report_dir as report_dir_of
 
 TABLES = ("query_table", "weakness_table", "test_tracks_table", "aggregate_table",
-          "paired_table", "claims_table", "iterations_table", "summary_table", "stress_table")
+          "paired_table", "beyond_table", "claims_table", "iterations_table", "summary_table",
+          "stress_table")
 FIGURES = ("per_class_l2", "convergence", "detector_auroc", "queries_per_class", "unsafe_map",
            "closed_loop", "stress")
 TABLE_SUFFIXES = (".md", ".csv", ".tex")
@@ -153,6 +155,9 @@ def _artifacts(runs: dict[str, list[Run]]) -> list[tuple[str, str, Callable | No
         ("paired_table", "table",
          *need(has_selective and has_tracks and len(runs) > 1, paired_table,
                "needs complete selective runs, another algorithm and test tracks")),
+        ("beyond_table", "table",
+         *need(has_beyond(runs) and has_tracks, beyond_table,
+               "needs an algorithm beyond the paper, one of the paper's and test tracks")),
         ("claims_table", "table", *need(has_claims(runs), claims_table,
                                         "no complete selective runs, nor dagger and bc")),
         ("iterations_table", "table", iterations_table, ""),

@@ -1,4 +1,6 @@
-"""Paired statistics against Selective SafeDAgger on the unseen test tracks.
+"""Paired statistics on the unseen test tracks: against Selective SafeDAgger per track
+(:func:`paired_table`), and the three algorithms beyond the paper against the paper's four
+DAgger variants (:func:`beyond_table`).
 
 The seeds are paired: for one seed every algorithm starts from the same D0 and pi_0, so the
 comparison that the paper's claim needs is the per-seed difference d_s = l2(Selective) -
@@ -68,13 +70,13 @@ class Paired:
             return NAN
         return 1.0 if not d.any() else float(scipy_stats.wilcoxon(d).pvalue)
 
-    def verdict(self, adjusted_p: float) -> str:
-        """Lower or higher when the Holm-adjusted p of the family is below FAMILY_ALPHA (and so
-        the 95% interval excludes zero), else inconclusive."""
+    def verdict(self, adjusted_p: float, who: str = "Selective") -> str:
+        """``who`` lower or higher when the Holm-adjusted p of the family is below
+        FAMILY_ALPHA (and so the 95% interval excludes zero), else inconclusive."""
         side = interval_side(self.mean, self.half_width, self.n)
         if not (math.isfinite(adjusted_p) and adjusted_p < FAMILY_ALPHA):
             side = 0
-        return {-1: "Selective lower", 1: "Selective higher"}.get(side, inconclusive(self.n))
+        return {-1: f"{who} lower", 1: f"{who} higher"}.get(side, inconclusive(self.n))
 
 
 def paired(reference: list[Run], other: list[Run], track: str) -> Paired:
@@ -97,11 +99,14 @@ def paired_values(ours: dict[int, float], theirs: dict[int, float]) -> Paired:
     return Paired(differences, mean, half, t_p)
 
 
-def family_verdicts(results: list[Paired]) -> list[tuple[float, str]]:
+def family_verdicts(results: list[Paired],
+                    who: list[str] | None = None) -> list[tuple[float, str]]:
     """(Holm-adjusted p, verdict) of each comparison, the list being one family (module
-    doc)."""
+    doc); ``who``: each comparison's first algorithm, as its verdict names it (Selective)."""
     adjusted = holm([result.t_p for result in results])
-    return [(p, result.verdict(p)) for result, p in zip(results, adjusted, strict=True)]
+    names = who or ["Selective"] * len(results)
+    return [(p, result.verdict(p, name))
+            for result, p, name in zip(results, adjusted, names, strict=True)]
 
 
 def paired_table(runs: dict[str, list[Run]]) -> Table:
@@ -136,5 +141,64 @@ def paired_table(runs: dict[str, list[Run]]) -> Table:
         "not adjusted.",
     ]
     return Table("paired_table", f"Paired differences against {display_name(REFERENCE)}",
+                 notes, frame(header, shown), frame(csv_header, data),
+                 bold=np.array(bold, dtype=bool) if bold else None)
+
+
+PAPER_VARIANTS = ("selective", "safedagger", "ensembledagger", "dagger")
+"""The paper's four DAgger variants (its fifth algorithm, BC, does not interact)."""
+PAPER_ALGOS = (*PAPER_VARIANTS, "bc")
+"""The paper's five; every other registered algorithm is beyond the paper."""
+
+
+def test_l2_by_seed(runs: list[Run]) -> dict[int, float]:
+    """Per seed, the returned policy's test-track mean l2 averaged over the unseen tracks."""
+    return {run.seed: float(np.mean(list(run.summary["test_mean_l2"].values())))
+            if run.summary["test_mean_l2"] else NAN for run in runs}
+
+
+def has_beyond(runs: dict[str, list[Run]]) -> bool:
+    """Whether the tree holds an algorithm beyond the paper and one of the paper's variants."""
+    return (any(algo not in PAPER_ALGOS for algo in runs)
+            and any(algo in runs for algo in PAPER_VARIANTS))
+
+
+def beyond_table(runs: dict[str, list[Run]]) -> Table:
+    """What the algorithms beyond the paper add over the paper's four variants under the same
+    budget: each against each, the per-seed difference of test-track l2 (mean over the
+    tracks), paired over the seeds both finished; one Holm family over every row."""
+    beyond = [algo for algo in runs if algo not in PAPER_ALGOS]
+    variants = [algo for algo in PAPER_VARIANTS if algo in runs]
+    rows = [(algo, position, variant,
+             paired_values(test_l2_by_seed(runs[algo]), test_l2_by_seed(runs[variant])))
+            for algo in beyond for position, variant in enumerate(variants)]
+    verdicts = family_verdicts([result for *_, result in rows],
+                               [display_name(algo) for algo, *_ in rows])
+    header = ["Algorithm", "against", "paired seeds", "it − the paper's", "paired t p",
+              "Holm p", "Wilcoxon p", "verdict"]
+    csv_header = ["algo", "against", "n", "diff_mean", "diff_ci95", "t_p", "holm_p",
+                  "wilcoxon_p", "verdict"]
+    shown, data, bold = [], [], []
+    for (algo, position, variant, result), (holm_p, verdict) in zip(rows, verdicts,
+                                                                      strict=True):
+        cells = [str(result.n), fmt_ci(result.mean, result.half_width, 4),
+                 fmt_float(result.t_p, 3), fmt_float(holm_p, 3),
+                 fmt_float(result.wilcoxon_p, 3), verdict]
+        shown.append([display_name(algo) if position == 0 else "", display_name(variant),
+                      *cells])
+        bold.append([False] * 7 + [not verdict.startswith("inconclusive")])
+        data.append([algo, variant, str(result.n), fmt_float(result.mean, 4),
+                     fmt_float(result.half_width, 4), fmt_float(result.t_p, 4),
+                     fmt_float(holm_p, 4), fmt_float(result.wilcoxon_p, 4), verdict])
+    notes = [
+        "What each algorithm beyond the paper adds over the paper's DAgger variants under the "
+        "same budget: per seed, its test-track mean l2 (averaged over the unseen tracks) minus "
+        "the paper's algorithm's (negative: closer to the expert), paired over the seeds both "
+        "finished; mean ± half-width of the 95% t-interval, the paired t-test and the Wilcoxon "
+        "signed-rank test, two-sided. One family: a verdict (bold) needs the paired t p after "
+        "Holm's correction over every row below 0.05; otherwise it is inconclusive at that "
+        "many seeds.",
+    ]
+    return Table("beyond_table", "Beyond the paper: each against the paper's DAgger variants",
                  notes, frame(header, shown), frame(csv_header, data),
                  bold=np.array(bold, dtype=bool) if bold else None)

@@ -28,7 +28,7 @@ from sdagger_cli.io import atomic_write_text, read_bounded
 from sdagger_cli.report.aggregate import aggregate_table
 from sdagger_cli.report.claims import claims_table, has_claims
 from sdagger_cli.report.names import display_name
-from sdagger_cli.report.paired import paired_table
+from sdagger_cli.report.paired import beyond_table, has_beyond, paired_table
 from sdagger_cli.report.read import Run
 from sdagger_cli.report.stress import has_stress, stress_table
 from sdagger_cli.report.table import Table
@@ -69,8 +69,9 @@ def _details(summary: str, body: str) -> list[str]:
 
 def results_block(runs: dict[str, list[Run]], folder: str,
                   tables: Mapping[str, Table] | None = None) -> str:
-    """The block's body: seeds, test-track l2, its IQM, the paired differences against
-    Selective SafeDAgger, the paper's claims and (folded) the stress suite. ``tables``: those
+    """The block's body: seeds, test-track l2, its IQM, the paper's claims and (folded) the
+    paired differences against Selective SafeDAgger, those of the algorithms beyond the paper
+    against its four variants, and the stress suite. ``tables``: those
     the report already built from ``runs`` (``ReportResult.tables``), by name; any other is
     built here."""
     built = dict(tables or {})
@@ -101,6 +102,11 @@ def results_block(runs: dict[str, list[Run]], folder: str,
                               "(<code>paired_table</code>: Selective − it; negative: "
                               "Selective closer to the expert)",
                               table("paired_table", paired_table))
+    if has_beyond(runs):
+        lines += _details("What the algorithms beyond the paper add over its four DAgger "
+                          "variants (<code>beyond_table</code>: it − the paper's, test-track "
+                          "l2 averaged over the tracks, paired by seed)",
+                          table("beyond_table", beyond_table))
     if has_stress(runs):
         lines += _details("The stress suite per track (<code>stress_table</code>)",
                           table("stress_table", stress_table))
