@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-RECORDS = ROOT / "results" / "calibrated" / "paper"  # committed run records
+RECORDS = ROOT / "results" / "v1" / "calibrated" / "paper"  # committed run records
 RECORD_FILES = ("DONE", "config.yaml", "iterations.csv", "summary.json")
 TRACK = """name: ok
 width: 7
