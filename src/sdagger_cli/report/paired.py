@@ -109,6 +109,23 @@ def family_verdicts(results: list[Paired],
             for result, p, name in zip(results, adjusted, names, strict=True)]
 
 
+def _comparison_rows(rows: list[tuple[str, str, str, str, Paired]],
+                     verdicts: list[tuple[float, str]]) -> tuple[list, list, list]:
+    """(shown, data, bold) of a family's rows, each given as (its two shown key cells, its two
+    CSV key cells, its comparison), beside its (Holm p, verdict): a verdict is bold."""
+    shown, data, bold = [], [], []
+    for (*keys_shown, key_a, key_b, result), (holm_p, verdict) in zip(rows, verdicts,
+                                                                      strict=True):
+        shown.append([*keys_shown, str(result.n), fmt_ci(result.mean, result.half_width, 4),
+                      fmt_float(result.t_p, 3), fmt_float(holm_p, 3),
+                      fmt_float(result.wilcoxon_p, 3), verdict])
+        bold.append([False] * 7 + [not verdict.startswith("inconclusive")])
+        data.append([key_a, key_b, str(result.n), fmt_float(result.mean, 4),
+                     fmt_float(result.half_width, 4), fmt_float(result.t_p, 4),
+                     fmt_float(holm_p, 4), fmt_float(result.wilcoxon_p, 4), verdict])
+    return shown, data, bold
+
+
 def paired_table(runs: dict[str, list[Run]]) -> Table:
     """Per test track and algorithm: Selective minus it, paired over seeds (module doc)."""
     tracks = sorted({t for run in runs[REFERENCE] for t in run.summary["test_mean_l2"]})
@@ -120,16 +137,9 @@ def paired_table(runs: dict[str, list[Run]]) -> Table:
     rows = [(track, position, algo, paired(runs[REFERENCE], runs[algo], track))
             for track in tracks for position, algo in enumerate(others)]
     verdicts = family_verdicts([result for *_, result in rows])
-    shown, data, bold = [], [], []
-    for (track, position, algo, result), (holm_p, verdict) in zip(rows, verdicts, strict=True):
-        cells = [str(result.n), fmt_ci(result.mean, result.half_width, 4),
-                 fmt_float(result.t_p, 3), fmt_float(holm_p, 3),
-                 fmt_float(result.wilcoxon_p, 3), verdict]
-        shown.append([track if position == 0 else "", display_name(algo), *cells])
-        bold.append([False] * 7 + [not verdict.startswith("inconclusive")])
-        data.append([track, algo, str(result.n), fmt_float(result.mean, 4),
-                     fmt_float(result.half_width, 4), fmt_float(result.t_p, 4),
-                     fmt_float(holm_p, 4), fmt_float(result.wilcoxon_p, 4), verdict])
+    shown, data, bold = _comparison_rows(
+        [(track if position == 0 else "", display_name(algo), track, algo, result)
+         for track, position, algo, result in rows], verdicts)
     notes = [
         f"Paired over seeds (one D0 and pi_0 per seed): the per-seed difference of test-track "
         f"mean l2, {display_name(REFERENCE)} minus the algorithm (negative: "
@@ -178,18 +188,9 @@ def beyond_table(runs: dict[str, list[Run]]) -> Table:
               "Holm p", "Wilcoxon p", "verdict"]
     csv_header = ["algo", "against", "n", "diff_mean", "diff_ci95", "t_p", "holm_p",
                   "wilcoxon_p", "verdict"]
-    shown, data, bold = [], [], []
-    for (algo, position, variant, result), (holm_p, verdict) in zip(rows, verdicts,
-                                                                      strict=True):
-        cells = [str(result.n), fmt_ci(result.mean, result.half_width, 4),
-                 fmt_float(result.t_p, 3), fmt_float(holm_p, 3),
-                 fmt_float(result.wilcoxon_p, 3), verdict]
-        shown.append([display_name(algo) if position == 0 else "", display_name(variant),
-                      *cells])
-        bold.append([False] * 7 + [not verdict.startswith("inconclusive")])
-        data.append([algo, variant, str(result.n), fmt_float(result.mean, 4),
-                     fmt_float(result.half_width, 4), fmt_float(result.t_p, 4),
-                     fmt_float(holm_p, 4), fmt_float(result.wilcoxon_p, 4), verdict])
+    shown, data, bold = _comparison_rows(
+        [(display_name(algo) if position == 0 else "", display_name(variant), algo, variant,
+          result) for algo, position, variant, result in rows], verdicts)
     notes = [
         "What each algorithm beyond the paper adds over the paper's DAgger variants under the "
         "same budget: per seed, its test-track mean l2 (averaged over the unseen tracks) minus "
