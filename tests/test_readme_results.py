@@ -160,16 +160,19 @@ def test_the_readme_algorithm_table_is_the_registry():
 
 @pytest.mark.parametrize("folder", STUDIES)
 def test_the_committed_records_regenerate_the_committed_report(committed, folder, tmp_path):
-    """`sdagger report` on a fresh clone: every table and figure is made from the records
-    alone, none skipped (but the beyond-paper table of a study of the paper's five), and every
-    table is byte-identical to the committed one."""
+    """`sdagger report` on a fresh clone: every table is made from the records alone, none
+    skipped (but the beyond-paper table of a study of the paper's five), and byte-identical to
+    the committed one. The final study's figures are drawn too; the version-1 studies' are
+    not (``tables_only``: the same figure code, a minute of CI saved), only checked present."""
     fresh = tmp_path / "fresh"
     shutil.copytree(committed / folder, fresh, ignore=shutil.ignore_patterns("report"))
-    result = write_report(fresh, progress=False)
+    tables_only = folder not in FINAL
+    result = write_report(fresh, progress=False, tables_only=tables_only)
     assert result.complete, result.missing
     five_only = set(result.runs) == set(FIVE)
     assert [item.split(" ")[0] for item in result.skipped] == (["beyond_table"] if five_only
                                                                else [])
+    assert result.not_redrawn == (list(FIGURES) if tables_only else [])
     assert not (committed / folder / "report" / "beyond_table.md").exists() or not five_only
     for name in (t for t in TABLES if not (five_only and t == "beyond_table")):
         for suffix in TABLE_SUFFIXES:
@@ -177,7 +180,8 @@ def test_the_committed_records_regenerate_the_committed_report(committed, folder
             kept = (committed / folder / "report" / name).with_suffix(suffix).read_bytes()
             assert made == kept, f"{folder}/report/{name}{suffix} is stale"
     for name in FIGURES:
-        assert (fresh / "report" / name).with_suffix(FIGURE_SUFFIXES[0]).is_file(), name
+        if not tables_only:
+            assert (fresh / "report" / name).with_suffix(FIGURE_SUFFIXES[0]).is_file(), name
         assert (committed / folder / "report" / name).with_suffix(".png").is_file(), name
 
 

@@ -345,10 +345,11 @@ def test_mean_ci_matches_scipy_t_interval():
 
 
 def test_rerun_gives_byte_identical_tables(report, tmp_path):
+    """A tables-only report, then a full one over it: the tables and index of a first report."""
     root, _, _ = report
     copy = tmp_path / "elsewhere"
     shutil.copytree(root, copy, ignore=shutil.ignore_patterns("report"))
-    write_report(copy, progress=False)
+    write_report(copy, progress=False, tables_only=True)
     write_report(copy, progress=False)
     for name in TABLES:
         for suffix in (".md", ".csv", ".tex"):
@@ -381,7 +382,7 @@ def test_partial_results_report_the_rest_and_name_what_is_missing(tmp_path):
 def test_tables_needing_an_absent_algorithm_are_skipped(tmp_path):
     root = tmp_path / "noselective"
     make_tree(root, ("selective", "safedagger", "dagger", "bc"))
-    write_report(root, progress=False)
+    write_report(root, progress=False, tables_only=True)
     shutil.rmtree(root / "selective")
     result = write_report(root, progress=False)
     assert [item.split(" ")[0] for item in result.skipped] == [
@@ -396,6 +397,38 @@ def test_tables_needing_an_absent_algorithm_are_skipped(tmp_path):
     assert "Selective SafeDAgger" not in read_csv(root / "report" / "summary_table.csv")[0]
     assert "selective" not in {row["algo"] for row in
                                read_csv(root / "report" / "iterations_table.csv")}
+
+
+def test_tables_only_rewrites_every_table_and_leaves_every_figure_as_it_was(report, tmp_path,
+                                                                          monkeypatch, capsys):
+    """`sdagger report --tables-only`: the tables are those of a full report, byte for byte;
+    no figure is drawn, each figure's files keep their bytes (a missing one stays missing), and
+    the index names them under "Not redrawn"."""
+    from conftest import call_main
+
+    root, _, _ = report
+    copy = tmp_path / "smoke"
+    shutil.copytree(root, copy)
+    kept = copy / "report" / f"{FIGURES[0]}.png"
+    kept.write_bytes(b"an older figure")
+    (copy / "report" / f"{FIGURES[1]}.pdf").unlink()
+    for name in TABLES:
+        (copy / "report" / f"{name}.md").write_text("stale")
+    code, out, err = call_main(monkeypatch, capsys, "report", str(copy), "--tables-only")
+    assert code == 0, err
+    assert f"not redrawn (--tables-only): {', '.join(FIGURES)}" in out
+    for name in TABLES:
+        for suffix in (".md", ".csv", ".tex"):
+            path = f"report/{name}{suffix}"
+            assert (copy / path).read_bytes() == (root / path).read_bytes(), path
+    assert kept.read_bytes() == b"an older figure"
+    assert not (copy / "report" / f"{FIGURES[1]}.pdf").exists()
+    for name in FIGURES[2:]:
+        path = f"report/{name}.png"
+        assert (copy / path).read_bytes() == (root / path).read_bytes(), path
+    index = (copy / "report" / "index.md").read_text()
+    listed = index.split("## Not redrawn (tables only)\n\n")[1].split("\n\n")[0]
+    assert listed.splitlines() == [f"- {name}" for name in FIGURES]
 
 
 def test_missing_or_empty_results_dir_is_a_user_error(tmp_path):
@@ -1091,7 +1124,7 @@ def test_report_readme_rewrites_only_its_folders_block(report, tmp_path, monkeyp
     head = f"# Title\n\n{begin_marker('results/smoke')}\nstale\n{end_marker('results/smoke')}\n"
     readme.write_text(head + "\nProse between.\n\n" + other)
     code, out, _ = call_main(monkeypatch, capsys, "report", "results/smoke", "--readme",
-                             "README.md")
+                             "README.md", "--tables-only")  # the block needs no figure
     assert code == 0 and "results block of results/smoke rewritten" in out
     blocks = readme_blocks(readme.read_text())
     runs, _ = discover_runs(tmp_path / "results" / "smoke")

@@ -167,9 +167,6 @@ def test_config_differences_names_every_differing_key_less_the_ignored():
 # ------------------------------------------------------------------ run against compare
 
 
-TINY = [*SMOKE, "loop.iterations=1", "eval.samples=40", "loop.validation_samples=40"]
-
-
 def _rows(path: Path) -> list[dict]:
     with open(path, newline="") as handle:
         return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(handle)]
@@ -179,17 +176,15 @@ def _summary(path: Path) -> dict:
     return {k: v for k, v in json.loads(path.read_text()).items() if k != "wall_s"}
 
 
-def test_run_and_compare_give_the_same_numbers_for_one_seed(tmp_path):
-    """`sdagger run` (before issue 21: torch's default threads, the machine's cores) and a
-    `compare` job (cpus / workers threads), each from its own shared start, in fresh
-    processes: the same metrics to the bit, the same config.yaml."""
-    ran = cli("run", "--algo", "dagger", "--results", str(tmp_path / "run"), *TINY)
+def test_run_and_compare_give_the_same_numbers_for_one_seed(smoke_grid, tmp_path):
+    """`sdagger run` (before issue 21: torch's default threads, the machine's cores) from its
+    own shared start, in a fresh process, and the smoke grid's `compare` job (2 workers, cpus /
+    workers threads): the same metrics to the bit, the same config.yaml."""
+    assert smoke_grid["compare"].returncode == 0, smoke_grid["compare"].stderr
+    ran = cli("run", "--algo", "dagger", "--results", str(tmp_path / "run"), *SMOKE)
     assert ran.returncode == 0, ran.stderr
-    compared = cli("compare", "--algos", "dagger", "--workers", "2",
-                   "--results", str(tmp_path / "compare"), *TINY)
-    assert compared.returncode == 0, compared.stderr
     one = RunDir.of(tmp_path / "run" / "smoke", "dagger", 0)
-    other = RunDir.of(tmp_path / "compare" / "smoke", "dagger", 0)
+    other = RunDir.of(smoke_grid["results"], "dagger", 0)
     assert _rows(one.iterations) == _rows(other.iterations)
     assert _summary(one.summary) == _summary(other.summary)
     assert one.config.read_text() == other.config.read_text()

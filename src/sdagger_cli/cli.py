@@ -409,6 +409,10 @@ def report(
         "--doc", "--readme", help="Also rewrite this folder's generated blocks (between their "
         "marker lines) in this Markdown file, e.g. README.md or docs/results.md; repeatable.")]
     = None,
+    tables_only: Annotated[bool, typer.Option(
+        "--tables-only", help="Rewrite the tables (and --doc blocks) but draw no figure: each "
+        "figure's files stay as they were. Seconds, where the figures of a study take a "
+        "minute.")] = False,
 ) -> None:
     """Regenerate the paper's tables and figures from the files of a results folder."""
     from sdagger_cli.api import write_report
@@ -423,10 +427,12 @@ def report(
     from sdagger_cli.runs.rundir import report_dir
 
     _creatable(report_dir(directory), "report", directory, "the report")  # before any figure
-    result = write_report(directory, found=found)
+    result = write_report(directory, found=found, tables_only=tables_only)
     print(f"report: {result.report_dir}  ({len(result.written)} files)")
     for item in result.skipped:
         print(f"  skipped {item}")
+    if result.not_redrawn:
+        print(f"  not redrawn (--tables-only): {', '.join(result.not_redrawn)}")
     for warning in result.warnings:
         print(warning)
     if result.not_run:

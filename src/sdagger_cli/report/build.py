@@ -91,6 +91,8 @@ class ReportResult:
     run)"``: each table uses the seeds each algorithm has (read.not_run)."""
     skipped: list[str] = field(default_factory=list)
     """Tables and figures not made, as ``"<name> (why)"``."""
+    not_redrawn: list[str] = field(default_factory=list)
+    """Figures left as they were because only the tables were asked for (``tables_only``)."""
     runs: dict[str, list[int]] = field(default_factory=dict)
     """The complete runs that went into the report: algorithm -> seeds."""
     warnings: list[str] = field(default_factory=list)
@@ -190,7 +192,9 @@ def _index(result: ReportResult) -> str:
         lines += ["", "## Warnings", "", *(f"- {item}" for item in result.warnings)]
     lines += ["", "## Files", ""]
     lines += [f"- [{path.name}]({path.name})" for path in result.written]
-    for heading, items in (("Skipped", result.skipped), ("Missing", result.missing),
+    for heading, items in (("Skipped", result.skipped),
+                           ("Not redrawn (tables only)", result.not_redrawn),
+                           ("Missing", result.missing),
                            ("Not run (fewer seeds than other algorithms)", result.not_run)):
         if items:
             lines += ["", f"## {heading}", "", *(f"- {item}" for item in items)]
@@ -199,7 +203,7 @@ def _index(result: ReportResult) -> str:
 
 def write_report(
     results_dir: Path, progress: bool = True,
-    found: tuple[dict[str, list[Run]], list[str]] | None = None,
+    found: tuple[dict[str, list[Run]], list[str]] | None = None, tables_only: bool = False,
 ) -> ReportResult:
     """Regenerate every table and figure of ``results_dir`` into its report folder.
 
@@ -210,7 +214,9 @@ def write_report(
     (the message names the file). An (algorithm, seed) pair of the grid with no directory
     is in ``ReportResult.not_run``. Runs with iterations that ended on the step cap
     are named in ``ReportResult.warnings``. ``found``: what :func:`discover_runs` already
-    returned for ``results_dir``, so that the runs are not read twice.
+    returned for ``results_dir``, so that the runs are not read twice. ``tables_only``: draw
+    no figure and leave each figure's files as they were (``ReportResult.not_redrawn``); the
+    tables and index are rewritten as always, in seconds where the figures take a minute.
     """
     results_dir = Path(results_dir)
     runs, missing = found or discover_runs(results_dir, progress)
@@ -223,6 +229,9 @@ def write_report(
                                          disable=not progress):
         stem = out / name
         suffixes = TABLE_SUFFIXES if kind == "table" else FIGURE_SUFFIXES
+        if tables_only and kind == "figure":
+            result.not_redrawn.append(name)
+            continue
         if builder is None:
             result.skipped.append(f"{name} ({why})")
             for suffix in suffixes:
