@@ -19,6 +19,7 @@ import pytest
 
 from sdagger_cli.runs.grid import PIDS_ENV, JobsFailed, compare, plan
 from sdagger_cli.runs.rundir import RunDir
+from test_experiment import copy_shared
 
 SMOKE = ["experiment=smoke"]
 ALGOS = ["bc", "dagger"]
@@ -64,12 +65,13 @@ def kill_leftovers(folder: Path) -> None:
 
 
 def test_a_sigkilled_local_worker_fails_its_job_only_and_the_same_compare_resumes_it(
-        tmp_path, monkeypatch):
+        smoke_grid, tmp_path, monkeypatch):
     """dagger's process is SIGKILLed mid-job (its first row written): bc, running beside it,
     finishes with DONE; compare names dagger/seed_0 and the signal; rerun, it resumes dagger
     alone to DONE."""
     pids, results = tmp_path / "pids", tmp_path / "smoke"
     pids.mkdir()
+    copy_shared(smoke_grid["results"], results)  # the jobs, not the shared start, are tested
     monkeypatch.setenv(PIDS_ENV, str(pids))
     dagger, bc = RunDir.of(results, "dagger", 0), RunDir.of(results, "bc", 0)
     killed: list[int] = []
@@ -106,12 +108,14 @@ def test_a_sigkilled_local_worker_fails_its_job_only_and_the_same_compare_resume
 
 @pytest.mark.parametrize("signum, to_group", [(signal.SIGTERM, False), (signal.SIGINT, True)],
                          ids=["SIGTERM to compare", "SIGINT to its process group (Ctrl-C)"])
-def test_a_signal_to_compare_stops_every_worker_and_is_named(tmp_path, signum, to_group):
+def test_a_signal_to_compare_stops_every_worker_and_is_named(smoke_grid, tmp_path, signum,
+                                                             to_group):
     """Once both jobs' processes run, the signal: compare exits with 128 + signum and one line
     naming the signal and the interrupted jobs, no traceback; no worker is left alive, none
     holds its run directory and none wrote DONE."""
     pids, base = tmp_path / "pids", tmp_path / "results"
     pids.mkdir()
+    copy_shared(smoke_grid["results"], base / "smoke")
     env = {**os.environ, PIDS_ENV: str(pids), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     process = subprocess.Popen(
         [sys.executable, "-m", "sdagger_cli", "compare", "--algos", ",".join(ALGOS),
@@ -147,11 +151,12 @@ def test_a_signal_to_compare_stops_every_worker_and_is_named(tmp_path, signum, t
         assert not run.finished and not run.running
 
 
-def test_a_sigkilled_compare_takes_its_workers_with_it(tmp_path):
+def test_a_sigkilled_compare_takes_its_workers_with_it(smoke_grid, tmp_path):
     """Even SIGKILL, which compare cannot catch: each job's process sees its parent gone and
     ends, so no orphan goes on writing into the results."""
     pids = tmp_path / "pids"
     pids.mkdir()
+    copy_shared(smoke_grid["results"], tmp_path / "results" / "smoke")
     env = {**os.environ, PIDS_ENV: str(pids), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     process = subprocess.Popen(
         [sys.executable, "-m", "sdagger_cli", "compare", "--algos", ",".join(ALGOS),

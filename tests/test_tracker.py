@@ -13,6 +13,7 @@ from sdagger_cli.config.load import check_same_config, load_config, save_config
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.runs.grid import compare
 from sdagger_cli.runs.records import read_iterations, summary_metrics
+from test_experiment import copy_shared
 
 SMOKE = ["experiment=smoke", "loop.stress_tracks=[stress_tight]", "loop.stress_samples=100"]
 ALGOS = ["dagger"]  # the tracker reads the loop's rows; every algorithm writes the same
@@ -34,6 +35,8 @@ def grids(tmp_path_factory) -> dict[str, Path]:
     out = {}
     for logger in ("none", "tensorboard"):
         out[logger] = tmp_path_factory.mktemp(logger) / "smoke"
+        if logger == "tensorboard":  # the logger is not in the shared start's key: reuse it
+            copy_shared(out["none"], out[logger])
         compare(ALGOS, 1, [*SMOKE, f"logger={logger}"], out[logger], workers=1,
                 progress=False, log=lambda *_: None)
     return out
