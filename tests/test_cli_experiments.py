@@ -102,7 +102,7 @@ def test_partial_results_report_what_exists_and_name_what_is_missing(smoke, tmp_
         n for n in names if n == "report" or (Path(folder) == smoke["results"]
                                               and n in ALGOS and n not in kept)])
     (RunDir.of(partial, "dagger", 0).path / "DONE").unlink()
-    result = run_cli("report", str(partial))
+    result = run_cli("report", str(partial), "--tables-only")  # what it checks: no figure
     assert result.returncode == 2, result.stderr
     errors = [line for line in result.stderr.splitlines() if "error" in line]
     assert len(errors) == 1 and errors[0] == result.stderr.strip().splitlines()[-1]
