@@ -17,7 +17,7 @@ import yaml
 
 from sdagger_cli.algorithms import available, get_algorithm
 from sdagger_cli.config.schema import PROTOCOL_VERSION
-from sdagger_cli.report.build import FIGURE_SUFFIXES, FIGURES, TABLE_SUFFIXES, TABLES, write_report
+from sdagger_cli.report.build import FIGURES, TABLE_SUFFIXES, TABLES, write_report
 from sdagger_cli.report.read import discover_runs
 from sdagger_cli.report.readme import headline_block, readme_blocks, results_block
 from sdagger_cli.report.stress import stress_table
@@ -160,28 +160,26 @@ def test_the_readme_algorithm_table_is_the_registry():
 
 @pytest.mark.parametrize("folder", STUDIES)
 def test_the_committed_records_regenerate_the_committed_report(committed, folder, tmp_path):
-    """`sdagger report` on a fresh clone: every table is made from the records alone, none
-    skipped (but the beyond-paper table of a study of the paper's five), and byte-identical to
-    the committed one. The final study's figures are drawn too; the version-1 studies' are
-    not (``tables_only``: the same figure code, a minute of CI saved), only checked present."""
+    """`sdagger report --tables-only` on a fresh clone: every table is made from the records
+    alone, none skipped (but the beyond-paper table of a study of the paper's five), and
+    byte-identical to the committed one; every committed figure is present. The figures are
+    not drawn here (test_report.py draws each from constructed records, the smoke grid's
+    report from real ones, and scripts/publish_study.py from these at every seed)."""
     fresh = tmp_path / "fresh"
     shutil.copytree(committed / folder, fresh, ignore=shutil.ignore_patterns("report"))
-    tables_only = folder not in FINAL
-    result = write_report(fresh, progress=False, tables_only=tables_only)
+    result = write_report(fresh, progress=False, tables_only=True)
     assert result.complete, result.missing
     five_only = set(result.runs) == set(FIVE)
     assert [item.split(" ")[0] for item in result.skipped] == (["beyond_table"] if five_only
                                                                else [])
-    assert result.not_redrawn == (list(FIGURES) if tables_only else [])
+    assert result.not_redrawn == list(FIGURES)
     assert not (committed / folder / "report" / "beyond_table.md").exists() or not five_only
     for name in (t for t in TABLES if not (five_only and t == "beyond_table")):
         for suffix in TABLE_SUFFIXES:
             made = (fresh / "report" / name).with_suffix(suffix).read_bytes()
             kept = (committed / folder / "report" / name).with_suffix(suffix).read_bytes()
             assert made == kept, f"{folder}/report/{name}{suffix} is stale"
-    for name in FIGURES:
-        if not tables_only:
-            assert (fresh / "report" / name).with_suffix(FIGURE_SUFFIXES[0]).is_file(), name
+    for name in FIGURES:  # the PNGs are committed (the PDFs are not)
         assert (committed / folder / "report" / name).with_suffix(".png").is_file(), name
 
 

@@ -30,7 +30,7 @@ eval:
   cars: 4
 algo_presets:
   thriftydagger:
-    risk_updates: 1000  # Q_risk's 12 500 updates per iteration would take 9/10 of the smoke grid
+    risk_updates: 250  # Q_risk's 12 500 updates per iteration would take 9/10 of the smoke grid
   safedagger:
     detector_labels: 6  # algo.detector=own_drive: 6 of T = 16 (the paper preset: 100 of 320)
   selective:
