@@ -120,7 +120,10 @@ def test_members_trained_side_by_side_are_bit_identical_to_one_after_another(con
     _same_members(warm_serial, warm_parallel)
 
 
+@pytest.mark.slow
 def test_bench_reports_both_precisions(config):
+    """A measurement harness (11 s of timed training and inference), checked for consistency:
+    ``slow``, as the bench command's own test is (``pytest -m slow -k both_precisions``)."""
     from sdagger_cli.tools.learning_bench import bench_learning
 
     # a 256 x 256 product: emulated bf16 (no AMX) runs a 1024 one at about 1 GFLOP/s
