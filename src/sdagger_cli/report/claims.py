@@ -55,7 +55,7 @@ import numpy as np
 
 from sdagger_cli.report.fmt import fmt_ci
 from sdagger_cli.report.names import display_name
-from sdagger_cli.report.paired import paired
+from sdagger_cli.report.paired import mean_test_l2, paired
 from sdagger_cli.report.read import Run
 from sdagger_cli.report.stats import (
     NAN,
@@ -235,12 +235,6 @@ def stress_claim(runs: dict[str, list[Run]]) -> Reading | None:
     pairs = [(m, b) for m in methods for b in baselines]
     return every([paired_by_seed(offroad[m], offroad[b]) for m, b in pairs], -1,
                  [f"{display_name(m)} - {display_name(b)}" for m, b in pairs])
-
-
-def mean_test_l2(run: Run) -> float:
-    """The run's test-track l2, mean over its test tracks (NaN without any)."""
-    values = [v for v in run.summary["test_mean_l2"].values() if math.isfinite(v)]
-    return float(np.mean(values)) if values else NAN
 
 
 def any_of(comparisons: Sequence[Sequence[float]], side: int,

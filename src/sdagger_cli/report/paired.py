@@ -161,10 +161,10 @@ PAPER_ALGOS = (*PAPER_VARIANTS, "bc")
 """The paper's five; every other registered algorithm is beyond the paper."""
 
 
-def test_l2_by_seed(runs: list[Run]) -> dict[int, float]:
-    """Per seed, the returned policy's test-track mean l2 averaged over the unseen tracks."""
-    return {run.seed: float(np.mean(list(run.summary["test_mean_l2"].values())))
-            if run.summary["test_mean_l2"] else NAN for run in runs}
+def mean_test_l2(run: Run) -> float:
+    """The run's test-track l2, mean over its test tracks (NaN without any)."""
+    values = [v for v in run.summary["test_mean_l2"].values() if math.isfinite(v)]
+    return float(np.mean(values)) if values else NAN
 
 
 def has_beyond(runs: dict[str, list[Run]]) -> bool:
@@ -180,7 +180,8 @@ def beyond_table(runs: dict[str, list[Run]]) -> Table:
     beyond = [algo for algo in runs if algo not in PAPER_ALGOS]
     variants = [algo for algo in PAPER_VARIANTS if algo in runs]
     rows = [(algo, position, variant,
-             paired_values(test_l2_by_seed(runs[algo]), test_l2_by_seed(runs[variant])))
+             paired_values({run.seed: mean_test_l2(run) for run in runs[algo]},
+                           {run.seed: mean_test_l2(run) for run in runs[variant]}))
             for algo in beyond for position, variant in enumerate(variants)]
     verdicts = family_verdicts([result for *_, result in rows],
                                [display_name(algo) for algo, *_ in rows])
