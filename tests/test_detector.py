@@ -269,7 +269,7 @@ def test_the_report_counts_the_own_drive_labels_among_the_queries(own_drive):
     from sdagger_cli.report.build import write_report
 
     results, run = own_drive
-    write_report(results)
+    write_report(results, tables_only=True)
     with open(results / "report" / "summary_table.csv", newline="") as handle:
         row = next(r for r in csv.DictReader(handle) if r["algo"] == "safedagger")
     assert float(row["detector_labels_total"]) == N * L

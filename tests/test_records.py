@@ -331,7 +331,7 @@ def test_seed_and_a_missing_protocol_version_are_not_differences(valid, tmp_path
             else:
                 config.pop("protocol_version", None)
             path.write_text(yaml.safe_dump(config))
-    result = write_report(root, progress=False)
+    result = write_report(root, progress=False, tables_only=True)
     assert result.complete and result.runs == {"selective": [0, 1], "bc": [0]}
 
 
@@ -342,7 +342,7 @@ def test_a_byte_order_mark_is_no_column_name(valid, tmp_path):
     rows = records.read_iterations(path)
     path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
     assert records.read_iterations(path) == rows
-    assert write_report(root, progress=False).complete
+    assert write_report(root, progress=False, tables_only=True).complete
 
 
 def test_the_writer_refuses_what_the_reader_would(tmp_path):
@@ -417,7 +417,7 @@ def test_a_killed_writes_temp_file_is_removed_by_the_next_write_into_its_folder(
     assert stale[0].suffix == ".png" and stale[0].read_bytes() == b"half a figure"
     keep = report / ".env.template"  # a user's hidden file (not named like ours) stays
     keep.write_text("mine")
-    write_report(root, progress=False)
+    write_report(root, progress=False, tables_only=True)  # no figure: the tables' writes clear it
     assert not any(TEMP_NAME.match(p.name) for p in report.iterdir())
     assert keep.read_text() == "mine"
 
@@ -485,4 +485,4 @@ def test_write_states_helper_keeps_the_row_consistent(valid, tmp_path):
     n = records.run_facts(yaml.safe_load(run.config.read_text()), "config").eval_samples
     write_states(run, 1, np.zeros(n), np.zeros(n), np.arange(n) % 4 == 0)
     assert records.read_iterations(run.iterations)[1].eval_unsafe_share == 0.25
-    assert write_report(root, progress=False).complete
+    assert write_report(root, progress=False, tables_only=True).complete  # read_run checks states

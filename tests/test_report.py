@@ -365,7 +365,7 @@ def test_partial_results_report_the_rest_and_name_what_is_missing(tmp_path):
     RunDir.of(root, "bc", 0).summary.unlink()
     shutil.rmtree(RunDir.of(root, "ensembledagger", 1).path)
     (root / "_cache").mkdir()
-    result = write_report(root, progress=False)
+    result = write_report(root, progress=False, tables_only=True)
     assert result.missing == [
         "dagger/seed_1 (no DONE: unfinished run)",
         "bc/seed_0 (no summary.json)",
