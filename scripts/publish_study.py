@@ -6,7 +6,7 @@ For each study folder (``STUDIES``) that holds runs, a seed is complete when eve
 of the study has finished it (DONE): all eight under the paper protocol, the paper's five
 under ``calibrated``. The committed record files (what .gitignore keeps) of complete seeds
 are copied into a clean tree beside the README and docs/results.md;
-``sdagger report <folder> --doc docs/results.md --doc README.md`` runs there, so that the
+``sdagger report <folder> --doc ...`` runs there (each document of ``DOCUMENTS_OF``), so that the
 report and the documents' generated blocks come from exactly the records that will be
 committed, not from the runs in progress; the report, the two documents and the records are
 then copied back and staged with ``git add``. Nothing is committed: review
@@ -31,6 +31,9 @@ STUDIES = {"results/paper": EIGHT, "results/calibrated/paper": FIVE}
 finished. Version 1's records are under results/v1/, committed and not touched here."""
 DOCUMENTS = ("README.md", "docs/results.md")
 """The documents whose generated blocks the report rewrites."""
+DOCUMENTS_OF = {"results/paper": DOCUMENTS, "results/calibrated/paper": ("docs/results.md",)}
+"""Study folder -> the documents holding its generated block (the README's headline is the
+paper protocol's only)."""
 
 
 def git(*args: str) -> list[str]:
@@ -106,7 +109,7 @@ def main() -> int:
                     staged.append(path)
             report = subprocess.run(
                 [sys.executable, "-m", "sdagger_cli", "report", folder,
-                 *(arg for document in DOCUMENTS for arg in ("--doc", document))],
+                 *(arg for document in DOCUMENTS_OF[folder] for arg in ("--doc", document))],
                 cwd=clean, capture_output=True, text=True)
             print(report.stdout.strip(), report.stderr.strip(), sep="\n")
             if report.returncode:

@@ -25,7 +25,7 @@ from sdagger_cli.report.stress import stress_table
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 RESULTS_DOC = (ROOT / "docs" / "results.md").read_text()
-FINAL = ("results/paper",)
+FINAL = ("results/paper", "results/calibrated/paper")
 """The final study's folders (protocol version 2, issue 26) that hold committed seeds."""
 V1 = ("results/v1/paper", "results/v1/calibrated/paper")
 """The version-1 study, kept as committed (moved from results/paper and results/calibrated)."""

@@ -309,6 +309,22 @@ def test_the_final_study_publishes_a_seed_once_all_eight_algorithms_finished_it(
     assert publish.complete_seeds("results/paper", algos) == [0, 2]  # seed 1 lacks one
 
 
+def test_each_study_folder_is_published_into_documents_that_hold_its_block(monkeypatch):
+    """publish_study passes ``--doc`` only for documents with the folder's markers: the
+    report refuses a document without them (the README has no calibrated block)."""
+    import os
+
+    publish = _publish_study(ROOT, monkeypatch)
+    assert set(publish.DOCUMENTS_OF) == set(publish.STUDIES)
+    for folder, documents in publish.DOCUMENTS_OF.items():
+        for document in documents:
+            path = ROOT / document
+            name = os.path.relpath(ROOT / folder, path.parent)
+            text = path.read_text()
+            assert (f"<!-- results {name}:" in text or f"<!-- headline {name}:" in text), \
+                (document, folder)
+
+
 def test_the_seeds_study_refuses_a_seed_made_with_another_thread_count(tmp_path, monkeypatch):
     publish = _publish_study(tmp_path, monkeypatch)
     config = load_config(SMOKE, algo="bc")
