@@ -29,11 +29,12 @@ EIGHT = (*FIVE, "hgdagger", "lazydagger", "thriftydagger")
 STUDIES = {"results/paper": EIGHT, "results/calibrated/paper": FIVE}
 """Study folder (the final study, protocol version 2) -> the algorithms every seed must have
 finished. Version 1's records are under results/v1/, committed and not touched here."""
-DOCUMENTS = ("README.md", "docs/results.md")
-"""The documents whose generated blocks the report rewrites."""
-DOCUMENTS_OF = {"results/paper": DOCUMENTS, "results/calibrated/paper": ("docs/results.md",)}
+DOCUMENTS_OF = {"results/paper": ("README.md", "docs/results.md"),
+                "results/calibrated/paper": ("docs/results.md",)}
 """Study folder -> the documents holding its generated block (the README's headline is the
 paper protocol's only)."""
+DOCUMENTS = tuple(dict.fromkeys(doc for docs in DOCUMENTS_OF.values() for doc in docs))
+"""The documents whose generated blocks the report rewrites."""
 
 
 def git(*args: str) -> list[str]:

@@ -310,19 +310,16 @@ def test_the_final_study_publishes_a_seed_once_all_eight_algorithms_finished_it(
 
 
 def test_each_study_folder_is_published_into_documents_that_hold_its_block(monkeypatch):
-    """publish_study passes ``--doc`` only for documents with the folder's markers: the
-    report refuses a document without them (the README has no calibrated block)."""
-    import os
+    """publish_study passes ``--doc`` only for documents with the folder's markers, checked
+    as the report checks them before any work (the README has no calibrated block)."""
+    from sdagger_cli.report.readme import check_markers, readme_folder
 
     publish = _publish_study(ROOT, monkeypatch)
     assert set(publish.DOCUMENTS_OF) == set(publish.STUDIES)
     for folder, documents in publish.DOCUMENTS_OF.items():
         for document in documents:
             path = ROOT / document
-            name = os.path.relpath(ROOT / folder, path.parent)
-            text = path.read_text()
-            assert (f"<!-- results {name}:" in text or f"<!-- headline {name}:" in text), \
-                (document, folder)
+            assert check_markers(path, readme_folder(path, ROOT / folder)), (document, folder)
 
 
 def test_the_seeds_study_refuses_a_seed_made_with_another_thread_count(tmp_path, monkeypatch):
