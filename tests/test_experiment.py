@@ -107,7 +107,7 @@ def test_run_directory_layout(grid, algo):
     assert [int(r["iteration"]) for r in rows] == list(range(N + 1))
     for i in range(N + 1):
         assert list((run / f"iter_{i:03d}").glob("policy_*.pt"))
-    members = 5 if algo in ("ensembledagger", "thriftydagger") else 1
+    members = 3 if algo in ("ensembledagger", "thriftydagger") else 1  # smoke's algo_presets
     assert len(list((run / "iter_000").glob("policy_*.pt"))) == members
     data = json.loads((run / "data" / "index.json").read_text())
     assert [s["tag"] for s in data["shards"]] == [f"iteration_{i}" for i in range(1, N + 1)]

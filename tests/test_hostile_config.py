@@ -208,12 +208,14 @@ def test_a_presets_algorithm_parameters_apply_to_that_algorithm_only_and_yield_t
 
     presets = {p.stem: (yaml.safe_load(p.read_text()) or {}).get("algo_presets", {})
                for p in (Path(__file__).parents[1] / "conf" / "experiment").glob("*.yaml")}
-    assert presets["smoke"] == {"thriftydagger": {"risk_updates": 250},
+    assert presets["smoke"] == {"ensembledagger": {"members": 3},
+                                "thriftydagger": {"members": 3, "risk_updates": 250},
                                 "safedagger": {"detector_labels": 6},
                                 "selective": {"detector_labels": 6}}
     assert all(name in available() for chosen in presets.values() for name in chosen)
     assert load_config(["experiment=smoke"], "thriftydagger").algo["risk_updates"] == 250
     assert load_config(["experiment=paper"], "thriftydagger").algo["risk_updates"] == 12500
+    assert load_config(["experiment=paper"], "ensembledagger").algo["members"] == 5
     given = load_config(["experiment=smoke", "algo.risk_updates=7"], "thriftydagger")
     assert given.algo["risk_updates"] == 7
     assert "risk_updates" not in load_config(["experiment=smoke"], "lazydagger").algo

@@ -24,7 +24,7 @@ from sdagger_cli.learning.evaluate import (
     lap_test,
     validation_report,
 )
-from sdagger_cli.learning.model import build_model, multitask_loss
+from sdagger_cli.learning.model import build_model, conv_feature_shape, multitask_loss
 from sdagger_cli.learning.policy import PolicyOutput, image_batch
 from sdagger_cli.learning.train import holdout_split, train_policy, untrained_policy
 from sdagger_cli.sim.expert import Expert
@@ -146,6 +146,31 @@ def test_shapes_and_losses(config):
     assert losses["speed"].item() == pytest.approx(1.0)
     assert losses["class"].item() == pytest.approx(math.log(7))
     assert losses["total"].item() == pytest.approx(2 + math.log(7))
+
+
+@pytest.mark.parametrize("preset", ["default", "paper", "smoke"])
+@pytest.mark.parametrize("roi", [(59, 255), (60, 256), (73, 301)])
+def test_conv_feature_shape_is_what_the_convolutions_compute(preset, roi):
+    """The arithmetic that sizes visual_fc (no forward pass) against the convolutions run on
+    an image of the ROI, for each preset's network and ROIs with uneven remainders."""
+    cfg = load_config([f"experiment={preset}"]).model
+    model = build_model(cfg, torch.Generator().manual_seed(0), roi)
+    feature_map = model.conv[:-1](torch.zeros(1, 3, *roi))  # without the Flatten
+    assert conv_feature_shape(cfg, roi) == tuple(feature_map.shape[2:])
+    assert model.visual_fc[0].in_features == feature_map[0].numel()
+
+
+def test_a_kernel_larger_than_its_feature_map_is_refused_as_the_convolution_refuses_it():
+    """Smoke's 7 x 11 kernel at stride 4 x 8, then 5 x 5: a 27 x 71 image leaves 6 x 8, then
+    1 x 2; an 11 x 51 image leaves 2 x 6, too small for the 5 x 5 kernel, which the
+    convolution itself refuses too."""
+    cfg = load_config(["experiment=smoke"]).model
+    assert conv_feature_shape(cfg, (27, 71)) == (1, 2)
+    with pytest.raises(ValueError, match="a 5 x 5 kernel on a 2 x 6 map"):
+        conv_feature_shape(cfg, (11, 51))
+    convolutions = build_model(cfg, torch.Generator().manual_seed(0), (27, 71)).conv
+    with pytest.raises(RuntimeError):
+        convolutions(torch.zeros(1, 3, 11, 51))
 
 
 def test_augmentation_only_with_a_generator():

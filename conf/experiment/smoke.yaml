@@ -29,7 +29,10 @@ eval:
   samples: 100
   cars: 4
 algo_presets:
+  ensembledagger:
+    members: 3  # the paper presets' K = 5 trains and runs 5/3 as many networks
   thriftydagger:
+    members: 3
     risk_updates: 250  # Q_risk's 12 500 updates per iteration would take 9/10 of the smoke grid
   safedagger:
     detector_labels: 6  # algo.detector=own_drive: 6 of T = 16 (the paper preset: 100 of 320)

@@ -36,6 +36,20 @@ def mlp(sizes: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def conv_feature_shape(cfg: ModelConfig, roi_shape: tuple[int, int]) -> tuple[int, int]:
+    """(height, width) of the last convolution's feature map on a ``roi_shape`` image, as
+    nn.Conv2d computes it without padding or dilation: n -> (n - k) // s + 1 per layer. Plain
+    arithmetic, so a network built on the meta device runs no forward pass (whose meta kernels
+    would import torch._dynamo, 1-2 s in every process). ValueError where a kernel is larger
+    than the feature map it sees."""
+    height, width = roi_shape
+    for kernel, stride in zip(cfg.conv_kernels, cfg.conv_strides, strict=True):
+        if kernel[0] > height or kernel[1] > width:
+            raise ValueError(f"a {kernel[0]} x {kernel[1]} kernel on a {height} x {width} map")
+        height, width = (height - kernel[0]) // stride[0] + 1, (width - kernel[1]) // stride[1] + 1
+    return height, width
+
+
 class MultiTaskNet(nn.Module):
     def __init__(self, cfg: ModelConfig, roi_shape: tuple[int, int] = (59, 255)):
         super().__init__()
@@ -48,8 +62,8 @@ class MultiTaskNet(nn.Module):
             convs += [nn.Conv2d(channels, width, tuple(kernel), tuple(stride)), nn.ReLU()]
             channels = width
         self.conv = nn.Sequential(*convs, nn.Flatten())
-        with torch.no_grad():
-            n_flat = self.conv(torch.zeros(1, 3, *roi_shape)).shape[1]
+        height, width = conv_feature_shape(cfg, self.roi_shape)
+        n_flat = cfg.conv_channels[-1] * height * width
         self.visual_fc = mlp([n_flat, *cfg.visual_fc])
         self.wheel_angle_input = bool(cfg.wheel_angle_input)
         n_visual = cfg.visual_fc[-1] + int(self.wheel_angle_input)
