@@ -40,8 +40,8 @@ def conv_feature_shape(cfg: ModelConfig, roi_shape: tuple[int, int]) -> tuple[in
     """(height, width) of the last convolution's feature map on a ``roi_shape`` image, as
     nn.Conv2d computes it without padding or dilation: n -> (n - k) // s + 1 per layer. Plain
     arithmetic, so a network built on the meta device runs no forward pass (whose meta kernels
-    would import torch._dynamo, 1-2 s in every process). ValueError where a kernel is larger
-    than the feature map it sees."""
+    import torch._dynamo: 1.3 s on a process's first config or checkpoint check, docs/speed.md).
+    ValueError where a kernel is larger than the feature map it sees."""
     height, width = roi_shape
     for kernel, stride in zip(cfg.conv_kernels, cfg.conv_strides, strict=True):
         if kernel[0] > height or kernel[1] > width:
