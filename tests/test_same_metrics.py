@@ -44,10 +44,16 @@ def csv_rows(path: Path) -> list[dict]:
     return rows
 
 
+AS_RECORDED = {"smoke": ["algo_presets.ensembledagger.members=5"], "demo": []}
+"""What a preset has changed since the fixtures were recorded, set back: smoke's ensembles
+have held 3 members since session 28 (conf/experiment/smoke.yaml), the fixtures 5."""
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("preset", ["smoke", "demo"])
 def test_metrics_equal_the_flat_layouts_records(tmp_path, preset):
-    compare(ALGOS, 1, [f"experiment={preset}"], tmp_path, workers=2, progress=False)
+    compare(ALGOS, 1, [f"experiment={preset}", *AS_RECORDED[preset]], tmp_path, workers=2,
+            progress=False)
     runs = {run.algo: run for run in find_runs(tmp_path)}
     assert sorted(runs) == sorted(ALGOS)
     for algo, run in runs.items():
