@@ -6,6 +6,7 @@ validation_samples: 1000     # the pre-collected expert set for weakness coeffic
 test_tracks: [test1, test2, test3]   # the paper's unseen tracks
 stress_tracks: []            # ours: harder unseen tracks (tracks/README.md); the paper preset lists them
 stress_samples: 8000         # steps on each stress track, all cars: ~1.5-2 laps per car
+select: validation           # which pi_i is tested: validation | closed_loop (train track) | last (runs/select.py)
 warm_start: true             # retrain pi_i from pi_{i-1} for retrain_epochs instead of from scratch
 retrain_epochs: 3            # warm-started epochs over D_i per iteration (pi_0 gets train.epochs)
 max_rollout_steps: 32000     # per iteration, car-steps of all cars: a guard (10x what calibrated needs); an iteration ending on it is logged as capped

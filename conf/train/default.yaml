@@ -6,6 +6,7 @@ beta1: 0.9            # NAdam betas[0] (the paper's "momentum")
 beta2: 0.999
 batch_size: 32
 epochs: 30
+last_batch: merge     # an epoch's remainder joins the last full batch (protocol 3); keep: its own batch (v2)
 brightness: 0.4       # random brightness scale (section Data Preprocessing), training only
 class_holdout: 0.2    # fraction of samples held out from the regression heads to label the class head
 holdout_block: 60     # held-out samples are whole blocks of consecutive samples (no near-duplicates)

@@ -4,6 +4,7 @@ beta1: 0.99
 beta2: 0.999
 batch_size: 32
 epochs: 10
+last_batch: merge
 brightness: 0.4
 class_holdout: 0.2
 holdout_block: 60

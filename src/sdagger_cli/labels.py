@@ -25,11 +25,18 @@ def action_scale(cfg: LabelsConfig) -> np.ndarray:
     )
 
 
+def scaled_parts(policy_action, expert_action, cfg: LabelsConfig) -> np.ndarray:
+    """(..., 2): |steering error| and |speed error| in the units of the scaled l2
+    (:func:`action_scale`), whose Euclidean norm is :func:`scaled_l2`: the steering and speed
+    parts of Eq. l2_norm_metric."""
+    diff = np.asarray(policy_action, dtype=np.float64) - np.asarray(expert_action, np.float64)
+    return np.abs(np.stack([np.degrees(diff[..., 0]), diff[..., 1]], axis=-1) * action_scale(cfg))
+
+
 def scaled_l2(policy_action, expert_action, cfg: LabelsConfig) -> np.ndarray:
     """||pi(phi) - pi*(phi)|| over scaled actions; inputs (..., 2) of (steering rad, speed m/s)."""
-    diff = np.asarray(policy_action, dtype=np.float64) - np.asarray(expert_action, np.float64)
-    diff = np.stack([np.degrees(diff[..., 0]), diff[..., 1]], axis=-1) * action_scale(cfg)
-    return np.sqrt(np.sum(diff * diff, axis=-1))
+    parts = scaled_parts(policy_action, expert_action, cfg)
+    return np.sqrt(np.sum(parts * parts, axis=-1))
 
 
 def maneuver_class(feed_forward, cfg: LabelsConfig) -> np.ndarray:

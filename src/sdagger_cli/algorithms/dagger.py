@@ -1,8 +1,12 @@
 """DAgger (Ross et al. 2011): roll out the beta-mixture of expert and learner, label every state.
 
 At iteration i the executed action is the expert's with probability beta_i, else the learner's;
-every visited state is queried. beta_i = max(0, 1 - i / N) (``linear``) or p ** i
-(``exponential``); D0 already plays DAgger's pure-expert first round.
+every visited state is queried. D0 already plays DAgger's pure-expert first round (i = 0), so:
+
+- ``linear``: beta_i = max(0, 1 - i / N), the paper's reading (protocol 2 and before);
+- ``exponential``: beta_i = p ** i, the fast decay Ross et al. (section 3) also name;
+- ``indicator``: beta_i = I(i = 0), the learner alone after D0, which Ross et al. report
+  "often performs best in practice".
 """
 
 from __future__ import annotations
@@ -14,19 +18,22 @@ from sdagger_cli.algorithms.base import Algorithm, Decision, Plan, StepView
 from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.errors import UserInputError
 
+BETA_SCHEDULES = ("linear", "exponential", "indicator")
+
 
 @dataclass
 class DaggerParams:
     beta_schedule: str = "linear"
-    """linear: beta_i = 1 - i/N; exponential: beta_i = beta_decay ** i."""
+    """linear: beta_i = 1 - i/N; exponential: beta_i = beta_decay ** i; indicator: beta_i = 0
+    for every i >= 1 (the learner drives alone after D0)."""
     beta_decay: float = ranged(0.5, 0.0, 1.0, hi_open=True)
     """In [0, 1)."""
 
     def validate(self) -> None:
         check_ranges("algo", self)
-        if self.beta_schedule not in ("linear", "exponential"):
+        if self.beta_schedule not in BETA_SCHEDULES:
             raise UserInputError(
-                f"config: algo.beta_schedule must be linear or exponential, got "
+                f"config: algo.beta_schedule must be one of {', '.join(BETA_SCHEDULES)}, got "
                 f"{self.beta_schedule!r}"
             )
 
@@ -45,8 +52,11 @@ class Dagger(Algorithm):
     Params = DaggerParams
 
     def beta(self, iteration: int) -> float:
-        if self.params.beta_schedule == "linear":
+        schedule = self.params.beta_schedule
+        if schedule == "linear":
             return max(0.0, 1.0 - iteration / self.config.loop.iterations)
+        if schedule == "indicator":
+            return float(iteration == 0)
         return self.params.beta_decay**iteration
 
     def begin_iteration(self, iteration, validation, own_drive=None,

@@ -106,7 +106,8 @@ def train_dedicated_detector(learner: Policy, drives: Samples, config: Config,
     detector = copy.deepcopy(learner)
     classes = torch.from_numpy(trajectory_class(learner.predict(drives).actions, drives.actions,
                                                 drives.classes, config.labels))
-    fit_class_loss(detector, drives, classes, config.train.batch_size, generator, epochs, lr)
+    fit_class_loss(detector, drives, classes, config.train.batch_size, generator, epochs, lr,
+                   config.train.last_batch)
     return GatedPolicy(learner, detector)
 
 

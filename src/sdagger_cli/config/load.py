@@ -189,9 +189,11 @@ def flat_config(tree: dict, where: str = "the config") -> dict:
 
 
 KEYS_ADDED_WITH_DEFAULT = {"train.precision": "fp32", "expert.heading_feedback": "course",
-                           "model.wheel_angle_input": False}
+                           "model.wheel_angle_input": False, "train.last_batch": "keep",
+                           "loop.select": "validation"}
 """Keys added after records were made, with the value every older record ran: a config.yaml
-without the key is that value (the observable-label variants, fp32 the only precision)."""
+without the key is that value (the observable-label variants, fp32 the only precision; before
+protocol 3, a kept last partial batch and selection on the validation set)."""
 ALGO_KEYS_ADDED_WITH_DEFAULT = {
     ("safedagger", "selective"): {"algo.detector": "holdout", "algo.detector_labels": 100,
                                   "algo.detector_stride": 10, "algo.detector_epochs": 50,

@@ -23,8 +23,12 @@ CAMERAS = ("front", "left", "right")
 PROTOCOLS = ("paper", "calibrated")
 PRECISIONS = ("fp32", "bf16", "auto")
 """``train.precision``'s values (learning.precision)."""
+LAST_BATCHES = ("merge", "keep")
+"""``train.last_batch``'s values (learning.train.batch_bounds)."""
+SELECTIONS = ("validation", "closed_loop", "last")
+"""``loop.select``'s values: which pi_i the test tracks take (runs.select)."""
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 """The version of what a seed computes: bumped by any change that moves a metric of a run made
 with the same config and seed (a new default, a different random stream, a new rule), so that
 records made before and after it are never mixed. Recorded as ``protocol_version`` in each run's
@@ -406,6 +410,10 @@ class TrainConfig:
     """In [1, 65536]."""
     epochs: int = ranged(30, 1, 10000)
     """In [1, 10000]."""
+    last_batch: str = "merge"
+    """An epoch's remainder (n mod batch_size samples): ``merge`` (protocol 3) joins it to the
+    last full batch; ``keep`` (protocol 2 and before) trains on it as a batch of its own, so
+    an epoch could end on an update from 4 samples (learning.train.batch_bounds)."""
     brightness: float = ranged(0.4, 0.0, 1.0, hi_open=True)
     """Random brightness scale in [1 - b, 1 + b] (section Data Preprocessing), training only;
     b in [0, 1)."""
@@ -445,6 +453,9 @@ class TrainConfig:
         if self.precision not in PRECISIONS:
             raise UserInputError(f"config: train.precision must be one of "
                                  f"{', '.join(PRECISIONS)}, got {self.precision!r}")
+        if self.last_batch not in LAST_BATCHES:
+            raise UserInputError(f"config: train.last_batch must be one of "
+                                 f"{', '.join(LAST_BATCHES)}, got {self.last_batch!r}")
         name, _, index = self.device.partition(":")
         if not (self.device in ("auto", "cpu", "cuda")
                 or (name == "cuda" and index.isascii() and index.isdigit())):
@@ -496,6 +507,11 @@ class LoopConfig:
     """Steps on each stress track, all cars together, in [eval.cars, 1e7]: with ``eval.cars``
     = 4, 2000 steps each, about 1.5 to 2 laps of a stress track per car, so that a clean lap
     is possible."""
+    select: str = "validation"
+    """Which pi_i the test tracks take (runs.select): ``validation``, the lowest validation l2
+    (the paper's "best pi_i over the validation set"); ``closed_loop``, the lowest l2 driving
+    alone on the train track; ``last``, pi_N. Every rule's pi_i is tested and recorded;
+    this one is the run's headline."""
     warm_start: bool = True
     """Retrain pi_i from pi_{i-1} for retrain_epochs instead of from scratch."""
     retrain_epochs: int = ranged(3, 1, 10000)
@@ -528,6 +544,9 @@ class LoopConfig:
         if self.protocol not in PROTOCOLS:
             raise UserInputError(f"config: loop.protocol must be one of {', '.join(PROTOCOLS)}, "
                                  f"got {self.protocol!r}")
+        if self.select not in SELECTIONS:
+            raise UserInputError(f"config: loop.select must be one of {', '.join(SELECTIONS)}, "
+                                 f"got {self.select!r}")
         cameras_subset("loop.query_cameras", self.query_cameras, allow_empty=False)
         for key in ("test_tracks", "stress_tracks", "query_cameras"):
             unique(f"loop.{key}", getattr(self, key))

@@ -25,7 +25,7 @@ import torch
 
 from sdagger_cli.config.schema import Config, LabelsConfig
 from sdagger_cli.data.samples import Samples
-from sdagger_cli.labels import CLASS_NAMES, SAFE, scaled_l2
+from sdagger_cli.labels import CLASS_NAMES, SAFE, scaled_l2, scaled_parts
 from sdagger_cli.learning.policy import Policy
 from sdagger_cli.sim.expert import Expert
 from sdagger_cli.sim.fleet import Fleet, make_env
@@ -168,6 +168,7 @@ def evaluate_closed_loop(
     clean_laps += int(np.sum(stretch // lap))
     attempts = clean_laps + events
     l2 = scaled_l2(policy_actions, expert_actions, config.labels)
+    parts = scaled_parts(policy_actions, expert_actions, config.labels).mean(axis=0)
     unsafe = l2 > config.labels.tau_safe
     error = policy_actions - expert_actions
     km = distance / 1000.0
@@ -176,6 +177,8 @@ def evaluate_closed_loop(
         "samples": n,
         "cars": n_cars,
         "mean_l2": float(l2.mean()),
+        "l2_steering": float(parts[0]),
+        "l2_speed": float(parts[1]),
         "unsafe_share": float(unsafe.mean()),
         "per_class": class_statistics(l2, maneuver, unsafe),
         "detector": detector_metrics(p_unsafe, unsafe),

@@ -60,10 +60,25 @@ def holdout_split(n: int, fraction: float, block: int) -> tuple[np.ndarray, np.n
     return np.flatnonzero(~held), np.flatnonzero(held)
 
 
-def _batches(indices: np.ndarray, batch_size: int, generator: torch.Generator):
+def batch_bounds(n: int, batch_size: int, last_batch: str = "merge") -> list[tuple[int, int]]:
+    """The (start, stop) of each minibatch of an epoch over ``n`` shuffled samples.
+
+    ``merge`` (protocol 3): a remainder of n mod batch_size samples joins the last full batch,
+    so no update is taken on a handful of samples (with n = 32k + 4, the epoch's last step
+    would otherwise average 4 gradients and, under NAdam, move as far as a full batch's);
+    fewer than ``batch_size`` samples make one batch. ``keep`` (protocol 2 and before): the
+    remainder is a batch of its own."""
+    starts = list(range(0, n, batch_size))
+    if last_batch == "merge" and len(starts) > 1 and n % batch_size:
+        starts.pop()
+    return list(zip(starts, [*starts[1:], n], strict=True))
+
+
+def _batches(indices: np.ndarray, batch_size: int, generator: torch.Generator,
+             last_batch: str = "merge"):
     order = indices[torch.randperm(len(indices), generator=generator).numpy()]
-    for start in range(0, len(order), batch_size):
-        yield torch.from_numpy(order[start : start + batch_size])
+    for start, stop in batch_bounds(len(order), batch_size, last_batch):
+        yield torch.from_numpy(order[start:stop])
 
 
 def train_policy(
@@ -108,7 +123,7 @@ def train_policy(
     for epoch in range(train.epochs):
         totals = torch.zeros(3)
         epoch_start = time.perf_counter()
-        for idx in _batches(fit_idx, train.batch_size, generator):
+        for idx in _batches(fit_idx, train.batch_size, generator, train.last_batch):
             x = image_batch(images[idx], device, train.brightness, generator)
             with autocast(precision, device):
                 outputs = model(x, speeds[idx].to(device))
@@ -165,7 +180,8 @@ def _train_class_head(result: TrainResult, held: Samples, config: Config, genera
     model.train()
     for epoch in range(train.class_epochs):
         total = 0.0
-        for idx in _batches(np.arange(len(held)), train.batch_size, generator):
+        for idx in _batches(np.arange(len(held)), train.batch_size, generator,
+                            train.last_batch):
             # fp32 (no autocast): the class head is small, and its softmax's probabilities
             # near 0 and 1 decide P(unsafe) > 0.5, where bf16 would round them.
             loss = F.cross_entropy(model.class_head(joint[idx]), classes[idx].to(device))
@@ -181,7 +197,8 @@ def _train_class_head(result: TrainResult, held: Samples, config: Config, genera
 
 
 def fit_class_loss(policy: Policy, samples: Samples, classes: torch.Tensor, batch_size: int,
-                   generator: torch.Generator, epochs: int, lr: float) -> None:
+                   generator: torch.Generator, epochs: int, lr: float,
+                   last_batch: str = "merge") -> None:
     """Train ``policy``'s whole network, trunk included, in place on the class loss alone
     (cross-entropy against ``classes``; fp32, no augmentation, NAdam at ``lr``, batches as
     :func:`_batches` draws them) for ``epochs``: a dedicated safety network
@@ -192,7 +209,7 @@ def fit_class_loss(policy: Policy, samples: Samples, classes: torch.Tensor, batc
     optimizer = torch.optim.NAdam(model.parameters(), lr=lr, foreach=True)
     model.train()
     for _ in range(epochs):
-        for idx in _batches(np.arange(len(samples)), batch_size, generator):
+        for idx in _batches(np.arange(len(samples)), batch_size, generator, last_batch):
             joint = model.features(image_batch(images[idx], device), speeds[idx].to(device))
             loss = F.cross_entropy(model.class_head(joint), classes[idx].to(device))
             optimizer.zero_grad(set_to_none=True)

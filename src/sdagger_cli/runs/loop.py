@@ -3,7 +3,8 @@
 1. the shared start (runs.shared): D0, the validation set and pi_0, the same for every
    algorithm of the seed;
 2. N iterations, each aggregating T queries (D_i = D_{i-1} + D') and retraining;
-3. the best pi_i over the validation set, evaluated on the test tracks.
+3. the pi_i that ``loop.select`` picks (runs.select; the paper's: the best over the validation
+   set), evaluated on the test tracks, beside the pi_i of every other rule.
 
 Everything is written into one RunDir (runs.rundir): a row of iterations.csv is the commit
 point of its iteration, and DONE is written last. A killed run resumes from its last
@@ -50,6 +51,7 @@ from sdagger_cli.runs.records import (
 )
 from sdagger_cli.runs.rundir import RunDir
 from sdagger_cli.runs.seeds import numpy_rng, torch_rng
+from sdagger_cli.runs.select import choices
 from sdagger_cli.runs.shared import shared_members, shared_start
 from sdagger_cli.runs.tracker import Tracker, make_tracker
 from sdagger_cli.sim.expert import Expert
@@ -325,22 +327,32 @@ def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state
 
 def _finish(config: Config, algo: str, seed: int, run: RunDir, state: _State, start: float,
             log, tracker: Tracker) -> dict:
-    """Pick the best pi_i over the validation set, test it, write summary.json and DONE."""
+    """Test the pi_i of every selection rule (runs.select) on the test tracks, the one of
+    ``loop.select`` on the stress tracks too; write summary.json and DONE."""
     rows = state.rows
-    best = min(rows, key=lambda row: (row.val_mean_l2, row.iteration))
-    learner = load_learner(run.iteration_dir(best.iteration), config)
+    picks = choices(rows)
+    best = rows[picks[config.loop.select]]
+    tested: dict[int, dict] = {}
+    for iteration in dict.fromkeys([best.iteration, *picks.values()]):
+        learner = load_learner(run.iteration_dir(iteration), config)
+        tested[iteration] = {
+            track: evaluate_closed_loop(learner, config, numpy_rng(seed, "test", k), track)
+            for k, track in enumerate(config.loop.test_tracks)}
+        if iteration == best.iteration:
+            stress = {track: evaluate_closed_loop(learner, config, numpy_rng(seed, "stress", k),
+                                                  track, config.loop.stress_samples)
+                      for k, track in enumerate(config.loop.stress_tracks)}
     run.keep_best(best.iteration)
-    tests = {track: evaluate_closed_loop(learner, config, numpy_rng(seed, "test", k), track)
-             for k, track in enumerate(config.loop.test_tracks)}
-    stress = {track: evaluate_closed_loop(learner, config, numpy_rng(seed, "stress", k), track,
-                                          config.loop.stress_samples)
-              for k, track in enumerate(config.loop.stress_tracks)}
     wall_s = state.earlier_wall_s + time.perf_counter() - start
-    summary = build_summary(algo, seed, config.loop.protocol, rows, best, tests, wall_s, stress)
+    summary = build_summary(algo, seed, config.loop.protocol, rows, best, tested[best.iteration],
+                            wall_s, stress, config.loop.select,
+                            {rule: (i, tested[i]) for rule, i in picks.items()})
     write_summary(run.summary, summary, rows, run_facts(config.to_dict(), "the config"),
                   algo, seed)
     tracker.final(summary, rows[-1].iteration)
-    log(f"done: best iteration {best.iteration}, test l2 {summary['test_mean_l2']}")
+    log(f"done: best iteration {best.iteration} (loop.select={config.loop.select}; "
+        f"{', '.join(f'{rule} {i}' for rule, i in picks.items())}), "
+        f"test l2 {summary['test_mean_l2']}")
     if summary["capped_iterations"]:
         log(f"WARNING: iterations {summary['capped_iterations']} ended on the step cap: "
             f"{summary['queries_total']} of "

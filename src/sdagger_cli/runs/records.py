@@ -40,7 +40,7 @@ from sdagger_cli.config.load import (  # noqa: F401 (the report's)
     flat_config,
     recorded_config,
 )
-from sdagger_cli.config.schema import RUN_ONLY_KEYS
+from sdagger_cli.config.schema import RUN_ONLY_KEYS, SELECTIONS
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write_json, atomic_write_text, read_bounded
 from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
@@ -107,6 +107,13 @@ class IterationRow:
     """pi_i's mean scaled l2 (Eq. l2_norm_metric) on the validation set: picks the best."""
     eval_mean_l2: float | None = _value("float", 6)
     """pi_i's mean scaled l2 driving alone on the train track (``eval.samples`` states)."""
+    eval_l2_steering: float | None = _value("float", 6)
+    """The steering part of eval_mean_l2: the mean scaled |steering error| (labels.scaled_parts);
+    protocol 3 on."""
+    eval_l2_speed: float | None = _value("float", 6)
+    """The speed part of eval_mean_l2: the mean scaled |speed error|; protocol 3 on."""
+    eval_mean_speed_ms: float | None = _value("float", 4)
+    """pi_i's mean speed driving alone (its distance over its car-seconds); protocol 3 on."""
     eval_offroad_per_km: float | None = _value("float", 4)
     eval_mean_abs_lateral_m: float | None = _value("float", 4)
     eval_distance_m: float | None = _value("float", 2)
@@ -177,6 +184,9 @@ class IterationRow:
             val_l2={name: per_class[name]["mean_l2"] for name in CLASS_NAMES},
             val_mean_l2=validation["mean_l2"],
             eval_mean_l2=evaluation["mean_l2"],
+            eval_l2_steering=evaluation["l2_steering"],
+            eval_l2_speed=evaluation["l2_speed"],
+            eval_mean_speed_ms=evaluation["mean_speed_ms"],
             eval_offroad_per_km=evaluation["offroad_per_km"],
             eval_mean_abs_lateral_m=evaluation["mean_abs_lateral_m"],
             eval_distance_m=evaluation["distance_m"],
@@ -629,10 +639,17 @@ CLASS_STATS = Obj({"count": Num("int"), "mean_l2": Num(null=True), "sigma": Num(
 DETECTOR = Obj({name: Num(hi=1.0, null=True)
                 for name in ("precision", "recall", "auroc", "flagged_share")})
 """learning.evaluate.detector_metrics (None: undefined)."""
+TEST_PARTS = ("l2_steering", "l2_speed", "mean_speed_ms", "mean_abs_speed_error_ms",
+              "mean_abs_steering_error_deg")
+"""The test-track figures that name the failure (protocol 3 on; absent from older records):
+the l2's steering and speed parts, the mean speed and the mean action errors."""
 TEST = Obj({"mean_l2": Num(), "unsafe_share": SHARE, "detector": DETECTOR,
             "offroad_per_km": Num(null=True), "mean_abs_lateral_m": Num(), "distance_m": Num(),
-            "per_class": Obj({name: CLASS_STATS for name in CLASS_NAMES})})
+            "per_class": Obj({name: CLASS_STATS for name in CLASS_NAMES}),
+            **{key: Num() for key in TEST_PARTS}}, optional=TEST_PARTS)
 """What summary.json keeps of each test-track evaluation (learning.evaluate)."""
+SELECTION = Obj({"iteration": Num("int"), "test_mean_l2": MapOf(Num()), "test": MapOf(TEST)})
+"""One selection rule's pi_i and its test-track evaluations (runs.select)."""
 STRESS = Obj({"mean_l2": Num(), "unsafe_share": SHARE, "offroad_events": Num("int"),
               "offroad_per_km": Num(null=True), "mean_abs_lateral_m": Num(),
               "distance_m": Num(), "clean_laps": Num("int"),
@@ -646,18 +663,27 @@ SUMMARY = Obj({
     "expert_calls_total": Num("int"), "handovers_total": Num("int"),
     "best_iteration": Num("int"), "best_val_mean_l2": Num(null=True),
     "final_eval_mean_l2": Num(null=True), "test_mean_l2": MapOf(Num()), "test": MapOf(TEST),
-    "wall_s": Num(), "stress": MapOf(STRESS),
-}, optional=("stress",))
+    "wall_s": Num(), "stress": MapOf(STRESS), "select": Text(), "selections": MapOf(SELECTION),
+}, optional=("stress", "select", "selections"))
 """summary.json (:func:`build_summary`): every key, its kind and range; ``stress`` only with
-``loop.stress_tracks``."""
+``loop.stress_tracks``; ``select`` and ``selections`` from protocol 3 on (an older record
+selected on the validation set, and tested that pi_i alone)."""
+
+
+def _test_record(tests: dict[str, dict]) -> dict[str, Any]:
+    return {t: {k: r[k] for k in TEST.keys if k in r} for t, r in tests.items()}
 
 
 def build_summary(algo: str, seed: int, protocol: str, rows: list[IterationRow],
                   best: IterationRow, tests: dict[str, dict], wall_s: float,
-                  stress: dict[str, dict] | None = None) -> dict[str, Any]:
-    """summary.json: the run's totals over rows 1..N, its best iteration (lowest
-    val_mean_l2) and that learner's test-track evaluations; with ``loop.stress_tracks``, also
-    ``stress``: per stress track the closed-loop safety figures (:data:`STRESS_KEYS`)."""
+                  stress: dict[str, dict] | None = None, select: str = "validation",
+                  selections: dict[str, tuple[int, dict[str, dict]]] | None = None,
+                  ) -> dict[str, Any]:
+    """summary.json: the run's totals over rows 1..N, its best iteration (the pi_i that
+    ``loop.select`` chose, runs.select) and that learner's test-track evaluations; with
+    ``loop.stress_tracks``, also ``stress``: per stress track the closed-loop safety figures
+    (:data:`STRESS_KEYS`); ``selections``: per selection rule, (its pi_i, that pi_i's test
+    evaluations)."""
     rounds = rows[1:]
     spent = [row.spent for row in rounds]
     queried = sum(row.queries for row in rounds)
@@ -678,9 +704,16 @@ def build_summary(algo: str, seed: int, protocol: str, rows: list[IterationRow],
         "best_val_mean_l2": _cell(best.val_mean_l2, "float", 6),
         "final_eval_mean_l2": _cell(rows[-1].eval_mean_l2, "float", 6),
         "test_mean_l2": {t: round(r["mean_l2"], 6) for t, r in tests.items()},
-        "test": {t: {k: r[k] for k in TEST.keys} for t, r in tests.items()},
+        "test": _test_record(tests),
         "wall_s": round(wall_s, 2),
     }
+    if selections is not None:
+        summary["select"] = select
+        summary["selections"] = {
+            rule: {"iteration": iteration,
+                   "test_mean_l2": {t: round(r["mean_l2"], 6) for t, r in found.items()},
+                   "test": _test_record(found)}
+            for rule, (iteration, found) in selections.items()}
     if stress:
         summary["stress"] = {track: {key: result[key] for key in STRESS_KEYS}
                              for track, result in stress.items()}
@@ -703,6 +736,9 @@ class RunFacts:
     stress_tracks: tuple[str, ...]
     protocol_version: int
     """The protocol version the run was made under (1 where config.yaml has no key)."""
+    select: str = "validation"
+    """loop.select: the rule that chose best_iteration (validation where config.yaml has no
+    key, as every record before protocol 3)."""
 
 
 FACT_KEYS = {"algo": ("loop", "algo"), "iterations": ("loop", "iterations"),
@@ -741,7 +777,12 @@ def run_facts(config: dict[str, Any], where: str) -> RunFacts:
         found[name] = value
     version = config.get("protocol_version", 1)  # a config.yaml of before the key: version 1
     check_number(version, "int", "protocol_version", where, lo=1)
-    return RunFacts(**found, protocol_version=version)
+    loop = config.get("loop")
+    select = loop.get("select", "validation") if isinstance(loop, dict) else "validation"
+    if select not in SELECTIONS:
+        raise UserInputError(f"{where}: loop.select is {_shown(select)}, not one of "
+                             f"{', '.join(SELECTIONS)}")
+    return RunFacts(**found, protocol_version=version, select=select)
 
 
 def check_run(rows: list[IterationRow], summary: dict[str, Any], facts: RunFacts,
@@ -807,9 +848,14 @@ def check_run(rows: list[IterationRow], summary: dict[str, Any], facts: RunFacts
                              f"iterations 0..{last} ({rows_file})")
     same("best_val_mean_l2", summary["best_val_mean_l2"], rows[best].val_mean_l2,
          f"iterations.csv's row {best} has val_mean_l2")
-    if all(row.val_mean_l2 is not None for row in rows):
-        lowest = min(rows, key=lambda row: (row.val_mean_l2, row.iteration)).iteration
-        same("best_iteration", best, lowest, "the lowest val_mean_l2 in iterations.csv is row")
+    from sdagger_cli.runs.select import RULE_WORDS, check_selections, chosen
+
+    rule = facts.select
+    choice = chosen(rows, rule)
+    if choice is not None:
+        same("best_iteration", best, choice, f"loop.select={rule} ({RULE_WORDS[rule]}) in "
+             "iterations.csv is row")
+    check_selections(summary, rows, rule, same)
     same("final_eval_mean_l2", summary["final_eval_mean_l2"], rows[-1].eval_mean_l2,
          f"iterations.csv's last row ({last}) has eval_mean_l2")
     tracks = sorted(facts.test_tracks)
