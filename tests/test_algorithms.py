@@ -912,3 +912,15 @@ def test_drive_alone_returns_the_learners_outputs(env):
     drive = rollout.drive_alone(env, learner, config, np.random.default_rng(0), 10)
     assert drive.class_probs.shape == (10, 7) and drive.doubt is None
     assert learner.batches == [4, 4, 2]
+
+
+def test_dagger_indicator_beta_schedule_hands_the_car_to_the_learner_after_d0():
+    """Ross et al. 2011's beta_i = I(i = 1): D0 is the expert's round, then the learner alone."""
+    algo = make("dagger", {"beta_schedule": "indicator"}, "loop.iterations=10")
+    assert [algo.beta(i) for i in range(11)] == [1.0] + [0.0] * 10
+    plan = algo.begin_iteration(1, {}, None)
+    assert plan.log() == {"beta": 0.0}
+    rng = np.random.default_rng(1)
+    decisions = [algo.decide(StepView(output(), CountingExpert(), rng), plan)
+                 for _ in range(200)]
+    assert not any(d.expert_drives for d in decisions) and all(d.query for d in decisions)

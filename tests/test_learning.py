@@ -421,3 +421,67 @@ def test_train_flops_per_sample_is_three_forwards_less_what_needs_no_gradient(pr
     forward = sum(per_layer.values())
     class_head = sum(v for k, v in per_layer.items() if k.startswith("class_head"))
     assert train_flops_per_sample(config) == 3 * forward - per_layer["conv.0"] - 2 * class_head
+
+
+# ------------------------------------------------------------------ the last partial batch
+
+
+def _update_sizes(monkeypatch, samples, config) -> tuple[list[int], list[int]]:
+    """The sample count of every regression and class-head update of one train_policy."""
+    from torch.nn import functional
+
+    import sdagger_cli.learning.train as train_module
+
+    regression, classes = [], []
+    loss, cross_entropy = train_module.multitask_loss, functional.cross_entropy
+
+    def counted_loss(outputs, steering, speed):
+        regression.append(len(steering))
+        return loss(outputs, steering, speed)
+
+    def counted_cross_entropy(logits, target, *args, **kwargs):
+        classes.append(len(target))
+        return cross_entropy(logits, target, *args, **kwargs)
+
+    monkeypatch.setattr(train_module, "multitask_loss", counted_loss)
+    monkeypatch.setattr(functional, "cross_entropy", counted_cross_entropy)
+    train_policy(samples, config, torch.Generator().manual_seed(0))
+    monkeypatch.undo()
+    return regression, classes
+
+
+def test_no_update_is_taken_on_an_epochs_few_sample_remainder(monkeypatch, data):
+    """Protocol 3 (train.last_batch=merge, the default): with a fit split of 32k + 4 samples,
+    every update averages at least a batch's samples and each epoch sees each sample once; the
+    v2 setting (keep) ends every epoch on the 4."""
+    config = load_config([*TINY, "train.batch_size=8", "train.class_epochs=2"])
+    n = next(k for k in range(40, len(data)) if len(holdout_split(
+        k, config.train.class_holdout, config.train.holdout_block)[0]) % 8 == 4)
+    samples = data.take(np.arange(n))
+    fit, held = (len(part) for part in holdout_split(n, config.train.class_holdout,
+                                                     config.train.holdout_block))
+    assert fit % 8 == 4 and held > 8
+    regression, classes = _update_sizes(monkeypatch, samples, config)
+    assert min(regression) >= 8 and min(classes) >= 8
+    assert sum(regression) == config.train.epochs * fit
+    assert sum(classes) == config.train.class_epochs * held
+    keep = dataclasses.replace(config, train=dataclasses.replace(config.train, last_batch="keep"))
+    regression, _ = _update_sizes(monkeypatch, samples, keep)
+    assert regression.count(4) == config.train.epochs
+
+
+@pytest.mark.parametrize("n, size", [(1, 32), (31, 32), (32, 32), (36, 32), (100, 32),
+                                     (64, 32), (3204, 32)])
+def test_batch_bounds_cover_every_sample_once(n, size):
+    from sdagger_cli.learning.train import batch_bounds
+
+    for rule in ("merge", "keep"):
+        bounds = batch_bounds(n, size, rule)
+        covered = np.concatenate([np.arange(a, b) for a, b in bounds])
+        np.testing.assert_array_equal(covered, np.arange(n))
+    merged = [b - a for a, b in batch_bounds(n, size, "merge")]
+    assert len(merged) == max(1, n // size)
+    assert n < size or min(merged) >= size
+    assert max(merged) < 2 * size
+    assert [b - a for a, b in batch_bounds(n, size, "keep")] == [
+        min(size, n - start) for start in range(0, n, size)]

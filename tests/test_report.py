@@ -38,6 +38,7 @@ from sdagger_cli.report.tables import weakness_table
 from sdagger_cli.runs import records
 from sdagger_cli.runs.records import IterationRow
 from sdagger_cli.runs.rundir import RunDir
+from sdagger_cli.runs.select import choices
 
 ALGOS = tuple(available())
 """Every registered algorithm: the report shows each, in the registry's order."""
@@ -182,7 +183,13 @@ def write_run(root: Path, algo: str, seed: int, rng: np.random.Generator,
                   "clean_laps": int(rng.integers(0, 4)),
                   "full_lap_share": round(rng.uniform(0.0, 1.0), 4)} for t in STRESS_TRACKS}
     config = fixture_config(algo, last, max(queries, 1), samples)
-    summary = records.build_summary(algo, seed, "paper", rows, best, tests, 12.5, stress)
+    picks = choices(rows)  # every rule's pi_i tested, as the runner does (runs.select)
+    tested = {i: tests if i == best.iteration else
+              {t: track_result(samples, 7 * seed + k + 3 * i, round(rng.uniform(0.3, 0.6), 4))
+               for k, t in enumerate(TRACKS)} for i in set(picks.values())}
+    summary = records.build_summary(algo, seed, "paper", rows, best, tests, 12.5, stress,
+                                    "validation",
+                                    {rule: (i, tested[i]) for rule, i in picks.items()})
     records.write_summary(run.summary, summary, rows,
                           records.run_facts(config.to_dict(), "config"), algo, seed)
     run.mark_done()

@@ -84,7 +84,7 @@ def test_an_override_the_command_would_ignore_is_one_line_and_nothing_is_written
 
 def test_defaults_are_the_protocol_version_and_one_thread():
     config = load_config([])
-    assert config.protocol_version == PROTOCOL_VERSION == 2
+    assert config.protocol_version == PROTOCOL_VERSION == 3
     assert config.train.threads == 1 == load_config(["experiment=paper"]).train.threads
     with pytest.raises(UserInputError, match="train.threads"):
         load_config(["train.threads=null"])
@@ -262,14 +262,15 @@ what they computed in version 1."""
 
 
 def test_the_committed_version_1_records_differ_from_todays_config_only_where_version_2_does():
-    """Each committed record's config.yaml is today's config of its preset, algorithm and seed
-    but for the protocol version and, for the three algorithms version 2 rewrote, their own
+    """Each committed record's config.yaml is today's config of ``experiment=paper_v2`` (the
+    preset that keeps protocol 2's settings; its name aside), algorithm and seed but for the
+    protocol version and, for the three algorithms version 2 rewrote, their own
     parameters; compare refuses to reuse any of them (the version differs)."""
     configs = {}
     for path in _migration().record_configs():
         study, algo = path.parent.parent.parent, path.parent.parent.name
         if (study, algo) not in configs:
-            overrides = ["experiment=paper"]
+            overrides = ["experiment=paper_v2"]  # protocol 2's settings, named
             if "calibrated" in study.relative_to(ROOT).parts:
                 overrides.append("loop.protocol=calibrated")
             configs[study, algo] = load_config(overrides, algo=algo)
@@ -277,7 +278,7 @@ def test_the_committed_version_1_records_differ_from_todays_config_only_where_ve
         today = with_seed(configs[study, algo], seed)
         before = recorded_config(yaml.safe_load(path.read_text()))
         changed = config_differences(before, recorded_config(today.to_dict()),
-                                     ignore=RUN_ONLY_KEYS)
+                                     ignore=(*RUN_ONLY_KEYS, "experiment"))
         own = [key for key in changed if key.startswith("algo.")]
         assert [k for k in changed if k not in own] == ["protocol_version"], (path, changed)
         assert bool(own) == (algo in VERSION_1_CHANGED), (path, own)

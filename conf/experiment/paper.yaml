@@ -1,6 +1,11 @@
 # @package _global_
-# The paper's scale: D0 of 2800, 10 x 320 queries, 10000 evaluation samples per iteration,
-# the three test tracks, and (ours, beyond the paper) the stress suite of tracks/README.md.
+# The paper's protocol, version 3 (docs/protocol.md, docs/CHANGELOG.md): D0 of 2800 collected
+# by the expert unperturbed ("D0 is collected by using pi*", data=expert_only), 10 x 320
+# queries, 10000 evaluation samples per iteration driven by 16 cars (625 steps each, so one
+# runaway car does not decide a seed), the three test tracks, and (ours, beyond the paper) the
+# stress suite of tracks/README.md. Protocol 2's settings are `experiment=paper_v2`.
+defaults:
+  - override /data: expert_only
 experiment: paper
 data:
   d0_samples: 2800
@@ -11,3 +16,4 @@ loop:
   stress_tracks: [stress_tight, stress_narrow, stress_chicane, stress_clockwise, stress_mix]
 eval:
   samples: 10000
+  cars: 16

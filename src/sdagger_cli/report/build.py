@@ -111,7 +111,7 @@ class ReportResult:
         return f"partial results in {self.results_dir}: missing " + "; ".join(self.missing)
 
 
-def _save_figure(fig, stem: Path) -> list[Path]:
+def save_figure(fig, stem: Path) -> list[Path]:
     paths = []
     for suffix in FIGURE_SUFFIXES:
         path = stem.with_suffix(suffix)
@@ -242,7 +242,7 @@ def write_report(
             result.tables[name] = built
             result.written += _save_table(built, stem)
         else:
-            result.written += _save_figure(built, stem)
+            result.written += save_figure(built, stem)
     index = out / "index.md"
     atomic_write_text(index, _index(result))
     result.written.append(index)

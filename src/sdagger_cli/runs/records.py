@@ -855,7 +855,6 @@ def check_run(rows: list[IterationRow], summary: dict[str, Any], facts: RunFacts
     if choice is not None:
         same("best_iteration", best, choice, f"loop.select={rule} ({RULE_WORDS[rule]}) in "
              "iterations.csv is row")
-    check_selections(summary, rows, rule, same)
     same("final_eval_mean_l2", summary["final_eval_mean_l2"], rows[-1].eval_mean_l2,
          f"iterations.csv's last row ({last}) has eval_mean_l2")
     tracks = sorted(facts.test_tracks)
@@ -868,6 +867,7 @@ def check_run(rows: list[IterationRow], summary: dict[str, Any], facts: RunFacts
         same(f"test_mean_l2.{track}", summary["test_mean_l2"][track],
              round(result["mean_l2"], 6), f"test.{track}.mean_l2 rounds to")
         _check_classes(result, facts.eval_samples, f"test.{track}", summary_file)
+    check_selections(summary, rows, rule, same)
 
 
 def _check_classes(result: dict, samples: int, key: str, where: str) -> None:

@@ -63,6 +63,8 @@ def check_selections(summary: dict[str, Any], rows: list, rule: str,
         for track, result in entry["test"].items():
             same(f"selections.{name}.test_mean_l2.{track}", entry["test_mean_l2"].get(track),
                  round(result["mean_l2"], 6), f"selections.{name}.test.{track}.mean_l2 rounds to")
-    headline = summary["selections"][rule]
-    same(f"selections.{rule}.test", headline["test"], summary["test"],
-         f"loop.select is {rule}, whose tests summary.json's test holds as")
+    headline = summary["selections"][rule]["test"]
+    for track, result in summary["test"].items():
+        for key in sorted(result.keys() | headline[track].keys()):
+            same(f"selections.{rule}.test.{track}.{key}", headline[track].get(key),
+                 result.get(key), f"loop.select is {rule}, so it is test.{track}.{key}:")
