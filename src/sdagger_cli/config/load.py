@@ -233,20 +233,29 @@ def config_differences(before: dict, after: dict, ignore: tuple[str, ...] = ()) 
                   if k not in ignore and before.get(k, _ABSENT) != after.get(k, _ABSENT))
 
 
+def changed_keys(config: Config, saved: Path) -> list[str]:
+    """The dotted keys in which ``config`` differs from the saved config.yaml (none when there
+    is no file), less :data:`RUN_ONLY_KEYS`, sorted."""
+    import yaml
+
+    if not saved.exists():
+        return []
+    before = recorded_config(yaml.safe_load(saved.read_text()) or {})
+    return config_differences(before, recorded_config(config.to_dict()), ignore=RUN_ONLY_KEYS)
+
+
 def check_same_config(config: Config, saved: Path,
                       remedy: str = "resume with the same overrides or use --force") -> None:
     """A resumed (or, in compare, reused) run must go on with the configuration it started
     with, seed, ``train.threads`` and ``protocol_version`` included: the first key that
     differs from the saved config.yaml is named. Settings that change no metric
     (:data:`RUN_ONLY_KEYS`, the tracker) may differ."""
-    import yaml
-
-    if not saved.exists():
-        return
-    before = recorded_config(yaml.safe_load(saved.read_text()) or {})
-    now = recorded_config(config.to_dict())
-    changed = config_differences(before, now, ignore=RUN_ONLY_KEYS)
+    changed = changed_keys(config, saved)
     if changed:
+        import yaml
+
+        before = recorded_config(yaml.safe_load(saved.read_text()) or {})
+        now = recorded_config(config.to_dict())
         key = changed[0].rstrip(".")
         raise UserInputError(
             f"{saved}: made with a different config ({key}: {before.get(changed[0])!r} "

@@ -29,7 +29,7 @@ from sdagger_cli.algorithms.detector import (
     train_dedicated_detector,
 )
 from sdagger_cli.algorithms.rollout import collect, drive_alone
-from sdagger_cli.config.load import check_same_config, parse_params, save_config
+from sdagger_cli.config.load import changed_keys, check_same_config, parse_params, save_config
 from sdagger_cli.config.schema import Config, EnvConfig
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.data.store import Dataset
@@ -213,6 +213,8 @@ class _State:
 def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, run: RunDir,
                 resume: bool, force: bool, progress: bool) -> dict:
     if resume:
+        if run.finished and changed_keys(config, run.config) == ["loop.select"]:
+            _unfinish_to_reselect(config, run)
         check_same_config(config, run.config)
         if run.finished:
             return json.loads(run.summary.read_text())
@@ -236,6 +238,18 @@ def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, 
             return _finish(config, algorithm.name, seed, run, state, start, log, tracker)
         finally:
             tracker.close()
+
+
+def _unfinish_to_reselect(config: Config, run: RunDir) -> None:
+    """A finished run resumed with another ``loop.select`` only: selection is a choice among
+    the checkpoints made (runs.select), so the run is reopened (DONE removed first, then
+    config.yaml takes the new rule) and its resume, finding every iteration done, tests and
+    records again exactly as a run made with the new rule (the same streams), wall_s aside."""
+    with open(run.log, "a") as log_file:
+        log_file.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} reselecting with loop.select="
+                       f"{config.loop.select}\n")
+    run.done.unlink()
+    save_config(config, run.config)
 
 
 def _start(config, algorithm, seed, results: Path, run: RunDir, d0, validation_set, pi0,
