@@ -11,7 +11,7 @@ from sdagger_cli.errors import UserInputError
 from sdagger_cli.runs.loop import run_experiment
 from sdagger_cli.runs.records import IterationRow, read_iterations
 from sdagger_cli.runs.rundir import RunDir
-from sdagger_cli.runs.select import chosen, choices
+from sdagger_cli.runs.select import choices, chosen
 
 SMOKE = ["experiment=smoke", "loop.iterations=3"]
 
