@@ -274,3 +274,31 @@ def test_the_report_counts_the_own_drive_labels_among_the_queries(own_drive):
         row = next(r for r in csv.DictReader(handle) if r["algo"] == "safedagger")
     assert float(row["detector_labels_total"]) == N * L
     assert float(row["queries_total"]) == summary(run.path)["queries_total"]
+
+
+@pytest.mark.parametrize("cars, stride", [(4, 10), (4, 30), (3, 10), (1, 7), (4, 1)])
+def test_an_own_drive_labels_every_car_once_a_stride_of_its_steps(cars, stride):
+    """Labels come from every car, each car's a stride of its own steps apart, the cars'
+    phases staggered; the old count over all cars in order labelled only cars 0 and 2 of 4
+    at an even stride."""
+    from sdagger_cli.algorithms.base import Plan, StepView
+    from sdagger_cli.algorithms.detector import _LabelEveryKth, own_drive_steps
+    from sdagger_cli.config.load import load_config
+    from sdagger_cli.learning.policy import PolicyOutput
+
+    rule = _LabelEveryKth(load_config([f"loop.rollout_cars={cars}"]), stride)
+    output = PolicyOutput(np.zeros(1), np.zeros(1), np.full((1, 7), 1 / 7))
+    fleet = [object() for _ in range(cars)]
+    queried: dict[int, list[int]] = {k: [] for k in range(cars)}
+    rounds = 5 * stride
+    for r in range(rounds):  # the rollout's order: car 0, 1, ... each round
+        for k, car in enumerate(fleet):
+            step = StepView(output, None, np.random.default_rng(0), car)
+            if rule.decide(step, Plan()).query:
+                queried[k].append(r)
+    assert all(queried.values())
+    for steps in queried.values():
+        assert np.all(np.diff(steps) == stride) and steps[0] < stride
+    assert len({steps[0] for steps in queried.values()}) == min(cars, stride)
+    labels = sum(map(len, queried.values()))
+    assert labels * stride <= own_drive_steps(labels, stride, cars)

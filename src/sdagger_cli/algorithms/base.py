@@ -81,6 +81,12 @@ class StepView:
         self._watched = False
 
     @property
+    def car_id(self) -> int:
+        """Which car this step is: a key that is the same for all of one car's steps in a
+        rollout (restarts included)."""
+        return id(self._car)
+
+    @property
     def predicted_class(self) -> int:
         """The classifier's class, decided as the paper makes its labels: first safe or not
         (P(safe) >= 0.5, Eq. l2_norm_metric), then, if unsafe, the likeliest unsafe class."""

@@ -57,30 +57,43 @@ from sdagger_cli.sim.expert import Expert
 
 
 class _LabelEveryKth(Algorithm):
-    """The learner drives alone; every ``stride``-th car-step (over all cars, in the rollout's
-    order) is queried: an own drive's labels."""
+    """The learner drives alone; each car is queried every ``stride``-th of its own steps, the
+    cars' phases staggered by stride / cars, so that the labels come from every car and spread
+    along the track: an own drive's labels. (A count over all cars in the rollout's order
+    would, with 4 cars and an even stride, only ever label cars 0 and 2.)"""
 
     name = "own_drive"
 
     def __init__(self, config: Config, stride: int):
         super().__init__(config, EmptyParams())
-        self.stride, self.steps = stride, 0
+        self.stride, self.cars = stride, config.loop.rollout_cars
+        self._steps: dict[int, int] = {}  # per car (by identity): its steps so far, phased
 
     def decide(self, step: StepView, plan: Plan) -> Decision:
-        query = self.steps % self.stride == 0
-        self.steps += 1
+        car = step.car_id
+        if car not in self._steps:
+            self._steps[car] = -(len(self._steps) * self.stride // self.cars)
+        query = self._steps[car] % self.stride == 0
+        self._steps[car] += 1
         return Decision(expert_drives=False, query=query)
+
+
+def own_drive_steps(labels: int, stride: int, cars: int) -> int:
+    """The car-steps :func:`label_own_drive` may drive: every car queried once in ``stride``
+    of its steps after a phase below ``stride``, so ``labels`` labels take at most
+    labels * stride + cars * stride car-steps."""
+    return (labels + cars) * stride
 
 
 def label_own_drive(learner: Policy, env: TrackEnv, expert: Expert, config: Config,
                     rng: np.random.Generator, labels: int, stride: int = 1) -> Samples:
     """``labels`` front-camera samples of the states ``learner`` drives to alone on ``env``'s
-    track (``loop.rollout_cars`` cars, ``labels * stride`` car-steps), one in every ``stride``
-    car-steps, each labelled by ``expert``."""
+    track (``loop.rollout_cars`` cars), each car labelled once in every ``stride`` of its
+    steps (:class:`_LabelEveryKth`), each label the expert's."""
     front = dataclasses.replace(config, loop=dataclasses.replace(config.loop,
                                                                  query_cameras=["front"]))
     samples, _ = collect(_LabelEveryKth(front, stride), Plan(), env, learner, expert, labels,
-                         rng, labels * stride)
+                         rng, own_drive_steps(labels, stride, config.loop.rollout_cars))
     return samples
 
 

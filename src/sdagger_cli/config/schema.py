@@ -302,6 +302,10 @@ class EnvConfig:
         check_ranges("env", self)
         cameras_subset("env.cameras", self.cameras, allow_empty=True)
         unique("env.cameras", self.cameras)
+        if self.max_seconds < self.dt:
+            raise UserInputError(f"config: env.max_seconds ({self.max_seconds}) is below one "
+                                 f"step (env.dt = {self.dt}): every episode would end before "
+                                 "its first step")
 
 
 @dataclass
@@ -348,6 +352,10 @@ class DataConfig:
                                  f"got {self.side_camera_labels!r}")
         if self.start_speed_min > self.start_speed_max:
             raise UserInputError("config: data.start_speed_min must not exceed start_speed_max")
+        if self.record_every > self.episode_steps:
+            raise UserInputError(f"config: data.record_every ({self.record_every}) exceeds "
+                                 f"data.episode_steps ({self.episode_steps}): every episode "
+                                 "would record only its first state")
 
 
 @dataclass
