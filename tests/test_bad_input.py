@@ -261,7 +261,7 @@ CASES = [
     ("track_unknown_name", ["drive", "--track", "nosuch"], ["unknown track 'nosuch'"]),
     # --- configs and overrides
     ("preset_unknown", ["run", "--algo", "dagger", *R, "experiment=nosuchpreset"],
-     ["experiment/nosuchpreset", "available: default, demo, paper, smoke"]),
+     ["experiment/nosuchpreset", "available: default, demo, paper, paper_v2, smoke"]),
     ("group_option_unknown", ["drive", "train=nosuch"],
      ["train/nosuch", "available: default, paper"]),
     ("override_bare_equals", ["run", "--algo", "bc", *R, "="], ["'='", "no key"]),

@@ -26,6 +26,9 @@ ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 RESULTS_DOC = (ROOT / "docs" / "results.md").read_text()
 FINAL = ("results/paper", "results/calibrated/paper")
+# The protocol version each final study was made under (docs/CHANGELOG.md): protocol 3 moved
+# the metrics, so these stay version 2's records until a v3 study replaces them.
+FINAL_VERSION = {"results/paper": 2, "results/calibrated/paper": 2}
 """The final study's folders (protocol version 2, issue 26) that hold committed seeds."""
 V1 = ("results/v1/paper", "results/v1/calibrated/paper")
 """The version-1 study, kept as committed (moved from results/paper and results/calibrated)."""
@@ -96,7 +99,7 @@ def test_the_version_1_records_hold_all_eight_algorithms(study):
 @pytest.mark.parametrize("folder", FINAL)
 def test_the_final_study_holds_every_algorithm_on_one_grid_of_seeds(committed, folder):
     """Seed by seed (scripts/publish_study.py): every committed seed has all its algorithms,
-    seeds 0..n-1, one protocol version, the current one."""
+    seeds 0..n-1, one protocol version, the one it is declared to be made under."""
     runs, missing = discover_runs(committed / folder)
     assert not missing, missing
     algos = EIGHT if folder == "results/paper" else FIVE
@@ -105,7 +108,8 @@ def test_the_final_study_holds_every_algorithm_on_one_grid_of_seeds(committed, f
     assert all(seeds[a] == list(range(len(seeds[algos[0]]))) for a in algos), seeds
     versions = {yaml.safe_load(run.run_dir.config.read_text())["protocol_version"]
                 for algo_runs in runs.values() for run in algo_runs}
-    assert versions == {PROTOCOL_VERSION}
+    assert versions == {FINAL_VERSION[folder]}
+    assert FINAL_VERSION[folder] <= PROTOCOL_VERSION
 
 
 @pytest.mark.parametrize("folder", STUDIES)

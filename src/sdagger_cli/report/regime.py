@@ -4,7 +4,7 @@ A *cell* is one results folder made with one DAgger setting (a beta schedule, a 
 holding ``dagger`` and, where it was run there, ``bc``; a cell without BC takes the runs of
 the ``bc`` cell given (BC has no beta, so its runs are the same whichever cell asks: the same
 seed, config and shared start). Selection costs no rerun: every run of protocol 3 tests the
-pi_i of each rule of runs.select (summary.json's ``selections``), so each cell is read under
+pi_i of each rule of runs.select (the summary's ``selections``), so each cell is read under
 each rule, BC under the same rule.
 
 Per (cell, rule), over the seeds both algorithms finished, paired by seed: the test-track l2
@@ -28,10 +28,10 @@ from sdagger_cli.report.claims import any_of, by_seed, paired_by_seed
 from sdagger_cli.report.fmt import fmt_ci
 from sdagger_cli.report.read import Run
 from sdagger_cli.report.stats import mean_ci
-from sdagger_cli.runs.select import RULE_WORDS
+from sdagger_cli.runs.records import SELECTIONS
 
 NAN = float("nan")
-RULES = tuple(RULE_WORDS)
+RULES = SELECTIONS
 
 
 def selected_mean(rule: str, key: str) -> Callable[[Run], float]:
@@ -97,7 +97,7 @@ def regime_markdown(rows: list[dict]) -> str:
 
 def iteration_differences(dagger: list[Run], bc: list[Run],
                           column: str = "eval_mean_l2") -> dict[int, list[float]]:
-    """Per iteration 0..N, DAgger - BC of iterations.csv's ``column`` (pi_i on the train
+    """Per iteration 0..N, DAgger - BC of the iteration rows' ``column`` (pi_i on the train
     track), paired by seed."""
     out: dict[int, list[float]] = {}
     iterations = sorted({i for run in dagger for i in run.frame.index})

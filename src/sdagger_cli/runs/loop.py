@@ -9,7 +9,9 @@
 Everything is written into one RunDir (runs.rundir): a row of iterations.csv is the commit
 point of its iteration, and DONE is written last. A killed run resumes from its last
 completed iteration with the same results, since every draw comes from a named seed stream
-(runs.seeds).
+(runs.seeds), with one exception: ThriftyDAgger's Q_risk buffer of interactive transitions
+is not stored with the run, so a resumed ThriftyDAgger run's later rows can differ from an
+uninterrupted run's (docs/robustness.md).
 """
 
 from __future__ import annotations
