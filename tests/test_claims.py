@@ -35,10 +35,14 @@ ITERATIONS = 10
 STRESS = ("stress_tight", "stress_narrow")
 
 
-def _run(algo: str, seed: int, eval_l2=(0.5,), weakness=None, tests=None, offroad=None) -> Run:
+def _run(algo: str, seed: int, eval_l2=(0.5,), weakness=None, tests=None, offroad=None,
+         test_offroad=None) -> Run:
     rows = [IterationRow(iteration=i, eval_mean_l2=float(v), weakness=dict(weakness or {}))
             for i, v in enumerate(eval_l2)]
     summary = {"test_mean_l2": dict(tests or {})}
+    if test_offroad is not None:
+        summary["test"] = {t: {"mean_l2": l2, "offroad_per_km": float(test_offroad)}
+                           for t, l2 in (tests or {}).items()}
     if offroad is not None:
         summary["stress"] = {t: {"offroad_per_km": float(offroad), "mean_l2": 1.0,
                                  "mean_abs_lateral_m": 0.2, "full_lap_share": 0.0}
@@ -278,23 +282,27 @@ def test_claims_table_has_the_stress_row():
 # ------------------------------------------------------------------ the premise: DAgger beats BC
 
 
-def _premise_runs(dagger_shift: float, seeds: int = 4, noise: float = 0.05):
-    """DAgger and BC per seed: test-track l2 (two tracks) and stress off-road/km with a shared
-    seed effect; ``dagger_shift`` moves DAgger's l2 and off-road."""
+def _premise_runs(dagger_shift: float, seeds: int = 4, noise: float = 0.05,
+                  l2_shift: float | None = None):
+    """DAgger and BC per seed: test-track l2 (two tracks) and test-track off-road/km with a
+    shared seed effect; ``dagger_shift`` moves DAgger's off-road and (unless ``l2_shift``
+    says otherwise) its l2. The stress suite's off-road rate moves the other way, which the
+    premise must not read."""
     rng = np.random.default_rng(5)
     runs = {"dagger": [], "bc": []}
     for s in range(seeds):
         base = rng.normal(0.5, 0.1)
         for algo in runs:
             shift = dagger_shift if algo == "dagger" else 0.0
-            l2 = base + shift + noise * rng.normal()
+            l2 = base + (shift if l2_shift is None else l2_shift * (algo == "dagger"))
+            l2 += noise * rng.normal()
+            off = max(0.0, 8 * base + 10 * shift + 10 * noise * rng.normal())
             runs[algo].append(_run(algo, s, tests={"test1": l2, "test2": l2 + 0.2},
-                                   offroad=max(0.0, 8 * base + 10 * shift
-                                               + 10 * noise * rng.normal())))
+                                   test_offroad=off, offroad=max(0.0, 8 * base - 10 * shift)))
     return runs
 
 
-def test_the_premise_is_read_on_test_l2_or_stress_offroad_and_in_the_claims_table():
+def test_the_premise_is_read_on_test_l2_or_test_offroad_and_in_the_claims_table():
     from sdagger_cli.report.claims import PREMISE_CLAIM, premise_claim
 
     better = _premise_runs(-0.3)
@@ -302,6 +310,9 @@ def test_the_premise_is_read_on_test_l2_or_stress_offroad_and_in_the_claims_tabl
     assert reading.verdict == "supported" and reading.n == 4 and "Holm over 2" in reading.shown
     worse = _premise_runs(0.3)
     assert premise_claim(worse["dagger"], worse["bc"]).verdict == "not supported"
+    offroad_only = _premise_runs(-0.3, l2_shift=0.0)  # the l2 alike, off-road lower
+    reading = premise_claim(offroad_only["dagger"], offroad_only["bc"])
+    assert reading.verdict == "supported" and "test-track off-road/km" in reading.shown
     alike = _premise_runs(0.0, noise=0.0)
     assert premise_claim(alike["dagger"], alike["bc"]).verdict == "inconclusive at 4 seeds"
     one = premise_claim(better["dagger"][:1], better["bc"][:1])
@@ -324,3 +335,36 @@ def test_the_premise_is_calibrated_when_dagger_and_bc_are_alike():
 
     against, supported = _null_rate(study)
     assert against <= 0.05 * STUDIES and supported <= 0.05 * STUDIES
+
+
+# ------------------------------------------------------------------ one family, one rule
+
+
+def test_the_claims_and_the_paired_table_give_one_verdict_for_selective_against_safedagger():
+    """Over studies of 3 to 8 seeds, with Selective shifted against SafeDAgger by nothing, a
+    little or a lot on each track (and two more algorithms beside them), the claims table's
+    verdict per track is the paired table's for the same comparison; the studies reach every
+    verdict, so a rule that differed would show."""
+    from sdagger_cli.report.paired import paired_table
+
+    rng = np.random.default_rng(11)
+    words = {"Selective lower": "supported", "Selective higher": "not supported"}
+    seen = set()
+    for _ in range(60):
+        seeds = int(rng.integers(3, 9))
+        shifts = rng.choice([-0.3, -0.08, 0.0, 0.08, 0.3], size=2)
+        runs = {algo: [] for algo in ("selective", "safedagger", "dagger", "bc")}
+        for s in range(seeds):
+            base = rng.normal(0.5, 0.1, size=2)
+            for algo in runs:
+                shift = shifts if algo == "selective" else 0.0
+                l2 = base + shift + rng.normal(0, 0.08, size=2)
+                runs[algo].append(_run(algo, s, tests={"test1": l2[0], "test2": l2[1]}))
+        claims = {row["claim"]: row["verdict"] for _, row in claims_table(runs).data.iterrows()}
+        table = paired_table(runs).data
+        for track in ("test1", "test2"):
+            row = table[(table["track"] == track) & (table["algo"] == "safedagger")].iloc[0]
+            claim = claims[f"Selective's {track} l2 below SafeDAgger's"]
+            assert claim == words.get(row["verdict"], row["verdict"]), (track, claim, row)
+            seen.add(claim.split(" at ")[0])
+    assert seen == {"supported", "not supported", "inconclusive"}

@@ -952,6 +952,30 @@ def test_the_iqm_interval_resamples_seeds_within_each_track():
     assert point == pytest.approx(0.45) and math.isnan(low) and math.isnan(high)  # 2 seeds
 
 
+def test_the_aggregate_is_normalised_by_bc_so_a_hard_track_does_not_decide_it():
+    """test2 scores ten times the others. DAgger is 20% below BC on test1 and test3 and 10%
+    above it on test2: the raw mean follows test2 (DAgger higher), the normalised IQM does
+    not (the ratios 0.8 x 8 and 1.1 x 4 keep 0.8 x 5 and 1.1 once: 0.85)."""
+    from sdagger_cli.report.aggregate import aggregate_table
+
+    bc, dagger = {"test1": 0.5, "test2": 5.0, "test3": 0.5}, {"test1": 0.4, "test2": 5.5,
+                                                              "test3": 0.4}
+    runs = {"dagger": [_run_with_tests("dagger", s, dagger) for s in range(4)],
+            "bc": [_run_with_tests("bc", s, bc) for s in range(4)]}
+    table = aggregate_table(runs)
+    rows = {row["algo"]: row for _, row in table.data.iterrows()}
+    assert float(rows["dagger"]["mean"]) > float(rows["bc"]["mean"])  # raw: test2 decides
+    assert float(rows["dagger"]["iqm"]) == pytest.approx(0.85)
+    assert float(rows["bc"]["iqm"]) == 1.0 and rows["bc"]["iqm_low"] == ""
+    assert 0.8 <= float(rows["dagger"]["iqm_low"]) <= 0.85 <= float(rows["dagger"]["iqm_high"])
+    assert "IQM l2 / BC" in table.shown.columns
+    column = list(table.shown.columns).index("IQM l2 / BC")
+    assert [table.bold[k, column] for k in range(2)] == [True, False]
+    # a seed BC lacks drops out of the other algorithm's scores
+    runs["bc"] = runs["bc"][:3]
+    assert aggregate_table(runs).data.iloc[0]["scores"] == "9"
+
+
 def test_aggregate_table_has_one_row_per_algorithm_with_all_its_scores(report):
     root, truth, _ = report
     rows = read_csv(root / "report" / "aggregate_table.csv")

@@ -31,7 +31,8 @@ The readings, as the paper's own tables support them; each function's docstring 
 null:
 
 1. :func:`track_claims`: Selective's test-track l2 below SafeDAgger's (table "Mean
-   l2-Norm on Unseen Test Track"), per track.
+   l2-Norm on Unseen Test Track"), per track; one family with Holm over the tracks, the
+   paired table's rule for the same comparisons (report.paired), so the tables agree.
 2. :func:`all_iterations_claim`: Selective better than SafeDAgger "in all iterations" (the
    convergence figure), train-track eval l2 of iterations 1..N.
 3. :func:`straight_weakness_claim`: LS and HS have the lowest weakness (table "Coefficient
@@ -55,7 +56,7 @@ import numpy as np
 
 from sdagger_cli.report.fmt import fmt_ci
 from sdagger_cli.report.names import display_name
-from sdagger_cli.report.paired import mean_test_l2, paired
+from sdagger_cli.report.paired import family_verdicts, mean_test, mean_test_l2, paired
 from sdagger_cli.report.read import Run
 from sdagger_cli.report.stats import (
     NAN,
@@ -138,14 +139,23 @@ def paired_by_seed(ours: dict[int, float], theirs: dict[int, float]) -> list[flo
     return [ours[s] - theirs[s] for s in sorted(ours.keys() & theirs.keys())]
 
 
+TRACK_VERDICTS = {"Selective lower": "supported", "Selective higher": "not supported"}
+"""The paired table's words for the paper's family, as the claims table says them."""
+
+
 def track_claims(selective: list[Run], safedagger: list[Run]) -> dict[str, Reading]:
-    """Per test track, Selective - SafeDAgger test-track l2, paired (:mod:`.paired`),
-    claimed below zero. Null: the paired difference has mean zero on that track."""
+    """Per test track, Selective - SafeDAgger test-track l2, paired, claimed below zero: the
+    paper's family of the paired table, read by its rule (Holm over the tracks; report.paired),
+    so both tables give one verdict. Null: the paired difference has mean zero on every
+    track."""
     tracks = sorted({t for run in selective for t in run.summary["test_mean_l2"]})
+    results = [paired(selective, safedagger, track) for track in tracks]
     readings = {}
-    for track in tracks:
-        result = paired(selective, safedagger, track)
-        readings[track] = single(result.differences, -1)
+    for track, result, (holm_p, words) in zip(tracks, results, family_verdicts(results),
+                                              strict=True):
+        shown = f"Holm p {holm_p:.3f} over {len(tracks)} tracks" if math.isfinite(holm_p) else ""
+        readings[track] = Reading(TRACK_VERDICTS.get(words, words), result.mean,
+                                  result.half_width, result.n, shown)
     return readings
 
 
@@ -268,13 +278,15 @@ def any_of(comparisons: Sequence[Sequence[float]], side: int,
 
 
 def premise_claim(dagger: list[Run], bc: list[Run]) -> Reading:
-    """DAgger - BC per seed, paired, claimed below zero on the test-track l2 (mean over the
-    test tracks) or on the stress suite's off-road events per km (:func:`any_of` over the
-    two that the runs have). Null: both paired differences have mean zero (interaction
-    repairs nothing that BC's expert data lack)."""
+    """DAgger - BC per seed, paired, claimed below zero on the test-track l2 or on the
+    test-track off-road events per km (each the mean over the test tracks; :func:`any_of`
+    over the two that the runs have, Holm within the pair). Null: both paired differences
+    have mean zero (interaction repairs nothing that BC's expert data lack). The stress
+    suite's off-road rate is the stress claim's (before this change, docs/CHANGELOG.md, the
+    premise read it in place of the test tracks')."""
     comparisons, labels = [], []
     for label, value in (("test-track l2", mean_test_l2),
-                         ("stress off-road/km", lambda r: run_value(r, ALL, "offroad_per_km"))):
+                         ("test-track off-road/km", mean_test("offroad_per_km"))):
         d = paired_by_seed(by_seed(dagger, value), by_seed(bc, value))
         if d:
             comparisons.append(d)
@@ -316,7 +328,7 @@ def claims_table(runs: dict[str, list[Run]]) -> Table:
                      "turn classes' share of Selective's queries - 2/3",
                      turn_share_claim(selective)))
     if all(algo in runs for algo in BASELINES):
-        rows.append((PREMISE_CLAIM, "DAgger - BC, paired, test-track l2 or stress off-road/km",
+        rows.append((PREMISE_CLAIM, "DAgger - BC, paired, test-track l2 or off-road/km",
                      premise_claim(runs["dagger"], runs["bc"])))
     if has_stress(runs) and interactive(runs):
         rows.append((STRESS_CLAIM, "interactive - BC or DAgger off-road/km, paired",
@@ -338,7 +350,9 @@ def claims_table(runs: dict[str, list[Run]]) -> Table:
     notes = ["Each claim of the paper (and ours on the stress suite) from per-seed numbers, "
              "paired by seed. supported: the data show it at the 5% level (2.5% a side); "
              "not supported: they show the opposite; inconclusive otherwise (always at one "
-             "seed). A claim about one difference reads its 95% t-interval; a claim about "
+             "seed). Selective − SafeDAgger per track is one family, Holm over the tracks, as "
+             "in the paired table; another claim about one difference reads its 95% "
+             "t-interval; a claim about "
              "every one of several comparisons (iterations, class pairs, algorithm pairs) "
              "is supported when every comparison's 95% interval is on its side and not "
              "supported when one is on the other after Holm's correction; the interval shown "

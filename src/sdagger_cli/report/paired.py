@@ -10,13 +10,16 @@ seeds both algorithms finished: the mean difference with its two-sided 95% Stude
 the differences are roughly normal) and the Wilcoxon signed-rank test (scipy.stats.wilcoxon,
 which does not).
 
-The table is one family of comparisons (every track x algorithm), so a verdict is read from
-the paired t-test's p after Holm's step-down correction over the family (stats.holm): "Selective
-lower/higher" needs a Holm-adjusted p below 0.05, which implies that the unadjusted 95%
-interval, printed beside it, excludes zero. Null: every comparison's mean difference is zero;
-then the chance that any row of the table gets a verdict is at most 5%, where reading each
-unadjusted interval of 18 alike comparisons gave one in 108 of 200 simulated studies (the
-calibration test). Otherwise the verdict reads "inconclusive at n seeds".
+The table holds two pre-declared families (:data:`PAPER_FAMILY`): the paper's claim, Selective
+against SafeDAgger on each track, and Selective against every other algorithm on each track. A
+verdict is read from the paired t-test's p after Holm's step-down correction within its family
+(stats.holm): "Selective lower/higher" needs a Holm-adjusted p below 0.05, which implies that
+the unadjusted 95% interval, printed beside it, excludes zero. The claims table reads the
+paper's family with the same rule (report.claims.track_claims), so the two tables give one
+verdict for one comparison. Null: every comparison's mean difference is zero; then the chance
+that any row of a family gets a verdict is at most 5%, where reading each unadjusted interval
+of 18 alike comparisons gave one in 108 of 200 simulated studies (the calibration test).
+Otherwise the verdict reads "inconclusive at n seeds".
 """
 
 from __future__ import annotations
@@ -126,6 +129,23 @@ def _comparison_rows(rows: list[tuple[str, str, str, str, Paired]],
     return shown, data, bold
 
 
+PAPER_FAMILY = "safedagger"
+"""The algorithm whose rows against Selective are the paper's claim, a family of their own
+(one per track); every other algorithm's rows are the second family (module doc)."""
+
+
+def within_families(rows: list[tuple[str, Paired]]) -> list[tuple[float, str]]:
+    """(Holm p, verdict) of each (algorithm, comparison), Holm within the algorithm's family
+    (:data:`PAPER_FAMILY`'s rows, or every other row), in the rows' order."""
+    out: list[tuple[float, str] | None] = [None] * len(rows)
+    for in_paper in (True, False):
+        members = [k for k, (algo, _) in enumerate(rows) if (algo == PAPER_FAMILY) == in_paper]
+        for k, reading in zip(members, family_verdicts([rows[k][1] for k in members]),
+                              strict=True):
+            out[k] = reading
+    return out  # type: ignore[return-value]
+
+
 def paired_table(runs: dict[str, list[Run]]) -> Table:
     """Per test track and algorithm: Selective minus it, paired over seeds (module doc)."""
     tracks = sorted({t for run in runs[REFERENCE] for t in run.summary["test_mean_l2"]})
@@ -136,7 +156,7 @@ def paired_table(runs: dict[str, list[Run]]) -> Table:
                   "wilcoxon_p", "verdict"]
     rows = [(track, position, algo, paired(runs[REFERENCE], runs[algo], track))
             for track in tracks for position, algo in enumerate(others)]
-    verdicts = family_verdicts([result for *_, result in rows])
+    verdicts = within_families([(algo, result) for _, _, algo, result in rows])
     shown, data, bold = _comparison_rows(
         [(track if position == 0 else "", display_name(algo), track, algo, result)
          for track, position, algo, result in rows], verdicts)
@@ -145,8 +165,10 @@ def paired_table(runs: dict[str, list[Run]]) -> Table:
         f"mean l2, {display_name(REFERENCE)} minus the algorithm (negative: "
         f"{display_name(REFERENCE)} is closer to the expert); mean ± half-width of the 95% "
         "t-interval, the paired t-test (assumes roughly normal differences) and the Wilcoxon "
-        "signed-rank test (scipy.stats), two-sided. The table is one family: a verdict (bold) "
-        "needs the paired t p after Holm's correction over every row (Holm p) below 0.05; "
+        "signed-rank test (scipy.stats), two-sided. Two families: the rows against "
+        f"{display_name(PAPER_FAMILY)} (the paper's claim, read the same way in the claims "
+        "table) and the rows against every other algorithm; a verdict (bold) needs the "
+        "paired t p after Holm's correction within its family (Holm p) below 0.05; "
         "otherwise it is inconclusive at that many seeds. The intervals are per comparison, "
         "not adjusted.",
     ]
@@ -165,6 +187,18 @@ def mean_test_l2(run: Run) -> float:
     """The run's test-track l2, mean over its test tracks (NaN without any)."""
     values = [v for v in run.summary["test_mean_l2"].values() if math.isfinite(v)]
     return float(np.mean(values)) if values else NAN
+
+
+def mean_test(key: str):
+    """A run's test evaluations' ``key`` (e.g. ``offroad_per_km``), mean over its test tracks
+    (NaN without any, or where a track lacks it)."""
+    def value(run: Run) -> float:
+        results = (run.summary.get("test") or {}).values()
+        values = [result.get(key) for result in results]
+        if not values or any(v is None or not math.isfinite(v) for v in values):
+            return NAN
+        return float(np.mean(values))
+    return value
 
 
 def has_beyond(runs: dict[str, list[Run]]) -> bool:

@@ -89,8 +89,9 @@ def results_block(runs: dict[str, list[Run]], folder: str,
              "seeds; the paper's values beside):", "",
              table("test_tracks_table", unseen_tracks_table),
              "**Aggregated over seeds and tracks** (`aggregate_table`: the interquartile mean "
-             "of every (seed, track) score, 95% stratified-bootstrap interval; lowest in bold "
-             "among the algorithms with the most seeds):", "",
+             "of every (seed, track) score divided by the same seed's BC score on that track, "
+             "95% stratified-bootstrap interval; lowest in bold among the algorithms with the "
+             "most seeds):", "",
              table("aggregate_table", aggregate_table)]
     if has_claims(runs):
         lines += ["**The paper's claims, measured** (`claims_table`: a verdict only when "
@@ -125,9 +126,11 @@ def headline_block(runs: dict[str, list[Run]], folder: str,
     built = dict(tables or {})
     aggregate = built["aggregate_table"] if "aggregate_table" in built else (
         aggregate_table(runs))
+    scale = (" divided by the same seed's BC score on that track (below 1: closer to the "
+             "expert than BC)" if "bc" in runs else "")
     lines = [f"Mean l2 on the unseen test tracks (`{folder}/`): the interquartile mean of every "
-             "(seed, track) score, with its 95% stratified-bootstrap interval; lowest in "
-             "bold:", "", aggregate.pipe_table()]
+             f"(seed, track) score{scale}, with its 95% stratified-bootstrap interval, and the "
+             "raw mean; lowest in bold:", "", aggregate.pipe_table()]
     if has_claims(runs):
         claims = built["claims_table"] if "claims_table" in built else claims_table(runs)
         kept = [list(claims.shown.columns).index(name) for name in CLAIM_COLUMNS]
