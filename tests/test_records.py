@@ -24,11 +24,13 @@ import pytest
 import yaml
 
 from conftest import call_main
+from sdagger_cli.algorithms import available
 from sdagger_cli.config.schema import PROTOCOL_VERSION
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import TEMP_NAME, atomic_write, atomic_write_text
 from sdagger_cli.report.build import write_report
 from sdagger_cli.runs import records
+from sdagger_cli.runs.records import IterationRow
 from sdagger_cli.runs.rundir import RunDir
 from test_report import write_run, write_states
 
@@ -497,3 +499,35 @@ def test_write_states_helper_keeps_the_row_consistent(valid, tmp_path):
     write_states(run, 1, np.zeros(n), np.zeros(n), np.arange(n) % 4 == 0)
     assert records.read_iterations(run.iterations)[1].eval_unsafe_share == 0.25
     assert write_report(root, progress=False, tables_only=True).complete  # read_run checks states
+
+
+def _row_with_takeovers(takeovers: dict[str, int]) -> IterationRow:
+    from sdagger_cli.algorithms.rollout import CollectStats
+    from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
+
+    per_class = {name: {"weakness": 0.1, "mean_l2": 0.2} for name in CLASS_NAMES}
+    assert set(UNSAFE_CLASS_NAMES) <= set(per_class)
+    validation = {"per_class": per_class, "mean_l2": 0.2, "unsafe_share": 0.1}
+    evaluation = {"mean_l2": 0.3, "l2_steering": 0.1, "l2_speed": 0.2, "mean_speed_ms": 10.0,
+                  "offroad_per_km": 0.0, "mean_abs_lateral_m": 0.1, "distance_m": 100.0,
+                  "unsafe_share": 0.1,
+                  "detector": {"precision": 0.5, "recall": 0.5, "auroc": 0.5}}
+    stats = CollectStats(queries=320, takeovers_by_rule=dict(takeovers))
+    return IterationRow.build(1, stats, {}, validation, evaluation, 3120, 1.0)
+
+
+@pytest.mark.parametrize("algo", available())
+def test_every_take_over_rule_of_every_algorithm_reaches_its_column(algo):
+    """Each rule an algorithm declares (Algorithm.rules) is counted in iterations.csv's
+    takeovers_<rule> (LazyDAgger's classifier among them), and a rule without a column is
+    refused when the row is built, not dropped."""
+    from sdagger_cli.algorithms import get_algorithm
+
+    rules = get_algorithm(algo).rules
+    counts = {rule: 7 + k for k, rule in enumerate(rules)}
+    flat = _row_with_takeovers(counts).flat()
+    assert {rule: flat[f"takeovers_{rule}"] for rule in rules} == counts
+    others = [c for c in flat if c.startswith("takeovers_") and c[10:] not in rules]
+    assert all(flat[c] is None for c in others)
+    with pytest.raises(ValueError, match="no column takeovers_undeclared"):
+        _row_with_takeovers({"undeclared": 1})

@@ -27,7 +27,8 @@ def recorded(preset: str, algo: str) -> dict:
 
 
 NEW_COLUMNS = {"handback_threshold", "risk_threshold", "risk_failures", "takeovers_novelty",
-               "takeovers_risk", "takeovers_margin", "takeovers_heading", "handbacks"}
+               "takeovers_risk", "takeovers_margin", "takeovers_heading", "takeovers_classifier",
+               "handbacks"}
 """Columns added after the fixtures were recorded, for algorithms these five do not hold:
 empty in every row of theirs."""
 

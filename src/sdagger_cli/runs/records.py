@@ -46,6 +46,8 @@ from sdagger_cli.io import atomic_write_json, atomic_write_text, read_bounded
 from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
 
 REQUIRED_COLUMNS = ("iteration", "queries")
+TAKEOVER_PREFIX = "takeovers_"
+"""An algorithm's take-over rule ``r`` (Algorithm.rules) is counted in column takeovers_r."""
 """What a file must hold to be read at all; any other column may be absent (None)."""
 MAX_RECORD_BYTES = 16 << 20
 """An iterations.csv or summary.json is a few KiB; one over 16 MiB is refused unread."""
@@ -165,6 +167,8 @@ class IterationRow:
     """HG-DAgger: take-overs this round because the car came too near the road edge."""
     takeovers_heading: int | None = _value("int")
     """HG-DAgger: take-overs this round because the car's course reaches the edge soon."""
+    takeovers_classifier: int | None = _value("int")
+    """LazyDAgger: take-overs this round by its discrepancy classifier (the class head)."""
     handbacks: int | None = _value("int")
     """Gated algorithms: steps at which the expert handed the car back this round."""
 
@@ -220,9 +224,12 @@ class IterationRow:
         row.capped = stats.capped
         row.query_unsafe_share = stats.query_unsafe_share
         row.steps_per_query = stats.steps_per_query
-        rules = stats.takeovers_by_rule
-        row.takeovers_novelty, row.takeovers_risk = rules.get("novelty"), rules.get("risk")
-        row.takeovers_margin, row.takeovers_heading = rules.get("margin"), rules.get("heading")
+        for rule, count in stats.takeovers_by_rule.items():
+            column = f"{TAKEOVER_PREFIX}{rule}"
+            if column not in COLUMN_KINDS:
+                raise ValueError(f"take-over rule {rule!r} has no column {column} in "
+                                 "IterationRow")
+            setattr(row, column, count)
         row.handbacks = stats.handbacks
         return row.rounded()
 
