@@ -606,9 +606,9 @@ def test_parse_params_rejects_unknown_keys_and_bad_values(algo, raw, message):
 
 
 def test_parse_params_reads_the_shipped_defaults():
-    for name in ALGOS:  # under a preset without algo_presets (smoke sets ThriftyDAgger's)
+    for name in ALGOS:  # under a preset without algo_presets (paper sets DAgger's beta)
         cls = get_algorithm(name)
-        params = params_of(cls, load_config(["experiment=paper"], algo=name).algo)
+        params = params_of(cls, load_config(["experiment=default"], algo=name).algo)
         assert params == params_of(cls, {})  # conf/algo/<name>.yaml = the dataclass defaults
     params = params_of(get_algorithm("ensembledagger"), {"members": 3, "discrepancy": True})
     assert params.members == 3 and params.discrepancy is True

@@ -63,3 +63,15 @@ def test_a_finished_run_reselected_equals_one_made_with_the_rule(tmp_path):
     with pytest.raises(UserInputError, match="made with a different config"):
         run_experiment(load_config([*SMOKE, "loop.select=closed_loop", "train.lr=0.01"],
                                    "dagger"), 0, tmp_path / "a", resume=True, progress=False)
+
+
+@pytest.mark.parametrize("preset, select, beta, noise, cars, last_batch", [
+    ("paper", "last", "indicator", 0.0, 16, "merge"),  # protocol 3, chosen by the regime study
+    ("paper_v2", "validation", "linear", 3.0, 4, "keep"),  # protocol 2's settings, named
+])
+def test_the_paper_presets_are_the_protocols_they_name(preset, select, beta, noise, cars,
+                                                       last_batch):
+    config = load_config([f"experiment={preset}"], algo="dagger")
+    assert (config.loop.select, config.algo["beta_schedule"], config.data.speed_noise,
+            config.eval.cars, config.train.last_batch) == (select, beta, noise, cars, last_batch)
+    assert load_config([f"experiment={preset}"], algo="bc").algo == {}  # DAgger's alone

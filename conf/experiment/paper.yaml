@@ -3,7 +3,10 @@
 # by the expert unperturbed ("D0 is collected by using pi*", data=expert_only), 10 x 320
 # queries, 10000 evaluation samples per iteration driven by 16 cars (625 steps each, so one
 # runaway car does not decide a seed), the three test tracks, and (ours, beyond the paper) the
-# stress suite of tracks/README.md. Protocol 2's settings are `experiment=paper_v2`.
+# stress suite of tracks/README.md. Chosen by the regime study (docs/results.md, "Protocol 3"):
+# DAgger's beta_i = I(i = 0), the learner alone after D0 (Ross et al. 2011's "often best in
+# practice"), and the last iterate pi_N tested (loop.select=last; every rule's pi_i is tested
+# and kept in summary.json's selections). Protocol 2's settings are `experiment=paper_v2`.
 defaults:
   - override /data: expert_only
 experiment: paper
@@ -12,8 +15,12 @@ data:
 loop:
   iterations: 10
   queries_per_iteration: 320
+  select: last
   test_tracks: [test1, test2, test3]
   stress_tracks: [stress_tight, stress_narrow, stress_chicane, stress_clockwise, stress_mix]
 eval:
   samples: 10000
   cars: 16
+algo_presets:
+  dagger:
+    beta_schedule: indicator
