@@ -66,7 +66,7 @@ def test_a_finished_run_reselected_equals_one_made_with_the_rule(tmp_path):
 
 
 @pytest.mark.parametrize("preset, select, beta, noise, cars, last_batch", [
-    ("paper", "last", "indicator", 0.0, 16, "merge"),  # protocol 3, chosen by the regime study
+    ("paper", "validation", "indicator", 0.0, 16, "merge"),  # protocol 3: the paper's selection
     ("paper_v2", "validation", "linear", 3.0, 4, "keep"),  # protocol 2's settings, named
 ])
 def test_the_paper_presets_are_the_protocols_they_name(preset, select, beta, noise, cars,

@@ -3,10 +3,12 @@
 # by the expert unperturbed ("D0 is collected by using pi*", data=expert_only), 10 x 320
 # queries, 10000 evaluation samples per iteration driven by 16 cars (625 steps each, so one
 # runaway car does not decide a seed), the three test tracks, and (ours, beyond the paper) the
-# stress suite of tracks/README.md. Chosen by the regime study (docs/results.md, "Protocol 3"):
-# DAgger's beta_i = I(i = 0), the learner alone after D0 (Ross et al. 2011's "often best in
-# practice"), and the last iterate pi_N tested (loop.select=last; every rule's pi_i is tested
-# and kept in summary.json's selections). Protocol 2's settings are `experiment=paper_v2`.
+# stress suite of tracks/README.md. The paper returns "the best pi_i over the validation set"
+# (Algorithm 1), so loop.select stays `validation`; `loop.select=last` and `closed_loop` are
+# named variants, and every run tests all three (summary.json's selections). The paper does
+# not say how its DAgger baseline mixes, so DAgger takes the schedule the regime study
+# measured best with Ross et al. 2011's "often best in practice": beta_i = I(i = 0), the
+# learner alone after D0 (docs/results.md, "Protocol 3"). Protocol 2: `experiment=paper_v2`.
 defaults:
   - override /data: expert_only
 experiment: paper
@@ -15,7 +17,6 @@ data:
 loop:
   iterations: 10
   queries_per_iteration: 320
-  select: last
   test_tracks: [test1, test2, test3]
   stress_tracks: [stress_tight, stress_narrow, stress_chicane, stress_clockwise, stress_mix]
 eval:
