@@ -4,7 +4,8 @@ a bump at the iterations whose fitted samples are 32k + 4 (3, 8 and 10 at paper 
 the last update of every epoch taken on 4 samples (train.last_batch=keep).
 
     python3 scripts/remainder_bumps.py 'results/regime/off/paper/*/seed_*/iterations.csv' \\
-        'results/paper/*/seed_*/iterations.csv' 'results/regime3/[lie]*/paper/*/seed_*/iterations.csv'
+        'results/paper/*/seed_*/iterations.csv' \\
+        'results/regime3/[lie]*/paper/*/seed_*/iterations.csv'
 """
 
 from __future__ import annotations
