@@ -189,16 +189,19 @@ def mean_test_l2(run: Run) -> float:
     return float(np.mean(values)) if values else NAN
 
 
+def mean_over_tracks(tested: dict, key: str) -> float:
+    """``key`` of per-track evaluations (track -> result), mean over the tracks (NaN without
+    any, or where a track lacks it)."""
+    values = [result.get(key) for result in tested.values()]
+    if not values or any(v is None or not math.isfinite(v) for v in values):
+        return NAN
+    return float(np.mean(values))
+
+
 def mean_test(key: str):
     """A run's test evaluations' ``key`` (e.g. ``offroad_per_km``), mean over its test tracks
-    (NaN without any, or where a track lacks it)."""
-    def value(run: Run) -> float:
-        results = (run.summary.get("test") or {}).values()
-        values = [result.get(key) for result in results]
-        if not values or any(v is None or not math.isfinite(v) for v in values):
-            return NAN
-        return float(np.mean(values))
-    return value
+    (:func:`mean_over_tracks`)."""
+    return lambda run: mean_over_tracks(run.summary.get("test") or {}, key)
 
 
 def has_beyond(runs: dict[str, list[Run]]) -> bool:

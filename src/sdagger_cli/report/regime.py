@@ -18,7 +18,6 @@ chosen setting is confirmed on seeds of its own (docs/results.md).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
@@ -26,11 +25,11 @@ import numpy as np
 
 from sdagger_cli.report.claims import any_of, by_seed, paired_by_seed
 from sdagger_cli.report.fmt import fmt_ci
+from sdagger_cli.report.paired import mean_over_tracks
 from sdagger_cli.report.read import Run
-from sdagger_cli.report.stats import mean_ci
+from sdagger_cli.report.stats import NAN, mean_ci
 from sdagger_cli.runs.records import SELECTIONS
 
-NAN = float("nan")
 RULES = SELECTIONS
 
 
@@ -39,12 +38,7 @@ def selected_mean(rule: str, key: str) -> Callable[[Run], float]:
     tracks (NaN where the run has no selections, or a track lacks the key)."""
     def value(run: Run) -> float:
         entry = run.summary.get("selections", {}).get(rule)
-        if entry is None:
-            return NAN
-        values = [result.get(key) for result in entry["test"].values()]
-        if not values or any(v is None or not math.isfinite(v) for v in values):
-            return NAN
-        return float(np.mean(values))
+        return NAN if entry is None else mean_over_tracks(entry["test"], key)
     return value
 
 
