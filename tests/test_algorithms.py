@@ -11,7 +11,14 @@ import numpy as np
 import pytest
 
 import sdagger_cli.algorithms as algorithms
-from sdagger_cli.algorithms import available, get_algorithm, register, rollout, titles
+from sdagger_cli.algorithms import (
+    available,
+    control_algorithms,
+    get_algorithm,
+    register,
+    rollout,
+    titles,
+)
 from sdagger_cli.algorithms.base import (
     Algorithm,
     Decision,
@@ -31,8 +38,8 @@ from sdagger_cli.sim.expert import Expert
 from sdagger_cli.sim.fleet import make_env
 
 ALGOS = ["selective", "safedagger", "ensembledagger", "dagger", "bc", "hgdagger", "lazydagger",
-         "thriftydagger"]
-"""The registry's order: the paper's five, then the three beyond it."""
+         "thriftydagger", "bc_x5", "dagger_x5"]
+"""The registry's order: the paper's five, the three beyond it, then the two controls."""
 LL, HL, LR, HR, LS, HS = (CLASS_NAMES.index(n) for n in UNSAFE_CLASS_NAMES)
 
 
@@ -547,14 +554,15 @@ def test_dagger_mixture_fraction_follows_beta():
 # ------------------------------------------------------------------------------ registry
 
 
-def test_registry_lists_the_eight_algorithms_in_rank_order_with_titles():
+def test_registry_lists_the_algorithms_and_controls_in_rank_order_with_titles():
     assert available() == ALGOS
     for name in ALGOS:
         cls = get_algorithm(name)
         assert issubclass(cls, Algorithm) and cls.name == name
     assert list(titles().values()) == [
         "Selective SafeDAgger", "SafeDAgger", "EnsembleDAgger", "DAgger", "BC", "HG-DAgger",
-        "LazyDAgger", "ThriftyDAgger"]
+        "LazyDAgger", "ThriftyDAgger", "BC ×5", "DAgger ×5"]
+    assert control_algorithms() == {"bc_x5": "bc", "dagger_x5": "dagger"}
 
 
 def test_unknown_algorithm_names_the_available_ones():
@@ -598,6 +606,13 @@ def test_unknown_algorithm_names_the_available_ones():
     ("thriftydagger", {"risk_target": "oracle"}, "risk_target"),
     ("thriftydagger", {"gamma": 0.0}, "gamma"),
     ("thriftydagger", {"episode_steps": 0}, "episode_steps"),
+    ("dagger", {"members": 0}, "members"),
+    ("bc", {"members": 65}, "members"),
+    ("bc", {"bootstrap": "yes"}, "yes"),
+    ("bc_x5", {"members": 1}, "members"),
+    ("dagger_x5", {"members": 1}, "members"),
+    ("safedagger", {"members": 2, "detector": "own_drive"}, "members=1"),
+    ("lazydagger", {"bootstrap": True}, "classifier_data=held_out"),
 ])
 def test_parse_params_rejects_unknown_keys_and_bad_values(algo, raw, message):
     with pytest.raises(UserInputError, match=message) as error:

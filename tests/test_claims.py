@@ -368,3 +368,63 @@ def test_the_claims_and_the_paired_table_give_one_verdict_for_selective_against_
             assert claim == words.get(row["verdict"], row["verdict"]), (track, claim, row)
             seen.add(claim.split(" at ")[0])
     assert seen == {"supported", "not supported", "inconclusive"}
+
+
+# ------------------------------------------------------------------ the gate against its ensemble
+
+
+def _ensemble_runs(rng: np.random.Generator, shifts: dict[str, float], seeds: int = SEEDS,
+                   noise: float = 0.08) -> dict[str, list[Run]]:
+    """The gated ensembles, DAgger x5 and the baselines per seed: a shared seed effect on two
+    tracks, ``shifts[algo]`` added to an algorithm's l2, independent noise."""
+    runs = {algo: [] for algo in ("ensembledagger", "thriftydagger", "dagger_x5", "bc_x5",
+                                  "dagger", "bc", "selective")}
+    for s in range(seeds):
+        base = rng.normal(0.5, 0.1, size=2)
+        for algo in runs:
+            l2 = base + shifts.get(algo, 0.0) + rng.normal(0, noise, size=2)
+            runs[algo].append(_run(algo, s, tests={"test1": l2[0], "test2": l2[1]}))
+    return runs
+
+
+def test_each_gate_is_read_against_dagger_x5_and_the_controls_are_no_interactive_method():
+    from sdagger_cli.report.claims import ensemble_claim, ensemble_claims
+    from sdagger_cli.report.paired import beyond_paper
+
+    runs = _ensemble_runs(np.random.default_rng(3), {"ensembledagger": -0.3,
+                                                     "thriftydagger": 0.3})
+    readings = ensemble_claims(runs)
+    assert [readings[g].verdict for g in ("ensembledagger", "thriftydagger")] == [
+        "supported", "not supported"]
+    assert readings["ensembledagger"].mean == pytest.approx(-0.3, abs=0.1)
+    assert "Holm p" in readings["ensembledagger"].shown and "over 2" in \
+        readings["ensembledagger"].shown
+    claims = {row["claim"]: row["verdict"] for _, row in claims_table(runs).data.iterrows()}
+    assert claims[ensemble_claim("ensembledagger")] == "supported"
+    assert claims[ensemble_claim("thriftydagger")] == "not supported"
+    # BC x5 and DAgger x5 are baselines with five networks: no interactive method, and not in
+    # the beyond-the-paper family, whose Holm correction they would widen
+    assert interactive(runs) == ["ensembledagger", "thriftydagger", "selective"]
+    assert beyond_paper(runs) == ["thriftydagger"]
+    no_control = {algo: r for algo, r in runs.items() if algo != "dagger_x5"}
+    assert ensemble_claims(no_control) == {}
+    assert not any("gate adds" in c for c in claims_table(no_control).data["claim"])
+
+
+def test_the_ensemble_family_is_calibrated_when_the_gates_add_nothing():
+    """Null: both gated ensembles and DAgger x5 from one distribution (a seed effect shared by
+    the three), read as ensemble_claims reads them: a verdict on either row (the family) in at
+    most 5% of 1000 studies, give or take three binomial standard deviations (71). Reading each
+    row at 5% without Holm's correction decides in about 9.5% of them, and fails."""
+    from sdagger_cli.report.paired import family_verdicts, paired_values
+
+    rng, studies, decided = np.random.default_rng(8), 1000, 0
+    for _ in range(studies):
+        base = rng.normal(0.5, 0.1, (SEEDS, 2))
+        l2 = {algo: dict(enumerate((base + rng.normal(0, 0.08, base.shape)).mean(axis=1)))
+              for algo in ("ensembledagger", "thriftydagger", "dagger_x5")}
+        results = [paired_values(l2[gate], l2["dagger_x5"])
+                   for gate in ("ensembledagger", "thriftydagger")]
+        decided += any(not words.startswith("inconclusive")
+                       for _, words in family_verdicts(results, ["E", "T"]))
+    assert decided <= 0.05 * studies + 3 * math.sqrt(studies * 0.05 * 0.95)

@@ -258,5 +258,5 @@ def test_algos_lists_every_algorithm(monkeypatch, capsys):
     lines = out.strip().splitlines()
     assert [line.split()[0] for line in lines] == ALGOS == [
         "selective", "safedagger", "ensembledagger", "dagger", "bc", "hgdagger", "lazydagger",
-        "thriftydagger"]
+        "thriftydagger", "bc_x5", "dagger_x5"]
     assert lines[5].split(maxsplit=1)[1] == "HG-DAgger             Kelly et al. 2019"

@@ -107,7 +107,8 @@ def test_run_directory_layout(grid, algo):
     assert [int(r["iteration"]) for r in rows] == list(range(N + 1))
     for i in range(N + 1):
         assert list((run / f"iter_{i:03d}").glob("policy_*.pt"))
-    members = 3 if algo in ("ensembledagger", "thriftydagger") else 1  # smoke's algo_presets
+    ensembles = ("ensembledagger", "thriftydagger", "bc_x5", "dagger_x5")
+    members = 3 if algo in ensembles else 1  # smoke's algo_presets
     assert len(list((run / "iter_000").glob("policy_*.pt"))) == members
     data = json.loads((run / "data" / "index.json").read_text())
     assert [s["tag"] for s in data["shards"]] == [f"iteration_{i}" for i in range(1, N + 1)]
@@ -227,8 +228,9 @@ def test_all_algorithms_share_d0_and_pi0(grid):
     pi0 = ("selective", "safedagger", "dagger", "bc", "hgdagger", "lazydagger")
     for column in ("val_mean_l2", "eval_mean_l2", "weakness_HL", "val_l2_safe"):
         assert len({first[a][column] for a in pi0}) == 1, column
-        # the two ensembles start alike: pi_0 and the shared start's extra members
-        assert first["ensembledagger"][column] == first["thriftydagger"][column], column
+        # the ensembles and their controls start alike: pi_0 and the shared start's members
+        assert len({first[a][column] for a in ("ensembledagger", "thriftydagger", "bc_x5",
+                                               "dagger_x5")}) == 1, column
     pi0_json = json.loads((shared[0] / "seed_0" / "pi0.json").read_text())
     assert float(first["bc"]["val_mean_l2"]) == pytest.approx(
         pi0_json["validation"]["mean_l2"], abs=1e-6)
@@ -381,10 +383,11 @@ def uninterrupted(smoke_grid, tmp_path_factory) -> Path:
     return RunDir.of(results, "selective", 0).path
 
 
-def kill_when(base: Path, ready, timeout: float = HANG_GUARD_S) -> subprocess.Popen:
+def kill_when(base: Path, ready, timeout: float = HANG_GUARD_S,
+              algo: str = "selective") -> subprocess.Popen:
     """Start ``sdagger run`` (3 iterations), SIGKILL it as soon as ``ready()`` holds."""
     process = subprocess.Popen(
-        cli("run", "--algo", "selective", "--results", str(base), *SMOKE, KILL_ITERATIONS),
+        cli("run", "--algo", algo, "--results", str(base), *SMOKE, KILL_ITERATIONS),
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=cli_env(),
     )
     deadline = time.monotonic() + timeout
@@ -403,16 +406,17 @@ def kill_when(base: Path, ready, timeout: float = HANG_GUARD_S) -> subprocess.Po
     return process
 
 
-def resume_and_compare(base: Path, reference: Path, via_cli: bool) -> None:
+def resume_and_compare(base: Path, reference: Path, via_cli: bool,
+                       algo: str = "selective") -> None:
     results = base / "smoke"
-    run = RunDir.of(results, "selective", 0).path
-    killed_config = config("selective", KILL_ITERATIONS)
+    run = RunDir.of(results, algo, 0).path
+    killed_config = config(algo, KILL_ITERATIONS)
     assert not (run / "DONE").exists()
     with pytest.raises(UserInputError, match="unfinished"):  # no silent overwrite after a kill
         run_experiment(killed_config, 0, results, progress=False)
     if via_cli:
         done = subprocess.run(
-            cli("run", "--algo", "selective", "--results", str(base), "--resume", *SMOKE,
+            cli("run", "--algo", algo, "--results", str(base), "--resume", *SMOKE,
                 KILL_ITERATIONS),
             capture_output=True, text=True, env=cli_env(),
         )
@@ -443,6 +447,25 @@ def test_resume_after_sigkill_mid_iterations(grid, uninterrupted, tmp_path):
     resume_and_compare(base, uninterrupted, via_cli=True)
 
 
+def test_a_sigkilled_thriftydagger_run_resumes_to_the_uninterrupted_numbers(grid, tmp_path):
+    """ThriftyDAgger keeps Q_risk's data across iterations; each iteration saves what it added
+    (Algorithm.iteration_state), so a run killed after iteration 1 resumes to the uninterrupted
+    run's rows and summary, bit for bit (without the replay its Q_risk would learn from less)."""
+    reference = tmp_path / "uninterrupted" / "smoke"
+    copy_shared(grid, reference)
+    run_experiment(config("thriftydagger", KILL_ITERATIONS), 0, reference, progress=False)
+    states = sorted(p.name for p in (RunDir.of(reference, "thriftydagger", 0).path
+                                     / "algorithm_state").iterdir())
+    assert states == ["iter_001.npz", "iter_002.npz", "iter_003.npz"]
+    base = tmp_path / "killed"
+    copy_shared(grid, base / "smoke")
+    csv_path = RunDir.of(base / "smoke", "thriftydagger", 0).path / "iterations.csv"
+    kill_when(base, lambda: data_rows(csv_path) >= 2, algo="thriftydagger")
+    assert 2 <= data_rows(csv_path) <= 3
+    resume_and_compare(base, RunDir.of(reference, "thriftydagger", 0).path, via_cli=True,
+                       algo="thriftydagger")
+
+
 def test_resume_after_sigkill_during_the_shared_start(uninterrupted, tmp_path):
     base = tmp_path / "killed"
     base.mkdir()
@@ -468,8 +491,9 @@ def test_compare_plans_seed_by_seed_the_costliest_algorithm_first(tmp_path):
     from sdagger_cli.runs.grid import plan
 
     jobs = plan(ALGOS, [0, 1], SMOKE, tmp_path, workers=2)
-    singles = [a for a in ALGOS if a not in ("ensembledagger", "thriftydagger")]
-    per_seed = ["thriftydagger", "ensembledagger", *singles]  # then in the registry's order
+    fives = ("thriftydagger", "ensembledagger", "bc_x5", "dagger_x5")  # 6, 5, 5, 5 networks
+    singles = [a for a in ALGOS if a not in fives]
+    per_seed = [*fives, *singles]  # the costliest first, then in the registry's order
     assert [(j.algo, j.seed) for j in jobs] == [(a, s) for s in (0, 1) for a in per_seed]
     assert not any(tmp_path.iterdir())  # planning writes nothing
 

@@ -17,20 +17,19 @@ from sdagger_cli.algorithms.base import Algorithm, Decision, Plan, StepView
 from sdagger_cli.algorithms.hgdagger import unsafe_rule
 from sdagger_cli.algorithms.lazydagger import LazyPlan
 from sdagger_cli.algorithms.rollout import OwnDrive, collect
-from sdagger_cli.algorithms.thriftydagger import (
+from sdagger_cli.algorithms.thrifty_risk import (
     UNKNOWN,
     RiskBuffer,
-    ThriftyPlan,
     bellman_targets,
-    bootstrap_indices,
     drive_of,
-    episode_thresholds,
     episode_transitions,
     horizon_outcomes,
 )
+from sdagger_cli.algorithms.thriftydagger import ThriftyPlan, episode_thresholds
 from sdagger_cli.config.load import load_config, parse_params
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.labels import CLASS_NAMES, SAFE
+from sdagger_cli.learning.members import bootstrap_indices
 from sdagger_cli.learning.policy import EnsemblePolicy, PolicyOutput
 from sdagger_cli.learning.train import holdout_split, untrained_policy
 from sdagger_cli.sim.expert import CarState, Expert

@@ -216,7 +216,8 @@ def test_a_presets_algorithm_parameters_apply_to_that_algorithm_only_and_yield_t
 
     presets = {p.stem: (yaml.safe_load(p.read_text()) or {}).get("algo_presets", {})
                for p in (Path(__file__).parents[1] / "conf" / "experiment").glob("*.yaml")}
-    assert presets["smoke"] == {"ensembledagger": {"members": 3},
+    assert presets["smoke"] == {"ensembledagger": {"members": 3}, "bc_x5": {"members": 3},
+                                "dagger_x5": {"members": 3},
                                 "thriftydagger": {"members": 3, "risk_updates": 250},
                                 "safedagger": {"detector_labels": 6},
                                 "selective": {"detector_labels": 6}}
@@ -224,6 +225,9 @@ def test_a_presets_algorithm_parameters_apply_to_that_algorithm_only_and_yield_t
     assert load_config(["experiment=smoke"], "thriftydagger").algo["risk_updates"] == 250
     assert load_config(["experiment=paper"], "thriftydagger").algo["risk_updates"] == 12500
     assert load_config(["experiment=paper"], "ensembledagger").algo["members"] == 5
+    assert load_config(["experiment=paper"], "dagger_x5").algo == {
+        "beta_schedule": "indicator", "beta_decay": 0.5, "members": 5, "bootstrap": False}
+    assert load_config(["experiment=paper_v2"], "dagger_x5").algo["beta_schedule"] == "linear"
     given = load_config(["experiment=smoke", "algo.risk_updates=7"], "thriftydagger")
     assert given.algo["risk_updates"] == 7
     assert "risk_updates" not in load_config(["experiment=smoke"], "lazydagger").algo

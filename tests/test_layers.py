@@ -10,7 +10,8 @@ and, within that order:
   shared vocabulary, ``sim.track``/``sim.track_file`` to draw the road, and the algorithm
   registry ``sdagger_cli.algorithms`` itself, not its modules, for names and order), never
   torch directly;
-- ``runs.records`` and ``runs.rundir`` never import torch (the report imports them);
+- ``runs.records`` (each module of the package) and ``runs.rundir`` never import torch (the
+  report imports them);
 - only ``config/load.py`` imports Hydra or OmegaConf; only ``cli.py`` imports Typer;
 - ``algorithms/base.py`` (the algorithm interface) runs without the rollout engine
   (``algorithms/rollout.py``, ``sim/fleet.py``), which it names for type hints only.
@@ -107,7 +108,12 @@ def test_the_report_reads_only_the_run_records():
         assert not any(_top(t) == "torch" for t in targets), module
 
 
-@pytest.mark.parametrize("module", ["sdagger_cli.runs.records", "sdagger_cli.runs.rundir"])
+RECORD_MODULES = sorted(m for m in MODULES if m == "sdagger_cli.runs.rundir"
+                        or m == "sdagger_cli.runs.records"
+                        or m.startswith("sdagger_cli.runs.records."))
+
+
+@pytest.mark.parametrize("module", RECORD_MODULES)
 def test_the_run_record_needs_no_torch(module):
     assert not any(_top(t) == "torch" for t in MODULES[module])
 
@@ -147,3 +153,19 @@ def test_the_walker_sees_function_local_imports(tmp_path):
     source = tmp_path / "x.py"
     source.write_text("def f():\n    from sdagger_cli.cli import main\n    import torch.nn\n")
     assert imports(source) == {"sdagger_cli.cli", "torch.nn"}
+
+
+MAX_MODULE_LINES = 450
+"""The house rule: no module over 450 lines."""
+OVER_THE_LIMIT = {"sdagger_cli.config.schema": 632, "sdagger_cli.cli": 587,
+                  "sdagger_cli.runs.grid": 462}
+"""The modules still over it (issue 39), at their length when the rule was written: they may
+shrink, never grow."""
+
+
+def test_no_module_is_longer_than_the_rule_allows():
+    lengths = {module_name(p): len(p.read_text().splitlines())
+               for p in sorted(PACKAGE.rglob("*.py"))}
+    too_long = {m: n for m, n in lengths.items()
+                if n > OVER_THE_LIMIT.get(m, MAX_MODULE_LINES)}
+    assert not too_long, f"modules over {MAX_MODULE_LINES} lines (or grown): {too_long}"

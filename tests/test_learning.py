@@ -485,3 +485,39 @@ def test_batch_bounds_cover_every_sample_once(n, size):
     assert max(merged) < 2 * size
     assert [b - a for a, b in batch_bounds(n, size, "keep")] == [
         min(size, n - start) for start in range(0, n, size)]
+
+
+def _same_weights(a, b) -> bool:
+    x, y = a.model.state_dict(), b.model.state_dict()
+    return x.keys() == y.keys() and all(torch.equal(x[k], y[k]) for k in x)
+
+
+def test_any_algorithm_takes_an_ensemble_learner_bagged_alike_in_any_worker_count(
+        config, data, trained):
+    """algo.members / algo.bootstrap (algorithms.base.LearnerParams) on DAgger: the initial
+    learner is pi_0 and K - 1 members, every fit refits all K, and a bagged fit is the same
+    whether the members train here or in two worker processes; bagging changes what they fit.
+    Without the option the learner is pi_0 itself."""
+    from sdagger_cli.algorithms import get_algorithm
+    from sdagger_cli.config.load import parse_params
+    from sdagger_cli.learning.members import member_seeds, train_members
+    from sdagger_cli.learning.policy import EnsemblePolicy
+
+    dagger = get_algorithm("dagger")
+    algo = dagger(config, parse_params(dagger.Params, {"members": 3, "bootstrap": True},
+                                       "dagger"))
+    pi0 = trained.policy
+    start = algo.initial_learner(pi0, data, torch.Generator().manual_seed(1))
+    assert isinstance(start, EnsemblePolicy) and len(start.members) == 3
+    assert start.members[0] is pi0 and algo.relative_cost() == 3.0
+    fitted = algo.fit(data, torch.Generator().manual_seed(2), start, 1)
+    assert isinstance(fitted, EnsemblePolicy) and len(fitted.members) == 3
+    seeds = member_seeds(torch.Generator().manual_seed(2), 3)
+    apart = train_members(data, algo.config_for(1), seeds, start.members, workers=2,
+                          bootstrap=True)
+    assert all(_same_weights(a, b) for a, b in zip(fitted.members, apart, strict=True))
+    unbagged = train_members(data, algo.config_for(1), seeds, start.members, workers=1)
+    assert not any(_same_weights(a, b) for a, b in zip(fitted.members, unbagged, strict=True))
+    plain = dagger(config, parse_params(dagger.Params, {}, "dagger"))
+    assert plain.initial_learner(pi0, data, torch.Generator().manual_seed(1)) is pi0
+    assert plain.relative_cost() == 1.0

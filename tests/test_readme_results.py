@@ -174,11 +174,11 @@ def test_the_committed_records_regenerate_the_committed_report(committed, folder
     result = write_report(fresh, progress=False, tables_only=True)
     assert result.complete, result.missing
     five_only = set(result.runs) == set(FIVE)
-    assert [item.split(" ")[0] for item in result.skipped] == (["beyond_table"] if five_only
-                                                               else [])
+    assert [item.split(" ")[0] for item in result.skipped] == (  # the five have no gate columns
+        ["beyond_table", "gates_table"] if five_only else [])
     assert result.not_redrawn == list(FIGURES)
     assert not (committed / folder / "report" / "beyond_table.md").exists() or not five_only
-    for name in (t for t in TABLES if not (five_only and t == "beyond_table")):
+    for name in (t for t in TABLES if not (five_only and t in ("beyond_table", "gates_table"))):
         for suffix in TABLE_SUFFIXES:
             made = (fresh / "report" / name).with_suffix(suffix).read_bytes()
             kept = (committed / folder / "report" / name).with_suffix(suffix).read_bytes()

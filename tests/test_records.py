@@ -519,8 +519,8 @@ def _row_with_takeovers(takeovers: dict[str, int]) -> IterationRow:
 @pytest.mark.parametrize("algo", available())
 def test_every_take_over_rule_of_every_algorithm_reaches_its_column(algo):
     """Each rule an algorithm declares (Algorithm.rules) is counted in iterations.csv's
-    takeovers_<rule> (LazyDAgger's classifier among them), and a rule without a column is
-    refused when the row is built, not dropped."""
+    takeovers_<rule> (LazyDAgger's classifier among them); a rule without a fixed column gets
+    one of its own, namespaced, and is never dropped."""
     from sdagger_cli.algorithms import get_algorithm
 
     rules = get_algorithm(algo).rules
@@ -529,5 +529,61 @@ def test_every_take_over_rule_of_every_algorithm_reaches_its_column(algo):
     assert {rule: flat[f"takeovers_{rule}"] for rule in rules} == counts
     others = [c for c in flat if c.startswith("takeovers_") and c[10:] not in rules]
     assert all(flat[c] is None for c in others)
-    with pytest.raises(ValueError, match="no column takeovers_undeclared"):
-        _row_with_takeovers({"undeclared": 1})
+    assert _row_with_takeovers({"undeclared": 1}).flat()["takeovers_undeclared"] == 1
+
+
+def test_a_new_algorithms_rule_and_plan_key_reach_iterations_csv_and_the_report(tmp_path):
+    """An algorithm registered outside the package, with a take-over rule and a Plan.log key
+    no fixed column has, runs: both are columns of its iterations.csv (takeovers_coin,
+    plan_coin_share), read back by the schema, and rows of the report's gates table; a
+    corrupt value in one is one line naming the file and the column."""
+    from dataclasses import dataclass
+
+    import sdagger_cli.algorithms as algorithms
+    from sdagger_cli.algorithms import register
+    from sdagger_cli.algorithms.base import Decision, Plan
+    from sdagger_cli.algorithms.dagger import Dagger
+    from sdagger_cli.config.load import load_config
+    from sdagger_cli.runs.loop import run_experiment
+
+    @dataclass(frozen=True)
+    class CoinPlan(Plan):
+        share: float
+
+        def log(self) -> dict:
+            return {"coin_share": self.share, "coin_label": "heads"}
+
+    class Coin(Dagger):
+        rules = ("coin",)
+
+        def begin_iteration(self, iteration, validation, own_drive=None, generator=None):
+            return CoinPlan(0.25)
+
+        def decide(self, step, plan):
+            if step.rng.random() < plan.share:
+                return Decision(expert_drives=True, query=True, hand_back=True, rule="coin")
+            return Decision(expert_drives=False, query=True)
+
+    try:
+        register("test_coin", title="Coin")(Coin)
+        run_experiment(load_config(["experiment=smoke"], algo="test_coin"), 0, tmp_path / "smoke",
+                       progress=False)
+        run = RunDir.of(tmp_path / "smoke", "test_coin", 0)
+        header = run.iterations.read_text().splitlines()[0].split(",")
+        assert header[-3:] == ["plan_coin_label", "plan_coin_share", "takeovers_coin"]
+        rows = records.read_iterations(run.iterations)
+        assert [r.extra for r in rows[1:]] == [
+            {"plan_coin_label": "heads", "plan_coin_share": 0.25,
+             "takeovers_coin": r.extra["takeovers_coin"]} for r in rows[1:]]
+        assert all(0 < r.extra["takeovers_coin"] <= r.queries for r in rows[1:])
+        assert rows[0].extra == {}
+        result = write_report(tmp_path / "smoke", progress=False, tables_only=True)
+        gates = (tmp_path / "smoke" / "report" / "gates_table.csv").read_text()
+        assert "test_coin,takeovers_coin," in gates and "test_coin,plan_coin_share,0.250" in gates
+        assert "gates_table" in " ".join(str(p) for p in result.written)
+        text = run.iterations.read_text()
+        run.iterations.write_text(text.replace(",0.25,", ",inf,", 1))
+        with pytest.raises(UserInputError, match="column 'plan_coin_share' is not a finite"):
+            records.read_iterations(run.iterations)
+    finally:
+        algorithms._REGISTRY.pop("test_coin", None)

@@ -147,6 +147,9 @@ def make_row(algo: str, iteration: int, rng: np.random.Generator, capped: bool,
         allowable="LS;HS" if algo == "selective" and iteration > 0 else "",
         beta=1 - iteration / ITERATIONS if algo == "dagger" and iteration > 0 else None,
         threshold=0.5 if algo in ("selective", "safedagger") and iteration > 0 else None,
+        # HG-DAgger's gate: one take-over by its heading rule and one hand-back per iteration i
+        takeovers_heading=iteration if algo == "hgdagger" and iteration > 0 else None,
+        handbacks=iteration if algo == "hgdagger" and iteration > 0 else None,
     )
 
 
@@ -260,7 +263,14 @@ def test_every_table_and_figure_is_written(report):
     assert (root / "report" / "index.md").is_file()
     assert result.missing == [] and result.skipped == [] and result.complete
     assert list(result.runs) == ["selective", "safedagger", "ensembledagger", "dagger", "bc",
-                                 "hgdagger", "lazydagger", "thriftydagger"]
+                                 "hgdagger", "lazydagger", "thriftydagger", "bc_x5",
+                                 "dagger_x5"]
+    gates = {(r["algo"], r["column"]): r for r in read_csv(root / "report" / "gates_table.csv")}
+    assert sorted(gates) == [("hgdagger", "handbacks"), ("hgdagger", "takeovers_heading")]
+    mean_round = sum(range(1, ITERATIONS + 1)) / ITERATIONS  # round i holds i
+    assert gates["hgdagger", "takeovers_heading"]["per_round"] == f"{mean_round:.3f}"
+    assert (gates["hgdagger", "handbacks"]["first_round"],
+            gates["hgdagger", "handbacks"]["last_round"]) == ("1.000", f"{ITERATIONS:.3f}")
     assert not list((root / "report").glob(".*")), "temporary files left behind"
     assert (root / "report" / "convergence.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (root / "report" / "per_class_l2.pdf").read_bytes()[:5] == b"%PDF-"
@@ -393,7 +403,8 @@ def test_tables_needing_an_absent_algorithm_are_skipped(tmp_path):
     shutil.rmtree(root / "selective")
     result = write_report(root, progress=False)
     assert [item.split(" ")[0] for item in result.skipped] == [
-        "query_table", "weakness_table", "paired_table", "beyond_table", "per_class_l2"]
+        "query_table", "weakness_table", "paired_table", "beyond_table", "gates_table",
+        "per_class_l2"]
     claims = [row["claim"] for row in read_csv(root / "report" / "claims_table.csv")]
     assert claims[0].startswith("DAgger beats BC")  # DAgger and BC ran: the premise is read
     assert not any("Selective" in claim for claim in claims)
@@ -578,7 +589,7 @@ def test_iterations_table_shows_true_classes_rollout_steps_dataset_beta_threshol
     assert {"rollout steps", "dataset size", "β", "threshold", "capped"} <= set(header)
     assert [row[0] for row in rows if row[0]] == [
         "Selective SafeDAgger", "SafeDAgger", "EnsembleDAgger", "DAgger", "BC", "HG-DAgger",
-        "LazyDAgger", "ThriftyDAgger"]
+        "LazyDAgger", "ThriftyDAgger", "BC ×5", "DAgger ×5"]
     ensemble = next(i for i, row in enumerate(rows) if row[0] == "EnsembleDAgger")
     cells = dict(zip(header, rows[ensemble + 1], strict=True))
     assert (cells["Iter."], cells["capped"]) == ("1", "**1**")
@@ -693,7 +704,7 @@ def test_runs_without_the_new_columns_or_states_still_report(tmp_path):
             run.eval_states(iteration).unlink(missing_ok=True)
     result = write_report(root, progress=False)
     assert [item.split(" ")[0] for item in result.skipped] == [
-        "beyond_table", "detector_auroc", "unsafe_map", "stress_table", "stress"]
+        "beyond_table", "gates_table", "detector_auroc", "unsafe_map", "stress_table", "stress"]
     assert result.missing == [] and result.warnings == []
     new = ("rollout_steps_total", "capped_count", "capped_iterations", "query_unsafe_share",
            "steps_per_query", "detector_auroc_mean", "pi0_val_unsafe_share",
@@ -1039,6 +1050,8 @@ def test_claims_table_has_one_row_per_claim(report):
         "Selective better than SafeDAgger in all iterations (train-track eval l2)",
         "LS and HS have the lowest weakness", "Queries concentrate in the turn classes",
         "DAgger beats BC (the premise: interaction repairs what D0 lacks)",
+        "EnsembleDAgger's gate adds beyond its ensemble (below DAgger ×5; ours)",
+        "ThriftyDAgger's gate adds beyond its ensemble (below DAgger ×5; ours)",
         "The interactive methods leave the road less than BC and DAgger on unseen stress "
         "tracks (ours)"]
     assert all(r["n"] == str(len(SEEDS)) for r in rows)

@@ -20,7 +20,7 @@ import yaml
 
 import sdagger_cli.runs.loop as loop
 from conftest import call_main
-from sdagger_cli.algorithms import available
+from sdagger_cli.algorithms import available, control_algorithms
 from sdagger_cli.config.load import (
     NOT_OVERRIDES,
     check_same_config,
@@ -300,7 +300,8 @@ def test_the_final_study_publishes_a_seed_once_all_eight_algorithms_finished_it(
         tmp_path, monkeypatch):
     publish = _publish_study(tmp_path, monkeypatch)
     algos = publish.STUDIES["results/paper"]
-    assert algos == tuple(sorted(available(), key=algos.index)) and len(algos) == 8
+    algorithms = [name for name in available() if name not in control_algorithms()]  # v2 had none
+    assert algos == tuple(sorted(algorithms, key=algos.index)) and len(algos) == 8
     for seed, finished in ((0, algos), (1, algos[:-1]), (2, algos)):
         for algo in algos:
             run = RunDir.of(tmp_path / "results" / "paper", algo, seed).config.parent

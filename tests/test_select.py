@@ -74,4 +74,5 @@ def test_the_paper_presets_are_the_protocols_they_name(preset, select, beta, noi
     config = load_config([f"experiment={preset}"], algo="dagger")
     assert (config.loop.select, config.algo["beta_schedule"], config.data.speed_noise,
             config.eval.cars, config.train.last_batch) == (select, beta, noise, cars, last_batch)
-    assert load_config([f"experiment={preset}"], algo="bc").algo == {}  # DAgger's alone
+    assert load_config([f"experiment={preset}"], algo="bc").algo == {  # DAgger's alone
+        "members": 1, "bootstrap": False}

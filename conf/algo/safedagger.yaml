@@ -6,3 +6,5 @@ detector_stride: 10          # own_drive: one label in every 10 car-steps of the
 detector_epochs: 50          # own_drive: epochs of the class head's retraining on the drives
 detector_lr: 1.0e-3          # own_drive: its learning rate
 detector_network: shared_head  # own_drive: what learns on the drives: shared_head (pi_i's class head) or dedicated (a copy of pi_i's whole network)
+members: 1                   # K networks acting as one (algorithms/base.py LearnerParams); 5: the ensemble controls' learner
+bootstrap: false             # true: bag the members (a bootstrap resample of D_i each)

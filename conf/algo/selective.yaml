@@ -9,3 +9,5 @@ detector_epochs: 50          # own_drive: epochs of the class head's retraining 
 detector_lr: 1.0e-3          # own_drive: its learning rate
 detector_network: shared_head  # own_drive: what learns on the drives: shared_head (pi_i's class head) or dedicated (a copy of pi_i's whole network)
 weakness_on: validation      # where the weakness coefficients are measured: validation (the paper's set) or own_drive (the learner's own-drive labels; needs detector=own_drive)
+members: 1                   # K networks acting as one (algorithms/base.py LearnerParams); 5: the ensemble controls' learner
+bootstrap: false             # true: bag the members (a bootstrap resample of D_i each)

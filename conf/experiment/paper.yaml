@@ -25,3 +25,5 @@ eval:
 algo_presets:
   dagger:
     beta_schedule: indicator
+  dagger_x5:
+    beta_schedule: indicator  # the control takes DAgger's schedule

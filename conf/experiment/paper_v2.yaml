@@ -23,3 +23,5 @@ eval:
 algo_presets:
   dagger:
     beta_schedule: linear
+  dagger_x5:
+    beta_schedule: linear

@@ -31,6 +31,10 @@ eval:
 algo_presets:
   ensembledagger:
     members: 3  # the paper presets' K = 5 trains and runs 5/3 as many networks
+  bc_x5:
+    members: 3  # the controls take the ensembles' K
+  dagger_x5:
+    members: 3
   thriftydagger:
     members: 3
     risk_updates: 250  # Q_risk's 12 500 updates per iteration would take 9/10 of the smoke grid

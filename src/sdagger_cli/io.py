@@ -158,6 +158,20 @@ def atomic_write_json(path: Path, payload: Any) -> None:
     atomic_write_text(path, strict_json(payload, str(path), indent=2, sort_keys=True) + "\n")
 
 
+def read_npz(path: Path) -> dict:
+    """An ``.npz`` of :func:`atomic_write_npz` as a dict of arrays (no pickles); one line when
+    it is not one."""
+    import zipfile
+
+    import numpy as np
+
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {name: data[name] for name in data.files}
+    except (OSError, ValueError, zipfile.BadZipFile) as error:
+        raise UserInputError(f"{path}: not a readable .npz file ({error})") from None
+
+
 def atomic_write_npz(path: Path, arrays: dict) -> None:
     """numpy arrays as one compressed ``.npz``, written atomically."""
     import numpy as np

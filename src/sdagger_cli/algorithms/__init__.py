@@ -60,6 +60,12 @@ def gated_on_class_head() -> list[str]:
     return [name for name in available() if _REGISTRY[name].gates_on_class_head]
 
 
+def control_algorithms() -> dict[str, str]:
+    """Control name -> the algorithm it controls (Algorithm.control_of), by rank."""
+    return {name: _REGISTRY[name].control_of for name in available()
+            if _REGISTRY[name].control_of}
+
+
 def get_algorithm(name: str) -> type[Algorithm]:
     _discover()
     if name not in _REGISTRY:

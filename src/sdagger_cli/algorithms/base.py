@@ -4,11 +4,12 @@ the cars and asks it is :mod:`sdagger_cli.algorithms.rollout`.
 
 An algorithm is a subclass of :class:`Algorithm` with a ``Params`` dataclass (``validate()``)
 and :meth:`Algorithm.decide`: at each step, who drives and whether the state is queried
-(labelled by the expert and added to D'). Everything ``decide`` needs beyond the step comes in
-the iteration's :class:`Plan`, which :meth:`Algorithm.begin_iteration` returns and whose
-:meth:`Plan.log` is the iteration row's record of it. An algorithm can also change how its
-learner is trained (:meth:`Algorithm.fit`), or collect its data without the rollout
-(:meth:`Algorithm.gather`, as behaviour cloning does).
+(labelled by the expert and added to D'). Its learner is one network or, with
+:class:`LearnerParams`' ``members`` above 1, an ensemble of them, apart from its gate.
+Everything ``decide`` needs beyond the step comes in the iteration's :class:`Plan`, which
+:meth:`Algorithm.begin_iteration` returns and whose :meth:`Plan.log` is the iteration row's
+record of it. An algorithm can also change how its learner is trained (:meth:`Algorithm.fit`),
+or collect its data without the rollout (:meth:`Algorithm.gather`, as behaviour cloning does).
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ from sdagger_cli.config.schema import Config, check_ranges, ranged
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import SAFE
-from sdagger_cli.learning.policy import Policy, PolicyOutput
+from sdagger_cli.learning.members import member_seeds, train_members
+from sdagger_cli.learning.policy import EnsemblePolicy, Policy, PolicyOutput
 from sdagger_cli.learning.train import train_policy
 from sdagger_cli.sim.env import TrackEnv
 from sdagger_cli.sim.expert import Expert, wrap_angle
@@ -124,8 +126,29 @@ class StepView:
 
 
 @dataclass
-class EmptyParams:
-    """An algorithm without parameters of its own."""
+class LearnerParams:
+    """The learner, apart from the gate: the fields every algorithm's ``Params`` inherits
+    (``algo.members``, ``algo.bootstrap``), so that an ensemble's gain can be measured apart
+    from the rule that uses its doubt (the "BC x5" and "DAgger x5" controls,
+    algorithms.controls)."""
+
+    members: int = ranged(1, 1, 64)
+    """K, the networks acting as one (learning.policy.EnsemblePolicy: mean action; doubt, their
+    action variance), in [1, 64]. Member 0 is the shared pi_0; the other K - 1 are trained on
+    D0 from seeds of the stream ``init``, kept in the shared start (runs.shared), and every
+    retraining fits all K, each warm-started from itself."""
+    bootstrap: bool = False
+    """Bag the members: each retraining fits member k on its own bootstrap resample of D_i
+    (learning.members.bootstrap_indices), as ThriftyDAgger's reference does; the initial
+    members are trained on all of D0."""
+
+    def validate(self) -> None:
+        check_ranges("algo", self)
+
+
+@dataclass
+class EmptyParams(LearnerParams):
+    """An algorithm without parameters of its own (the learner's only)."""
 
 
 DETECTORS = ("holdout", "own_drive")
@@ -135,7 +158,7 @@ DETECTOR_NETWORKS = ("shared_head", "dedicated")
 
 
 @dataclass
-class DetectorParams:
+class DetectorParams(LearnerParams):
     """The parameters of an algorithm gated by the class head as an unsafe detector
     (SafeDAgger, Selective SafeDAgger): where that head learns (algorithms.detector)."""
 
@@ -162,6 +185,9 @@ class DetectorParams:
 
     def validate(self) -> None:
         check_ranges("algo", self)
+        if self.detector == "own_drive" and self.members > 1:
+            raise UserInputError("config: algo.detector=own_drive retrains one network's class "
+                                 "head; it takes algo.members=1")
         if self.detector not in DETECTORS:
             raise UserInputError(f"config: algo.detector must be one of {', '.join(DETECTORS)}, "
                                  f"got {self.detector!r}")
@@ -206,6 +232,10 @@ class Algorithm:
     gates_on_class_head: ClassVar[bool] = False
     """Whether its queries are gated on the policy's P(unsafe) (the class head): the report
     draws these algorithms' detector AUROC apart from the others', where it is only measured."""
+    control_of: ClassVar[str] = ""
+    """A control (algorithms.controls): the algorithm it is, with another learner; the report
+    keeps it out of the interactive methods and of the beyond-the-paper family. Empty for an
+    algorithm."""
     rules: ClassVar[tuple[str, ...]] = ()
     """The names of its take-over rules (:attr:`Decision.rule`), each counted per iteration
     from 0 (rollout.CollectStats.takeovers_by_rule)."""
@@ -214,9 +244,16 @@ class Algorithm:
         self.config = config
         self.params = params
 
+    @property
+    def learner_params(self) -> LearnerParams:
+        """Its learner's settings (:class:`LearnerParams`; the defaults, one network, for a
+        ``Params`` that does not inherit them)."""
+        return self.params if isinstance(self.params, LearnerParams) else LearnerParams()
+
     def relative_cost(self) -> float:
-        """Its run's cost relative to one policy's (compare starts the costliest jobs first)."""
-        return 1.0
+        """Its run's cost relative to one policy's (compare starts the costliest jobs first):
+        its members."""
+        return float(self.learner_params.members)
 
     def own_drive_detector(self) -> DetectorParams | None:
         """Its parameters when its class head learns on its own drives after every fit
@@ -235,8 +272,22 @@ class Algorithm:
 
     # -- learning ----------------------------------------------------------------------------
     def fit(self, samples: Samples, generator: torch.Generator, init, epochs: int | None):
-        """pi_i = argmin l_supervised(pi, pi*, D_i) (Eq. primary); warm-started from ``init``."""
-        return train_policy(samples, self.config_for(epochs), generator, init).policy
+        """pi_i = argmin l_supervised(pi, pi*, D_i) (Eq. primary), warm-started from ``init``;
+        with K members (:class:`LearnerParams`), each of them, from seeds of ``generator``
+        (learning.members, side by side in ``train.member_workers`` processes)."""
+        config, learner = self.config_for(epochs), self.learner_params
+        rows = self.class_rows(len(samples))
+        if learner.members == 1 and not learner.bootstrap:
+            return train_policy(samples, config, generator, init, class_rows=rows).policy
+        previous = members_of(init) if init is not None else [None] * learner.members
+        members = train_members(samples, config, member_seeds(generator, len(previous)),
+                                previous, bootstrap=learner.bootstrap, class_rows=rows)
+        return members[0] if len(members) == 1 else EnsemblePolicy(members, config.labels)
+
+    def class_rows(self, n: int) -> np.ndarray | None:
+        """The rows of D_i (of ``n``) the class head learns from; None (the default): D_i's
+        held-out split (learning.train.train_policy)."""
+        return None
 
     def config_for(self, epochs: int | None) -> Config:
         """The config, with ``train.epochs`` replaced when retraining for ``epochs``."""
@@ -249,8 +300,18 @@ class Algorithm:
                         trained_on_d0: Callable[[list[int]], list[Policy]] | None = None):
         """The learner the iterations start from; by default the shared pi_0 itself.
         ``trained_on_d0(member_seeds)`` gives policies trained on D0, one from each seed,
-        cached in the shared start (runs.shared.shared_members); None: train them here."""
-        return pi0
+        cached in the shared start (runs.shared.shared_members); None: train them here.
+        By default the shared pi_0 itself or, with K members, pi_0 and K - 1 policies trained
+        on D0 from seeds of ``generator`` (so every ensemble of one seed starts alike)."""
+        count = self.learner_params.members
+        if count == 1:
+            return pi0
+
+        def train(seeds: list[int]) -> list[Policy]:
+            return train_members(d0, self.config, seeds)
+
+        others = (trained_on_d0 or train)(member_seeds(generator, count - 1))
+        return EnsemblePolicy([pi0, *others], self.config.labels)
 
     # -- an iteration's rollout ---------------------------------------------------------------
     def begin_iteration(self, iteration: int, validation: dict,
@@ -294,6 +355,17 @@ class Algorithm:
         """Called when a run resumes with the learner it loaded and D_i, so an algorithm can
         rebuild what its :meth:`fit` kept in memory. Default: nothing."""
 
+    def iteration_state(self) -> dict[str, np.ndarray] | None:
+        """What this iteration added to what the algorithm keeps across iterations (arrays by
+        name), saved with the iteration before its row commits (runs.rundir's
+        algorithm_state), so that a resumed run is the uninterrupted one; None (the default):
+        it keeps nothing."""
+        return None
+
+    def restore(self, states: list[dict[str, np.ndarray]]) -> None:
+        """On resume, before :meth:`resumed`: :meth:`iteration_state` of iterations 1..k, in
+        order, to rebuild that memory. Default: nothing."""
+
     @property
     def calibrating(self) -> bool:
         """Whether thresholds are set per iteration (``loop.protocol=calibrated``) rather than
@@ -307,6 +379,11 @@ class Algorithm:
         if not self.calibrating:
             return fixed
         return calibrated_threshold(own_scores(), self.config.loop.query_rate)
+
+def members_of(learner) -> list:
+    """A learner's networks: an ensemble's members, or the one policy."""
+    return list(learner.members) if isinstance(learner, EnsemblePolicy) else [learner]
+
 
 def calibrated_threshold(scores: np.ndarray, query_rate: float) -> float:
     """The threshold that ``query_rate`` of ``scores`` exceed (their 1 - rate quantile): how the

@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Algorithm, Decision, Plan, StepView
+from sdagger_cli.algorithms.base import Algorithm, Decision, LearnerParams, Plan, StepView
 from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.errors import UserInputError
 
@@ -22,7 +22,7 @@ BETA_SCHEDULES = ("linear", "exponential", "indicator")
 
 
 @dataclass
-class DaggerParams:
+class DaggerParams(LearnerParams):
     beta_schedule: str = "linear"
     """linear: beta_i = 1 - i/N; exponential: beta_i = beta_decay ** i; indicator: beta_i = 0
     for every i >= 1 (the learner drives alone after D0)."""

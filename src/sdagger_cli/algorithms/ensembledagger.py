@@ -10,8 +10,10 @@ Units: actions are compared in the scaled units of the l2 metric (labels.action_
 tau_safe = 0.5), which take the place of HalfCheetah's [-1, 1] actions; doubt is the variance
 averaged over the two actions (as ThriftyDAgger's ``variance()``: the paper does not say how it
 reduces over action dimensions). The defaults chi = 0.05, tau = 0.5 are the pair Menda et al.
-single out on HalfCheetah. Member 0 is the shared pi_0; the others are trained from their own
-initialisations on the same D0.
+single out on HalfCheetah. The ensemble is the learner every algorithm can take
+(algorithms.base.LearnerParams, ``algo.members``): member 0 is the shared pi_0, the others are
+trained from their own initialisations on the same D0, unbagged (``algo.bootstrap=false``).
+"DAgger x5" (algorithms.controls) is the same learner without the gate.
 
 Under ``loop.protocol=calibrated`` (our variant) the rule is the earlier one: doubt alone, its
 threshold set before every iteration so that ``loop.query_rate`` of the states the ensemble
@@ -22,26 +24,23 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-
 from sdagger_cli.algorithms import register
 from sdagger_cli.algorithms.base import (
     Algorithm,
     Decision,
+    LearnerParams,
     StepView,
     ThresholdPlan,
 )
 from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import scaled_l2
-from sdagger_cli.learning.members import train_members
-from sdagger_cli.learning.policy import EnsemblePolicy
 
 QUERY_STATES = ("visited", "handover")
 
 
 @dataclass
-class EnsembleParams:
+class EnsembleParams(LearnerParams):
     members: int = ranged(5, 2, 64)
     """K, as in Menda et al.'s HalfCheetah ensemble; in [2, 64]."""
     doubt_threshold: float = ranged(0.05, 0.0, 1e6, lo_open=True)
@@ -63,38 +62,9 @@ class EnsembleParams:
                                  f"{', '.join(QUERY_STATES)}, got {self.query_states!r}")
 
 
-def member_seeds(generator: torch.Generator, count: int) -> list[int]:
-    """``count`` member seeds drawn from ``generator``, one per member."""
-    return [int(s) for s in torch.randint(0, 2**62, (count,), generator=generator).tolist()]
-
-
-def member_generators(generator: torch.Generator, count: int) -> list[torch.Generator]:
-    return [torch.Generator().manual_seed(s) for s in member_seeds(generator, count)]
-
-
 @register("ensembledagger", title="EnsembleDAgger", rank=30, cite="Menda et al. 2019")
 class EnsembleDagger(Algorithm):
     Params = EnsembleParams
-
-    def relative_cost(self) -> float:
-        return float(self.params.members)
-
-    def initial_learner(self, pi0, d0, generator, trained_on_d0=None):
-        """pi_0 and K - 1 members trained on D0 from seeds of ``generator`` (the shared start
-        keeps them, so EnsembleDAgger and ThriftyDAgger of one seed start alike). Members
-        are trained side by side (learning.members, ``train.member_workers``)."""
-        def train(seeds: list[int]):
-            return train_members(d0, self.config, seeds)
-
-        others = (trained_on_d0 or train)(member_seeds(generator, self.params.members - 1))
-        return EnsemblePolicy([pi0, *others], self.config.labels)
-
-    def fit(self, samples, generator, init, epochs):
-        config = self.config_for(epochs)
-        previous = init.members if init is not None else [None] * self.params.members
-        members = train_members(samples, config, member_seeds(generator, len(previous)),
-                                previous)
-        return EnsemblePolicy(members, config.labels)
 
     def begin_iteration(self, iteration, validation, own_drive=None,
                         generator=None) -> ThresholdPlan:

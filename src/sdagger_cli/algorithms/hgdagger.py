@@ -35,13 +35,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Algorithm, Decision, Plan, StepView
+from sdagger_cli.algorithms.base import Algorithm, Decision, LearnerParams, Plan, StepView
 from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.errors import UserInputError
 
 
 @dataclass
-class HgDaggerParams:
+class HgDaggerParams(LearnerParams):
     takeover_margin_m: float = ranged(1.5, 0.0, 100.0, lo_open=True)
     """The expert takes over when the car's centre is nearer the road edge than this (m, in
     (0, 100]) ..."""

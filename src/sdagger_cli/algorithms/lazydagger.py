@@ -45,6 +45,7 @@ import numpy as np
 from sdagger_cli.algorithms import register
 from sdagger_cli.algorithms.base import (
     Decision,
+    LearnerParams,
     StepView,
     ThresholdPlan,
     unsafe_probability,
@@ -54,13 +55,13 @@ from sdagger_cli.algorithms.safedagger import SafeDagger
 from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import action_scale, scaled_l2
-from sdagger_cli.learning.train import holdout_split, train_policy
+from sdagger_cli.learning.train import holdout_split
 
 CLASSIFIER_DATA = ("d0", "d0_all", "held_out")
 
 
 @dataclass
-class LazyDaggerParams:
+class LazyDaggerParams(LearnerParams):
     """SafeDAgger's ``unsafe_threshold`` (not its detector's settings: the class head learns
     on ``classifier_data``, as the reference's), and:"""
 
@@ -86,6 +87,10 @@ class LazyDaggerParams:
         if self.classifier_data not in CLASSIFIER_DATA:
             raise UserInputError(f"config: algo.classifier_data must be one of "
                                  f"{', '.join(CLASSIFIER_DATA)}, got {self.classifier_data!r}")
+        if self.bootstrap and self.classifier_data != "held_out":
+            raise UserInputError(f"config: algo.bootstrap resamples D_i, and the class head "
+                                 f"learns on rows of D0 (algo.classifier_data="
+                                 f"{self.classifier_data}); bag with classifier_data=held_out")
 
 
 @dataclass(frozen=True)
@@ -106,11 +111,6 @@ class LazyDagger(SafeDagger):
 
     Params = LazyDaggerParams
     rules = ("classifier",)
-
-    def fit(self, samples, generator, init, epochs):
-        """pi_i on D_i, its class head on :meth:`class_rows` of D_i."""
-        return train_policy(samples, self.config_for(epochs), generator, init,
-                            class_rows=self.class_rows(len(samples))).policy
 
     def class_rows(self, n: int):
         """The rows of D_i (of ``n``; D0 is its first ``data.d0_samples``) the class head

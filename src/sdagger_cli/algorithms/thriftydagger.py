@@ -37,7 +37,8 @@ the data it has (``algo.risk_buffer`` = 30 000 transitions, their replay_size): 
 transition of the earlier interactive rollouts, robot's and expert's, failures included, and
 the learner's solo drives (``loop.calibration_steps``, as their ``test_agent`` rollouts).
 Members are bagged: each retraining fits member k on its own bootstrap resample of D_i
-(:func:`bootstrap_indices`, drawn from the member's seed), as their ``num_nets`` loop.
+(learning.members.bootstrap_indices, drawn from the member's seed), as their ``num_nets``
+loop.
 
 Ours, and every departure as a named variant (``algo.NAME=VALUE``):
 - ``risk_target=horizon`` (variant): Q_risk as a classifier of the Monte Carlo outcome "stays
@@ -66,34 +67,34 @@ Ours, and every departure as a named variant (``algo.NAME=VALUE``):
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
-from torch import nn
-from torch.nn import functional as F
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Decision, Plan, StepView
-from sdagger_cli.algorithms.ensembledagger import EnsembleDagger, member_generators
+from sdagger_cli.algorithms.base import Decision, LearnerParams, Plan, StepView
+from sdagger_cli.algorithms.ensembledagger import EnsembleDagger
 from sdagger_cli.algorithms.rollout import OwnDrive
+from sdagger_cli.algorithms.thrifty_risk import (
+    DRIVE_FIELDS,
+    RiskBuffer,
+    RiskCritic,
+    drive_of,
+    fit_risk_critic,
+)
 from sdagger_cli.config.schema import check_ranges, ranged
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import scaled_l2
-from sdagger_cli.learning.policy import EnsemblePolicy, Policy, image_batch
-from sdagger_cli.learning.train import train_policy
+from sdagger_cli.learning.policy import EnsemblePolicy
 
-UNKNOWN = -1
-"""An outcome the drive ended before seeing (fewer than H steps after the state, none off)."""
 MIN_ESTIMATES = 25
 """The reference re-estimates its thresholds once more than this many states are in."""
 RISK_TARGETS = ("bellman", "horizon")
 
 
 @dataclass
-class ThriftyParams:
+class ThriftyParams(LearnerParams):
     members: int = ranged(5, 2, 64)
     """The ensemble's size (the reference's ``num_nets``), in [2, 64]."""
     target_rate: float = ranged(0.01, 0.0, 0.5, lo_open=True, hi_open=True)
@@ -103,7 +104,8 @@ class ThriftyParams:
     """An episode's steps per car (10 s), in [1, 1e6]; it ends earlier when the car leaves the
     road."""
     bootstrap: bool = True
-    """Bag the members: each retraining fits member k on a bootstrap resample of D_i."""
+    """Bag the members (algorithms.base.LearnerParams): each retraining fits member k on a
+    bootstrap resample of D_i, as the reference does."""
     risk_target: str = "bellman"
     """bellman: the reference's Q-learning; horizon: a classifier of the H-step outcome."""
     gamma: float = ranged(0.9999, 0.0, 1.0, lo_open=True)
@@ -135,12 +137,6 @@ class ThriftyParams:
 # ------------------------------------------------------------------------- pure rules
 
 
-def bootstrap_indices(n: int, generator: torch.Generator) -> np.ndarray:
-    """n draws with replacement from range(n) (a bootstrap resample), sorted so the resample
-    keeps D_i's order; the same for the same generator state."""
-    return np.sort(torch.randint(0, n, (n,), generator=generator).numpy())
-
-
 def episode_thresholds(doubts, risks, rate: float, minimum: int = MIN_ESTIMATES):
     """(delta_h, beta_h, eps_r) from the robot-driven states' doubts and Q_risk values, as the
     reference re-estimates them after an episode: ``sorted(doubts)[int((1 - rate) n)]``,
@@ -157,251 +153,12 @@ def episode_thresholds(doubts, risks, rate: float, minimum: int = MIN_ESTIMATES)
     return novelty, float(ordered[::-1][index]), float(ordered[int(0.5 * n)])
 
 
-def episode_transitions(car, left_road, episode_steps: int):
-    """Transitions of a drive (steps in the order driven; ``car`` which car, ``left_road``
-    whether the step left the road, after which that car restarts): per step (reward, done,
-    next step's index, valid). A failure (left the road) is reward 0, done; a car's
-    ``episode_steps``-th step of an episode on the road is reward 1, done (success); any other
-    step links to the same car's next step (reward 0), or, when the car drives no more, is a
-    time boundary (not valid)."""
-    car, left_road = np.asarray(car), np.asarray(left_road, bool)
-    n = len(car)
-    reward, done = np.zeros(n, np.float32), np.zeros(n, np.float32)
-    nxt, valid = np.arange(n), np.ones(n, bool)
-    for k in np.unique(car):
-        steps = np.flatnonzero(car == k)
-        count = 0
-        for position, step in enumerate(steps):
-            count += 1
-            if left_road[step] or count >= episode_steps:
-                done[step], reward[step] = 1.0, float(not left_road[step])
-                count = 0
-            elif position + 1 < len(steps):
-                nxt[step] = steps[position + 1]
-            else:
-                valid[step] = False
-    return reward, done, nxt, valid
-
-
-def bellman_targets(reward, done, q_next, gamma: float) -> np.ndarray:
-    """y = r + gamma (1 - d) Q'(s', a'), the reference's backup (Q' the min of the twin
-    targets at the ensemble's action)."""
-    return (np.asarray(reward, np.float64)
-            + gamma * (1.0 - np.asarray(done, np.float64)) * np.asarray(q_next, np.float64))
-
-
-def horizon_outcomes(car: np.ndarray, left_road: np.ndarray, horizon: int) -> np.ndarray:
-    """Per step of a drive (as :func:`episode_transitions`): 0 if the car leaves the road within
-    ``horizon`` steps from it (that step included), 1 if it drives ``horizon`` steps and stays
-    on, :data:`UNKNOWN` if the drive ended first (``risk_target=horizon``)."""
-    car, left_road = np.asarray(car), np.asarray(left_road, bool)
-    outcomes = np.full(len(car), UNKNOWN, np.int64)
-    for k in np.unique(car):
-        steps = np.flatnonzero(car == k)
-        start = 0
-        ends = [i for i, step in enumerate(steps) if left_road[step]] + [None]
-        for end in ends:
-            stop = len(steps) if end is None else end + 1
-            for position in range(start, stop):
-                ahead = stop - position  # steps from this one to the segment's last, included
-                if end is not None and ahead <= horizon:
-                    outcomes[steps[position]] = 0
-                elif ahead >= horizon:
-                    outcomes[steps[position]] = 1
-            start = stop
-    return outcomes
-
-
 def mean_squared_discrepancy(learner, samples: Samples, labels) -> float:
     """beta_r: the learner's mean ||pi(s) - pi*(s)||^2 (scaled l2 squared) over ``samples``."""
     if not len(samples):
         return 0.0
     output = learner.predict(samples)
     return float(np.mean(scaled_l2(output.actions, samples.actions, labels) ** 2))
-
-
-# ------------------------------------------------------------------------- Q_risk
-
-
-DRIVE_FIELDS = ("frames", "speeds", "actions", "car", "left_road")
-"""What Q_risk keeps of a drive (rollout.OwnDrive's fields, one row per step in the order driven:
-observation, executed action, which car, whether the step left the road)."""
-
-
-def drive_of(frames, speeds, actions, car, left_road) -> OwnDrive:
-    return OwnDrive(None, None, actions=np.asarray(actions), frames=np.asarray(frames),
-                    speeds=np.asarray(speeds), car=np.asarray(car),
-                    left_road=np.asarray(left_road, bool))
-
-
-def drive_tail(drive: OwnDrive, count: int) -> OwnDrive:
-    """The last ``count`` steps of ``drive`` (a car's earlier steps dropped)."""
-    cut = slice(max(len(drive.car) - count, 0), None)
-    return drive_of(*(getattr(drive, name)[cut] for name in DRIVE_FIELDS))
-
-
-class RiskBuffer:
-    """Q_risk's data: the drives it learns from, oldest first, at most ``limit`` steps in all
-    (``algo.risk_buffer``)."""
-
-    def __init__(self, limit: int):
-        self.limit = limit
-        self.drives: list[OwnDrive] = []
-
-    def add(self, drive: OwnDrive) -> None:
-        """Add ``drive``, dropping the oldest steps beyond the limit."""
-        self.drives.append(drive)
-        total = sum(len(d.car) for d in self.drives)
-        while total > self.limit:
-            excess, oldest = total - self.limit, len(self.drives[0].car)
-            if oldest <= excess:
-                self.drives.pop(0)
-                total -= oldest
-            else:
-                self.drives[0] = drive_tail(self.drives[0], oldest - excess)
-                total = self.limit
-
-
-class RiskCritic:
-    """Q_risk(s, a) = min(Q1, Q2) over member 0's frozen trunk features and the standardised
-    action (module docstring); call it for the values of a batch."""
-
-    def __init__(self, policy: Policy, net: TwinQ | None):
-        self.policy, self.net = policy, net
-
-    @torch.inference_mode()
-    def features(self, frames: np.ndarray, speeds: np.ndarray) -> torch.Tensor:
-        policy, out = self.policy, []
-        for i in range(0, len(frames), 256):
-            images = image_batch(torch.from_numpy(np.ascontiguousarray(frames[i:i + 256])),
-                                 policy.device)
-            out.append(policy.model.features(
-                images, policy.norm.speeds(np.asarray(speeds[i:i + 256], np.float32),
-                                           policy.model_config.wheel_angle_input)
-                .to(policy.device)).float())
-        return torch.cat(out)
-
-    def inputs(self, features: torch.Tensor, actions: np.ndarray) -> torch.Tensor:
-        steering, speed = self.policy.norm.targets(np.asarray(actions, np.float32))
-        action = torch.stack([steering, speed], dim=1).to(features.device).float()
-        return torch.cat([features, action], dim=1)
-
-    @torch.inference_mode()
-    def values(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x).min(dim=0).values
-
-    def __call__(self, frames, speeds, actions) -> np.ndarray:
-        return self.values(self.inputs(self.features(frames, speeds), actions)).double().numpy()
-
-
-class TwinQ(nn.Module):
-    """``count`` Q networks (the reference's q1, q2) as one batched MLP: (in, hidden, hidden, 1)
-    with ReLU and a sigmoid output (its MLPQFunction); forward gives (count, B). Batched so one
-    update costs a handful of kernel calls instead of a few dozen."""
-
-    def __init__(self, width: int, hidden: int, generator: torch.Generator, count: int = 2):
-        super().__init__()
-        sizes = [width, hidden, hidden, 1]
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
-            layer = torch.empty(count, n_in, n_out)
-            for k in range(count):  # Kaiming-uniform, as learning.model.init_weights
-                nn.init.kaiming_uniform_(layer[k].T, nonlinearity="relu", generator=generator)
-            self.weights.append(nn.Parameter(layer))
-            self.biases.append(nn.Parameter(torch.zeros(count, 1, n_out)))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = x.unsqueeze(0).expand(len(self.weights[0]), *x.shape)
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            h = torch.baddbmm(b, h, w)
-            h = torch.sigmoid(h) if i == last else torch.relu(h)
-        return h.squeeze(2)
-
-
-def _batch(positive: np.ndarray, negative: np.ndarray, size: int, share: float,
-           generator: torch.Generator) -> np.ndarray:
-    """The reference's pos_fraction batch: min(#positive, int(size x share)) positives, the rest
-    negatives, each drawn without replacement (with, when too few)."""
-    def draw(pool: np.ndarray, count: int) -> np.ndarray:
-        if count == 0 or not len(pool):
-            return pool[:0]
-        if count <= len(pool):
-            return pool[torch.randperm(len(pool), generator=generator)[:count].numpy()]
-        return pool[torch.randint(0, len(pool), (count,), generator=generator).numpy()]
-
-    pos = min(len(positive), int(size * share))
-    if not len(negative):
-        pos = size
-    return np.concatenate([draw(positive, pos), draw(negative, size - pos)])
-
-
-def fit_risk_critic(learner: EnsemblePolicy, drives: list[OwnDrive], params: ThriftyParams,
-                    episode_steps: int, generator: torch.Generator) -> tuple[RiskCritic, int]:
-    """Q_risk trained on ``drives`` (module docstring), and the failures among its data."""
-    policy = learner.members[0]
-    frames = np.concatenate([d.frames for d in drives])
-    speeds = np.concatenate([d.speeds for d in drives])
-    actions = np.concatenate([d.actions for d in drives])
-    reward, done, nxt, valid, failures, offset = [], [], [], [], 0, 0
-    for d in drives:
-        if params.risk_target == "bellman":
-            r, e, n, v = episode_transitions(d.car, d.left_road, episode_steps)
-        else:
-            outcome = horizon_outcomes(d.car, d.left_road, params.risk_horizon)
-            r, e = outcome.astype(np.float32), np.ones(len(d.car), np.float32)
-            n, v = np.arange(len(d.car)), outcome != UNKNOWN
-        reward.append(r)
-        done.append(e)
-        nxt.append(n + offset)
-        valid.append(v)
-        failures += int(np.sum(d.left_road))
-        offset += len(d.car)
-    reward, done = np.concatenate(reward), np.concatenate(done)
-    nxt, rows = np.concatenate(nxt), np.flatnonzero(np.concatenate(valid))
-    critic = RiskCritic(policy, None)
-    x = critic.inputs(critic.features(frames, speeds), actions)
-    bellman = params.risk_target == "bellman"
-    net = TwinQ(x.shape[1], params.risk_hidden, generator, 2 if bellman else 1)
-    critic.net = net.eval()
-    if not len(rows):
-        return critic, failures
-    if bellman:
-        next_actions = np.concatenate([  # a' = the ensemble's mean action
-            learner.act(frames[i:i + 256], speeds[i:i + 256]).actions
-            for i in range(0, len(frames), 256)])
-        x_next = critic.inputs(x[:, :-2], next_actions)[nxt]
-        target = copy.deepcopy(net)
-        positive = rows[reward[rows] == 1]  # rewarded transitions: the reference's pos_fraction
-    else:
-        positive = rows[reward[rows] == 0]  # the rarer failures
-    negative = np.setdiff1d(rows, positive)
-    reward_t, done_t = torch.from_numpy(reward), torch.from_numpy(done)
-    optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
-    net.train()
-    params_now, params_target = list(net.parameters()), (
-        list(target.parameters()) if bellman else [])
-    for update in range(params.risk_updates):
-        idx = torch.from_numpy(_batch(positive, negative, params.risk_batch,
-                                      params.risk_positive_share, generator))
-        q = net(x[idx])
-        if bellman:
-            with torch.no_grad():
-                y = (reward_t[idx] + params.gamma * (1 - done_t[idx])
-                     * target(x_next[idx]).min(dim=0).values)
-            loss = F.mse_loss(q, y.expand_as(q), reduction="sum") / len(idx)  # q1's + q2's
-        else:
-            loss = F.binary_cross_entropy(q[0], reward_t[idx])
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        if bellman and update % 2 == 0:  # Polyak, as the reference's every second update
-            with torch.no_grad():
-                torch._foreach_mul_(params_target, 0.995)
-                torch._foreach_add_(params_target, params_now, alpha=0.005)
-    net.eval()
-    return critic, failures
 
 
 # ------------------------------------------------------------------------- the algorithm
@@ -462,11 +219,12 @@ class ThriftyDagger(EnsembleDagger):
         super().__init__(config, params)
         self.buffer = RiskBuffer(params.risk_buffer)
         self._rollout_steps: list[tuple] = []  # (frame, speed, action, car, left_road), for Q_risk
+        self._own_drive: OwnDrive | None = None  # the solo drive this iteration added
         self._handback: float | None = None  # beta_r of the learner the next iteration drives
         self._learner: EnsemblePolicy | None = None
 
     def relative_cost(self) -> float:
-        return float(self.params.members) + 1.0
+        return super().relative_cost() + 1.0  # the members, and Q_risk
 
     @property
     def target_rate(self) -> float:
@@ -479,20 +237,37 @@ class ThriftyDagger(EnsembleDagger):
         return learner
 
     def fit(self, samples, generator, init, epochs):
-        config = self.config_for(epochs)
-        previous = init.members if init is not None else [None] * self.params.members
-        members = []
-        for g, member in zip(member_generators(generator, len(previous)), previous,
-                             strict=True):
-            data = (samples.take(bootstrap_indices(len(samples), g)) if self.params.bootstrap
-                    else samples)
-            members.append(train_policy(data, config, g, member).policy)
-        learner = EnsemblePolicy(members, config.labels)
+        learner = super().fit(samples, generator, init, epochs)
         self._set_learner(learner, samples)
         return learner
 
     def resumed(self, learner, samples):
         self._set_learner(learner, samples)
+
+    # -- what it keeps across iterations: Q_risk's data, saved per iteration ------------------
+    def iteration_state(self) -> dict[str, np.ndarray]:
+        """The iteration's solo drive (added to the buffer at its start) and its interactive
+        transitions (added at the next iteration's): replayed in order, they rebuild the
+        buffer exactly (:meth:`restore`)."""
+        rollout = (drive_of(*zip(*self._rollout_steps, strict=True)) if self._rollout_steps
+                   else None)
+        state = {f"drive_{name}": getattr(self._own_drive, name) for name in DRIVE_FIELDS}
+        if rollout is not None:
+            state |= {f"rollout_{name}": getattr(rollout, name) for name in DRIVE_FIELDS}
+        return state
+
+    def restore(self, states: list[dict[str, np.ndarray]]) -> None:
+        """The buffer and the pending transitions as the uninterrupted run had them after the
+        last of ``states`` (:meth:`iteration_state` of iterations 1..k)."""
+        self.buffer = RiskBuffer(self.params.risk_buffer)
+        self._rollout_steps = []
+        for state in states:
+            if self._rollout_steps:
+                self.buffer.add(drive_of(*zip(*self._rollout_steps, strict=True)))
+            self.buffer.add(drive_of(*(state[f"drive_{name}"] for name in DRIVE_FIELDS)))
+            rollout = [state.get(f"rollout_{name}") for name in DRIVE_FIELDS]
+            self._rollout_steps = (list(zip(*rollout, strict=True))
+                                   if rollout[0] is not None else [])
 
     def _set_learner(self, learner: EnsemblePolicy, samples: Samples) -> None:
         """The learner the next iteration drives (Q_risk's a' and features), and its beta_r
@@ -507,7 +282,8 @@ class ThriftyDagger(EnsembleDagger):
             self.buffer.add(drive_of(*zip(*self._rollout_steps, strict=True)))
             self._rollout_steps = []
         drive = own_drive(keep_observations=True)
-        self.buffer.add(drive_of(*(getattr(drive, name) for name in DRIVE_FIELDS)))
+        self._own_drive = drive_of(*(getattr(drive, name) for name in DRIVE_FIELDS))
+        self.buffer.add(self._own_drive)
         critic, failures = fit_risk_critic(self._learner, self.buffer.drives, self.params,
                                            self.params.episode_steps, generator)
         q = critic(drive.frames, drive.speeds, drive.actions)

@@ -200,11 +200,16 @@ ALGO_KEYS_ADDED_WITH_DEFAULT = {
                                   "algo.detector_lr": 1e-3,
                                   "algo.detector_network": "shared_head"},
     ("selective",): {"algo.weakness_on": "validation"},
+    ("ensembledagger",): {"algo.bootstrap": False},
+    ("bc", "dagger", "hgdagger", "lazydagger", "safedagger", "selective"): {
+        "algo.members": 1, "algo.bootstrap": False},
 }
 """The same for algorithm parameters, per the algorithms that have them (``loop.algo``): the
 class head's own-drive detector (algorithms.detector), which every older record of SafeDAgger
-and Selective SafeDAgger ran as ``holdout``, and Selective SafeDAgger's weakness coefficients,
-which every older record took on the validation set."""
+and Selective SafeDAgger ran as ``holdout``, Selective SafeDAgger's weakness coefficients,
+which every older record took on the validation set, and the learner
+(algorithms.base.LearnerParams): one network for the others, EnsembleDAgger's members
+unbagged."""
 
 
 def recorded_config(tree: dict, where: str = "the config") -> dict:

@@ -1,4 +1,6 @@
-"""An ensemble's members trained side by side: :func:`train_members`.
+"""An ensemble's members trained side by side: :func:`train_members`, from the seeds
+:func:`member_seeds` draws, each on all of D_i or, bagged, on its own bootstrap resample
+(:func:`bootstrap_indices`).
 
 Each member is train.train_policy on one torch thread, from ``torch.Generator().manual_seed``
 of its own seed (and its own warm start), so its weights depend on nothing but its inputs:
@@ -19,6 +21,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 
+import numpy as np
 import torch
 
 from sdagger_cli.config.schema import Config
@@ -49,13 +52,30 @@ def resolve_member_workers(config: Config, members: int | None = None) -> int:
     return max(1, min(workers, members)) if members else workers
 
 
+def member_seeds(generator: torch.Generator, count: int) -> list[int]:
+    """``count`` member seeds drawn from ``generator``, one per member."""
+    return [int(s) for s in torch.randint(0, 2**62, (count,), generator=generator).tolist()]
+
+
+def bootstrap_indices(n: int, generator: torch.Generator) -> np.ndarray:
+    """n draws with replacement from range(n) (a bootstrap resample), sorted so the resample
+    keeps D_i's order; the same for the same generator state."""
+    return np.sort(torch.randint(0, n, (n,), generator=generator).numpy())
+
+
 def train_members(samples: Samples, config: Config, seeds: list[int],
                   inits: list[Policy | None] | None = None,
-                  workers: int | None = None) -> list[Policy]:
+                  workers: int | None = None, bootstrap: bool = False,
+                  class_rows: np.ndarray | None = None) -> list[Policy]:
     """One policy per seed, trained on ``samples`` under ``config`` (warm-started from
     ``inits[k]`` when given), each on one torch thread; ``workers`` processes at once
     (default :func:`resolve_member_workers`; 1, or any device but the CPU: here, in order).
-    The members are the same whatever ``workers`` is."""
+    ``bootstrap``: member k fits a bootstrap resample of ``samples`` drawn first from its
+    seed's generator (then trained from that generator); ``class_rows``: as
+    learning.train.train_policy's (not with ``bootstrap``). The members are the same whatever
+    ``workers`` is."""
+    if bootstrap and class_rows is not None:
+        raise ValueError("class_rows index D_i, which a bootstrap resample reorders")
     inits = list(inits) if inits is not None else [None] * len(seeds)
     if len(inits) != len(seeds):
         raise ValueError(f"{len(seeds)} seeds but {len(inits)} warm starts")
@@ -63,14 +83,15 @@ def train_members(samples: Samples, config: Config, seeds: list[int],
                   len(seeds))
     if workers <= 1 or resolve_device(config.train.device).type != "cpu":
         with torch_threads(1):
-            return [_train_one(samples, config, seed, init) for seed, init in
-                    zip(seeds, inits, strict=True)]
+            return [_train_one(samples, config, seed, init, bootstrap, class_rows)
+                    for seed, init in zip(seeds, inits, strict=True)]
     tasks = [[(k, seeds[k], _pack(inits[k])) for k in range(w, len(seeds), workers)]
              for w in range(workers)]
     pool = _pool(workers)
     trained: dict[int, bytes] = {}
     try:
-        futures = [pool.submit(_train_chunk, samples, config, chunk) for chunk in tasks]
+        futures = [pool.submit(_train_chunk, samples, config, chunk, bootstrap, class_rows)
+                   for chunk in tasks]
         for future in futures:
             trained.update(future.result())
     except BaseException:  # a dead or interrupted pool is not reused: the next call starts one
@@ -80,8 +101,12 @@ def train_members(samples: Samples, config: Config, seeds: list[int],
     return [_unpack(trained[k], config) for k in range(len(seeds))]
 
 
-def _train_one(samples: Samples, config: Config, seed: int, init: Policy | None) -> Policy:
-    return train_policy(samples, config, torch.Generator().manual_seed(seed), init).policy
+def _train_one(samples: Samples, config: Config, seed: int, init: Policy | None,
+               bootstrap: bool = False, class_rows: np.ndarray | None = None) -> Policy:
+    generator = torch.Generator().manual_seed(seed)
+    if bootstrap:
+        samples = samples.take(bootstrap_indices(len(samples), generator))
+    return train_policy(samples, config, generator, init, class_rows=class_rows).policy
 
 
 def _pool(workers: int) -> ProcessPoolExecutor:
@@ -93,13 +118,14 @@ def _pool(workers: int) -> ProcessPoolExecutor:
     return _POOL[workers]
 
 
-def _train_chunk(samples: Samples, config: Config, chunk) -> dict[int, bytes]:
+def _train_chunk(samples: Samples, config: Config, chunk, bootstrap: bool,
+                 class_rows: np.ndarray | None) -> dict[int, bytes]:
     """In a worker: train its members one after another on one thread."""
     out = {}
     with torch_threads(1):
         for k, seed, packed in chunk:
             init = None if packed is None else _unpack(packed, config)
-            out[k] = _pack(_train_one(samples, config, seed, init))
+            out[k] = _pack(_train_one(samples, config, seed, init, bootstrap, class_rows))
     return out
 
 

@@ -15,7 +15,7 @@ evaluation states of its iterations. Output, in its report folder
   DAgger variants, paired over seeds), ``claims_table`` (each claim of the paper, and ours on
   the stress suite, with its measured verdict: :mod:`.claims`), ``iterations_table`` (every
   algorithm's rounds: labels by true class, rollout steps, |D_i|, beta and threshold) and
-  ``summary_table`` (budget and cost per algorithm);
+  ``summary_table`` (budget and cost per algorithm), ``gates_table`` (what each gate did);
 - figures (:mod:`sdagger_cli.report.figures`) as .png and .pdf: ``per_class_l2``,
   ``convergence``, ``detector_auroc``, ``queries_per_class``, ``unsafe_map``,
   ``closed_loop`` and ``stress``;
@@ -60,6 +60,8 @@ from sdagger_cli.report.stress import has_stress, stress_figure, stress_table
 from sdagger_cli.report.table import Table
 from sdagger_cli.report.tables import (
     capped_warnings,
+    gates_table,
+    has_gates,
     iterations_table,
     query_table,
     summary_table,
@@ -70,7 +72,7 @@ from sdagger_cli.runs.rundir import report_dir as report_dir_of
 
 TABLES = ("query_table", "weakness_table", "test_tracks_table", "aggregate_table",
           "paired_table", "beyond_table", "claims_table", "iterations_table", "summary_table",
-          "stress_table")
+          "gates_table", "stress_table")
 FIGURES = ("per_class_l2", "convergence", "detector_auroc", "queries_per_class", "unsafe_map",
            "closed_loop", "stress")
 TABLE_SUFFIXES = (".md", ".csv", ".tex")
@@ -164,6 +166,9 @@ def _artifacts(runs: dict[str, list[Run]]) -> list[tuple[str, str, Callable | No
                                         "no complete selective runs, nor dagger and bc")),
         ("iterations_table", "table", iterations_table, ""),
         ("summary_table", "table", summary_table, ""),
+        ("gates_table", "table", *need(has_gates(runs), gates_table,
+                                       "no gate columns (take-overs, hand-backs, a plan's "
+                                       "keys) in any run")),
         ("per_class_l2", "figure", *need(has_selective, per_class_l2_figure, no_selective)),
         ("convergence", "figure",
          *need(has_eval, convergence_figure, "no eval_mean_l2 values in any run")),

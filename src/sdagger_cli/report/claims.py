@@ -44,6 +44,9 @@ null:
 6. :func:`premise_claim`: DAgger beats BC, the premise of the paper's introduction (a policy
    trained on expert data drifts into states the data lack, and interaction repairs this):
    a testbed where it fails cannot test a claim about DAgger's variants.
+7. :func:`ensemble_claims` (ours): each gated ensemble (EnsembleDAgger, ThriftyDAgger) below
+   "DAgger x5", the same five networks without a gate (algorithms.controls): what the gate
+   adds beyond averaging five networks. One family, Holm over the gates that ran.
 """
 
 from __future__ import annotations
@@ -55,8 +58,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from sdagger_cli.report.fmt import fmt_ci
-from sdagger_cli.report.names import display_name
-from sdagger_cli.report.paired import family_verdicts, mean_test, mean_test_l2, paired
+from sdagger_cli.report.names import display_name, is_control
+from sdagger_cli.report.paired import (
+    family_verdicts,
+    mean_test,
+    mean_test_l2,
+    paired,
+    paired_values,
+)
 from sdagger_cli.report.read import Run
 from sdagger_cli.report.stats import (
     NAN,
@@ -219,8 +228,8 @@ def interactive(runs: dict[str, list[Run]]) -> list[str]:
     """The interactive methods of the stress claim: every algorithm of the tree that decides
     at each state whether the expert takes over, by a gate on the learner (SafeDAgger,
     Selective SafeDAgger, EnsembleDAgger, HG-DAgger, LazyDAgger, ThriftyDAgger): every one
-    but the BASELINES."""
-    return [algo for algo in runs if algo not in BASELINES]
+    but the BASELINES and the controls (BC x5, DAgger x5: baselines with five networks)."""
+    return [algo for algo in runs if algo not in BASELINES and not is_control(algo)]
 
 
 def stress_offroad(runs: Sequence[Run]) -> dict[int, float]:
@@ -294,6 +303,39 @@ def premise_claim(dagger: list[Run], bc: list[Run]) -> Reading:
     return any_of(comparisons, -1, labels)
 
 
+ENSEMBLE_CONTROL = "dagger_x5"
+"""The learner of the gated ensembles without their gate (algorithms.controls)."""
+GATED_ENSEMBLES = ("ensembledagger", "thriftydagger")
+
+
+def ensemble_claim(gate: str) -> str:
+    """The claims table's words for ``gate``'s row of :func:`ensemble_claims`."""
+    return (f"{display_name(gate)}'s gate adds beyond its ensemble (below "
+            f"{display_name(ENSEMBLE_CONTROL)}; ours)")
+
+
+def ensemble_claims(runs: dict[str, list[Run]]) -> dict[str, Reading]:
+    """Per gated ensemble that ran beside :data:`ENSEMBLE_CONTROL`, its test-track l2 (mean
+    over the tracks) minus the control's, paired by seed, claimed below zero: one family,
+    Holm over the gates, read by the paired table's rule (report.paired.family_verdicts).
+    Null: each paired difference has mean zero (the gate adds nothing to five networks)."""
+    gates = [gate for gate in GATED_ENSEMBLES if gate in runs]
+    if ENSEMBLE_CONTROL not in runs or not gates:
+        return {}
+    control = by_seed(runs[ENSEMBLE_CONTROL], mean_test_l2)
+    results = [paired_values(by_seed(runs[gate], mean_test_l2), control) for gate in gates]
+    names = [display_name(gate) for gate in gates]
+    readings = {}
+    for gate, name, result, (holm_p, words) in zip(gates, names, results,
+                                                   family_verdicts(results, names),
+                                                   strict=True):
+        words = {f"{name} lower": "supported", f"{name} higher": "not supported"}.get(words,
+                                                                                   words)
+        shown = f"Holm p {holm_p:.3f} over {len(gates)}" if math.isfinite(holm_p) else ""
+        readings[gate] = Reading(words, result.mean, result.half_width, result.n, shown)
+    return readings
+
+
 PREMISE_CLAIM = "DAgger beats BC (the premise: interaction repairs what D0 lacks)"
 
 STRESS_CLAIM = ("The interactive methods leave the road less than BC and DAgger on unseen "
@@ -301,8 +343,10 @@ STRESS_CLAIM = ("The interactive methods leave the road less than BC and DAgger 
 
 
 def has_claims(runs: dict[str, list[Run]]) -> bool:
-    """Whether the claims table has a row to read: Selective's runs, or DAgger's and BC's."""
-    return "selective" in runs or all(algo in runs for algo in BASELINES)
+    """Whether the claims table has a row to read: Selective's runs, DAgger's and BC's, or a
+    gated ensemble's beside DAgger x5's."""
+    return ("selective" in runs or all(algo in runs for algo in BASELINES)
+            or bool(ensemble_claims(runs)))
 
 
 def claims_table(runs: dict[str, list[Run]]) -> Table:
@@ -330,6 +374,9 @@ def claims_table(runs: dict[str, list[Run]]) -> Table:
     if all(algo in runs for algo in BASELINES):
         rows.append((PREMISE_CLAIM, "DAgger - BC, paired, test-track l2 or off-road/km",
                      premise_claim(runs["dagger"], runs["bc"])))
+    for gate, reading in ensemble_claims(runs).items():
+        rows.append((ensemble_claim(gate), f"{display_name(gate)} - "
+                     f"{display_name(ENSEMBLE_CONTROL)} test-track l2, paired", reading))
     if has_stress(runs) and interactive(runs):
         rows.append((STRESS_CLAIM, "interactive - BC or DAgger off-road/km, paired",
                      stress_claim(runs) or "no BC or DAgger stress runs"))
@@ -347,11 +394,13 @@ def claims_table(runs: dict[str, list[Run]]) -> Table:
                      f"{reading.half:.4f}", str(reading.n), reading.verdict])
     bold = np.array([[False] * 4 + [row[-1] in ("supported", "not supported")]
                      for row in shown], dtype=bool)
+    family = (" the gated ensembles against DAgger ×5 are one family, Holm over the gates;"
+              if ensemble_claims(runs) else "")
     notes = ["Each claim of the paper (and ours on the stress suite) from per-seed numbers, "
              "paired by seed. supported: the data show it at the 5% level (2.5% a side); "
              "not supported: they show the opposite; inconclusive otherwise (always at one "
              "seed). Selective − SafeDAgger per track is one family, Holm over the tracks, as "
-             "in the paired table; another claim about one difference reads its 95% "
+             f"in the paired table;{family} another claim about one difference reads its 95% "
              "t-interval; a claim about "
              "every one of several comparisons (iterations, class pairs, algorithm pairs) "
              "is supported when every comparison's 95% interval is on its side and not "

@@ -28,6 +28,14 @@ def gates_on_class_head(algo: str) -> bool:
     return algo in gated_on_class_head()
 
 
+def is_control(algo: str) -> bool:
+    """Whether the registered algorithm is a control (algorithms.controls: BC x5, DAgger x5);
+    False if unknown."""
+    from sdagger_cli.algorithms import control_algorithms
+
+    return algo in control_algorithms()
+
+
 def display_name(algo: str) -> str:
     """The algorithm's registered title; an unregistered name as it is."""
     return _titles().get(algo, algo)

@@ -32,7 +32,7 @@ import numpy as np
 from scipy import stats as scipy_stats
 
 from sdagger_cli.report.fmt import fmt_ci, fmt_float
-from sdagger_cli.report.names import display_name
+from sdagger_cli.report.names import display_name, is_control
 from sdagger_cli.report.read import Run
 from sdagger_cli.report.stats import (
     NAN,
@@ -206,15 +206,20 @@ def mean_test(key: str):
 
 def has_beyond(runs: dict[str, list[Run]]) -> bool:
     """Whether the tree holds an algorithm beyond the paper and one of the paper's variants."""
-    return (any(algo not in PAPER_ALGOS for algo in runs)
-            and any(algo in runs for algo in PAPER_VARIANTS))
+    return (bool(beyond_paper(runs)) and any(algo in runs for algo in PAPER_VARIANTS))
+
+
+def beyond_paper(runs: dict[str, list[Run]]) -> list[str]:
+    """The tree's algorithms beyond the paper's five, controls (BC x5, DAgger x5) not among
+    them: they are the claims table's ensemble family (report.claims.ensemble_claims)."""
+    return [algo for algo in runs if algo not in PAPER_ALGOS and not is_control(algo)]
 
 
 def beyond_table(runs: dict[str, list[Run]]) -> Table:
     """What the algorithms beyond the paper add over the paper's four variants under the same
     budget: each against each, the per-seed difference of test-track l2 (mean over the
     tracks), paired over the seeds both finished; one Holm family over every row."""
-    beyond = [algo for algo in runs if algo not in PAPER_ALGOS]
+    beyond = beyond_paper(runs)
     variants = [algo for algo in PAPER_VARIANTS if algo in runs]
     rows = [(algo, position, variant,
              paired_values({run.seed: mean_test_l2(run) for run in runs[algo]},

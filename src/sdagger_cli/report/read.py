@@ -55,9 +55,11 @@ class Run:
 
     def __post_init__(self) -> None:
         frame = records_frame(self.rows).set_index("iteration", drop=False)
-        numeric = [c for c in frame.columns if c not in STRING_COLUMNS]
+        text = [*STRING_COLUMNS, *(c for c in frame.columns if c not in STRING_COLUMNS
+                                   and not pd.api.types.is_numeric_dtype(frame[c]))]
+        numeric = [c for c in frame.columns if c not in text]
         frame[numeric] = frame[numeric].astype(float)
-        for column in STRING_COLUMNS:
+        for column in text:  # an algorithm's own text column (runs.records) among them
             frame[column] = frame[column].fillna("").astype(object)
         self.frame = frame
 

@@ -9,9 +9,8 @@
 Everything is written into one RunDir (runs.rundir): a row of iterations.csv is the commit
 point of its iteration, and DONE is written last. A killed run resumes from its last
 completed iteration with the same results, since every draw comes from a named seed stream
-(runs.seeds), with one exception: ThriftyDAgger's Q_risk buffer of interactive transitions
-is not stored with the run, so a resumed ThriftyDAgger run's later rows can differ from an
-uninterrupted run's (docs/robustness.md).
+(runs.seeds) and what an algorithm keeps across iterations (ThriftyDAgger's Q_risk data) is
+saved with each iteration (Algorithm.iteration_state) and replayed on resume.
 """
 
 from __future__ import annotations
@@ -36,7 +35,7 @@ from sdagger_cli.config.schema import Config, EnvConfig
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.data.store import Dataset
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.io import atomic_write_npz
+from sdagger_cli.io import atomic_write_npz, read_npz
 from sdagger_cli.learning.checkpoint import load_learner, save_learner
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, torch_threads, validation_report
 from sdagger_cli.learning.members import resolve_member_workers
@@ -284,6 +283,13 @@ def _start(config, algorithm, seed, results: Path, run: RunDir, d0, validation_s
         tracker.iteration(rows[0])
     samples = Samples.concat([d0, dataset.samples]) if len(dataset) else d0  # D_i, in memory
     if resuming:
+        states = [run.algorithm_state(i) for i in range(1, completed + 1)]
+        missing = [path for path in states if not path.is_file()]
+        if states and not missing:
+            algorithm.restore([read_npz(path) for path in states])
+        elif len(missing) < len(states):  # some, not all: a damaged run, not an older one
+            raise UserInputError(f"{missing[0]}: missing, so the run cannot resume as it "
+                                 "would have gone on; rerun it with --force")
         algorithm.resumed(learner, samples)
     earlier = sum(row.wall_s for row in rows)
     return _State(rows, dataset, samples, learner, validation, earlier, own_drives)
@@ -327,6 +333,9 @@ def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state
         save_learner(state.learner, run.iteration_dir(iteration),
                      {"algo": algorithm.name, "seed": seed, "iteration": iteration})
         atomic_write_npz(run.eval_states(iteration), evaluation.pop("states"))
+        kept = algorithm.iteration_state()
+        if kept is not None:
+            atomic_write_npz(run.algorithm_state(iteration), kept)
         state.rows.append(IterationRow.build(iteration, stats, info, state.validation,
                                              evaluation, len(state.samples),
                                              time.perf_counter() - began, charged))

@@ -12,6 +12,8 @@
         best/                   a copy of the best iter_<i>/
         data/                   the D' shards (data.store)
         detector_data/          own drives' shards, algo.detector=own_drive (algorithms.detector)
+        algorithm_state/iter_<i>.npz  what iteration i added to an algorithm's memory
+                                (Algorithm.iteration_state: ThriftyDAgger's Q_risk data)
         log.txt  summary.json
         DONE                    written last
       _shared/<key>/seed_<S>/   SharedDir: D0, the validation set and pi_0 of one seed
@@ -116,6 +118,12 @@ class RunDir:
 
     def iteration_dir(self, iteration: int) -> Path:
         return self.path / f"iter_{iteration:03d}"
+
+    def algorithm_state(self, iteration: int) -> Path:
+        """What iteration ``iteration`` added to the algorithm's memory (Algorithm.
+        iteration_state), written before its row commits; outside iter_<i>/, so best/ never
+        copies it."""
+        return self.path / "algorithm_state" / f"iter_{iteration:03d}.npz"
 
     def eval_states(self, iteration: int) -> Path:
         """pi_i's closed-loop evaluation on the train track: per step x, y (m), l2 and unsafe

@@ -1,0 +1,6 @@
+# DAgger x5 (a control, algorithms/controls.py): DAgger whose learner is five networks acting as one, no gate.
+defaults:
+  - dagger                   # DAgger's beta schedule
+  - _self_
+members: 5                   # K, as EnsembleDAgger's and ThriftyDAgger's
+bootstrap: false             # true: bag the members (a bootstrap resample of D_i each), as ThriftyDAgger's

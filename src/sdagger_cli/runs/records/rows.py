@@ -1,0 +1,404 @@
+"""iterations.csv's row (runs.records): :class:`IterationRow`, its columns, and the rules
+within a row and between the rows of one run (:func:`check_rows`).
+
+Besides its fixed columns, a row keeps what an algorithm declares, namespaced, so that a new
+algorithm's record needs no change here (:attr:`IterationRow.extra`): each take-over rule
+``r`` of ``Algorithm.rules`` in ``takeovers_r``, and each key ``k`` of its ``Plan.log()`` that
+is no fixed column in ``plan_k``. Such a column holds integers, finite numbers or one-line
+text (a logged bool is written, and read back, as 0 or 1)."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from sdagger_cli.errors import UserInputError
+from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
+from sdagger_cli.runs.records.checks import MAX_COUNT, _check_name, _shown, check_number
+
+REQUIRED_COLUMNS = ("iteration", "queries")
+"""What a file must hold to be read at all; any other column may be absent (None)."""
+TAKEOVER_PREFIX = "takeovers_"
+"""An algorithm's take-over rule ``r`` (Algorithm.rules) is counted in column takeovers_r."""
+PLAN_PREFIX = "plan_"
+"""A key ``k`` of an algorithm's Plan.log() that is no fixed column is kept in column plan_k."""
+EXTRA_COLUMN = re.compile(r"^(takeovers|plan)_[a-z][a-z0-9_]{0,59}$")
+"""The name of a column an algorithm declares (module docstring)."""
+PLAN_COLUMNS = ("dominant", "allowable", "beta", "threshold", "handback_threshold",
+                "risk_threshold", "risk_failures")
+"""The fixed columns a Plan.log() key fills (the algorithms of this package log them)."""
+
+
+def _value(kind: str, digits: int | None = None, default: Any = None, lo: float | None = 0,
+           hi: float | None = None):
+    """A column of ``kind`` (int, float, bool or str), rounded to ``digits`` on writing, its
+    numbers within [lo, hi] (None: unbounded; an int's hi is :data:`MAX_COUNT`)."""
+    return field(default=default, metadata={"kind": kind, "digits": digits, "lo": lo, "hi": hi})
+
+
+def _per_class(prefix: str, classes: tuple[str, ...], kind: str, digits: int | None = None):
+    """One column per class, ``<prefix><class>``, each >= 0."""
+    return field(default_factory=dict, metadata={"prefix": prefix, "classes": classes,
+                                                 "kind": kind, "digits": digits, "lo": 0,
+                                                 "hi": None})
+
+
+@dataclass
+class IterationRow:
+    """One iterations.csv row (module docstring). None: undefined, or absent from the file."""
+
+    iteration: int = field(metadata={"kind": "int", "digits": None, "lo": 0, "hi": None})
+    """0: the initial learner; i >= 1: aggregation round i and the pi_i trained after it."""
+    queries: int = _value("int", default=0)
+    """Expert labels added to the dataset this round (the budget T less ``detector_labels``,
+    unless capped)."""
+    detector_labels: int | None = _value("int", default=0)
+    """``algo.detector=own_drive``: the expert labels of pi_{i-1}'s own drive, which its class
+    head learned on (algorithms.detector) and this round's budget T paid for; else 0."""
+    queries_by_class: dict[str, int | None] = _per_class("queries_", CLASS_NAMES, "int")
+    """Per class at query time: the class that triggered the query (Selective's prediction),
+    or, for an algorithm that does not classify, the state's true trajectory class."""
+    queries_true: dict[str, int | None] = _per_class("queries_true_", CLASS_NAMES, "int")
+    """Per true trajectory class of the queried state (Eq. multi-class, the expert's label)."""
+    weakness: dict[str, float | None] = _per_class("weakness_", UNSAFE_CLASS_NAMES, "float", 6)
+    """pi_i's weakness coefficient c_i per maneuver class on the validation set
+    (Eq. class_weak)."""
+    val_l2: dict[str, float | None] = _per_class("val_l2_", CLASS_NAMES, "float", 6)
+    """pi_i's mean scaled l2 per class on the validation set (None: no samples)."""
+    val_mean_l2: float | None = _value("float", 6)
+    """pi_i's mean scaled l2 (Eq. l2_norm_metric) on the validation set: picks the best."""
+    eval_mean_l2: float | None = _value("float", 6)
+    """pi_i's mean scaled l2 driving alone on the train track (``eval.samples`` states)."""
+    eval_l2_steering: float | None = _value("float", 6)
+    """The steering part of eval_mean_l2: the mean scaled |steering error| (labels.scaled_parts);
+    protocol 3 on."""
+    eval_l2_speed: float | None = _value("float", 6)
+    """The speed part of eval_mean_l2: the mean scaled |speed error|; protocol 3 on."""
+    eval_mean_speed_ms: float | None = _value("float", 4)
+    """pi_i's mean speed driving alone (its distance over its car-seconds); protocol 3 on."""
+    eval_offroad_per_km: float | None = _value("float", 4)
+    eval_mean_abs_lateral_m: float | None = _value("float", 4)
+    eval_distance_m: float | None = _value("float", 2)
+    val_unsafe_share: float | None = _value("float", 6, hi=1)
+    """Share of validation samples with l2 > tau_safe."""
+    eval_unsafe_share: float | None = _value("float", 6, hi=1)
+    """Share of the states pi_i drives to alone with l2 > tau_safe."""
+    detector_precision: float | None = _value("float", 6, hi=1)
+    """The class head as an unsafe detector on pi_i's own drive (evaluate.detector_metrics)."""
+    detector_recall: float | None = _value("float", 6, hi=1)
+    detector_auroc: float | None = _value("float", 6, hi=1)
+    expert_calls: int | None = _value("int", default=0)
+    """Expert actions computed to decide only (not labelled, not executed)."""
+    handovers: int | None = _value("int", default=0)
+    """Changes of driver between consecutive steps of one car."""
+    rollout_steps: int | None = _value("int", default=0)
+    """Car-steps driven this round to spend the budget."""
+    rollout_offroad_events: int | None = _value("int", default=0)
+    capped: bool | None = _value("bool", default=False)
+    """The round ended on ``loop.max_rollout_steps`` with queries unspent."""
+    query_unsafe_share: float | None = _value("float", 6, hi=1)
+    """Share of this round's queried states that were truly unsafe."""
+    steps_per_query: float | None = _value("float", 3)
+    dataset_size: int | None = _value("int", default=0)
+    """|D_i|, samples (every camera) after this round."""
+    wall_s: float | None = _value("float", 2)
+    dominant: str | None = _value("str", default="")
+    """Selective: the dominant classes of this round, ';'-joined."""
+    allowable: str | None = _value("str", default="")
+    """Selective: the allowable classes of this round, ';'-joined."""
+    beta: float | None = _value("float", 6, hi=1)
+    """DAgger: the round's mixing probability beta_i."""
+    threshold: float | None = _value("float", 6)
+    """The round's hand-over threshold (P(unsafe) or doubt); ThriftyDAgger: delta_h at the
+    round's start (it is re-estimated after every episode)."""
+    handback_threshold: float | None = _value("float", 6)
+    """LazyDAgger: the discrepancy (scaled l2) below which the expert hands back;
+    ThriftyDAgger: beta_r, the squared discrepancy (scaled l2 squared)."""
+    risk_threshold: float | None = _value("float", 6)
+    """ThriftyDAgger: beta_h at the round's start, the Q_risk below which the expert takes
+    over."""
+    risk_failures: int | None = _value("int")
+    """ThriftyDAgger: steps of its Q_risk data that left the road (failures)."""
+    takeovers_novelty: int | None = _value("int")
+    """ThriftyDAgger: take-overs this round by its novelty rule (ensemble variance)."""
+    takeovers_risk: int | None = _value("int")
+    """ThriftyDAgger: take-overs this round by its risk rule (Q_risk), the state not novel."""
+    takeovers_margin: int | None = _value("int")
+    """HG-DAgger: take-overs this round because the car came too near the road edge."""
+    takeovers_heading: int | None = _value("int")
+    """HG-DAgger: take-overs this round because the car's course reaches the edge soon."""
+    takeovers_classifier: int | None = _value("int")
+    """LazyDAgger: take-overs this round by its discrepancy classifier (the class head)."""
+    handbacks: int | None = _value("int")
+    """Gated algorithms: steps at which the expert handed the car back this round."""
+    extra: dict[str, Any] = field(default_factory=dict, metadata={"extra": True})
+    """The columns an algorithm declares beyond these (module docstring), by name."""
+
+    # ---------------------------------------------------------------- building
+
+    @classmethod
+    def build(cls, iteration: int, stats, info: dict, validation: dict, evaluation: dict,
+              dataset_size: int, wall_s: float, detector_labels: int = 0) -> IterationRow:
+        """A row from aggregation round ``iteration``'s ``stats`` (algorithms.rollout.CollectStats;
+        None for row 0), ``info`` (the log of the algorithm's iteration plan), pi_i's
+        validation report and closed-loop evaluation (learning.evaluate), and the own-drive
+        labels the round's budget paid for."""
+        per_class, detector = validation["per_class"], evaluation["detector"]
+        row = cls(
+            iteration=iteration,
+            weakness={name: per_class[name]["weakness"] for name in UNSAFE_CLASS_NAMES},
+            val_l2={name: per_class[name]["mean_l2"] for name in CLASS_NAMES},
+            val_mean_l2=validation["mean_l2"],
+            eval_mean_l2=evaluation["mean_l2"],
+            eval_l2_steering=evaluation["l2_steering"],
+            eval_l2_speed=evaluation["l2_speed"],
+            eval_mean_speed_ms=evaluation["mean_speed_ms"],
+            eval_offroad_per_km=evaluation["offroad_per_km"],
+            eval_mean_abs_lateral_m=evaluation["mean_abs_lateral_m"],
+            eval_distance_m=evaluation["distance_m"],
+            val_unsafe_share=validation["unsafe_share"],
+            eval_unsafe_share=evaluation["unsafe_share"],
+            detector_precision=detector["precision"],
+            detector_recall=detector["recall"],
+            detector_auroc=detector["auroc"],
+            dataset_size=dataset_size,
+            wall_s=wall_s,
+            dominant=info.get("dominant", ""),
+            allowable=info.get("allowable", ""),
+            beta=info.get("beta"),
+            threshold=info.get("threshold"),
+            handback_threshold=info.get("handback_threshold"),
+            risk_threshold=info.get("risk_threshold"),
+            risk_failures=info.get("risk_failures"),
+            extra={f"{PLAN_PREFIX}{key}": value for key, value in info.items()
+                   if key not in PLAN_COLUMNS},
+        )
+        if stats is None:
+            row.queries_by_class = dict.fromkeys(CLASS_NAMES, 0)
+            row.queries_true = dict.fromkeys(CLASS_NAMES, 0)
+            return row.rounded()
+        row.queries = stats.queries
+        row.detector_labels = detector_labels
+        row.queries_by_class = dict(zip(CLASS_NAMES, stats.queries_by_class, strict=True))
+        row.queries_true = dict(zip(CLASS_NAMES, stats.true_classes, strict=True))
+        row.expert_calls = stats.expert_calls
+        row.handovers = stats.handovers
+        row.rollout_steps = stats.steps
+        row.rollout_offroad_events = stats.offroad_events
+        row.capped = stats.capped
+        row.query_unsafe_share = stats.query_unsafe_share
+        row.steps_per_query = stats.steps_per_query
+        for rule, count in stats.takeovers_by_rule.items():
+            column = f"{TAKEOVER_PREFIX}{rule}"
+            if column in COLUMN_KINDS:
+                setattr(row, column, count)
+            else:
+                row.extra[column] = count
+        row.handbacks = stats.handbacks
+        return row.rounded()
+
+    def rounded(self) -> IterationRow:
+        """The row as the CSV holds it: numbers rounded to their columns' digits, so a row
+        built in memory equals the one read back on resume."""
+        flat = {}
+        for column, value in self.flat().items():
+            if hasattr(value, "item") and not isinstance(value, int | float | str):
+                value = value.item()  # a numpy scalar: the Python number it holds
+            if column not in COLUMN_KINDS:  # an algorithm's own: as the CSV reads it back
+                value = int(value) if isinstance(value, bool) else value
+                kind, digits = ("float", EXTRA_DIGITS) if isinstance(value, float) else ("", 0)
+            else:
+                kind, digits = COLUMN_KINDS[column]
+            if value is not None and kind == "float" and digits is not None:
+                value = round(float(value), digits)
+            flat[column] = value
+        return IterationRow.from_flat(flat)
+
+    # ---------------------------------------------------------------- flat form
+
+    def flat(self) -> dict[str, Any]:
+        """Column -> value, in the CSV's column order (None where undefined)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if "extra" in f.metadata:
+                out.update(sorted(value.items()))
+            elif "prefix" in f.metadata:
+                for name in f.metadata["classes"]:
+                    out[f.metadata["prefix"] + name] = value.get(name)
+            else:
+                out[f.name] = value
+        return out
+
+    @classmethod
+    def from_flat(cls, flat: dict[str, Any]) -> IterationRow:
+        """The inverse of :meth:`flat` (a column missing from ``flat`` becomes None)."""
+        kwargs: dict[str, Any] = {}
+        for f in fields(cls):
+            if "extra" in f.metadata:
+                kwargs[f.name] = {c: v for c, v in flat.items()
+                                  if c not in COLUMN_KINDS and v is not None}
+            elif "prefix" in f.metadata:
+                kwargs[f.name] = {name: flat.get(f.metadata["prefix"] + name)
+                                  for name in f.metadata["classes"]}
+            else:
+                kwargs[f.name] = flat.get(f.name)
+        return cls(**kwargs)
+
+    def value(self, column: str) -> Any:
+        """One column's value by its CSV name (None where undefined or absent)."""
+        return self.flat().get(column)
+
+    @property
+    def spent(self) -> int:
+        """The expert labels of this round's budget T: its queries and its own-drive labels
+        (``detector_labels``; absent from a file of before the column: 0)."""
+        return self.queries + (self.detector_labels or 0)
+
+
+def columns(rows: Iterable[IterationRow] = ()) -> list[str]:
+    """iterations.csv's header, in order: the fixed columns, then the algorithm's own that
+    ``rows`` hold (module docstring), A-Z."""
+    extra = sorted({column for row in rows for column in row.extra})
+    return [*IterationRow(iteration=0).flat(), *extra]
+
+
+def _column_metadata() -> dict[str, dict[str, Any]]:
+    """Column -> its field's metadata (kind, digits, lo, hi)."""
+    out = {}
+    for f in fields(IterationRow):
+        if "extra" in f.metadata:
+            continue
+        if "prefix" in f.metadata:
+            for name in f.metadata["classes"]:
+                out[f.metadata["prefix"] + name] = f.metadata
+        else:
+            out[f.name] = f.metadata
+    return out
+
+
+COLUMNS = _column_metadata()
+COLUMN_KINDS = {column: (meta["kind"], meta["digits"]) for column, meta in COLUMNS.items()}
+"""Column -> (kind, digits): kind is int, float, bool or str."""
+EXTRA_DIGITS = 6
+"""The digits a float of an algorithm's own column keeps."""
+CLASS_LISTS = ("dominant", "allowable")
+"""The text columns: ';'-joined class names (labels.CLASS_NAMES), or empty."""
+
+
+def _cell(value: Any, kind: str, digits: int | None) -> Any:
+    if value is None:
+        return ""
+    if kind == "bool":
+        return int(bool(value))
+    if kind == "float" and digits is not None:
+        return round(float(value), digits)
+    return value
+
+
+def check_extra(column: str, value: Any, where: str) -> None:
+    """A column an algorithm declares (module docstring): its name, and a value that is None,
+    an integer (a take-over count: in [0, MAX_COUNT]), a finite number or one-line text."""
+    key = f"column {column!r}"
+    if not isinstance(column, str) or not EXTRA_COLUMN.match(column):
+        raise UserInputError(f"{where}: unknown column {_shown(column)} (not one `sdagger run` "
+                             f"writes, nor an algorithm's takeovers_<rule> or plan_<key>)")
+    if value is None:
+        return
+    if column.startswith(TAKEOVER_PREFIX):
+        check_number(value, "int", key, where)
+    elif isinstance(value, str):
+        _check_name(value, key, where)
+    else:
+        check_number(value, "float", key, where, lo=-MAX_COUNT, hi=MAX_COUNT)
+
+
+def _check_values(row: IterationRow, where: str) -> None:
+    """Every column of one row: its kind, range and finiteness (None: undefined)."""
+    for column, value in row.flat().items():
+        if column not in COLUMNS:
+            check_extra(column, value, where)
+            continue
+        meta = COLUMNS[column]
+        key = f"column {column!r}"
+        kind = meta["kind"]
+        if kind == "str":
+            if value is None:
+                continue
+            if not isinstance(value, str):
+                raise UserInputError(f"{where}: {key} is not text: {_shown(value)}")
+            unknown = [name for name in value.split(";") if value and name not in CLASS_NAMES]
+            if unknown:
+                raise UserInputError(f"{where}: {key} holds {_shown(unknown[0])}, not a class "
+                                     f"name ({', '.join(CLASS_NAMES)}, ';'-joined)")
+        elif kind == "bool":
+            if value is not None and not isinstance(value, bool):
+                raise UserInputError(f"{where}: {key} is not 0 or 1: {_shown(value)}")
+        else:
+            check_number(value, kind, key, where, meta["lo"], meta["hi"],
+                         null=column not in REQUIRED_COLUMNS)
+
+
+def _close(a: float, b: float, digits: int) -> bool:
+    """Equal up to rounding to ``digits`` (the file's precision)."""
+    return abs(a - b) <= 0.5 * 10.0 ** -digits + 1e-9
+
+
+def _check_row(row: IterationRow, where: str) -> None:
+    """One row: its values, and the rules between its columns."""
+    _check_values(row, where)
+    for prefix, counts in (("queries_", row.queries_by_class),
+                           ("queries_true_", row.queries_true)):
+        known = [v for v in counts.values() if v is not None]
+        if known and len(known) != len(counts):
+            empty = next(name for name, v in counts.items() if v is None)
+            raise UserInputError(f"{where}: column {prefix + empty!r} is empty but other "
+                                 f"{prefix}<class> columns are not")
+        if known and sum(known) != row.queries:
+            raise UserInputError(f"{where}: columns {prefix}<class> sum to {sum(known)}, but "
+                                 f"column 'queries' is {row.queries}")
+    if row.iteration == 0:
+        for column in ("queries", "expert_calls", "handovers", "rollout_steps",
+                       "rollout_offroad_events"):
+            if row.value(column):
+                raise UserInputError(f"{where}: column {column!r} is {row.value(column)} in "
+                                     "row 0 (the initial learner: no aggregation round)")
+        if row.capped:
+            raise UserInputError(f"{where}: column 'capped' is 1 in row 0 (the initial "
+                                 "learner: no aggregation round)")
+    steps = row.rollout_steps
+    for column in ("handovers", "rollout_offroad_events"):
+        value = row.value(column)
+        if value is not None and steps is not None and value > steps:
+            raise UserInputError(f"{where}: column {column!r} is {value}, more than the "
+                                 f"round's rollout_steps ({steps})")
+    for column, value, digits in (
+            ("query_unsafe_share", None if row.queries_true["safe"] is None or not row.queries
+             else 1 - row.queries_true["safe"] / row.queries, 6),
+            ("steps_per_query", None if steps is None or not row.queries
+             else steps / row.queries, 3)):
+        recorded = row.value(column)
+        if row.queries == 0 and recorded is not None:
+            raise UserInputError(f"{where}: column {column!r} is {recorded} in a round "
+                                 "without queries (undefined: empty)")
+        if recorded is not None and value is not None and not _close(recorded, value, digits):
+            raise UserInputError(f"{where}: column {column!r} is {recorded}, but the row's "
+                                 f"counts give {round(value, digits)}")
+
+
+def check_rows(rows: list[IterationRow], where: Callable[[int], str]) -> None:
+    """Rows 0, 1, ..., N in order, each valid (:func:`_check_row`), |D_i| never shrinking;
+    ``where(i)`` names row i in a message (the file and its line)."""
+    if not rows:
+        raise UserInputError(f"{where(0).rsplit(' line ', 1)[0]}: no iteration rows")
+    for i, row in enumerate(rows):
+        if row.iteration != i:
+            raise UserInputError(f"{where(i)}: iteration {row.iteration} where iteration {i} "
+                                 "belongs (rows must be iterations 0, 1, ..., N in order)")
+        _check_row(row, where(i))
+        before = rows[i - 1].dataset_size if i else None
+        if before is not None and row.dataset_size is not None and row.dataset_size < before:
+            raise UserInputError(f"{where(i)}: column 'dataset_size' is {row.dataset_size}, "
+                                 f"less than the row before ({before}): D_i only grows")
