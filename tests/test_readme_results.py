@@ -123,6 +123,18 @@ def test_each_results_doc_block_is_what_report_computes_from_the_records(committ
         f"stale: run `sdagger report {folder} --doc docs/results.md`")
 
 
+README_LINES = 250
+"""A short README (issue 39): what it is, how to run it, the answer; the rest is in docs/."""
+
+
+def test_the_readme_is_short_and_opens_with_how_to_run_it():
+    lines = README.splitlines()
+    assert len(lines) <= README_LINES, f"README.md has {len(lines)} lines, over {README_LINES}"
+    first = "\n".join(lines[:25])
+    assert "make demo" in first and "make test" in first
+    assert "## Glossary" in README
+
+
 def test_the_readme_headline_block_is_what_report_computes_from_the_records(committed):
     """The README keeps one small generated table, and no full results block."""
     assert readme_blocks(README) == {}
