@@ -249,8 +249,7 @@ class ThriftyDagger(EnsembleDagger):
         """The iteration's solo drive (added to the buffer at its start) and its interactive
         transitions (added at the next iteration's): replayed in order, they rebuild the
         buffer exactly (:meth:`restore`)."""
-        rollout = (drive_of(*zip(*self._rollout_steps, strict=True)) if self._rollout_steps
-                   else None)
+        rollout = self._pending_rollout()
         state = {f"drive_{name}": getattr(self._own_drive, name) for name in DRIVE_FIELDS}
         if rollout is not None:
             state |= {f"rollout_{name}": getattr(rollout, name) for name in DRIVE_FIELDS}
@@ -262,12 +261,24 @@ class ThriftyDagger(EnsembleDagger):
         self.buffer = RiskBuffer(self.params.risk_buffer)
         self._rollout_steps = []
         for state in states:
-            if self._rollout_steps:
-                self.buffer.add(drive_of(*zip(*self._rollout_steps, strict=True)))
+            self._flush_rollout()
             self.buffer.add(drive_of(*(state[f"drive_{name}"] for name in DRIVE_FIELDS)))
             rollout = [state.get(f"rollout_{name}") for name in DRIVE_FIELDS]
             self._rollout_steps = (list(zip(*rollout, strict=True))
                                    if rollout[0] is not None else [])
+
+    def _pending_rollout(self) -> OwnDrive | None:
+        """The interactive transitions not yet in the buffer, as one drive (None: none)."""
+        if not self._rollout_steps:
+            return None
+        return drive_of(*zip(*self._rollout_steps, strict=True))
+
+    def _flush_rollout(self) -> None:
+        """Add the pending transitions to the buffer (at an iteration's start)."""
+        rollout = self._pending_rollout()
+        if rollout is not None:
+            self.buffer.add(rollout)
+        self._rollout_steps = []
 
     def _set_learner(self, learner: EnsemblePolicy, samples: Samples) -> None:
         """The learner the next iteration drives (Q_risk's a' and features), and its beta_r
@@ -278,9 +289,7 @@ class ThriftyDagger(EnsembleDagger):
     # -- before the rollout: Q_risk and the starting thresholds -------------------------------
     def begin_iteration(self, iteration, validation, own_drive=None,
                         generator=None) -> ThriftyPlan:
-        if self._rollout_steps:
-            self.buffer.add(drive_of(*zip(*self._rollout_steps, strict=True)))
-            self._rollout_steps = []
+        self._flush_rollout()
         drive = own_drive(keep_observations=True)
         self._own_drive = drive_of(*(getattr(drive, name) for name in DRIVE_FIELDS))
         self.buffer.add(self._own_drive)
