@@ -84,7 +84,7 @@ def test_an_override_the_command_would_ignore_is_one_line_and_nothing_is_written
 
 def test_defaults_are_the_protocol_version_and_one_thread():
     config = load_config([])
-    assert config.protocol_version == PROTOCOL_VERSION == 3
+    assert config.protocol_version == PROTOCOL_VERSION == 4
     assert config.train.threads == 1 == load_config(["experiment=paper"]).train.threads
     with pytest.raises(UserInputError, match="train.threads"):
         load_config(["train.threads=null"])

@@ -65,14 +65,15 @@ def test_a_finished_run_reselected_equals_one_made_with_the_rule(tmp_path):
                                    "dagger"), 0, tmp_path / "a", resume=True, progress=False)
 
 
-@pytest.mark.parametrize("preset, select, beta, noise, cars, last_batch", [
-    ("paper", "validation", "indicator", 0.0, 16, "merge"),  # protocol 3: the paper's selection
-    ("paper_v2", "validation", "linear", 3.0, 4, "keep"),  # protocol 2's settings, named
+@pytest.mark.parametrize("preset, select, beta, noise, cars, last_batch, warm", [
+    ("paper", "validation", "indicator", 0.0, 16, "merge", False),  # protocol 4: from scratch
+    ("paper_v2", "validation", "linear", 3.0, 4, "keep", True),  # protocol 2's settings, named
 ])
 def test_the_paper_presets_are_the_protocols_they_name(preset, select, beta, noise, cars,
-                                                       last_batch):
+                                                       last_batch, warm):
     config = load_config([f"experiment={preset}"], algo="dagger")
     assert (config.loop.select, config.algo["beta_schedule"], config.data.speed_noise,
-            config.eval.cars, config.train.last_batch) == (select, beta, noise, cars, last_batch)
+            config.eval.cars, config.train.last_batch, config.loop.warm_start) == (
+        select, beta, noise, cars, last_batch, warm)
     assert load_config([f"experiment={preset}"], algo="bc").algo == {  # DAgger's alone
         "members": 1, "bootstrap": False}

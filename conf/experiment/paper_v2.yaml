@@ -3,7 +3,8 @@
 # 2800 collected with the AR(1) perturbation of data=default (DART-like, Laskey et al. 2017),
 # epochs that end on their partial batch, 4 evaluation cars, DAgger's linear beta and the best
 # pi_i over the validation set. Under this code it computes what protocol 2 computed
-# (docs/CHANGELOG.md, version 3); its runs record protocol_version 3 and go to results/paper_v2.
+# (docs/CHANGELOG.md, version 3; version 4 changed only experiment=paper); its runs record
+# this code's protocol_version, so the report never mixes them with version 2's records.
 defaults:
   - override /data: default
 experiment: paper_v2

@@ -28,7 +28,7 @@ LAST_BATCHES = ("merge", "keep")
 SELECTIONS = ("validation", "closed_loop", "last")
 """``loop.select``'s values: which pi_i the test tracks take (runs.select)."""
 
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 """The version of what a seed computes: bumped by any change that moves a metric of a run made
 with the same config and seed (a new default, a different random stream, a new rule), so that
 records made before and after it are never mixed. Recorded as ``protocol_version`` in each run's
@@ -521,7 +521,8 @@ class LoopConfig:
     alone on the train track; ``last``, pi_N. Every rule's pi_i is tested and recorded;
     this one is the run's headline."""
     warm_start: bool = True
-    """Retrain pi_i from pi_{i-1} for retrain_epochs instead of from scratch."""
+    """Retrain pi_i from pi_{i-1} for retrain_epochs (true) or from a fresh network for
+    train.epochs (false, ``experiment=paper`` since protocol 4: several times the cost)."""
     retrain_epochs: int = ranged(3, 1, 10000)
     """Warm-started epochs over D_i per iteration (pi_0 gets train.epochs); in [1, 10000]."""
     max_rollout_steps: int = ranged(32000, 1, 100_000_000)
