@@ -19,18 +19,12 @@ from sdagger_cli.algorithms import (
     rollout,
     titles,
 )
-from sdagger_cli.algorithms.base import (
-    Algorithm,
-    Decision,
-    Plan,
-    StepView,
-    ThresholdPlan,
-    calibrated_threshold,
-)
+from sdagger_cli.algorithms.base import Algorithm, calibrated_threshold
 from sdagger_cli.algorithms.dagger import DaggerPlan
 from sdagger_cli.algorithms.selective import SelectivePlan, choose_classes
+from sdagger_cli.algorithms.types import Decision, Plan, StepView, ThresholdPlan
 from sdagger_cli.config.load import load_config, parse_params
-from sdagger_cli.config.schema import LabelsConfig
+from sdagger_cli.config.world import LabelsConfig
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import CLASS_NAMES, SAFE, UNSAFE_CLASS_NAMES, scaled_l2
 from sdagger_cli.learning.policy import EnsemblePolicy, PolicyOutput
@@ -653,7 +647,8 @@ def test_adding_an_algorithm_is_one_file(tmp_path, monkeypatch):
     """A module dropped into the package's search path is discovered on the next lookup."""
     (tmp_path / "test_plugin_algo.py").write_text(textwrap.dedent("""
         from sdagger_cli.algorithms import register
-        from sdagger_cli.algorithms.base import Algorithm, Decision
+        from sdagger_cli.algorithms.base import Algorithm
+        from sdagger_cli.algorithms.types import Decision
 
         @register("plugin")
         class Plugin(Algorithm):

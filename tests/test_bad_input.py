@@ -444,10 +444,10 @@ def test_bad_input_is_one_line_exit_2_nothing_written(bad, tmp_path, monkeypatch
     cwd.mkdir()
     monkeypatch.chdir(cwd)  # a command without --results would write results/ here
     if case == "results_read_only":  # root writes anywhere: make the folder above read-only
-        import sdagger_cli.cli as cli
+        import sdagger_cli.outputs as outputs
 
-        real = cli.os.access
-        monkeypatch.setattr(cli.os, "access", lambda path, mode: False
+        real = outputs.os.access
+        monkeypatch.setattr(outputs.os, "access", lambda path, mode: False
                             if Path(path) == tmp_path else real(path, mode))
     before = _snapshot(bad)
     code, stdout, stderr, shown = call_main(monkeypatch, capsys, _fill(args, bad, out))

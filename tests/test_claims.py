@@ -340,6 +340,11 @@ def test_the_premise_is_calibrated_when_dagger_and_bc_are_alike():
 # ------------------------------------------------------------------ one family, one rule
 
 
+STUDIES_PER_CHECK = 24
+"""Simulated studies in the one-verdict check: 48 comparisons (it asserts that they reach all
+three verdicts; 60 studies took two and a half times as long)."""
+
+
 def test_the_claims_and_the_paired_table_give_one_verdict_for_selective_against_safedagger():
     """Over studies of 3 to 8 seeds, with Selective shifted against SafeDAgger by nothing, a
     little or a lot on each track (and two more algorithms beside them), the claims table's
@@ -350,7 +355,7 @@ def test_the_claims_and_the_paired_table_give_one_verdict_for_selective_against_
     rng = np.random.default_rng(11)
     words = {"Selective lower": "supported", "Selective higher": "not supported"}
     seen = set()
-    for _ in range(60):
+    for _ in range(STUDIES_PER_CHECK):
         seeds = int(rng.integers(3, 9))
         shifts = rng.choice([-0.3, -0.08, 0.0, 0.08, 0.3], size=2)
         runs = {algo: [] for algo in ("selective", "safedagger", "dagger", "bc")}

@@ -2,7 +2,7 @@
 by SIGKILL fails that job alone, and the same compare resumes it; SIGTERM or SIGINT to compare
 stops every job's process and exits with 128 + the signal, naming it in one line.
 
-The jobs' PIDs come from the test hook of runs.grid (SDAGGER_TEST_JOB_PIDS). The waits are
+The jobs' PIDs come from the test hook of runs.executors (SDAGGER_TEST_JOB_PIDS). The waits are
 bounded only so that a broken build cannot hang the suite; nothing here is timed."""
 
 from __future__ import annotations
@@ -17,7 +17,9 @@ from pathlib import Path
 
 import pytest
 
-from sdagger_cli.runs.grid import PIDS_ENV, JobsFailed, compare, plan
+from sdagger_cli.runs.executors import PIDS_ENV
+from sdagger_cli.runs.grid import compare, plan
+from sdagger_cli.runs.jobs import JobsFailed
 from sdagger_cli.runs.rundir import RunDir
 from test_experiment import copy_shared
 

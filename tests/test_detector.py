@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from conftest import call_main
-from sdagger_cli.algorithms.detector import retrain_class_head
+from sdagger_cli.algorithms.detector import own_drive_params, retrain_class_head
 from sdagger_cli.algorithms.selective import choose_classes
 from sdagger_cli.data.store import Dataset
 from sdagger_cli.labels import SAFE, UNSAFE_CLASS_NAMES
@@ -72,11 +72,11 @@ def dedicated(smoke_grid, tmp_path_factory) -> tuple[Path, RunDir]:
 
 def test_holdout_is_the_default_and_own_drive_one_override_of_the_two_gated_by_the_class_head():
     for algo in ("safedagger", "selective"):
-        assert build_algorithm(config(algo)).own_drive_detector() is None
-        params = build_algorithm(config(algo, "algo.detector=own_drive")).own_drive_detector()
+        assert own_drive_params(build_algorithm(config(algo))) is None
+        params = own_drive_params(build_algorithm(config(algo, "algo.detector=own_drive")))
         assert params is not None and params.detector_labels == L  # the smoke preset's
     for algo in ("dagger", "bc", "ensembledagger", "lazydagger"):
-        assert build_algorithm(config(algo)).own_drive_detector() is None
+        assert own_drive_params(build_algorithm(config(algo))) is None
 
 
 def test_holdout_spends_no_label_on_the_detector(smoke_grid, tmp_path):
@@ -281,8 +281,8 @@ def test_an_own_drive_labels_every_car_once_a_stride_of_its_steps(cars, stride):
     """Labels come from every car, each car's a stride of its own steps apart, the cars'
     phases staggered; the old count over all cars in order labelled only cars 0 and 2 of 4
     at an even stride."""
-    from sdagger_cli.algorithms.base import Plan, StepView
     from sdagger_cli.algorithms.detector import _LabelEveryKth, own_drive_steps
+    from sdagger_cli.algorithms.types import Plan, StepView
     from sdagger_cli.config.load import load_config
     from sdagger_cli.learning.policy import PolicyOutput
 

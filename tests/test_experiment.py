@@ -25,6 +25,7 @@ import yaml
 
 from conftest import HANG_GUARD_S
 from sdagger_cli.algorithms import available
+from sdagger_cli.algorithms.detector import own_drive_params
 from sdagger_cli.config.load import load_config
 from sdagger_cli.data.store import Dataset
 from sdagger_cli.errors import UserInputError
@@ -171,7 +172,7 @@ def spent(row: dict) -> int:
 def test_queries_per_iteration_within_budget_and_counted_by_class(grid, algo):
     rows = read_rows(RunDir.of(grid, algo, 0).path / "iterations.csv")
     assert int(rows[0]["queries"]) == 0 and int(rows[0]["dataset_size"]) == D0
-    own_drive = build_algorithm(config(algo)).own_drive_detector()
+    own_drive = own_drive_params(build_algorithm(config(algo)))
     charged = own_drive.detector_labels if own_drive else 0
     assert int(rows[0]["detector_labels"]) == 0
     size = D0
@@ -214,9 +215,11 @@ def test_algorithm_specific_columns(grid):
     hg = read_rows(RunDir.of(grid, "hgdagger", 0).path / "iterations.csv")
     assert all(r["threshold"] == r["risk_failures"] == "" for r in hg)
     for algo in ALGOS:
+        rows = read_rows(RunDir.of(grid, algo, 0).path / "iterations.csv")
         if algo not in ("lazydagger", "thriftydagger"):
-            rows = read_rows(RunDir.of(grid, algo, 0).path / "iterations.csv")
             assert all(r["handback_threshold"] == r["risk_threshold"] == "" for r in rows)
+        assert rows[0]["fit_loss"] == ""  # pi_0 comes from the shared start, not fitted here
+        assert all(0 < float(r["fit_loss"]) < 10 for r in rows[1:]), algo
 
 
 def test_all_algorithms_share_d0_and_pi0(grid):
@@ -600,7 +603,7 @@ def test_a_killed_ray_worker_fails_its_job_only_and_the_same_compare_resumes_it(
     pytest.importorskip("ray")
     import threading
 
-    from sdagger_cli.runs.grid import JobsFailed
+    from sdagger_cli.runs.jobs import JobsFailed
 
     results = tmp_path / "smoke"
     copy_shared(grid, results)

@@ -13,11 +13,19 @@ import pytest
 import torch
 
 from sdagger_cli.algorithms import get_algorithm
-from sdagger_cli.algorithms.base import Algorithm, Decision, Plan, StepView
+from sdagger_cli.algorithms.base import Algorithm
 from sdagger_cli.algorithms.hgdagger import unsafe_rule
 from sdagger_cli.algorithms.lazydagger import LazyPlan
-from sdagger_cli.algorithms.rollout import OwnDrive, collect
-from sdagger_cli.algorithms.thrifty_risk import (
+from sdagger_cli.algorithms.rollout import collect
+from sdagger_cli.algorithms.thriftydagger import ThriftyPlan, episode_thresholds
+from sdagger_cli.algorithms.types import Decision, Plan, StepView
+from sdagger_cli.config.load import load_config, parse_params
+from sdagger_cli.data.drives import OwnDrive
+from sdagger_cli.data.samples import Samples
+from sdagger_cli.labels import CLASS_NAMES, SAFE
+from sdagger_cli.learning.members import bootstrap_indices
+from sdagger_cli.learning.policy import EnsemblePolicy, PolicyOutput
+from sdagger_cli.learning.risk import (
     UNKNOWN,
     RiskBuffer,
     bellman_targets,
@@ -25,13 +33,8 @@ from sdagger_cli.algorithms.thrifty_risk import (
     episode_transitions,
     horizon_outcomes,
 )
-from sdagger_cli.algorithms.thriftydagger import ThriftyPlan, episode_thresholds
-from sdagger_cli.config.load import load_config, parse_params
-from sdagger_cli.data.samples import Samples
-from sdagger_cli.labels import CLASS_NAMES, SAFE
-from sdagger_cli.learning.members import bootstrap_indices
-from sdagger_cli.learning.policy import EnsemblePolicy, PolicyOutput
 from sdagger_cli.learning.train import holdout_split, untrained_policy
+from sdagger_cli.sim.env import edge_margin, tracking_error
 from sdagger_cli.sim.expert import CarState, Expert
 from sdagger_cli.sim.fleet import make_env
 
@@ -62,7 +65,8 @@ class StraightTrack:
 
 @dataclass
 class FakeCar:
-    """What StepView.tracking_error and edge_margin read: the car's state and its track."""
+    """A car as StepView watches it (algorithms.types.Watched): its state on a straight track,
+    measured by the simulator's own geometry (sim.env.edge_margin, tracking_error)."""
 
     lateral: float = 0.0
     course_deg: float = 0.0
@@ -74,6 +78,12 @@ class FakeCar:
         return CarState(0.0, self.lateral, course, self.speed, 5.0, self.lateral, course)
 
     track = StraightTrack()
+
+    def edge_margin(self) -> tuple[float, float]:
+        return edge_margin(self.state, self.track)
+
+    def tracking_error(self) -> tuple[float, float]:
+        return tracking_error(self.state, self.track)
 
 
 class Expert1:

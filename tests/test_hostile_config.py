@@ -267,15 +267,16 @@ def test_the_roi_of_a_horizon_above_the_frame_renders():
 
 def test_every_numeric_field_declares_a_range():
     """Every int or float field (or list of them) of every config group and every
-    algorithm's Params is declared with schema.ranged, so check_ranges sees it."""
+    algorithm's Params is declared with config.ranges.ranged, so check_ranges sees it."""
     import dataclasses
 
     from sdagger_cli.algorithms import available, get_algorithm
-    from sdagger_cli.config import schema
+    from sdagger_cli.config import schema, world
 
-    classes = [c for c in vars(schema).values() if isinstance(c, type)
-               and dataclasses.is_dataclass(c) and c.__module__ == schema.__name__
-               and c is not schema.Range]
+    classes = [c for module in (schema, world) for c in vars(module).values()
+               if isinstance(c, type) and dataclasses.is_dataclass(c)
+               and c.__module__ == module.__name__]
+    assert {schema.Config, schema.LoopConfig, world.CameraConfig} <= set(classes)
     classes += [get_algorithm(name).Params for name in available()]
     missing = [f"{cls.__name__}.{item.name}" for cls in classes
                for item in dataclasses.fields(cls)

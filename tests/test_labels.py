@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sdagger_cli.config.load import load_config
-from sdagger_cli.config.schema import LabelsConfig
+from sdagger_cli.config.world import LabelsConfig
 from sdagger_cli.labels import (
     CLASS_NAMES,
     SAFE,

@@ -1,8 +1,8 @@
 """The package's layers, enforced: every import of every module (function-local ones too) goes
 down the dependency order, never up.
 
-    errors io paths progress  <  config  <  labels  <  sim  <  data  <  learning  <  algorithms
-                     <  runs  <  report  <  tools  <  api  <  cli
+    errors io paths progress outputs  <  config  <  labels  <  sim  <  data  <  learning
+        <  algorithms  <  runs  <  report  <  tools  <  api  <  cli
 
 and, within that order:
 - ``sim/`` never imports torch (the simulator runs without it);
@@ -26,7 +26,8 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "sdagger_cli"
 LAYERS = {
-    "errors": 0, "io": 0, "paths": 0, "progress": 0, "config": 1, "labels": 2, "sim": 3, "data": 4,
+    "errors": 0, "io": 0, "paths": 0, "progress": 0, "outputs": 0, "config": 1, "labels": 2,
+    "sim": 3, "data": 4,
     "learning": 5, "algorithms": 6, "runs": 7, "report": 8, "tools": 9, "api": 10, "cli": 11,
     "__main__": 11, "__init__": 0,
 }
@@ -128,24 +129,43 @@ def test_one_owner_per_framework(library, owner):
 
 
 def test_the_algorithm_interface_holds_no_rollout_engine():
-    """base.py imports the engine only under TYPE_CHECKING and defines none of it; every
-    caller of the engine imports it from algorithms.rollout (the runner does)."""
-    import ast
-
-    base = PACKAGE / "algorithms" / "base.py"
-    tree = ast.parse(base.read_text())
-    typing_only = [node for node in tree.body if isinstance(node, ast.If)
-                   and getattr(node.test, "id", None) == "TYPE_CHECKING"]
-    for node in typing_only:
-        tree.body.remove(node)
-    runtime = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
-    assert not runtime & {"sdagger_cli.algorithms.rollout", "sdagger_cli.sim.fleet"}, runtime
-    defined = {n.name for n in tree.body
-               if isinstance(n, ast.ClassDef | ast.FunctionDef)}
-    assert not defined & {"collect", "drive_alone", "CollectStats", "OwnDrive"}, defined
+    """The interface (algorithms/base.py, algorithms/types.py) never imports the engine
+    (algorithms/rollout.py, sim/fleet.py), not even for type hints, and defines none of it;
+    types.py holds no geometry; the engine's callers import it from algorithms.rollout (the
+    runner does)."""
+    for name in ("base", "types"):
+        source = (PACKAGE / "algorithms" / f"{name}.py").read_text()
+        assert "TYPE_CHECKING" not in source, name
+        targets = MODULES[f"sdagger_cli.algorithms.{name}"]
+        assert not targets & {"sdagger_cli.algorithms.rollout", "sdagger_cli.sim.fleet"}, name
+        defined = {n.name for n in ast.parse(source).body
+                   if isinstance(n, ast.ClassDef | ast.FunctionDef)}
+        assert not defined & {"collect", "drive_alone"}, defined
+    types = MODULES["sdagger_cli.algorithms.types"]
+    assert not any(t.startswith(("sdagger_cli.sim", "math")) for t in types), types
     engine_users = sorted(m for m, targets in MODULES.items()
                           if "sdagger_cli.algorithms.rollout" in targets)
     assert "sdagger_cli.runs.loop" in engine_users
+
+
+def test_no_import_cycle_within_the_package():
+    """No module reaches itself through the package's imports (function-local ones and
+    type-checking ones count too: the walker sees every import)."""
+    graph = {m: {t for t in targets if t in MODULES} for m, targets in MODULES.items()}
+    done: set[str] = set()
+
+    def visit(module: str, path: list[str]) -> None:
+        if module in path:
+            raise AssertionError(f"import cycle: {' -> '.join(path[path.index(module):])} "
+                                 f"-> {module}")
+        if module in done:
+            return
+        for target in sorted(graph[module]):
+            visit(target, [*path, module])
+        done.add(module)
+
+    for module in sorted(graph):
+        visit(module, [])
 
 
 def test_the_walker_sees_function_local_imports(tmp_path):
@@ -157,15 +177,11 @@ def test_the_walker_sees_function_local_imports(tmp_path):
 
 MAX_MODULE_LINES = 450
 """The house rule: no module over 450 lines."""
-OVER_THE_LIMIT = {"sdagger_cli.config.schema": 632, "sdagger_cli.cli": 587,
-                  "sdagger_cli.runs.grid": 462}
-"""The modules still over it (issue 39), at their length when the rule was written: they may
-shrink, never grow."""
 
 
 def test_no_module_is_longer_than_the_rule_allows():
     lengths = {module_name(p): len(p.read_text().splitlines())
                for p in sorted(PACKAGE.rglob("*.py"))}
     too_long = {m: n for m, n in lengths.items()
-                if n > OVER_THE_LIMIT.get(m, MAX_MODULE_LINES)}
-    assert not too_long, f"modules over {MAX_MODULE_LINES} lines (or grown): {too_long}"
+                if n > MAX_MODULE_LINES}
+    assert not too_long, f"modules over {MAX_MODULE_LINES} lines: {too_long}"

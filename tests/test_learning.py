@@ -25,7 +25,7 @@ from sdagger_cli.learning.evaluate import (
     validation_report,
 )
 from sdagger_cli.learning.model import build_model, conv_feature_shape, multitask_loss
-from sdagger_cli.learning.policy import PolicyOutput, image_batch
+from sdagger_cli.learning.policy import EnsemblePolicy, PolicyOutput, fit_loss, image_batch
 from sdagger_cli.learning.train import holdout_split, train_policy, untrained_policy
 from sdagger_cli.sim.expert import Expert
 from sdagger_cli.sim.fleet import make_env
@@ -201,6 +201,25 @@ def test_tiny_training_loss_falls(config, data):
     assert losses[-1] < 0.8 * losses[0]
     again = train_policy(data, quick, torch.Generator().manual_seed(1))
     assert [h["loss"] for h in again.history] == losses
+
+
+def test_fit_loss_is_the_last_epochs_training_loss_and_an_ensemble_averages_it(
+        config, data, tmp_path):
+    """learning.policy.fit_loss, iterations.csv's fit_loss: a longer fit of the same data
+    ends lower; an ensemble gives its members' mean; a loaded policy was not fitted here."""
+    longer = train_policy(data, load_config([*TINY, "train.epochs=6", "train.class_holdout=0"]),
+                          torch.Generator().manual_seed(1))
+    shorter = train_policy(data, load_config([*TINY, "train.epochs=1", "train.class_holdout=0"]),
+                           torch.Generator().manual_seed(1))
+    assert fit_loss(longer.policy) == longer.history[-1]["loss"]
+    assert fit_loss(longer.policy) < 0.9 * fit_loss(shorter.policy)
+    both = EnsemblePolicy([longer.policy, shorter.policy], config.labels)
+    assert fit_loss(both) == pytest.approx((longer.history[-1]["loss"]
+                                            + shorter.history[-1]["loss"]) / 2)
+    save_checkpoint(longer.policy, tmp_path / "policy.pt")
+    loaded = load_checkpoint(tmp_path / "policy.pt", device="cpu")
+    assert fit_loss(loaded) is None
+    assert fit_loss(EnsemblePolicy([longer.policy, loaded], config.labels)) is None
 
 
 def test_class_head_trained_on_held_out_split(trained):

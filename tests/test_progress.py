@@ -6,7 +6,7 @@ from __future__ import annotations
 import io
 
 from sdagger_cli.progress import PlainProgress, progress_bar
-from sdagger_cli.runs.grid import Job, job_status
+from sdagger_cli.runs.jobs import Job, job_status
 from sdagger_cli.runs.rundir import RunDir
 
 

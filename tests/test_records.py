@@ -502,7 +502,7 @@ def test_write_states_helper_keeps_the_row_consistent(valid, tmp_path):
 
 
 def _row_with_takeovers(takeovers: dict[str, int]) -> IterationRow:
-    from sdagger_cli.algorithms.rollout import CollectStats
+    from sdagger_cli.algorithms.types import CollectStats
     from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
 
     per_class = {name: {"weakness": 0.1, "mean_l2": 0.2} for name in CLASS_NAMES}
@@ -541,8 +541,8 @@ def test_a_new_algorithms_rule_and_plan_key_reach_iterations_csv_and_the_report(
 
     import sdagger_cli.algorithms as algorithms
     from sdagger_cli.algorithms import register
-    from sdagger_cli.algorithms.base import Decision, Plan
     from sdagger_cli.algorithms.dagger import Dagger
+    from sdagger_cli.algorithms.types import Decision, Plan
     from sdagger_cli.config.load import load_config
     from sdagger_cli.runs.loop import run_experiment
 

@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from sdagger_cli.config.schema import Config
     from sdagger_cli.learning.policy import Learner
     from sdagger_cli.report.build import ReportResult
-    from sdagger_cli.runs.grid import Job, Outcome
+    from sdagger_cli.runs.jobs import Job, Outcome
     from sdagger_cli.sim.env import TrackEnv
     from sdagger_cli.sim.expert import Expert
 
@@ -109,7 +109,7 @@ class Grid:
 
     def run(self, address: str | None = None, progress: bool = True, log=print) -> Outcome:
         """Run the jobs (finished ones are skipped, a failed one does not stop the others:
-        :class:`sdagger_cli.runs.grid.JobsFailed` names it at the end)."""
+        :class:`sdagger_cli.runs.jobs.JobsFailed` names it at the end)."""
         from sdagger_cli.runs.grid import run_grid as run
 
         return run(self.jobs, self.executor, address, self.workers, progress, log)

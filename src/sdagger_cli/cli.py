@@ -7,7 +7,6 @@ Bad input of any kind prints one line on stderr and exits with code 2.
 from __future__ import annotations
 
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -15,6 +14,7 @@ from typing import Annotated
 import typer
 
 from sdagger_cli.errors import RunFailed, UserInputError, escaped
+from sdagger_cli.outputs import creatable, make_results, output_path, results_base
 
 app = typer.Typer(
     add_completion=False,
@@ -52,6 +52,10 @@ def _seed_option():
     return typer.Option("--seed", min=0, max=MAX_SEED)
 
 
+Executor = Annotated[str, typer.Option("--executor", help="local or ray.")]
+Address = Annotated[str | None, typer.Option("--address", help="Ray cluster address.")]
+Workers = Annotated[int, typer.Option("--workers", min=1, max=MAX_WORKERS)]
+Results = Annotated[Path | None, typer.Option("--results", help="Base folder (results/).")]
 Overrides = Annotated[
     list[str] | None, typer.Argument(help="Hydra overrides, key=value (e.g. expert.v_cruise=12).")
 ]
@@ -61,44 +65,6 @@ def _config(overrides: list[str] | None):
     from sdagger_cli.api import load_config
 
     return load_config(overrides or [])
-
-
-def _creatable(folder: Path, option: str, given: Path, what: str) -> None:
-    """``folder``'s nearest existing ancestor is a writable directory, so ``folder`` (and the
-    ones above it) can be created later, once everything else has been checked: a probe file
-    is created there and removed at once (permissions alone do not tell: root may write
-    anywhere but /sys or a read-only mount). Errors name ``option`` and the path as
-    ``given``."""
-    import tempfile
-
-    existing = next((p for p in (folder, *folder.parents) if p.exists()), None)
-    if existing is None:
-        return
-    if not existing.is_dir():
-        raise UserInputError(f"{option} {escaped(given)}: {escaped(existing)} is a file, not a "
-                             "directory")
-    problem = None if os.access(existing, os.W_OK | os.X_OK) else "not writable"
-    if problem is None:
-        try:
-            with tempfile.TemporaryFile(dir=existing, prefix=".sdagger-probe-"):
-                pass
-        except OSError as error:
-            problem = f"not writable: {error.strerror or error}"
-    if problem is not None:
-        raise UserInputError(f"{option} {escaped(given)}: cannot write {what} there "
-                             f"({escaped(existing)} is {problem})")
-
-
-def _output_path(path: Path, suffixes: tuple[str, ...], option: str) -> Path:
-    """Check an output path up front: right suffix, not a directory, its folder creatable and
-    writable. Nothing is created here: the writer makes the folder when it writes."""
-    if path.suffix.lower() not in suffixes:
-        raise UserInputError(f"{option} {escaped(path)}: expected a file ending in "
-                             f"{' or '.join(suffixes)}")
-    if path.is_dir():
-        raise UserInputError(f"{option} {escaped(path)}: is a directory")
-    _creatable(path.parent, option, path, "a file")
-    return path
 
 
 def _not_with(overrides: list[str] | None, key: str, why: str) -> None:
@@ -121,59 +87,23 @@ def _make_env(track: str, overrides: list[str] | None, cameras: list[str] | None
     return make_env(track, config)
 
 
-def _check_policy(name: str) -> None:
-    if name != "expert" and not Path(name).exists():
-        raise UserInputError(
-            f"--policy {name}: no such file or folder; give 'expert', a checkpoint (.pt) or a "
-            "run's iter_*/best folder"
-        )
-
-
 def _load_learner(path: Path, config):
     from sdagger_cli.api import load_policy
 
     return load_policy(path, config)
 
 
-def _policy(name: str, env):
-    from sdagger_cli.tools.drive import ExpertPolicy, LearnedDriver
-
-    _check_policy(name)
-    if name == "expert":
-        return ExpertPolicy(env)
-    return LearnedDriver(_load_learner(Path(name), env.cfg))
-
-
 @tracks_app.command("list")
 def tracks_list(as_json: Annotated[bool, typer.Option("--json")] = False) -> None:
     """The shipped tracks with their length and turn mix."""
-    from sdagger_cli.sim.env import load_track_for
-    from sdagger_cli.sim.track_file import shipped_track_names
+    from sdagger_cli.tools.tracks import track_rows, track_table
 
-    vehicle = _config([]).vehicle
-    rows = []
-    for name in shipped_track_names():
-        track = load_track_for(name, vehicle)
-        mix = track.turn_mix()
-        arcs = [p for p in track.pieces if p.is_arc]
-        rows.append({
-            "name": name, "length_m": round(track.length, 1), "width_m": track.width,
-            "left_m": round(mix["left_m"], 1), "right_m": round(mix["right_m"], 1),
-            "straight_m": round(mix["straight_m"], 1),
-            "min_radius_m": round(min(p.radius for p in arcs), 1) if arcs else None,
-        })
+    rows = track_rows(_config([]).vehicle)
     if as_json:
         print(_json(rows, "tracks list"))
         return
-    wide = max(len("track"), *(len(r["name"]) for r in rows))
-    print(f"{'track':<{wide}} {'length':>8} {'width':>6} {'left':>7} {'right':>7} "
-          f"{'straight':>9} {'min R':>6}")
-    for r in rows:
-        print(
-            f"{r['name']:<{wide}} {r['length_m']:>7.0f}m {r['width_m']:>5.1f}m "
-            f"{r['left_m']:>6.0f}m {r['right_m']:>6.0f}m {r['straight_m']:>8.0f}m "
-            f"{r['min_radius_m'] or 0:>5.0f}m"
-        )
+    for line in track_table(rows):
+        print(line)
 
 
 @tracks_app.command("show")
@@ -185,7 +115,7 @@ def tracks_show(
     """A top-down map coloured by maneuver class (the road's), with a camera strip."""
     from sdagger_cli.tools.viz import save_track_figure
 
-    out = _output_path(out, (".png", ".pdf"), "--out")
+    out = output_path(out, (".png", ".pdf"), "--out")
     _not_with(overrides, "env.cameras", "tracks show renders no observation")
     env = _make_env(track, overrides, cameras=[])
     counts = save_track_figure(env, out)
@@ -206,13 +136,14 @@ def drive(
     overrides: Overrides = None,
 ) -> None:
     """Drive a track and report distance, laps, off-road events and mean |lateral offset|."""
+    from sdagger_cli.tools.drive import check_policy_name, driver_for
     from sdagger_cli.tools.drive import drive as run_drive
 
-    _check_policy(policy)
+    check_policy_name(policy)
     if video is not None:
-        video = _output_path(video, (".mp4",), "--video")
+        video = output_path(video, (".mp4",), "--video")
     env = _make_env(track, overrides)
-    driver = _policy(policy, env)  # a checkpoint is loaded and checked before driving starts
+    driver = driver_for(policy, env)  # a checkpoint is loaded and checked before driving starts
     summary = run_drive(env, driver, seconds, seed=seed, video_path=video, progress=not as_json)
     result = summary.to_dict()
     if as_json:
@@ -249,30 +180,6 @@ def bench(
         return
     for key, value in result.items():
         print(f"{key:>36}: {value}")
-
-
-def _results_base(results: Path | None) -> Path:
-    """The --results folder, checked but not created: an existing folder, or one that can be
-    made (no file in the way, a writable ancestor). Call :func:`_make_results` once every
-    other check has passed."""
-    base = Path("results") if results is None else results
-    if base.exists() and not base.is_dir():
-        raise UserInputError(f"--results {base}: is a file, not a directory")
-    _creatable(base, "--results", base, "results")
-    return base
-
-
-def _make_results(base: Path) -> Path:
-    """Create the --results folder (and its parents), now that everything else is checked."""
-    try:
-        base.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise UserInputError(
-            f"--results {base}: cannot be created ({error.strerror or error})"
-        ) from None
-    if not os.access(base, os.W_OK | os.X_OK):
-        raise UserInputError(f"--results {base}: not writable")
-    return base
 
 
 @app.command("eval")
@@ -329,8 +236,7 @@ def evaluate(
 def run(
     algo: Annotated[str, typer.Option("--algo", help="Algorithm name (see `sdagger algos`).")],
     seed: Annotated[int, _seed_option()] = 0,
-    results: Annotated[Path | None, typer.Option("--results", help="Base folder (results/).")]
-    = None,
+    results: Results = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue an unfinished run.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Delete an existing run first.")] = False,
     overrides: Overrides = None,
@@ -342,10 +248,10 @@ def run(
 
     config = load_config(overrides or [], _algorithm_name(algo))
     algorithm = preflight(config)
-    base = _results_base(results)
+    base = results_base(results)
     out = base / config.experiment
     RunDir.of(out, algorithm.name, seed).check(resume, force)
-    _make_results(base)
+    make_results(base)
     summary = run_experiment(algo, seed, overrides or [], base, resume, force, config=config)
     run_dir = RunDir.of(out, summary["algo"], seed).path
     tests = ", ".join(f"{k} {v:.4f}" for k, v in summary["test_mean_l2"].items())
@@ -382,12 +288,10 @@ def compare(
                         "lists).")] = ALL_ALGOS,
     seeds: Annotated[int, typer.Option("--seeds", min=1, max=MAX_SEEDS,
                                        help="Seeds 0..N-1.")] = 1,
-    executor: Annotated[str, typer.Option("--executor", help="local or ray.")] = "local",
-    address: Annotated[str | None, typer.Option("--address", help="Ray cluster address.")]
-    = None,
-    workers: Annotated[int, typer.Option("--workers", min=1, max=MAX_WORKERS)] = 2,
-    results: Annotated[Path | None, typer.Option("--results", help="Base folder (results/).")]
-    = None,
+    executor: Executor = "local",
+    address: Address = None,
+    workers: Workers = 2,
+    results: Results = None,
     overrides: Overrides = None,
 ) -> None:
     """Run the grid of algorithms x seeds as independent jobs; finished jobs are skipped."""
@@ -396,9 +300,31 @@ def compare(
     names = [a.strip() for a in algos.split(",") if a.strip()]
     grid = plan_grid(None if names == [ALL_ALGOS] else names, seeds, overrides or [],
                      results or Path("results"), executor, workers)
-    _make_results(_results_base(results))  # last: no other mistake hides behind it
+    make_results(results_base(results))  # last: no other mistake hides behind it
     grid.run(address)
     print(f"results: {escaped(grid.folder)}  (next: sdagger report {escaped(grid.folder)})")
+
+
+@app.command()
+def study(
+    spec: Annotated[Path, typer.Argument(help="A study spec, e.g. studies/regime_v4.yaml.")],
+    executor: Executor = "local",
+    address: Address = None,
+    workers: Workers = 2,
+    results: Results = None,
+    plan_only: Annotated[bool, typer.Option(
+        "--plan", help="List the study's jobs and what is finished; write nothing.")] = False,
+) -> None:
+    """Run a declared sweep (settings x algorithms x seeds) and write its table and figure."""
+    from sdagger_cli.tools.study import plan, run
+
+    planned = plan(spec, results or Path("results"), executor, workers)
+    for line in planned.lines():
+        print(escaped(line))
+    if plan_only:
+        return
+    make_results(results_base(results))  # last: no other mistake hides behind it
+    run(planned, address)
 
 
 @app.command()
@@ -426,7 +352,7 @@ def report(
         check_markers(doc, folder)  # document without its markers, or one not writable
     from sdagger_cli.runs.rundir import report_dir
 
-    _creatable(report_dir(directory), "report", directory, "the report")  # before any figure
+    creatable(report_dir(directory), "report", directory, "the report")  # before any figure
     result = write_report(directory, found=found, tables_only=tables_only)
     print(f"report: {result.report_dir}  ({len(result.written)} files)")
     for item in result.skipped:
@@ -447,9 +373,8 @@ def report(
 
 @app.command()
 def demo(
-    results: Annotated[Path | None, typer.Option("--results", help="Base folder (results/).")]
-    = None,
-    workers: Annotated[int, typer.Option("--workers", min=1, max=MAX_WORKERS)] = 2,
+    results: Results = None,
+    workers: Workers = 2,
     overrides: Overrides = None,
 ) -> None:
     """The main job: the paper's five algorithms on the demo preset, the report, track maps
@@ -457,7 +382,7 @@ def demo(
     from sdagger_cli.tools.demo import plan_demo, run_demo
 
     demo_plan = plan_demo(results or Path("results"), workers, overrides or [])
-    _make_results(_results_base(results))  # last: no other mistake hides behind it
+    make_results(results_base(results))  # last: no other mistake hides behind it
     run_demo(demo_plan)
 
 
@@ -468,84 +393,17 @@ def _json(payload, where: str, error: type[Exception] = RunFailed) -> str:
     return strict_json(payload, where, error)
 
 
-def _type_name(annotation) -> str:
-    """A parameter's type in words: integer, number, text, path, flag; '...' for a list."""
-    import typing
-
-    args = [a for a in typing.get_args(annotation) if a is not type(None)]
-    if typing.get_origin(annotation) is list:
-        return _type_name(args[0]) + ", repeatable"
-    if args and typing.get_origin(annotation) is not None:  # X | None
-        return _type_name(args[0])
-    return {int: "integer", float: "number", str: "text", bool: "flag", Path: "path"}.get(
-        annotation, getattr(annotation, "__name__", str(annotation)))
-
-
-def cli_reference() -> str:
-    """docs/cli.md: every command, argument and option, read from this module's Typer
-    commands (their docstrings, annotations and defaults), so the page cannot drift from the
-    CLI (tests/test_cli_reference.py compares the committed file)."""
-    import inspect
-    import typing
-
-    out = ["# Command reference", "",
-           "Generated from the command line itself by `sdagger cli-reference > docs/cli.md`; "
-           "do not edit by hand. Trailing `key=value` arguments are Hydra overrides of the "
-           "config (see [protocol.md](protocol.md) and `conf/`). Every command also takes "
-           "`--help`.", ""]
-
-    def cell(text) -> str:
-        return " ".join(str(text).split()).replace("|", "\\|")
-
-    def describe(typer_app: typer.Typer, path: str) -> None:
-        for info in typer_app.registered_commands:
-            if info.hidden:
-                continue
-            name = info.name or info.callback.__name__.replace("_", "-")
-            hints = typing.get_type_hints(info.callback, include_extras=True)
-            rows, needed, arguments = [], [], []
-            for param in inspect.signature(info.callback).parameters.values():
-                hint = hints[param.name]
-                kind, meta = typing.get_args(hint)[0], typing.get_args(hint)[1]
-                default = param.default
-                required = default is inspect.Parameter.empty
-                what = _type_name(kind)
-                if getattr(meta, "min", None) is not None:
-                    what += f" >= {meta.min}"
-                if isinstance(meta, typer.models.ArgumentInfo):
-                    many = "repeatable" in what
-                    what = what.replace(", repeatable", "")
-                    label = param.name.upper() + ("..." if many else "")
-                    arguments.append(label if required else f"[{label}]")
-                    label = f"`{label}`"
-                else:
-                    decls = [d for d in (meta.default, *(meta.param_decls or ()))
-                             if isinstance(d, str) and d.startswith("-")]
-                    decls = decls or [f"--{param.name.replace('_', '-')}"]
-                    label = ", ".join(f"`{d}`" for d in decls)
-                    if required:
-                        needed.append(f"{decls[0]} {what.split()[0].upper()}")
-                shown = ("" if required or default is None or default is False else
-                         f"`{default.value if hasattr(default, 'value') else default}`")
-                rows.append(f"| {label} | {cell(what)}{' (required)' if required else ''} | "
-                            f"{shown} | {cell(meta.help or '')} |")
-            usage = " ".join([f"{path} {name}", *needed, "[OPTIONS]", *arguments])
-            doc = inspect.getdoc(info.callback) or ""
-            out.extend([f"## `{path} {name}`", "", cell(doc), "", "```", usage, "```", ""])
-            if rows:
-                out.extend(["| argument or option | type | default | what |",
-                            "|---|---|---|---|", *rows, ""])
-        for group in typer_app.registered_groups:
-            describe(group.typer_instance, f"{path} {group.name}")
-
-    describe(app, "sdagger")
-    return "\n".join(out).rstrip("\n") + "\n"
-
-
 @app.command("cli-reference", hidden=True)
 def cli_reference_command() -> None:
     """Print docs/cli.md (the command reference) on stdout."""
     print(cli_reference(), end="")
+
+
+def cli_reference() -> str:
+    """docs/cli.md, generated from this module's commands (tools.cli_reference)."""
+    from sdagger_cli.tools.cli_reference import reference
+
+    return reference(app, "sdagger")
 
 
 def _usage_line(error) -> str:

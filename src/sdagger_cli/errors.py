@@ -17,7 +17,7 @@ class RunInUse(UserInputError):
 class RunFailed(Exception):
     """Work that failed although its input was good (a job of a compare whose worker died).
     The CLI prints its message as one line and exits with code 1 (a subclass may say another:
-    runs.grid.CompareStopped exits with 128 + the signal that stopped it)."""
+    runs.jobs.CompareStopped exits with 128 + the signal that stopped it)."""
 
     exit_code = 1
 

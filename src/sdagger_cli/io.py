@@ -20,6 +20,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from sdagger_cli.errors import RunFailed, UserInputError
 
 TEMP_MARK = "sdagger-"
@@ -181,3 +183,77 @@ def atomic_write_npz(path: Path, arrays: dict) -> None:
             np.savez_compressed(handle, **arrays)
 
     atomic_write(path, write)
+
+
+class PlainYamlLoader(yaml.SafeLoader):
+    """PyYAML's SafeLoader (plain data only, no Python objects) that also refuses what a
+    hand-written file of ours (a track, a study spec) never needs: aliases (``*name``, so no
+    self-referencing or exponentially expanding documents), merge keys, duplicate keys, and
+    nesting deeper than ``max_nesting``. ``what`` names the file's kind in messages."""
+
+    what = "this file"
+    max_nesting = 16
+
+    def __init__(self, stream):
+        super().__init__(stream)
+        self._depth = 0
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, f"YAML aliases (*{event.anchor}) are not allowed in {self.what}",
+                event.start_mark)
+        self._depth += 1
+        try:
+            if self._depth > self.max_nesting:
+                raise yaml.composer.ComposerError(
+                    None, None, f"nested deeper than {self.max_nesting} levels",
+                    self.peek_event().start_mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_mapping(self, node, deep=False):
+        seen: set = set()
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"merge keys (<<) are not allowed in {self.what}",
+                    key_node.start_mark)
+            if isinstance(key_node, yaml.ScalarNode):
+                if key_node.value in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key_node.value!r}", key_node.start_mark)
+                seen.add(key_node.value)
+        return super().construct_mapping(node, deep)
+
+
+def read_plain_yaml(path: Path, what: str, max_bytes: int, max_nesting: int = 16) -> Any:
+    """The parsed YAML of ``path``, refused in one line naming the file when it is bigger
+    than ``max_bytes`` (checked before reading), not UTF-8 text, or not plain YAML
+    (:class:`PlainYamlLoader`); ``what`` names the file's kind ("a track file")."""
+    loader = type("Loader", (PlainYamlLoader,), {"what": what, "max_nesting": max_nesting})
+    data = read_bounded(path, max_bytes, what)
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        byte = data[error.start]
+        raise UserInputError(
+            f"{path}: not a text (UTF-8) file: byte {error.start} is 0x{byte:02x}"
+        ) from None
+    try:
+        return yaml.load(text, Loader=loader)  # noqa: S506 (a SafeLoader subclass)
+    except yaml.reader.ReaderError as error:
+        raise UserInputError(
+            f"{path}: not a text file (control character #x{error.character:04x} at "
+            f"position {error.position})"
+        ) from None
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" (line {mark.line + 1})" if mark is not None else ""
+        problem = getattr(error, "problem", None) or ""
+        detail = f": {problem}" if problem else ""
+        raise UserInputError(f"{path}: not valid YAML{where}{detail}") from None
+    except (RecursionError, ValueError, OverflowError) as error:  # e.g. an int of 5000 digits
+        raise UserInputError(f"{path}: not a readable YAML file ({error})") from None

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdagger_cli.config.schema import LabelsConfig
+from sdagger_cli.config.world import LabelsConfig
 
 CLASS_NAMES = ("safe", "LL", "HL", "LR", "HR", "LS", "HS")
 """Index i is the paper's class i + 1: Safe, unsafe Low/High-speed Left, Right, Straight."""
@@ -70,3 +70,23 @@ def trajectory_class(policy_action, expert_action, maneuver, cfg: LabelsConfig) 
     ``maneuver`` class (1..6, :func:`maneuver_class`)."""
     unsafe = is_unsafe(policy_action, expert_action, cfg)
     return np.where(unsafe, np.asarray(maneuver), SAFE).astype(np.int64)
+
+
+def predicted_class(class_probs: np.ndarray, unsafe_threshold: float = 0.5) -> int:
+    """SAFE when P(unsafe) = 1 - P(safe) <= ``unsafe_threshold`` (0.5: P(safe) >= 0.5), else the
+    most probable unsafe class (index into CLASS_NAMES)."""
+    if unsafe_probability(class_probs) <= unsafe_threshold:
+        return SAFE
+    return int(likeliest_unsafe_class(np.asarray(class_probs)[None])[0])
+
+
+def likeliest_unsafe_class(class_probs: np.ndarray) -> np.ndarray:
+    """(B,) the most probable unsafe class of each row of (B, 7) class probabilities."""
+    unsafe = np.asarray(class_probs, np.float64).copy()
+    unsafe[:, SAFE] = -1.0
+    return np.argmax(unsafe, axis=1)
+
+
+def unsafe_probability(class_probs: np.ndarray) -> np.ndarray:
+    """P(unsafe) from the 7-way class head: 1 - P(safe), for one row or a (B, 7) batch."""
+    return 1.0 - np.asarray(class_probs, np.float64)[..., SAFE]

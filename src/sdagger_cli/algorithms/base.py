@@ -15,114 +15,23 @@ or collect its data without the rollout (:meth:`Algorithm.gather`, as behaviour 
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
 
-from sdagger_cli.config.schema import Config, check_ranges, ranged
+from sdagger_cli.algorithms.types import CollectStats, Decision, Plan, StepView
+from sdagger_cli.config.ranges import check_ranges, ranged
+from sdagger_cli.config.schema import Config
+from sdagger_cli.data.drives import OwnDrive
 from sdagger_cli.data.samples import Samples
-from sdagger_cli.errors import UserInputError
-from sdagger_cli.labels import SAFE
 from sdagger_cli.learning.members import member_seeds, train_members
 from sdagger_cli.learning.policy import EnsemblePolicy, Policy, PolicyOutput
 from sdagger_cli.learning.train import train_policy
 from sdagger_cli.sim.env import TrackEnv
-from sdagger_cli.sim.expert import Expert, wrap_angle
-
-if TYPE_CHECKING:
-    from sdagger_cli.algorithms.rollout import CollectStats, OwnDrive
-
-
-@dataclass(frozen=True)
-class Decision:
-    """One step's choice: who executes the action, and whether the state is queried."""
-
-    expert_drives: bool
-    query: bool
-    trigger_class: int = -1
-    """The class (index into CLASS_NAMES) that made the algorithm query, or -1."""
-    hand_back: bool = False
-    """Gated algorithms (HG-, Lazy-, ThriftyDAgger): the expert drives this step and gives the
-    car back for the next. Without it, an expert who drives stays in control
-    (:attr:`StepView.expert_in_control`) until a step hands back or the car restarts."""
-    executed: np.ndarray | None = None
-    """The action the car executes instead of the driver's clean one (LazyDAgger's noisy
-    expert); the label of a queried state stays the clean expert action."""
-    rule: str = ""
-    """Gated algorithms: the rule that made the expert take over at this step (one of the
-    algorithm's :attr:`Algorithm.rules`, e.g. ThriftyDAgger's "novelty" or "risk"); counted in
-    the iteration's ``CollectStats.takeovers_by_rule`` (algorithms.rollout). Empty when no rule
-    fired."""
-
-
-class StepView:
-    """What an algorithm sees at one step: the learner's output for the car's current
-    observation (a batch of one), whether the expert is in control of the car, the
-    algorithm's own risk score of the state (:meth:`Algorithm.round_risk`), and, on request,
-    the expert's action or the expert's view of the car's tracking error (calls the rollout
-    counts)."""
-
-    def __init__(self, output: PolicyOutput, expert_fn, rng: np.random.Generator,
-                 car: TrackEnv | None = None, expert_in_control: bool = False,
-                 risk: float | None = None):
-        self.action = output.actions[0]
-        self.class_probs = output.class_probs[0]
-        self.doubt = None if output.doubt is None else float(output.doubt[0])
-        self.rng = rng
-        self.expert_in_control = expert_in_control
-        """The expert drove this car's previous step and did not hand back (False at a
-        start or restart)."""
-        self.risk = risk
-        self._car = car
-        self._expert_fn = expert_fn
-        self._expert_action: np.ndarray | None = None
-        self._watched = False
-
-    @property
-    def car_id(self) -> int:
-        """Which car this step is: a key that is the same for all of one car's steps in a
-        rollout (restarts included)."""
-        return id(self._car)
-
-    @property
-    def predicted_class(self) -> int:
-        """The classifier's class, decided as the paper makes its labels: first safe or not
-        (P(safe) >= 0.5, Eq. l2_norm_metric), then, if unsafe, the likeliest unsafe class."""
-        return predicted_class(self.class_probs)
-
-    @property
-    def expert_consulted(self) -> bool:
-        return self._expert_action is not None or self._watched
-
-    def edge_margin(self) -> tuple[float, float]:
-        """(distance m from the car's centre to the nearer road edge, seconds until its course
-        reaches the edge it is heading for at its current speed; inf when it runs parallel):
-        the safety margin an expert watching the car sees (HG-DAgger's gate; the car leaves
-        the road when the first is negative, sim/env.py). It counts as consulting the expert."""
-        self._watched = True
-        state = self._car.state
-        half = self._car.track.width / 2
-        course = wrap_angle(state.course - self._car.track.heading_at(state.s))
-        drift = state.speed * math.sin(course)  # m/s, positive to the left (lateral's sign)
-        ahead = half - state.lateral if drift > 0 else half + state.lateral
-        seconds = ahead / abs(drift) if drift != 0 else math.inf
-        return half - abs(state.lateral), max(seconds, 0.0)
-
-    def tracking_error(self) -> tuple[float, float]:
-        """(lateral offset m, course error rad) of the car, signed as in sim/track.py: what an
-        expert watching the car sees. It counts as consulting the expert."""
-        self._watched = True
-        state = self._car.state
-        return state.lateral, wrap_angle(state.course - self._car.track.heading_at(state.s))
-
-    def expert_action(self) -> np.ndarray:
-        if self._expert_action is None:
-            self._expert_action = np.asarray(self._expert_fn(), np.float64)
-        return self._expert_action
+from sdagger_cli.sim.expert import Expert
 
 
 @dataclass
@@ -149,73 +58,6 @@ class LearnerParams:
 @dataclass
 class EmptyParams(LearnerParams):
     """An algorithm without parameters of its own (the learner's only)."""
-
-
-DETECTORS = ("holdout", "own_drive")
-"""``algo.detector``'s values: where the class head learns (algorithms.detector)."""
-DETECTOR_NETWORKS = ("shared_head", "dedicated")
-"""``algo.detector_network``'s values: what learns on the own drives (algorithms.detector)."""
-
-
-@dataclass
-class DetectorParams(LearnerParams):
-    """The parameters of an algorithm gated by the class head as an unsafe detector
-    (SafeDAgger, Selective SafeDAgger): where that head learns (algorithms.detector)."""
-
-    detector: str = "holdout"
-    """holdout (the default): on D_i's held-out split, labelled by pi_i's error there
-    (learning.train); own_drive (a named variant, issue 23): also on expert-labelled drives of
-    the learner itself, each drive's labels charged to the next round's budget T
-    (algorithms.detector)."""
-    detector_labels: int = ranged(100, 1, 10**6)
-    """own_drive: the car-steps of each drive, one expert label each; fewer than
-    ``loop.queries_per_iteration``. Unused under holdout."""
-    detector_stride: int = ranged(10, 1, 10**4)
-    """own_drive: the drive labels one car-step in every ``detector_stride`` (of all cars, in
-    the rollout's order); the steps between cost no label."""
-    detector_epochs: int = ranged(50, 1, 10**4)
-    """own_drive: epochs of the class head's retraining on the drives (trunk frozen)."""
-    detector_lr: float = ranged(1e-3, 0.0, 1.0, lo_open=True)
-    """own_drive: the learning rate of that retraining (NAdam, as learning.train's); in
-    (0, 1]."""
-    detector_network: str = "shared_head"
-    """own_drive: what learns on the drives: shared_head (the default: pi_i's class head, its
-    trunk frozen, Zhang and Cho's shared features) or dedicated (a named variant: a copy of
-    pi_i's whole network trained on the class loss alone; algorithms.detector)."""
-
-    def validate(self) -> None:
-        check_ranges("algo", self)
-        if self.detector == "own_drive" and self.members > 1:
-            raise UserInputError("config: algo.detector=own_drive retrains one network's class "
-                                 "head; it takes algo.members=1")
-        if self.detector not in DETECTORS:
-            raise UserInputError(f"config: algo.detector must be one of {', '.join(DETECTORS)}, "
-                                 f"got {self.detector!r}")
-        if self.detector_network not in DETECTOR_NETWORKS:
-            raise UserInputError(f"config: algo.detector_network must be one of "
-                                 f"{', '.join(DETECTOR_NETWORKS)}, got {self.detector_network!r}")
-
-
-@dataclass(frozen=True)
-class Plan:
-    """What an algorithm prepares before an iteration's rollout and :meth:`Algorithm.decide`
-    reads at every step of it (:meth:`Algorithm.begin_iteration`): one small dataclass per
-    algorithm. This one is empty, for an algorithm that prepares nothing."""
-
-    def log(self) -> dict[str, Any]:
-        """What the iteration's row records of the plan (runs.records.IterationRow's
-        ``dominant``, ``threshold``, ...), as the plan was prepared."""
-        return {}
-
-
-@dataclass(frozen=True)
-class ThresholdPlan(Plan):
-    """An iteration's hand-over threshold (:meth:`Algorithm.hand_over_threshold`)."""
-
-    threshold: float
-
-    def log(self) -> dict[str, Any]:
-        return {"threshold": round(self.threshold, 6)}
 
 
 class Algorithm:
@@ -254,15 +96,6 @@ class Algorithm:
         """Its run's cost relative to one policy's (compare starts the costliest jobs first):
         its members."""
         return float(self.learner_params.members)
-
-    def own_drive_detector(self) -> DetectorParams | None:
-        """Its parameters when its class head learns on its own drives after every fit
-        (``algo.detector=own_drive``, algorithms.detector); None, the default, when it
-        learns on D_i's held-out split only."""
-        params = self.params
-        if isinstance(params, DetectorParams) and params.detector == "own_drive":
-            return params
-        return None
 
     def weakness_on_own_drives(self) -> bool:
         """Whether :meth:`begin_iteration`'s ``validation`` is pi_i's report on its own-drive
@@ -391,26 +224,6 @@ def calibrated_threshold(scores: np.ndarray, query_rate: float) -> float:
     drive (rollout.drive_alone), so that a policy that is rarely unsafe still spends its
     budget of T queries."""
     return float(np.quantile(np.asarray(scores, np.float64), 1.0 - query_rate))
-
-
-def predicted_class(class_probs: np.ndarray, unsafe_threshold: float = 0.5) -> int:
-    """SAFE when P(unsafe) = 1 - P(safe) <= ``unsafe_threshold`` (0.5: P(safe) >= 0.5), else the
-    most probable unsafe class (index into CLASS_NAMES)."""
-    if unsafe_probability(class_probs) <= unsafe_threshold:
-        return SAFE
-    return int(likeliest_unsafe_class(np.asarray(class_probs)[None])[0])
-
-
-def likeliest_unsafe_class(class_probs: np.ndarray) -> np.ndarray:
-    """(B,) the most probable unsafe class of each row of (B, 7) class probabilities."""
-    unsafe = np.asarray(class_probs, np.float64).copy()
-    unsafe[:, SAFE] = -1.0
-    return np.argmax(unsafe, axis=1)
-
-
-def unsafe_probability(class_probs: np.ndarray) -> np.ndarray:
-    """P(unsafe) from the 7-way class head: 1 - P(safe), for one row or a (B, 7) batch."""
-    return 1.0 - np.asarray(class_probs, np.float64)[..., SAFE]
 
 
 def unsafe_threshold_field():

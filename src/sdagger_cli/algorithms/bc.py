@@ -10,7 +10,7 @@ import numpy as np
 
 from sdagger_cli.algorithms import register
 from sdagger_cli.algorithms.base import Algorithm
-from sdagger_cli.algorithms.rollout import CollectStats
+from sdagger_cli.algorithms.types import CollectStats
 from sdagger_cli.data.collect import collect_expert_data
 from sdagger_cli.labels import CLASS_NAMES, trajectory_class
 

@@ -15,7 +15,7 @@ from sdagger_cli.algorithms import register
 from sdagger_cli.algorithms.base import EmptyParams
 from sdagger_cli.algorithms.bc import BehaviourCloning
 from sdagger_cli.algorithms.dagger import Dagger, DaggerParams
-from sdagger_cli.config.schema import ranged
+from sdagger_cli.config.ranges import ranged
 
 CONTROL_MEMBERS = 5
 """K of the controls: EnsembleDAgger's and ThriftyDAgger's default."""

@@ -14,9 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Algorithm, Decision, LearnerParams, Plan, StepView
-from sdagger_cli.config.schema import check_ranges, ranged
-from sdagger_cli.errors import UserInputError
+from sdagger_cli.algorithms.base import Algorithm, LearnerParams
+from sdagger_cli.algorithms.types import Decision, Plan, StepView
+from sdagger_cli.config.ranges import check_choice, check_ranges, ranged
 
 BETA_SCHEDULES = ("linear", "exponential", "indicator")
 
@@ -31,11 +31,7 @@ class DaggerParams(LearnerParams):
 
     def validate(self) -> None:
         check_ranges("algo", self)
-        if self.beta_schedule not in BETA_SCHEDULES:
-            raise UserInputError(
-                f"config: algo.beta_schedule must be one of {', '.join(BETA_SCHEDULES)}, got "
-                f"{self.beta_schedule!r}"
-            )
+        check_choice("algo.beta_schedule", self.beta_schedule, BETA_SCHEDULES)
 
 
 @dataclass(frozen=True)

@@ -40,20 +40,78 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 
-from sdagger_cli.algorithms.base import Algorithm, Decision, EmptyParams, Plan, StepView
+from sdagger_cli.algorithms.base import Algorithm, EmptyParams, LearnerParams
 from sdagger_cli.algorithms.rollout import collect
+from sdagger_cli.algorithms.types import Decision, Plan, StepView
+from sdagger_cli.config.ranges import check_choice, check_ranges, ranged
 from sdagger_cli.config.schema import Config
 from sdagger_cli.data.samples import Samples
+from sdagger_cli.data.store import Dataset
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import trajectory_class
+from sdagger_cli.learning.evaluate import validation_report
 from sdagger_cli.learning.policy import GatedPolicy, Policy
 from sdagger_cli.learning.train import fit_class_loss, train_policy
 from sdagger_cli.sim.env import TrackEnv
 from sdagger_cli.sim.expert import Expert
+from sdagger_cli.sim.fleet import make_env
+
+DETECTORS = ("holdout", "own_drive")
+"""``algo.detector``'s values: where the class head learns (algorithms.detector)."""
+DETECTOR_NETWORKS = ("shared_head", "dedicated")
+"""``algo.detector_network``'s values: what learns on the own drives (algorithms.detector)."""
+
+
+@dataclass
+class DetectorParams(LearnerParams):
+    """The parameters of an algorithm gated by the class head as an unsafe detector
+    (SafeDAgger, Selective SafeDAgger): where that head learns (algorithms.detector)."""
+
+    detector: str = "holdout"
+    """holdout (the default): on D_i's held-out split, labelled by pi_i's error there
+    (learning.train); own_drive (a named variant, issue 23): also on expert-labelled drives of
+    the learner itself, each drive's labels charged to the next round's budget T
+    (algorithms.detector)."""
+    detector_labels: int = ranged(100, 1, 10**6)
+    """own_drive: the car-steps of each drive, one expert label each; fewer than
+    ``loop.queries_per_iteration``. Unused under holdout."""
+    detector_stride: int = ranged(10, 1, 10**4)
+    """own_drive: the drive labels one car-step in every ``detector_stride`` (of all cars, in
+    the rollout's order); the steps between cost no label."""
+    detector_epochs: int = ranged(50, 1, 10**4)
+    """own_drive: epochs of the class head's retraining on the drives (trunk frozen)."""
+    detector_lr: float = ranged(1e-3, 0.0, 1.0, lo_open=True)
+    """own_drive: the learning rate of that retraining (NAdam, as learning.train's); in
+    (0, 1]."""
+    detector_network: str = "shared_head"
+    """own_drive: what learns on the drives: shared_head (the default: pi_i's class head, its
+    trunk frozen, Zhang and Cho's shared features) or dedicated (a named variant: a copy of
+    pi_i's whole network trained on the class loss alone; algorithms.detector)."""
+
+    def validate(self) -> None:
+        check_ranges("algo", self)
+        if self.detector == "own_drive" and self.members > 1:
+            raise UserInputError("config: algo.detector=own_drive retrains one network's class "
+                                 "head; it takes algo.members=1")
+        check_choice("algo.detector", self.detector, DETECTORS)
+        check_choice("algo.detector_network", self.detector_network, DETECTOR_NETWORKS)
+
+
+def own_drive_params(algorithm: Algorithm) -> DetectorParams | None:
+    """An algorithm's parameters when its class head learns on its own drives after every fit
+    (``algo.detector=own_drive``); None when it learns on D_i's held-out split only (every
+    algorithm without :class:`DetectorParams`, and ``holdout``)."""
+    params = algorithm.params
+    if isinstance(params, DetectorParams) and params.detector == "own_drive":
+        return params
+    return None
 
 
 class _LabelEveryKth(Algorithm):
@@ -126,10 +184,63 @@ def train_dedicated_detector(learner: Policy, drives: Samples, config: Config,
 
 def check_detector(algorithm: Algorithm, config: Config) -> None:
     """An own drive's labels leave the round some of its budget: fewer than T."""
-    params = algorithm.own_drive_detector()
+    params = own_drive_params(algorithm)
     labels = params.detector_labels if params else 0
     if labels >= config.loop.queries_per_iteration:
         raise UserInputError(
             f"config: algo.detector_labels ({labels}) must be fewer than "
             f"loop.queries_per_iteration ({config.loop.queries_per_iteration}): an own drive's "
             "labels are charged to the next round's budget")
+
+
+class OwnDrives:
+    """``algo.detector=own_drive`` (module docstring): the run's own drives, kept as one
+    ``detector_data/`` shard per drive (the drive after pi_i's fit is shard i), and the step
+    after every fit. With no own-drive labels (every other algorithm and setting) it does
+    nothing and hands the learner back as it was."""
+
+    def __init__(self, config: Config, algorithm: Algorithm, store: Path,
+                 numpy_stream: Callable[[str, int], np.random.Generator],
+                 torch_stream: Callable[[str, int], torch.Generator]):
+        """``store``: the run's ``detector_data/`` folder; ``numpy_stream(name, i)`` and
+        ``torch_stream(name, i)``: the run's named seed streams (runs.seeds)."""
+        self.config = config
+        self.params = own_drive_params(algorithm)
+        self.labels = self.params.detector_labels if self.params else 0
+        self.drives = Dataset(store) if self.labels else None
+        self.numpy_stream, self.torch_stream = numpy_stream, torch_stream
+        self._env = self._expert = None
+
+    def keep(self, rows: int) -> None:
+        """Keep the drives of the ``rows`` completed rows' learners (drop a killed run's
+        partial one)."""
+        if self.drives is not None:
+            self.drives.truncate(rows)
+
+    def charged(self, iteration: int) -> int:
+        """The labels round ``iteration``'s budget paid for: pi_{iteration-1}'s drive."""
+        return self.labels if iteration >= 1 else 0
+
+    def report(self, learner) -> dict:
+        """``learner``'s report on every drive so far, each state labelled by the expert
+        (learning.evaluate.validation_report): where ``algo.weakness_on=own_drive`` takes
+        Selective SafeDAgger's weakness coefficients."""
+        return validation_report(learner, self.drives.samples, self.config.labels)
+
+    def after_fit(self, learner, iteration: int):
+        """pi_i drives (unless i = N), then its class head is retrained on every drive."""
+        if not self.labels:
+            return learner
+        if iteration < self.config.loop.iterations:
+            if self._env is None:
+                self._env = make_env("train", self.config)
+                self._expert = Expert(self._env.track, self.config.expert)
+            drive = label_own_drive(learner, self._env, self._expert, self.config,
+                                    self.numpy_stream("detector", iteration), self.labels,
+                                    self.params.detector_stride)
+            self.drives.append(drive, f"pi_{iteration}")
+        fit = (train_dedicated_detector if self.params.detector_network == "dedicated"
+               else retrain_class_head)
+        return fit(learner, self.drives.samples, self.config,
+                   self.torch_stream("detector", iteration), self.params.detector_epochs,
+                   self.params.detector_lr)

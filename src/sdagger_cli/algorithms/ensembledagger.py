@@ -25,15 +25,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import (
-    Algorithm,
-    Decision,
-    LearnerParams,
-    StepView,
-    ThresholdPlan,
-)
-from sdagger_cli.config.schema import check_ranges, ranged
-from sdagger_cli.errors import UserInputError
+from sdagger_cli.algorithms.base import Algorithm, LearnerParams
+from sdagger_cli.algorithms.types import Decision, StepView, ThresholdPlan
+from sdagger_cli.config.ranges import check_choice, check_ranges, ranged
 from sdagger_cli.labels import scaled_l2
 
 QUERY_STATES = ("visited", "handover")
@@ -57,9 +51,7 @@ class EnsembleParams(LearnerParams):
 
     def validate(self) -> None:
         check_ranges("algo", self)
-        if self.query_states not in QUERY_STATES:
-            raise UserInputError(f"config: algo.query_states must be one of "
-                                 f"{', '.join(QUERY_STATES)}, got {self.query_states!r}")
+        check_choice("algo.query_states", self.query_states, QUERY_STATES)
 
 
 @register("ensembledagger", title="EnsembleDAgger", rank=30, cite="Menda et al. 2019")

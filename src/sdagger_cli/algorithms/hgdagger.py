@@ -35,8 +35,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Algorithm, Decision, LearnerParams, Plan, StepView
-from sdagger_cli.config.schema import check_ranges, ranged
+from sdagger_cli.algorithms.base import Algorithm, LearnerParams
+from sdagger_cli.algorithms.types import Decision, Plan, StepView
+from sdagger_cli.config.ranges import check_ranges, ranged
 from sdagger_cli.errors import UserInputError
 
 

@@ -43,18 +43,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import (
-    Decision,
-    LearnerParams,
-    StepView,
-    ThresholdPlan,
-    unsafe_probability,
-    unsafe_threshold_field,
-)
+from sdagger_cli.algorithms.base import LearnerParams, unsafe_threshold_field
 from sdagger_cli.algorithms.safedagger import SafeDagger
-from sdagger_cli.config.schema import check_ranges, ranged
+from sdagger_cli.algorithms.types import Decision, StepView, ThresholdPlan
+from sdagger_cli.config.ranges import check_choice, check_ranges, ranged
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.labels import action_scale, scaled_l2
+from sdagger_cli.labels import action_scale, scaled_l2, unsafe_probability
 from sdagger_cli.learning.train import holdout_split
 
 CLASSIFIER_DATA = ("d0", "d0_all", "held_out")
@@ -84,9 +78,7 @@ class LazyDaggerParams(LearnerParams):
 
     def validate(self) -> None:
         check_ranges("algo", self)
-        if self.classifier_data not in CLASSIFIER_DATA:
-            raise UserInputError(f"config: algo.classifier_data must be one of "
-                                 f"{', '.join(CLASSIFIER_DATA)}, got {self.classifier_data!r}")
+        check_choice("algo.classifier_data", self.classifier_data, CLASSIFIER_DATA)
         if self.bootstrap and self.classifier_data != "held_out":
             raise UserInputError(f"config: algo.bootstrap resamples D_i, and the class head "
                                  f"learns on rows of D0 (algo.classifier_data="

@@ -5,50 +5,17 @@ alone that algorithms calibrate on. The algorithm interface it drives is
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from sdagger_cli.algorithms.base import Algorithm, Plan, StepView
+from sdagger_cli.algorithms.base import Algorithm
+from sdagger_cli.algorithms.types import CollectStats, Plan, StepView
 from sdagger_cli.config.schema import Config
+from sdagger_cli.data.drives import OwnDrive
 from sdagger_cli.data.samples import Samples, profile_length, record_state
-from sdagger_cli.labels import CLASS_NAMES, SAFE, trajectory_class
+from sdagger_cli.labels import trajectory_class
 from sdagger_cli.sim.env import TrackEnv
 from sdagger_cli.sim.expert import Expert
 from sdagger_cli.sim.fleet import Fleet
-
-
-@dataclass
-class CollectStats:
-    """The bookkeeping of one aggregation iteration (section 2 of the budget rules)."""
-
-    queries: int = 0
-    queries_by_class: list[int] = field(default_factory=lambda: [0] * len(CLASS_NAMES))
-    """Per class at query time: the class that triggered the query (selective's prediction),
-    or, for an algorithm that does not classify, the state's true trajectory class."""
-    true_classes: list[int] = field(default_factory=lambda: [0] * len(CLASS_NAMES))
-    """Per true trajectory class (Eq. multi-class with the expert's label) of the state."""
-    expert_calls: int = 0
-    handovers: int = 0
-    steps: int = 0
-    offroad_events: int = 0
-    capped: bool = False
-    """The iteration ended on the step cap (``loop.max_rollout_steps``) with queries unspent."""
-    takeovers_by_rule: dict[str, int] = field(default_factory=dict)
-    """Per rule of the algorithm (:attr:`Algorithm.rules`): the steps at which it made the
-    expert take over (:attr:`Decision.rule`)."""
-    handbacks: int | None = None
-    """Steps at which the expert handed the car back (:attr:`Decision.hand_back`); counted
-    (from 0) for an algorithm with take-over rules only, else None."""
-
-    @property
-    def query_unsafe_share(self) -> float | None:
-        """The share of queried states that were truly unsafe (Eq. l2_norm_metric)."""
-        return 1.0 - self.true_classes[SAFE] / self.queries if self.queries else None
-
-    @property
-    def steps_per_query(self) -> float | None:
-        return self.steps / self.queries if self.queries else None
 
 
 def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Expert,
@@ -122,21 +89,6 @@ def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Ex
     roi = config.camera.roi_height, config.camera.roi_width
     samples = Samples.concat(parts) if parts else Samples.empty(roi, profile_length(config))
     return samples, stats
-
-
-@dataclass
-class OwnDrive:
-    """The learner's outputs over the states it reaches driving alone (:func:`drive_alone`),
-    one row per car-step in the order driven; with ``keep_observations``, also what it saw,
-    which car drove, and whether that step left the road (the car then restarts)."""
-
-    class_probs: np.ndarray
-    doubt: np.ndarray | None
-    actions: np.ndarray | None = None
-    frames: np.ndarray | None = None
-    speeds: np.ndarray | None = None
-    car: np.ndarray | None = None
-    left_road: np.ndarray | None = None
 
 
 def drive_alone(env: TrackEnv, learner, config: Config, rng: np.random.Generator,

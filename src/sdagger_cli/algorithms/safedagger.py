@@ -15,15 +15,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import (
-    Algorithm,
-    Decision,
-    DetectorParams,
-    StepView,
-    ThresholdPlan,
-    unsafe_probability,
-    unsafe_threshold_field,
-)
+from sdagger_cli.algorithms.base import Algorithm, unsafe_threshold_field
+from sdagger_cli.algorithms.detector import DetectorParams
+from sdagger_cli.algorithms.types import Decision, StepView, ThresholdPlan
+from sdagger_cli.labels import unsafe_probability
 
 
 @dataclass

@@ -39,20 +39,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import (
-    Algorithm,
-    Decision,
-    DetectorParams,
-    Plan,
-    StepView,
+from sdagger_cli.algorithms.base import Algorithm, unsafe_threshold_field
+from sdagger_cli.algorithms.detector import DetectorParams
+from sdagger_cli.algorithms.types import Decision, Plan, StepView
+from sdagger_cli.config.ranges import check_choice, ranged
+from sdagger_cli.errors import UserInputError
+from sdagger_cli.labels import (
+    CLASS_NAMES,
+    SAFE,
+    UNSAFE_CLASS_NAMES,
     likeliest_unsafe_class,
     predicted_class,
     unsafe_probability,
-    unsafe_threshold_field,
 )
-from sdagger_cli.config.schema import ranged
-from sdagger_cli.errors import UserInputError
-from sdagger_cli.labels import CLASS_NAMES, SAFE, UNSAFE_CLASS_NAMES
 
 
 @dataclass
@@ -72,9 +71,7 @@ class SelectiveParams(DetectorParams):
 
     def validate(self) -> None:
         super().validate()
-        if self.weakness_on not in WEAKNESS_SOURCES:
-            raise UserInputError(f"config: algo.weakness_on must be one of "
-                                 f"{', '.join(WEAKNESS_SOURCES)}, got {self.weakness_on!r}")
+        check_choice("algo.weakness_on", self.weakness_on, WEAKNESS_SOURCES)
         if self.weakness_on == "own_drive" and self.detector != "own_drive":
             raise UserInputError("config: algo.weakness_on=own_drive needs "
                                  "algo.detector=own_drive (the drives it is measured on)")

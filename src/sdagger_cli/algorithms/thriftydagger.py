@@ -72,21 +72,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Decision, LearnerParams, Plan, StepView
+from sdagger_cli.algorithms.base import LearnerParams
 from sdagger_cli.algorithms.ensembledagger import EnsembleDagger
-from sdagger_cli.algorithms.rollout import OwnDrive
-from sdagger_cli.algorithms.thrifty_risk import (
+from sdagger_cli.algorithms.types import Decision, Plan, StepView
+from sdagger_cli.config.ranges import check_choice, check_ranges, ranged
+from sdagger_cli.data.drives import OwnDrive
+from sdagger_cli.data.samples import Samples
+from sdagger_cli.labels import scaled_l2
+from sdagger_cli.learning.policy import EnsemblePolicy
+from sdagger_cli.learning.risk import (
     DRIVE_FIELDS,
     RiskBuffer,
     RiskCritic,
     drive_of,
     fit_risk_critic,
 )
-from sdagger_cli.config.schema import check_ranges, ranged
-from sdagger_cli.data.samples import Samples
-from sdagger_cli.errors import UserInputError
-from sdagger_cli.labels import scaled_l2
-from sdagger_cli.learning.policy import EnsemblePolicy
 
 MIN_ESTIMATES = 25
 """The reference re-estimates its thresholds once more than this many states are in."""
@@ -129,9 +129,7 @@ class ThriftyParams(LearnerParams):
 
     def validate(self) -> None:
         check_ranges("algo", self)
-        if self.risk_target not in RISK_TARGETS:
-            raise UserInputError(f"config: algo.risk_target must be one of "
-                                 f"{', '.join(RISK_TARGETS)}, got {self.risk_target!r}")
+        check_choice("algo.risk_target", self.risk_target, RISK_TARGETS)
 
 
 # ------------------------------------------------------------------------- pure rules

@@ -1,7 +1,9 @@
 """Typed configuration: one dataclass per Hydra config group (``conf/<group>/``), each with
-its fields documented where they are declared. Every numeric field is declared with its range
-(:func:`ranged`, stated in its docstring) and each ``validate()`` checks them with the one
-:func:`check_ranges`, then what spans its fields (the ROI inside the frame, a frame's
+its fields documented where they are declared: the simulated world's groups in config.world,
+the data, model, training, evaluation and loop groups here, and :class:`Config`, which holds
+them all. Every numeric field is declared with its range (config.ranges.ranged, stated in its
+docstring) and each ``validate()`` checks them with the one config.ranges.check_ranges, then
+what spans its fields (the ROI inside the frame, a frame's
 memory); :meth:`Config.validate` runs them all, then the checks that span groups. The
 algorithms' ``Params`` use the same two.
 
@@ -12,14 +14,20 @@ failure is one UserInputError line naming the field.
 from __future__ import annotations
 
 import importlib.util
-import math
-from copy import deepcopy
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from sdagger_cli.config.ranges import check_choice, check_ranges, ranged, unique
+from sdagger_cli.config.world import (
+    CameraConfig,
+    EnvConfig,
+    ExpertConfig,
+    LabelsConfig,
+    VehicleConfig,
+    cameras_subset,
+)
 from sdagger_cli.errors import UserInputError
 
-CAMERAS = ("front", "left", "right")
 PROTOCOLS = ("paper", "calibrated")
 PRECISIONS = ("fp32", "bf16", "auto")
 """``train.precision``'s values (learning.precision)."""
@@ -36,9 +44,6 @@ config.yaml (a config.yaml without the key is version 1) and compared by ``--res
 version's changes are in docs/CHANGELOG.md."""
 
 
-MAX_FRAME_PIXELS = 1 << 22
-"""A camera frame holds at most 4 Mi pixels: 12 MiB as height x width x 3 uint8 (the
-paper's 256 x 144 is 36,864)."""
 MAX_DATASET_BYTES = 8 << 30
 """D_N, the aggregated dataset, holds at most 8 GiB of ROI images (the paper's scale, 2800 +
 10 x 320 samples of 59 x 255 x 3, is 0.27 GiB)."""
@@ -46,266 +51,6 @@ MAX_SEED = 2**31 - 1
 """Seeds are in [0, MAX_SEED] (the config's and every command's --seed)."""
 MAX_MODEL_PARAMETERS = 1 << 26
 """The network holds at most 64 Mi parameters: 256 MiB of float32 (the default about 60 k)."""
-
-
-@dataclass(frozen=True)
-class Range:
-    """The interval a numeric field (or each number of a list field) must lie in; ``lo_open``
-    and ``hi_open`` exclude the end."""
-
-    lo: float
-    hi: float
-    lo_open: bool = False
-    hi_open: bool = False
-
-    def holds(self, value: float) -> bool:
-        above = value > self.lo if self.lo_open else value >= self.lo
-        below = value < self.hi if self.hi_open else value <= self.hi
-        return above and below
-
-    def __str__(self) -> str:
-        def show(end: float) -> str:
-            return str(int(end)) if float(end).is_integer() else f"{end:g}"
-
-        return (f"{'(' if self.lo_open else '['}{show(self.lo)}, {show(self.hi)}"
-                f"{')' if self.hi_open else ']'}")
-
-
-def ranged(default, lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False,
-           length: tuple[int, int] | None = None):
-    """A dataclass field whose value (for a list: each number in it, at any depth) must lie in
-    [lo, hi] (an end excluded by ``lo_open``/``hi_open``), and, for a list, whose length lies
-    in ``length``. :func:`check_ranges` enforces it; every numeric field is declared so
-    (tests/test_config.py checks)."""
-    metadata = {"range": Range(lo, hi, lo_open, hi_open), "length": length}
-    if isinstance(default, list):
-        return field(default_factory=lambda: deepcopy(default), metadata=metadata)
-    return field(default=default, metadata=metadata)
-
-
-def _check_number(key: str, value, bounds: Range, integer: bool) -> None:
-    kind = "an integer" if integer else "a number"
-    number = isinstance(value, int if integer else int | float) and not isinstance(value, bool)
-    if not (number and math.isfinite(value) and bounds.holds(value)):
-        raise UserInputError(f"config: {key} must be {kind} in {bounds}, got {value!r}")
-
-
-def _check_value(key: str, value, bounds: Range, integer: bool,
-                 length: tuple[int, int] | None) -> None:
-    if isinstance(value, list | tuple):
-        if length is not None and not length[0] <= len(value) <= length[1]:
-            raise UserInputError(f"config: {key} must hold {length[0]} to {length[1]} "
-                                 f"entries, got {len(value)}")
-        for k, item in enumerate(value):
-            _check_value(f"{key}[{k}]", item, bounds, integer, None)
-        return
-    _check_number(key, value, bounds, integer)
-
-
-def check_ranges(group: str, obj) -> None:
-    """Every field of the dataclass ``obj`` declared with :func:`ranged` lies in its range
-    (finite, not a bool, an integer where the field is one); ``None`` passes where the field
-    allows it. A list of names holds names only (no nested list). One UserInputError line
-    naming ``group.field`` otherwise."""
-    for item in fields(obj):
-        bounds = item.metadata.get("range")
-        if str(item.type) == "list[str]":
-            names = getattr(obj, item.name)
-            odd = next((name for name in names if not isinstance(name, str)), None)
-            if odd is not None:
-                raise UserInputError(f"config: {group}.{item.name} must be a list of names, "
-                                     f"got {odd!r} in it")
-        if bounds is None:
-            continue
-        value = getattr(obj, item.name)
-        if value is None and "None" in str(item.type):
-            continue
-        integer = "int" in str(item.type) and "float" not in str(item.type)
-        key = f"{group}.{item.name}" if group else item.name
-        _check_value(key, value, bounds, integer, item.metadata["length"])
-
-
-def unique(key: str, names) -> None:
-    """A list whose entries key a record (a test track's row of summary.json) holds each once."""
-    seen = [name for k, name in enumerate(names) if name in names[:k]]
-    if seen:
-        raise UserInputError(f"config: {key} lists {seen[0]!r} twice, got {list(names)}")
-
-
-def cameras_subset(key: str, cameras, allow_empty: bool) -> None:
-    unknown = set(cameras) - set(CAMERAS)
-    if unknown or (not cameras and not allow_empty):
-        raise UserInputError(f"config: {key} must be a {'' if allow_empty else 'non-empty '}"
-                             f"subset of front, left, right, got {list(cameras)}")
-
-
-@dataclass
-class VehicleConfig:
-    """highway-env's kinematic bicycle and our speed controller; steering is commanded in the
-    paper's alpha units (sim.env)."""
-
-    length_m: float = ranged(5.0, 0.5, 20.0)
-    """m, in [0.5, 20]."""
-    max_wheel_angle_deg: float = ranged(35.0, 0.0, 80.0, lo_open=True, hi_open=True)
-    """In (0, 80); sets the minimum turning radius that track validation enforces."""
-    max_accel: float = ranged(3.0, 0.0, 50.0, lo_open=True)
-    """m/s^2, in (0, 50]: the speed controller's limits (with max_decel)."""
-    max_decel: float = ranged(6.0, 0.0, 50.0, lo_open=True)
-    """m/s^2, in (0, 50]."""
-    speed_gain: float = ranged(1.5, 0.0, 100.0, lo_open=True)
-    """1/s, in (0, 100]: acceleration = gain * (target speed - speed), clipped."""
-    max_speed: float = ranged(30.0, 0.0, 100.0, lo_open=True)
-    """m/s, in (0, 100]."""
-
-    def validate(self) -> None:
-        check_ranges("vehicle", self)
-
-
-@dataclass
-class CameraConfig:
-    """The roof camera (and the paper's left/right cameras yawed by +-side_yaw_deg); frames are
-    height x width x 3 uint8, at most MAX_FRAME_PIXELS pixels (12 MiB)."""
-
-    width: int = ranged(256, 16, 4096)
-    """Pixels, in [16, 4096]; width x height at most MAX_FRAME_PIXELS (4 Mi)."""
-    height: int = ranged(144, 16, 4096)
-    """Pixels, in [16, 4096]."""
-    hfov_deg: float = ranged(90.0, 1.0, 170.0, hi_open=True)
-    """Horizontal field of view, in [1, 170) degrees."""
-    mount_height_m: float = ranged(1.5, 0.1, 10.0)
-    """m above the ground, in [0.1, 10]."""
-    pitch_deg: float = ranged(8.0, -80.0, 80.0)
-    """Downward, in [-80, 80]; puts the horizon above the ROI (which must lie in the frame)."""
-    side_yaw_deg: float = ranged(3.0, 0.0, 45.0)
-    """gamma of the paper's Eq. 3cam, in [0, 45]."""
-    texture_resolution_m: float = ranged(0.1, 0.01, 1.0)
-    """Metres per pixel of the ground texture the cameras sample, in [0.01, 1]; a track's
-    texture is also bounded (sim.camera.MAX_TEXTURE_PIXELS)."""
-    roi_top: int = ranged(2, 0, 4096)
-    """The ROI starts this many rows below the horizon, in [0, 4096]; the whole ROI must lie
-    inside the frame (:meth:`roi_window`)."""
-    roi_height: int = ranged(59, 1, 4096)
-    """The paper's 59 x 255 region of interest; rows in [1, 4096]."""
-    roi_width: int = ranged(255, 1, 4096)
-    """Columns in [1, 4096], at most ``width``; centred."""
-
-    def first_ground_row(self) -> int:
-        """The first image row below the horizon of a pinhole camera pitched ``pitch_deg``
-        down (square pixels, focal length from ``hfov_deg``)."""
-        focal = (self.width / 2) / math.tan(math.radians(self.hfov_deg) / 2)
-        horizon = (self.height - 1) / 2 - focal * math.tan(math.radians(self.pitch_deg))
-        return int(math.floor(horizon)) + 1
-
-    def roi_window(self) -> tuple[int, int, int, int]:
-        """(top, bottom, left, right) of the ROI in frame pixels: ``roi_height`` rows from
-        ``roi_top`` rows below the horizon, ``roi_width`` columns centred."""
-        top = self.first_ground_row() + self.roi_top
-        left = (self.width - self.roi_width) // 2
-        return top, top + self.roi_height, left, left + self.roi_width
-
-    def validate(self) -> None:
-        check_ranges("camera", self)
-        if self.width * self.height > MAX_FRAME_PIXELS:
-            raise UserInputError(
-                f"config: camera.width x camera.height ({self.width} x {self.height}) exceeds "
-                f"{MAX_FRAME_PIXELS} pixels (a frame is at most 12 MiB)")
-        if self.roi_width > self.width:
-            raise UserInputError(f"config: camera.roi_width ({self.roi_width}) exceeds "
-                                 f"camera.width ({self.width})")
-        first = self.first_ground_row()
-        top, bottom, _, _ = self.roi_window()
-        if top < 0 or bottom > self.height:
-            raise UserInputError(
-                f"config: camera ROI rows [{top}, {bottom}) (camera.roi_top {self.roi_top} "
-                f"rows below the horizon at row {first - 1}, camera.pitch_deg "
-                f"{self.pitch_deg:g}) do not lie inside the {self.height}-row frame")
-
-
-HEADING_FEEDBACKS = ("course", "body")
-"""expert.heading_feedback's values (sim.expert.Expert)."""
-
-
-@dataclass
-class ExpertConfig:
-    """The paper's rule-based expert (Eqs. SteeringCommand, RefDist, SpeedCommand) plus our
-    feedback (README, "The expert")."""
-
-    l_ref: float = ranged(1.0, 0.1, 100.0)
-    """m, the look-ahead of alpha (Eq. RefDist), in [0.1, 100]."""
-    k_steering: float = ranged(5.0, 0.0, 1000.0, lo_open=True)
-    """In (0, 1000]."""
-    v_cruise: float = ranged(13.8, 0.0, 100.0, lo_open=True)
-    """m/s, V_cruise of Eq. SpeedCommand, in (0, 100]."""
-    k_speed: float = ranged(10.0, 0.0, 1000.0)
-    """In [0, 1000]."""
-    v_min: float = ranged(3.0, 0.0, 100.0)
-    """m/s, in [0, v_cruise]: floor on the speed command, so a sharp turn never asks to stop."""
-    k_lateral: float = ranged(0.02, 0.0, 10.0)
-    """Ours: rad of steering per metre of lateral offset, in [0, 10]."""
-    k_heading: float = ranged(0.25, 0.0, 10.0)
-    """Ours: rad of steering per rad of heading error, in [0, 10]."""
-    heading_feedback: str = "course"
-    """Ours: the heading whose error k_heading feeds back: ``course`` (the direction of
-    travel, which holds the slip from the current wheel angle, i.e. from the previous executed
-    steering command, hidden from the policy) or ``body`` (the car's heading, which the
-    body-fixed camera sees), a named variant (issue 23's observable label)."""
-
-    def validate(self) -> None:
-        check_ranges("expert", self)
-        if self.heading_feedback not in HEADING_FEEDBACKS:
-            raise UserInputError("config: expert.heading_feedback must be course or body, got "
-                                 f"{self.heading_feedback!r}")
-        if self.v_min > self.v_cruise:
-            raise UserInputError("config: expert.v_min must not exceed expert.v_cruise")
-
-
-@dataclass
-class LabelsConfig:
-    """Table "Threshold Values in Labeling Process" and the scale of the l2 metric (labels);
-    every value in [0.001, 100] (degrees in [0.001, 90])."""
-
-    tau_safe: float = ranged(0.5, 0.001, 100.0)
-    tau_turn_deg: float = ranged(0.25, 0.001, 90.0)
-    tau_speed_turn: float = ranged(10.0, 0.001, 100.0)
-    tau_speed_straight: float = ranged(13.75, 0.001, 100.0)
-    steering_deg_at_tau_safe: float = ranged(0.25, 0.001, 90.0)
-    """The paper: tau_safe = 0.5 "yields 0.25 deg for the steering angle and 1 m/s for the
-    speed difference"; each action error is scaled to make that hold."""
-    speed_at_tau_safe: float = ranged(1.0, 0.001, 100.0)
-
-    def validate(self) -> None:
-        check_ranges("labels", self)
-
-
-@dataclass
-class EnvConfig:
-    """The gymnasium env ``sdagger/Track-v0`` (sim.env)."""
-
-    dt: float = ranged(0.1, 0.001, 1.0)
-    """Seconds per env step (the policy runs at 10 Hz), in [0.001, 1]."""
-    substeps: int = ranged(2, 1, 100)
-    """highway-env Vehicle.step calls per env step, in [1, 100]."""
-    max_seconds: float = ranged(1000.0, 0.0, 1e6, lo_open=True)
-    """Truncation, in (0, 1e6] seconds."""
-    speed_history: int = ranged(10, 1, 1000)
-    """Length of the past speed profile in the observation, in [1, 1000]."""
-    cameras: list[str] = field(default_factory=lambda: ["front"])
-    """Rendered into the observation: any of front, left, right; [] for none."""
-    start_speed: float = ranged(8.0, 0.0, 100.0)
-    """m/s, in [0, 100]."""
-    start_lateral_jitter_m: float = ranged(0.5, 0.0, 10.0)
-    """m, in [0, 10]: reset() and restarts draw the start pose around the centreline."""
-    start_heading_jitter_deg: float = ranged(3.0, 0.0, 90.0)
-    """Degrees, in [0, 90]."""
-
-    def validate(self) -> None:
-        check_ranges("env", self)
-        cameras_subset("env.cameras", self.cameras, allow_empty=True)
-        unique("env.cameras", self.cameras)
-        if self.max_seconds < self.dt:
-            raise UserInputError(f"config: env.max_seconds ({self.max_seconds}) is below one "
-                                 f"step (env.dt = {self.dt}): every episode would end before "
-                                 "its first step")
 
 
 @dataclass
@@ -458,12 +203,8 @@ class TrainConfig:
 
     def validate(self) -> None:
         check_ranges("train", self)
-        if self.precision not in PRECISIONS:
-            raise UserInputError(f"config: train.precision must be one of "
-                                 f"{', '.join(PRECISIONS)}, got {self.precision!r}")
-        if self.last_batch not in LAST_BATCHES:
-            raise UserInputError(f"config: train.last_batch must be one of "
-                                 f"{', '.join(LAST_BATCHES)}, got {self.last_batch!r}")
+        check_choice("train.precision", self.precision, PRECISIONS)
+        check_choice("train.last_batch", self.last_batch, LAST_BATCHES)
         name, _, index = self.device.partition(":")
         if not (self.device in ("auto", "cpu", "cuda")
                 or (name == "cuda" and index.isascii() and index.isdigit())):
@@ -550,12 +291,8 @@ class LoopConfig:
 
     def validate(self) -> None:
         check_ranges("loop", self)
-        if self.protocol not in PROTOCOLS:
-            raise UserInputError(f"config: loop.protocol must be one of {', '.join(PROTOCOLS)}, "
-                                 f"got {self.protocol!r}")
-        if self.select not in SELECTIONS:
-            raise UserInputError(f"config: loop.select must be one of {', '.join(SELECTIONS)}, "
-                                 f"got {self.select!r}")
+        check_choice("loop.protocol", self.protocol, PROTOCOLS)
+        check_choice("loop.select", self.select, SELECTIONS)
         cameras_subset("loop.query_cameras", self.query_cameras, allow_empty=False)
         for key in ("test_tracks", "stress_tracks", "query_cameras"):
             unique(f"loop.{key}", getattr(self, key))
@@ -621,9 +358,7 @@ class Config:
         if not self.experiment or "/" in self.experiment or self.experiment.startswith("."):
             raise UserInputError(f"config: experiment must be a plain name, got "
                                  f"{self.experiment!r}")
-        if self.logger not in LOGGERS:
-            raise UserInputError(f"config: logger must be one of {', '.join(LOGGERS)}, got "
-                                 f"{self.logger!r}")
+        check_choice("logger", self.logger, LOGGERS)
         if self.logger == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
             raise UserInputError("config: logger=tensorboard needs the tensorboard package "
                                  "(pip install 'sdagger[tb]')")

@@ -23,7 +23,8 @@ from contextlib import contextmanager, nullcontext
 import numpy as np
 import torch
 
-from sdagger_cli.config.schema import Config, LabelsConfig
+from sdagger_cli.config.schema import Config
+from sdagger_cli.config.world import LabelsConfig
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.labels import CLASS_NAMES, SAFE, scaled_l2, scaled_parts
 from sdagger_cli.learning.policy import Policy

@@ -16,7 +16,8 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from sdagger_cli.config.schema import LabelsConfig, ModelConfig
+from sdagger_cli.config.schema import ModelConfig
+from sdagger_cli.config.world import LabelsConfig
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import action_scale
@@ -174,6 +175,9 @@ class Policy:
         self.meta = meta or {}
         named = precision or self.config.get("train", {}).get("precision", "fp32")
         self.precision = resolve_precision(named, self.device)
+        self.fit_loss: float | None = None
+        """The mean training loss of the last epoch of the fit that made it
+        (learning.train.train_policy); None for a policy loaded from a checkpoint."""
 
     @property
     def members(self) -> list[Policy]:
@@ -229,6 +233,13 @@ class GatedPolicy:
     def predict(self, samples: Samples, batch_size: int = 256) -> PolicyOutput:
         return self._gate(self.driver.predict(samples, batch_size),
                           self.detector.predict(samples, batch_size))
+
+
+def fit_loss(learner: Learner) -> float | None:
+    """The last epoch's mean training loss of the fit that made ``learner``, its members'
+    mean for an ensemble; None when any member was not fitted here (loaded)."""
+    losses = [member.fit_loss for member in learner.members]
+    return None if any(loss is None for loss in losses) else float(np.mean(losses))
 
 
 def driver_of(learner: Learner) -> Learner:

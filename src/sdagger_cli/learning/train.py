@@ -152,6 +152,7 @@ def train_policy(
             progress("regression", epoch, logs)
 
     policy = Policy(model, norm, config.model, config.to_dict(), device, precision=precision)
+    policy.fit_loss = history[-1]["loss"] if history else None
     result = TrainResult(policy, history, train_samples_per_s=seen / max(busy, 1e-9))
     class_idx = held_idx if class_rows is None else np.asarray(class_rows, np.int64)
     if len(class_idx) and train.class_epochs:

@@ -23,15 +23,11 @@ from pathlib import Path
 
 from sdagger_cli.algorithms import get_algorithm
 from sdagger_cli.algorithms.base import Algorithm
-from sdagger_cli.algorithms.detector import (
-    check_detector,
-    label_own_drive,
-    retrain_class_head,
-    train_dedicated_detector,
-)
+from sdagger_cli.algorithms.detector import OwnDrives, check_detector
 from sdagger_cli.algorithms.rollout import collect, drive_alone
 from sdagger_cli.config.load import changed_keys, check_same_config, parse_params, save_config
-from sdagger_cli.config.schema import Config, EnvConfig
+from sdagger_cli.config.schema import Config
+from sdagger_cli.config.world import EnvConfig
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.data.store import Dataset
 from sdagger_cli.errors import UserInputError
@@ -39,7 +35,13 @@ from sdagger_cli.io import atomic_write_npz, read_npz
 from sdagger_cli.learning.checkpoint import load_learner, save_learner
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, torch_threads, validation_report
 from sdagger_cli.learning.members import resolve_member_workers
-from sdagger_cli.learning.policy import Learner, describe_host, driver_of, resolve_device
+from sdagger_cli.learning.policy import (
+    Learner,
+    describe_host,
+    driver_of,
+    fit_loss,
+    resolve_device,
+)
 from sdagger_cli.learning.precision import resolve_precision
 from sdagger_cli.progress import progress_bar
 from sdagger_cli.runs.records import (
@@ -149,54 +151,6 @@ def run_experiment(config: Config, seed: int, results: Path, resume: bool = Fals
                            progress)
 
 
-class _OwnDrives:
-    """``algo.detector=own_drive`` (algorithms.detector): the run's own drives, kept as one
-    ``detector_data/`` shard per drive (the drive after pi_i's fit is shard i), and the step
-    after every fit. With no own-drive labels (every other algorithm and setting) it does
-    nothing and hands the learner back as it was."""
-
-    def __init__(self, config: Config, algorithm: Algorithm, run: RunDir, seed: int):
-        self.config, self.seed = config, seed
-        self.params = algorithm.own_drive_detector()
-        self.labels = self.params.detector_labels if self.params else 0
-        self.drives = Dataset(run.detector_data) if self.labels else None
-        self._env = self._expert = None
-
-    def keep(self, rows: int) -> None:
-        """Keep the drives of the ``rows`` completed rows' learners (drop a killed run's
-        partial one)."""
-        if self.drives is not None:
-            self.drives.truncate(rows)
-
-    def charged(self, iteration: int) -> int:
-        """The labels round ``iteration``'s budget paid for: pi_{iteration-1}'s drive."""
-        return self.labels if iteration >= 1 else 0
-
-    def report(self, learner: Learner) -> dict:
-        """``learner``'s report on every drive so far, each state labelled by the expert
-        (learning.evaluate.validation_report): where ``algo.weakness_on=own_drive`` takes
-        Selective SafeDAgger's weakness coefficients."""
-        return validation_report(learner, self.drives.samples, self.config.labels)
-
-    def after_fit(self, learner: Learner, iteration: int) -> Learner:
-        """pi_i drives (unless i = N), then its class head is retrained on every drive."""
-        if not self.labels:
-            return learner
-        if iteration < self.config.loop.iterations:
-            if self._env is None:
-                self._env = make_env(TRAIN_TRACK, self.config)
-                self._expert = Expert(self._env.track, self.config.expert)
-            drive = label_own_drive(learner, self._env, self._expert, self.config,
-                                    numpy_rng(self.seed, "detector", iteration), self.labels,
-                                    self.params.detector_stride)
-            self.drives.append(drive, f"pi_{iteration}")
-        fit = (train_dedicated_detector if self.params.detector_network == "dedicated"
-               else retrain_class_head)
-        return fit(learner, self.drives.samples, self.config,
-                   torch_rng(self.seed, "detector", iteration), self.params.detector_epochs,
-                   self.params.detector_lr)
-
-
 @dataclass
 class _State:
     """Where the loop stands: the rows so far, D_i, the current learner and its report, and
@@ -208,7 +162,7 @@ class _State:
     learner: Learner
     validation: dict
     earlier_wall_s: float
-    own_drives: _OwnDrives
+    own_drives: OwnDrives
 
 
 def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, run: RunDir,
@@ -260,7 +214,8 @@ def _start(config, algorithm, seed, results: Path, run: RunDir, d0, validation_s
     dataset = Dataset(run.data)
     completed = max(len(rows) - 1, 0)
     dataset.truncate(completed)
-    own_drives = _OwnDrives(config, algorithm, run, seed)
+    own_drives = OwnDrives(config, algorithm, run.detector_data, partial(numpy_rng, seed),
+                           partial(torch_rng, seed))
     own_drives.keep(len(rows))
     resuming = bool(rows)
     if resuming:
@@ -297,57 +252,66 @@ def _start(config, algorithm, seed, results: Path, run: RunDir, d0, validation_s
 
 def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state: _State,
              validation_set: Samples, progress: bool, log, tracker: Tracker) -> None:
-    """Algorithm 1's "for i = 1..N": aggregate T queries, retrain, validate, evaluate, commit."""
+    """Algorithm 1's "for i = 1..N", one screen: plan, collect T queries, aggregate D_i,
+    retrain pi_i, validate and evaluate it, commit the iteration (:func:`_commit`)."""
     loop = config.loop
-    completed = len(state.rows) - 1
     env = make_env("train", config)
     expert = Expert(env.track, config.expert)
-    bar = progress_bar(range(completed + 1, loop.iterations + 1), desc=f"{algorithm.name} s{seed}",
-               disable=not progress, initial=completed, total=loop.iterations)
-    for iteration in bar:
+    done = len(state.rows) - 1
+    bar = progress_bar(range(done + 1, loop.iterations + 1), desc=f"{algorithm.name} s{seed}",
+                       disable=not progress, initial=done, total=loop.iterations)
+    for i in bar:
         began = time.perf_counter()
-        plan = algorithm.begin_iteration(
-            iteration, state.own_drives.report(state.learner)
-            if algorithm.weakness_on_own_drives() else state.validation,
-            partial(drive_alone, env, state.learner, config,
-                    numpy_rng(seed, "calibrate", iteration), loop.calibration_steps),
-            torch_rng(seed, "risk", iteration))
-        info = plan.log()
-        charged = state.own_drives.charged(iteration)
-        new, stats = collect(algorithm, plan, env, state.learner, expert,
+        own_drive = partial(drive_alone, env, state.learner, config,
+                            numpy_rng(seed, "calibrate", i), loop.calibration_steps)
+        weakness_on = (state.own_drives.report(state.learner)
+                       if algorithm.weakness_on_own_drives() else state.validation)
+        plan = algorithm.begin_iteration(i, weakness_on, own_drive, torch_rng(seed, "risk", i))
+        info = plan.log()  # as prepared: a plan may follow its rollout (ThriftyDAgger's)
+        charged = state.own_drives.charged(i)  # an own drive's labels, paid from T
+        new, stats = collect(algorithm, plan, env, state.learner, expert,  # while k <= T
                              loop.queries_per_iteration - charged,
-                             numpy_rng(seed, "collect", iteration), loop.max_rollout_steps)
-        state.dataset.append(new, f"iteration_{iteration}")
+                             numpy_rng(seed, "collect", i), loop.max_rollout_steps)
+        state.dataset.append(new, f"iteration_{i}")  # D_i = D_{i-1} + D'
         state.samples = Samples.concat([state.samples, new]) if len(new) else state.samples
-        fit_rng = torch_rng(seed, "fit", iteration)
-        if loop.warm_start:
-            state.learner = algorithm.fit(state.samples, fit_rng, driver_of(state.learner),
-                                          loop.retrain_epochs)
-        else:
-            state.learner = algorithm.fit(state.samples, fit_rng, None, None)
-        state.learner = state.own_drives.after_fit(state.learner, iteration)
+        init = driver_of(state.learner) if loop.warm_start else None  # or from scratch
+        state.learner = algorithm.fit(state.samples, torch_rng(seed, "fit", i), init,
+                                      loop.retrain_epochs if loop.warm_start else None)
+        trained_loss = fit_loss(state.learner)  # pi_i's own fit, before any detector's
+        state.learner = state.own_drives.after_fit(state.learner, i)
         state.validation = validation_report(state.learner, validation_set, config.labels)
-        evaluation = evaluate_closed_loop(state.learner, config,
-                                          numpy_rng(seed, "eval", iteration), "train",
-                                          keep_states=True)
-        save_learner(state.learner, run.iteration_dir(iteration),
-                     {"algo": algorithm.name, "seed": seed, "iteration": iteration})
-        atomic_write_npz(run.eval_states(iteration), evaluation.pop("states"))
-        kept = algorithm.iteration_state()
-        if kept is not None:
-            atomic_write_npz(run.algorithm_state(iteration), kept)
-        state.rows.append(IterationRow.build(iteration, stats, info, state.validation,
-                                             evaluation, len(state.samples),
-                                             time.perf_counter() - began, charged))
-        write_iterations(run.iterations, state.rows)
-        tracker.iteration(state.rows[-1])
-        log(f"iteration {iteration}: {stats.queries} queries in {stats.steps} steps, val l2 "
-            f"{state.validation['mean_l2']:.4f}, eval l2 {evaluation['mean_l2']:.4f} {info}")
-        if stats.capped:
-            log(f"WARNING: iteration {iteration} ended on loop.max_rollout_steps "
-                f"({loop.max_rollout_steps}) with {stats.queries} of "
-                f"{loop.queries_per_iteration - charged} queries spent")
+        evaluation = evaluate_closed_loop(state.learner, config, numpy_rng(seed, "eval", i),
+                                          "train", keep_states=True)
+        row = IterationRow.build(i, stats, info, state.validation, evaluation,
+                                 len(state.samples), time.perf_counter() - began, charged,
+                                 trained_loss)
+        _commit(config, algorithm, seed, run, state, row, evaluation, stats, info, log,
+                tracker)
         bar.set_postfix(val_l2=f"{state.validation['mean_l2']:.3f}")
+
+
+def _commit(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state: _State,
+            row: IterationRow, evaluation: dict, stats, info: dict, log,
+            tracker: Tracker) -> None:
+    """Iteration ``row.iteration``'s files, its row last (the commit point of the iteration):
+    pi_i's checkpoint, its evaluation states, what the algorithm keeps across iterations,
+    then iterations.csv; then the tracker and the log."""
+    i, loop = row.iteration, config.loop
+    save_learner(state.learner, run.iteration_dir(i),
+                 {"algo": algorithm.name, "seed": seed, "iteration": i})
+    atomic_write_npz(run.eval_states(i), evaluation.pop("states"))
+    kept = algorithm.iteration_state()
+    if kept is not None:
+        atomic_write_npz(run.algorithm_state(i), kept)
+    state.rows.append(row)
+    write_iterations(run.iterations, state.rows)
+    tracker.iteration(row)
+    log(f"iteration {i}: {stats.queries} queries in {stats.steps} steps, val l2 "
+        f"{state.validation['mean_l2']:.4f}, eval l2 {evaluation['mean_l2']:.4f} {info}")
+    if stats.capped:
+        log(f"WARNING: iteration {i} ended on loop.max_rollout_steps "
+            f"({loop.max_rollout_steps}) with {stats.queries} of "
+            f"{loop.queries_per_iteration - row.detector_labels} queries spent")
 
 
 def _finish(config: Config, algo: str, seed: int, run: RunDir, state: _State, start: float,

@@ -15,7 +15,7 @@ import zlib
 import cv2
 import numpy as np
 
-from sdagger_cli.config.schema import CameraConfig
+from sdagger_cli.config.world import CameraConfig
 from sdagger_cli.errors import UserInputError, escaped
 from sdagger_cli.sim.track import Track
 

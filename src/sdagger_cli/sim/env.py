@@ -20,7 +20,8 @@ import numpy as np
 from highway_env.road.road import Road
 from highway_env.vehicle.kinematics import Vehicle
 
-from sdagger_cli.config.schema import Config, VehicleConfig
+from sdagger_cli.config.schema import Config
+from sdagger_cli.config.world import VehicleConfig
 from sdagger_cli.sim.camera import CameraRig
 from sdagger_cli.sim.expert import CarState, wrap_angle
 from sdagger_cli.sim.track import Track
@@ -36,6 +37,24 @@ def min_turn_radius(length_m: float, max_wheel_angle_deg: float) -> float:
 def load_track_for(track: str, vehicle: VehicleConfig) -> Track:
     """Load a track, rejecting radii this vehicle cannot turn."""
     return load_track(track, min_turn_radius(vehicle.length_m, vehicle.max_wheel_angle_deg))
+
+
+def tracking_error(state: CarState, track: Track) -> tuple[float, float]:
+    """(lateral offset m, course error rad) of a car, signed as in sim/track.py: what an expert
+    watching it sees."""
+    return state.lateral, wrap_angle(state.course - track.heading_at(state.s))
+
+
+def edge_margin(state: CarState, track: Track) -> tuple[float, float]:
+    """(distance m from a car's centre to the nearer road edge, seconds until its course
+    reaches the edge it is heading for at its current speed; inf when it runs parallel). The
+    car is off the road (:attr:`TrackEnv.off_road`) when the first is negative."""
+    half = track.width / 2
+    course = wrap_angle(state.course - track.heading_at(state.s))
+    drift = state.speed * math.sin(course)  # m/s, positive to the left (lateral's sign)
+    ahead = half - state.lateral if drift > 0 else half + state.lateral
+    seconds = ahead / abs(drift) if drift != 0 else math.inf
+    return half - abs(state.lateral), max(seconds, 0.0)
 
 
 def wheel_angle_for_curvature(curvature: float, length_m: float) -> float:
@@ -202,6 +221,14 @@ class TrackEnv(gym.Env):
     def off_road(self) -> bool:
         assert self.vehicle is not None
         return abs(self.vehicle.lateral) > self.track.width / 2
+
+    def tracking_error(self) -> tuple[float, float]:
+        """:func:`tracking_error` of the car."""
+        return tracking_error(self.state, self.track)
+
+    def edge_margin(self) -> tuple[float, float]:
+        """:func:`edge_margin` of the car."""
+        return edge_margin(self.state, self.track)
 
     def render_camera(self, camera: str = "front") -> np.ndarray:
         return self._rig().render(*self._pose(), camera)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sdagger_cli.config.schema import ExpertConfig, LabelsConfig
+from sdagger_cli.config.world import ExpertConfig, LabelsConfig
 from sdagger_cli.labels import maneuver_class
 from sdagger_cli.sim.track import Track
 

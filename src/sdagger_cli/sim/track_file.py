@@ -11,10 +11,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.io import read_bounded
+from sdagger_cli.io import read_plain_yaml
 from sdagger_cli.paths import tracks_dir
 from sdagger_cli.sim.track import Track, TrackSpec, check_closure, check_no_overlap
 
@@ -74,72 +72,11 @@ def shipped_track_names() -> list[str]:
     return sorted(p.stem for p in tracks_dir().glob("*.yaml"))
 
 
-class TrackYamlLoader(yaml.SafeLoader):
-    """PyYAML's SafeLoader (plain data only, no Python objects) that also refuses what a track
-    file never needs: aliases (``*name``, so no self-referencing or exponentially expanding
-    documents), merge keys, duplicate keys, and nesting deeper than :data:`MAX_NESTING`."""
-
-    def __init__(self, stream):
-        super().__init__(stream)
-        self._depth = 0
-
-    def compose_node(self, parent, index):
-        if self.check_event(yaml.AliasEvent):
-            event = self.peek_event()
-            raise yaml.composer.ComposerError(
-                None, None, f"YAML aliases (*{event.anchor}) are not allowed in a track file",
-                event.start_mark)
-        self._depth += 1
-        try:
-            if self._depth > MAX_NESTING:
-                raise yaml.composer.ComposerError(
-                    None, None, f"nested deeper than {MAX_NESTING} levels",
-                    self.peek_event().start_mark)
-            return super().compose_node(parent, index)
-        finally:
-            self._depth -= 1
-
-    def construct_mapping(self, node, deep=False):
-        seen: set = set()
-        for key_node, _ in node.value:
-            if key_node.tag == "tag:yaml.org,2002:merge":
-                raise yaml.constructor.ConstructorError(
-                    None, None, "merge keys (<<) are not allowed in a track file",
-                    key_node.start_mark)
-            if isinstance(key_node, yaml.ScalarNode):
-                if key_node.value in seen:
-                    raise yaml.constructor.ConstructorError(
-                        None, None, f"duplicate key {key_node.value!r}", key_node.start_mark)
-                seen.add(key_node.value)
-        return super().construct_mapping(node, deep)
-
-
 def read_track_yaml(path: Path) -> Any:
     """The parsed YAML of a track file: refused in one line, naming the file, when it is too
-    big (checked before reading), not UTF-8 text, or not the plain YAML a track needs."""
-    data = read_bounded(path, MAX_FILE_BYTES, "a track file")
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as error:
-        byte = data[error.start]
-        raise UserInputError(
-            f"{path}: not a text (UTF-8) track file: byte {error.start} is 0x{byte:02x}"
-        ) from None
-    try:
-        return yaml.load(text, Loader=TrackYamlLoader)  # noqa: S506 (a SafeLoader subclass)
-    except yaml.reader.ReaderError as error:
-        raise UserInputError(
-            f"{path}: not a text track file (control character #x{error.character:04x} at "
-            f"position {error.position})"
-        ) from None
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f" (line {mark.line + 1})" if mark is not None else ""
-        problem = getattr(error, "problem", None) or ""
-        detail = f": {problem}" if problem else ""
-        raise UserInputError(f"{path}: not valid YAML{where}{detail}") from None
-    except (RecursionError, ValueError, OverflowError) as error:  # e.g. an int of 5000 digits
-        raise UserInputError(f"{path}: not a readable track file ({error})") from None
+    big (checked before reading), not UTF-8 text, or not the plain YAML a track needs
+    (io.read_plain_yaml)."""
+    return read_plain_yaml(path, "a track file", MAX_FILE_BYTES, MAX_NESTING)
 
 
 def load_track(name_or_path: str | Path, min_turn_radius: float = 0.0) -> Track:

@@ -11,7 +11,8 @@ from sdagger_cli.config.load import load_config
 from sdagger_cli.config.schema import Config
 from sdagger_cli.learning.checkpoint import load_learner
 from sdagger_cli.report.build import write_report
-from sdagger_cli.runs.grid import Job, check_grid, plan, run_grid
+from sdagger_cli.runs.grid import check_grid, plan, run_grid
+from sdagger_cli.runs.jobs import Job
 from sdagger_cli.runs.rundir import RunDir
 from sdagger_cli.sim.env import TrackEnv
 from sdagger_cli.sim.track_file import shipped_track_names

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from sdagger_cli.errors import UserInputError
 from sdagger_cli.progress import progress_bar
 from sdagger_cli.sim.env import TrackEnv
 from sdagger_cli.sim.expert import Expert
@@ -42,6 +43,26 @@ class LearnedDriver:
 
     def act(self, fleet: Fleet) -> np.ndarray:
         return fleet.act(self.policy).actions
+
+
+def check_policy_name(name: str) -> None:
+    """``--policy``: 'expert' or an existing checkpoint or run folder, else one line."""
+    if name != "expert" and not Path(name).exists():
+        raise UserInputError(
+            f"--policy {name}: no such file or folder; give 'expert', a checkpoint (.pt) or a "
+            "run's iter_*/best folder"
+        )
+
+
+def driver_for(name: str, env: TrackEnv) -> DrivingPolicy:
+    """The driver ``--policy`` names: the expert, or a checkpoint loaded and checked against
+    the track's config before driving starts."""
+    from sdagger_cli.learning.checkpoint import load_learner
+
+    check_policy_name(name)
+    if name == "expert":
+        return ExpertPolicy(env)
+    return LearnedDriver(load_learner(Path(name), env.cfg))
 
 
 @dataclass

@@ -104,6 +104,11 @@ class IterationRow:
     dataset_size: int | None = _value("int", default=0)
     """|D_i|, samples (every camera) after this round."""
     wall_s: float | None = _value("float", 2)
+    fit_loss: float | None = _value("float", 6)
+    """pi_i's mean training loss (learning.model.multitask_loss: MAE of the normalised steering
+    and speed) over the last epoch of its fit on D_i's fit split, its members' mean for an
+    ensemble; a fit that failed shows here as a high value. None where pi_i was not fitted
+    in this process (pi_0, from the shared start) and in records of before the column."""
     dominant: str | None = _value("str", default="")
     """Selective: the dominant classes of this round, ';'-joined."""
     allowable: str | None = _value("str", default="")
@@ -140,11 +145,13 @@ class IterationRow:
 
     @classmethod
     def build(cls, iteration: int, stats, info: dict, validation: dict, evaluation: dict,
-              dataset_size: int, wall_s: float, detector_labels: int = 0) -> IterationRow:
+              dataset_size: int, wall_s: float, detector_labels: int = 0,
+              fit_loss: float | None = None) -> IterationRow:
         """A row from aggregation round ``iteration``'s ``stats`` (algorithms.rollout.CollectStats;
         None for row 0), ``info`` (the log of the algorithm's iteration plan), pi_i's
-        validation report and closed-loop evaluation (learning.evaluate), and the own-drive
-        labels the round's budget paid for."""
+        validation report and closed-loop evaluation (learning.evaluate), the own-drive
+        labels the round's budget paid for, and pi_i's training loss
+        (learning.policy.fit_loss)."""
         per_class, detector = validation["per_class"], evaluation["detector"]
         row = cls(
             iteration=iteration,
@@ -165,6 +172,7 @@ class IterationRow:
             detector_auroc=detector["auroc"],
             dataset_size=dataset_size,
             wall_s=wall_s,
+            fit_loss=fit_loss,
             dominant=info.get("dominant", ""),
             allowable=info.get("allowable", ""),
             beta=info.get("beta"),

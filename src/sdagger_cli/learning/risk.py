@@ -1,22 +1,33 @@
-"""ThriftyDAgger's Q_risk (algorithms.thriftydagger): the data it learns from (a buffer of
-drives, the oldest dropped first), its targets (Bellman backups or H-step outcomes) and the twin
-critics over member 0's frozen trunk features, trained as the reference trains them."""
+"""ThriftyDAgger's Q_risk, a learner (its rule is algorithms.thriftydagger's): the data it
+learns from (a buffer of drives, the oldest dropped first), its targets (Bellman backups or
+H-step outcomes) and the twin critics over member 0's frozen trunk features, trained as the
+reference trains them."""
 
 from __future__ import annotations
 
 import copy
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-from sdagger_cli.algorithms.rollout import OwnDrive
+from sdagger_cli.data.drives import OwnDrive
 from sdagger_cli.learning.policy import EnsemblePolicy, Policy, image_batch
 
-if TYPE_CHECKING:
-    from sdagger_cli.algorithms.thriftydagger import ThriftyParams
+
+class RiskSettings(Protocol):
+    """What Q_risk's fit reads of its algorithm's parameters (ThriftyDAgger's ``Params``:
+    algorithms.thriftydagger.ThriftyParams documents each)."""
+
+    gamma: float
+    risk_target: str
+    risk_horizon: int
+    risk_hidden: int
+    risk_updates: int
+    risk_batch: int
+    risk_positive_share: float
 
 UNKNOWN = -1
 """An outcome the drive ended before seeing (fewer than H steps after the state, none off)."""
@@ -193,7 +204,7 @@ def _batch(positive: np.ndarray, negative: np.ndarray, size: int, share: float,
     return np.concatenate([draw(positive, pos), draw(negative, size - pos)])
 
 
-def fit_risk_critic(learner: EnsemblePolicy, drives: list[OwnDrive], params: ThriftyParams,
+def fit_risk_critic(learner: EnsemblePolicy, drives: list[OwnDrive], params: RiskSettings,
                     episode_steps: int, generator: torch.Generator) -> tuple[RiskCritic, int]:
     """Q_risk trained on ``drives`` (module docstring), and the failures among its data."""
     policy = learner.members[0]

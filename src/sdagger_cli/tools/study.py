@@ -1,0 +1,91 @@
+"""``sdagger study SPEC.yaml``: plan a declared sweep (runs.study), run it on compare's
+executors, and write its table and figure from the records alone.
+
+The study writes, in ``<results>/<name>/``:
+
+- ``study.md``: the spec's table (``table: regime``: report.regime's DAgger - BC per setting and
+  selection rule, paired by seed with the baseline setting's BC), under a line naming the spec
+  and the command that regenerates it;
+- ``study.png`` and ``study.pdf``: the per-iteration DAgger - BC figure of report.regime.
+
+Rerunning the same study skips its finished jobs, resumes its interrupted ones and rewrites
+the table from every finished run; ``--plan`` lists the jobs and writes nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from sdagger_cli.io import atomic_write_text
+from sdagger_cli.runs.jobs import Job, Outcome
+from sdagger_cli.runs.study import StudySpec, experiment_folder, plan_study, read_study_spec
+
+TABLE = "study.md"
+FIGURE = "study"
+"""The figure's stem: study.png and study.pdf."""
+
+
+@dataclass(frozen=True)
+class PlannedStudy:
+    """A checked spec and its jobs: nothing written yet."""
+
+    spec: StudySpec
+    jobs: list[Job]
+    results: Path
+    executor: str
+    workers: int
+
+    @property
+    def folder(self) -> Path:
+        return self.spec.folder(self.results)
+
+    def lines(self) -> list[str]:
+        """The plan in words: per setting, its folder and its jobs."""
+        out = [f"study {self.spec.name}: {len(self.jobs)} job(s) in {self.folder}"]
+        for setting in self.spec.settings:
+            folder = experiment_folder(self.spec, self.results, setting)
+            mine = [job for job in self.jobs if Path(job.results) == folder]
+            done = sum(job.run.finished for job in mine)
+            out.append(f"  {setting.name}: {', '.join(setting.algos)} x {self.spec.seeds} "
+                       f"seed(s), {done} of {len(mine)} finished ({folder})")
+        return out
+
+
+def plan(spec_path: Path, results: Path, executor: str = "local",
+         workers: int = 2) -> PlannedStudy:
+    """Read and check the spec, then plan every setting's jobs (every check, nothing
+    written)."""
+    spec = read_study_spec(spec_path)
+    return PlannedStudy(spec, plan_study(spec, Path(results), workers, executor),
+                        Path(results), executor, workers)
+
+
+def run(planned: PlannedStudy, address: str | None = None, progress: bool = True,
+        log=print) -> Outcome:
+    """Run the study's jobs as one grid (finished ones skipped), then write its table."""
+    from sdagger_cli.runs.grid import run_grid
+
+    planned.folder.mkdir(parents=True, exist_ok=True)
+    outcome = run_grid(planned.jobs, planned.executor, address, planned.workers, progress, log)
+    for path in write_outputs(planned.spec, planned.results):
+        log(f"wrote {path}")
+    return outcome
+
+
+def write_outputs(spec: StudySpec, results: Path) -> list[Path]:
+    """The spec's table and figure from the finished runs of every setting (report.read)."""
+    if spec.table == "none":
+        return []
+    from sdagger_cli.report.read import discover_runs
+    from sdagger_cli.report.regime import cell_rows, regime_figure, regime_markdown
+
+    cells = {setting.name: discover_runs(experiment_folder(spec, results, setting))[0]
+             for setting in spec.settings}
+    folder = spec.folder(results)
+    table = folder / TABLE
+    atomic_write_text(table, f"Study `{spec.name}` ({spec.source}; regenerate: `sdagger study "
+                             f"{spec.source} --results {results}`), DAgger - BC paired by seed "
+                             f"with `{spec.baseline}`'s BC, test tracks, means ± 95% "
+                             f"t-intervals.\n\n" + regime_markdown(cell_rows(cells, spec.baseline)))
+    return [table, *regime_figure(cells, spec.baseline, folder / FIGURE)]
