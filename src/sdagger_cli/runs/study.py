@@ -173,22 +173,24 @@ def read_study_spec(path: Path) -> StudySpec:
 
 
 def plan_study(spec: StudySpec, results: Path, workers: int,
-               executor: str = "local") -> list[Job]:
+               executor: str = "local") -> tuple[list[Job], dict[str, Path]]:
     """Every setting's compare grid (runs.grid.check_grid and plan: the executor, configs,
     algorithms, tracks and runs on disk checked), setting by setting; nothing is written. A
-    setting's error names the spec file and the setting."""
+    setting's error names the spec file and the setting. Returns the jobs and each setting's
+    runs folder (:func:`experiment_folder`), by setting name."""
     from sdagger_cli.runs.grid import check_grid, plan
 
     jobs: list[Job] = []
+    folders: dict[str, Path] = {}
     for setting in spec.settings:
         try:
             check_grid(list(setting.algos), spec.seeds, executor)
-            folder = experiment_folder(spec, results, setting)
+            folder = folders[setting.name] = experiment_folder(spec, results, setting)
             jobs += plan(list(setting.algos), list(range(spec.seeds)), list(setting.overrides),
                          folder, workers)
         except UserInputError as error:
             raise UserInputError(f"{spec.source}: settings.{setting.name}: {error}") from None
-    return jobs
+    return jobs, folders
 
 
 def experiment_folder(spec: StudySpec, results: Path, setting: Setting) -> Path:

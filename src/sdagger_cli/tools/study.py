@@ -19,7 +19,7 @@ from pathlib import Path
 
 from sdagger_cli.io import atomic_write_text
 from sdagger_cli.runs.jobs import Job, Outcome
-from sdagger_cli.runs.study import StudySpec, experiment_folder, plan_study, read_study_spec
+from sdagger_cli.runs.study import StudySpec, plan_study, read_study_spec
 
 TABLE = "study.md"
 FIGURE = "study"
@@ -32,6 +32,8 @@ class PlannedStudy:
 
     spec: StudySpec
     jobs: list[Job]
+    folders: dict[str, Path]
+    """Each setting's runs folder, by setting name (runs.study.experiment_folder)."""
     results: Path
     executor: str
     workers: int
@@ -44,7 +46,7 @@ class PlannedStudy:
         """The plan in words: per setting, its folder and its jobs."""
         out = [f"study {self.spec.name}: {len(self.jobs)} job(s) in {self.folder}"]
         for setting in self.spec.settings:
-            folder = experiment_folder(self.spec, self.results, setting)
+            folder = self.folders[setting.name]
             mine = [job for job in self.jobs if Path(job.results) == folder]
             done = sum(job.run.finished for job in mine)
             out.append(f"  {setting.name}: {', '.join(setting.algos)} x {self.spec.seeds} "
@@ -57,8 +59,8 @@ def plan(spec_path: Path, results: Path, executor: str = "local",
     """Read and check the spec, then plan every setting's jobs (every check, nothing
     written)."""
     spec = read_study_spec(spec_path)
-    return PlannedStudy(spec, plan_study(spec, Path(results), workers, executor),
-                        Path(results), executor, workers)
+    jobs, folders = plan_study(spec, Path(results), workers, executor)
+    return PlannedStudy(spec, jobs, folders, Path(results), executor, workers)
 
 
 def run(planned: PlannedStudy, address: str | None = None, progress: bool = True,
@@ -68,19 +70,20 @@ def run(planned: PlannedStudy, address: str | None = None, progress: bool = True
 
     planned.folder.mkdir(parents=True, exist_ok=True)
     outcome = run_grid(planned.jobs, planned.executor, address, planned.workers, progress, log)
-    for path in write_outputs(planned.spec, planned.results):
+    for path in write_outputs(planned.spec, planned.results, planned.folders):
         log(f"wrote {path}")
     return outcome
 
 
-def write_outputs(spec: StudySpec, results: Path) -> list[Path]:
-    """The spec's table and figure from the finished runs of every setting (report.read)."""
+def write_outputs(spec: StudySpec, results: Path, folders: dict[str, Path]) -> list[Path]:
+    """The spec's table and figure from the finished runs of every setting (report.read), in
+    ``folders`` (each setting's runs folder, by name)."""
     if spec.table == "none":
         return []
     from sdagger_cli.report.read import discover_runs
     from sdagger_cli.report.regime import cell_rows, regime_figure, regime_markdown
 
-    cells = {setting.name: discover_runs(experiment_folder(spec, results, setting))[0]
+    cells = {setting.name: discover_runs(folders[setting.name])[0]
              for setting in spec.settings}
     folder = spec.folder(results)
     table = folder / TABLE
