@@ -16,15 +16,16 @@ queries) is written empty and read back as None, as is a column an older file la
 This module is also the one schema both files are checked against, by the writer before it
 writes and by the reader (the report, ``--resume``) before anything is used: every column's
 kind and range (:class:`IterationRow`'s field metadata), every key of summary.json
-(:data:`SUMMARY`), and the cross-field rules (:func:`check_rows`, :func:`check_run`): rows
+(:class:`Summary`), and the cross-field rules (:func:`check_rows`, :func:`check_run`): rows
 0..N in order, per-class counts that sum to their totals, queries within the budget, a best
 iteration that is the run's lowest val_mean_l2, a summary that is its rows' sums, and what the
 run's config.yaml says (:class:`RunFacts`). Every violation is one UserInputError line naming
 the file and the field.
 
 The package, one module per file it owns: :mod:`.rows` (the row and its rules),
-:mod:`.iterations_csv` (iterations.csv), :mod:`.summary` (summary.json and config.yaml) and
-:mod:`.checks` (the value checks they share). Import from ``sdagger_cli.runs.records``.
+:mod:`.iterations_csv` (iterations.csv), :mod:`.summary` (summary.json and config.yaml),
+:mod:`.run` (the rules between one run's files) and :mod:`.checks` (the value kinds they
+share, on pydantic, and their one-line errors). Import from ``sdagger_cli.runs.records``.
 """
 
 from sdagger_cli.config.load import (  # noqa: F401 (the report's)
@@ -37,7 +38,6 @@ from sdagger_cli.runs.records.checks import (  # noqa: F401
     MAX_COUNT,
     MAX_RECORD_BYTES,
     RecordInvalid,
-    check_number,
 )
 from sdagger_cli.runs.records.iterations_csv import (  # noqa: F401
     read_iterations,
@@ -56,23 +56,24 @@ from sdagger_cli.runs.records.rows import (  # noqa: F401
     check_rows,
     columns,
 )
-from sdagger_cli.runs.records.summary import (  # noqa: F401
+from sdagger_cli.runs.records.run import (  # noqa: F401
     FACT_KEYS,
     PER_SEED_KEYS,
     SAME_CONFIG_IGNORES,
-    STRESS_KEYS,
-    SUMMARY,
-    TEST,
-    TEST_PARTS,
     RunFacts,
-    build_summary,
     check_run,
+    run_facts,
+)
+from sdagger_cli.runs.records.summary import (  # noqa: F401
+    STRESS_KEYS,
+    TEST_PARTS,
+    Summary,
+    build_summary,
     check_summary,
     load_summary,
     read_run_config,
     read_summary,
     report_view,
-    run_facts,
     summary_metrics,
     write_summary,
 )

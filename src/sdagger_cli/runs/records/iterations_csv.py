@@ -12,7 +12,7 @@ from typing import Any
 
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write_text
-from sdagger_cli.runs.records.checks import RecordInvalid, _read_record, _short
+from sdagger_cli.runs.records.checks import RecordInvalid, _read_record, short
 from sdagger_cli.runs.records.rows import (
     COLUMN_KINDS,
     EXTRA_COLUMN,
@@ -57,7 +57,7 @@ def _parse_extra(text: str, column: str, where: str) -> Any:
         return text
     if not math.isfinite(value):
         raise UserInputError(f"{where}: column {column!r} is not a finite number: "
-                             f"{_short(text)}")
+                             f"{short(text)}")
     return value
 
 
@@ -76,16 +76,16 @@ def _parse(text: str, column: str, where: str) -> Any:
         value = float(text)
     except ValueError:
         raise UserInputError(
-            f"{where}: column {column!r} is not a number: {_short(text)}"
+            f"{where}: column {column!r} is not a number: {short(text)}"
         ) from None
     if not math.isfinite(value):  # the writer writes an undefined value empty, never nan
         raise UserInputError(f"{where}: column {column!r} is not a finite number: "
-                             f"{_short(text)}")
+                             f"{short(text)}")
     if kind in ("int", "bool"):
         if value != int(value):
-            raise UserInputError(f"{where}: column {column!r} is not an integer: {_short(text)}")
+            raise UserInputError(f"{where}: column {column!r} is not an integer: {short(text)}")
         if kind == "bool" and value not in (0, 1):
-            raise UserInputError(f"{where}: column {column!r} is not 0 or 1: {_short(text)}")
+            raise UserInputError(f"{where}: column {column!r} is not 0 or 1: {short(text)}")
         return bool(value) if kind == "bool" else int(value)
     return value
 
@@ -109,11 +109,11 @@ def read_iterations(path: Path) -> list[IterationRow]:
             raise UserInputError(f"{path}: no column {', '.join(absent)} in the header")
         twice = next((name for i, name in enumerate(header) if name in header[:i]), None)
         if twice is not None:
-            raise UserInputError(f"{path}: column {_short(twice)} appears twice in the header")
+            raise UserInputError(f"{path}: column {short(twice)} appears twice in the header")
         unknown = next((name for name in header if name not in COLUMN_KINDS
                         and not EXTRA_COLUMN.match(name)), None)
         if unknown is not None:
-            raise UserInputError(f"{path}: unknown column {_short(unknown)} in the header (not "
+            raise UserInputError(f"{path}: unknown column {short(unknown)} in the header (not "
                                  "one `sdagger run` writes, nor an algorithm's "
                                  "takeovers_<rule> or plan_<key>)")
         for record in reader:

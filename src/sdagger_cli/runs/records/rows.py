@@ -12,11 +12,22 @@ from __future__ import annotations
 import re
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Annotated, Any
+
+from pydantic import AfterValidator, ConfigDict, Field, StrictBool, ValidationError, create_model
+from pydantic_core import PydanticCustomError
 
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
-from sdagger_cli.runs.records.checks import MAX_COUNT, _check_name, _shown, check_number
+from sdagger_cli.runs.records.checks import (
+    MAX_COUNT,
+    check,
+    dotted,
+    number,
+    one_line,
+    plain_name,
+    shown,
+)
 
 REQUIRED_COLUMNS = ("iteration", "queries")
 """What a file must hold to be read at all; any other column may be absent (None)."""
@@ -306,47 +317,72 @@ def _cell(value: Any, kind: str, digits: int | None) -> Any:
     return value
 
 
+def _class_list(value: str) -> str:
+    unknown = [name for name in value.split(";") if value and name not in CLASS_NAMES]
+    if unknown:
+        raise PydanticCustomError("own_words", "holds {name}, not a class name ({names}, "
+                                  "';'-joined)", {"name": shown(unknown[0]),
+                                                  "names": ", ".join(CLASS_NAMES)})
+    return value
+
+
+CLASS_LIST = Annotated[str, Field(strict=True), AfterValidator(_class_list)]
+"""A text column (:data:`CLASS_LISTS`): ';'-joined class names, or empty."""
+
+
+def _column_kind(column: str, meta: dict[str, Any]) -> Any:
+    if meta["kind"] == "str":
+        return CLASS_LIST | None
+    if meta["kind"] == "bool":
+        return StrictBool | None
+    return number(meta["kind"], meta["lo"], meta["hi"], null=column not in REQUIRED_COLUMNS)
+
+
+RowValues = create_model("RowValues", __config__=ConfigDict(strict=True, extra="allow"),
+                         **{column: (_column_kind(column, meta), None)
+                            for column, meta in COLUMNS.items()})
+"""Every fixed column's kind and range (:class:`IterationRow`'s field metadata), as a strict
+pydantic model of a row's flat form; an algorithm's own columns pass through to
+:func:`check_extra`."""
+ROW_WORDS = {"bool_type": "is not 0 or 1", "string_type": "is not text"}
+
+
+def _column(loc: tuple) -> str:
+    return f"column {loc[0]!r}" + dotted(loc[1:])
+
+
 def check_extra(column: str, value: Any, where: str) -> None:
     """A column an algorithm declares (module docstring): its name, and a value that is None,
     an integer (a take-over count: in [0, MAX_COUNT]), a finite number or one-line text."""
-    key = f"column {column!r}"
     if not isinstance(column, str) or not EXTRA_COLUMN.match(column):
-        raise UserInputError(f"{where}: unknown column {_shown(column)} (not one `sdagger run` "
+        raise UserInputError(f"{where}: unknown column {shown(column)} (not one `sdagger run` "
                              f"writes, nor an algorithm's takeovers_<rule> or plan_<key>)")
     if value is None:
         return
+    key = f"column {column!r}"
     if column.startswith(TAKEOVER_PREFIX):
-        check_number(value, "int", key, where)
+        check(number("int"), value, key, where)
     elif isinstance(value, str):
-        _check_name(value, key, where)
+        if not plain_name(value):
+            raise UserInputError(f"{where}: {key} is not one-line text: {shown(value)}")
     else:
-        check_number(value, "float", key, where, lo=-MAX_COUNT, hi=MAX_COUNT)
+        check(EXTRA_NUMBER, value, key, where)
+
+
+EXTRA_NUMBER = number(lo=-MAX_COUNT, hi=MAX_COUNT)
+"""A number in an algorithm's own column."""
 
 
 def _check_values(row: IterationRow, where: str) -> None:
     """Every column of one row: its kind, range and finiteness (None: undefined)."""
-    for column, value in row.flat().items():
+    flat = row.flat()
+    try:
+        RowValues.model_validate(flat)
+    except ValidationError as error:
+        raise one_line(error, where, _column, ROW_WORDS) from None
+    for column, value in flat.items():
         if column not in COLUMNS:
             check_extra(column, value, where)
-            continue
-        meta = COLUMNS[column]
-        key = f"column {column!r}"
-        kind = meta["kind"]
-        if kind == "str":
-            if value is None:
-                continue
-            if not isinstance(value, str):
-                raise UserInputError(f"{where}: {key} is not text: {_shown(value)}")
-            unknown = [name for name in value.split(";") if value and name not in CLASS_NAMES]
-            if unknown:
-                raise UserInputError(f"{where}: {key} holds {_shown(unknown[0])}, not a class "
-                                     f"name ({', '.join(CLASS_NAMES)}, ';'-joined)")
-        elif kind == "bool":
-            if value is not None and not isinstance(value, bool):
-                raise UserInputError(f"{where}: {key} is not 0 or 1: {_shown(value)}")
-        else:
-            check_number(value, kind, key, where, meta["lo"], meta["hi"],
-                         null=column not in REQUIRED_COLUMNS)
 
 
 def _close(a: float, b: float, digits: int) -> bool:
