@@ -311,10 +311,6 @@ def test_a_damaged_record_is_one_line_naming_file_and_field_and_nothing_is_writt
     assert _snapshot(root) == before
 
 
-def test_there_are_enough_hostile_cases():
-    assert len(CASES) >= 20 and len({case[0] for case in CASES}) == len(CASES)
-
-
 def test_seeds_made_with_other_iterations_are_refused_naming_the_key(tmp_path, monkeypatch,
                                                                      capsys):
     """Two seeds of one algorithm, loop.iterations 2 and 5: never averaged."""

@@ -13,7 +13,7 @@ from sdagger_cli.config.load import load_config
 from sdagger_cli.data.collect import collect_expert_data
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.learning import precision as precision_module
-from sdagger_cli.learning.members import resolve_member_workers, train_members
+from sdagger_cli.learning.members import train_members
 from sdagger_cli.learning.precision import autocast, resolve_precision
 from sdagger_cli.learning.train import train_policy
 
@@ -57,12 +57,17 @@ def test_auto_picks_bf16_only_where_the_cpu_has_it(monkeypatch, native, expected
 
 
 def test_a_run_records_the_resolved_precision_and_member_workers(monkeypatch):
+    import sdagger_cli.learning.members as members_module
     from sdagger_cli.runs.loop import resolve_hardware
 
     monkeypatch.setattr(precision_module, "cpu_has_bf16", lambda: False)
-    config = resolve_hardware(load_config(["train.precision=auto", "train.device=cpu"]))
+    monkeypatch.setattr(members_module, "cpu_count", lambda: 3)
+    config = resolve_hardware(load_config(["train.precision=auto", "train.device=cpu",
+                                           "train.member_workers=null"]))
     assert config.train.precision == "fp32"
-    assert config.train.member_workers == resolve_member_workers(config) >= 1
+    assert config.train.member_workers == 3  # null: one per CPU, the CPUs monkeypatched
+    pinned = resolve_hardware(load_config(["train.device=cpu", "train.member_workers=2"]))
+    assert pinned.train.member_workers == 2
 
 
 def test_bf16_autocast_runs_the_convolutions_in_bf16_and_keeps_the_lstm_fp32(config, data):
