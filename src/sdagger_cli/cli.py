@@ -339,6 +339,8 @@ def report(
         "--tables-only", help="Rewrite the tables (and --doc blocks) but draw no figure: each "
         "figure's files stay as they were. Seconds, where the figures of a study take a "
         "minute.")] = False,
+    cost: Annotated[bool, typer.Option("--cost", help="Also write report/cost.md: minutes per "
+                                       "seed and algorithm, and each log's host.")] = False,
 ) -> None:
     """Regenerate the paper's tables and figures from the files of a results folder."""
     from sdagger_cli.api import write_report
@@ -353,7 +355,7 @@ def report(
     from sdagger_cli.runs.rundir import report_dir
 
     creatable(report_dir(directory), "report", directory, "the report")  # before any figure
-    result = write_report(directory, found=found, tables_only=tables_only)
+    result = write_report(directory, found=found, tables_only=tables_only, cost=cost)
     print(f"report: {result.report_dir}  ({len(result.written)} files)")
     for item in result.skipped:
         print(f"  skipped {item}")

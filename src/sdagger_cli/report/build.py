@@ -209,6 +209,7 @@ def _index(result: ReportResult) -> str:
 def write_report(
     results_dir: Path, progress: bool = True,
     found: tuple[dict[str, list[Run]], list[str]] | None = None, tables_only: bool = False,
+    cost: bool = False,
 ) -> ReportResult:
     """Regenerate every table and figure of ``results_dir`` into its report folder.
 
@@ -222,9 +223,15 @@ def write_report(
     returned for ``results_dir``, so that the runs are not read twice. ``tables_only``: draw
     no figure and leave each figure's files as they were (``ReportResult.not_redrawn``); the
     tables and index are rewritten as always, in seconds where the figures take a minute.
+    ``cost``: also write cost.md (report.cost), every run's log read before anything is
+    written.
     """
     results_dir = Path(results_dir)
     runs, missing = found or discover_runs(results_dir, progress)
+    if cost:
+        from sdagger_cli.report.cost import cost_markdown
+
+        cost_text = cost_markdown(runs, str(results_dir))
     out = report_dir_of(results_dir)
     result = ReportResult(results_dir, out, missing=missing, not_run=not_run(results_dir),
                           runs={algo: [run.seed for run in rs] for algo, rs in runs.items()},
@@ -248,6 +255,9 @@ def write_report(
             result.written += _save_table(built, stem)
         else:
             result.written += save_figure(built, stem)
+    if cost:
+        atomic_write_text(out / "cost.md", cost_text)
+        result.written.append(out / "cost.md")
     index = out / "index.md"
     atomic_write_text(index, _index(result))
     result.written.append(index)
