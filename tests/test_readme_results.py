@@ -25,6 +25,9 @@ from sdagger_cli.report.stress import stress_table
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 RESULTS_DOC = (ROOT / "docs" / "results.md").read_text()
+ARCHIVE = ROOT / "docs" / "archive" / "version-1.md"
+ARCHIVE_DOC = ARCHIVE.read_text()
+"""Version 1's study, archived (issue 39), its blocks and typed tables still checked."""
 FINAL = ("results/paper", "results/calibrated/paper")
 # The protocol version each final study was made under (docs/CHANGELOG.md): protocol 3 moved
 # the metrics, so these stay version 2's records until a v3 study replaces them.
@@ -33,7 +36,10 @@ FINAL_VERSION = {"results/paper": 2, "results/calibrated/paper": 2}
 V1 = ("results/v1/paper", "results/v1/calibrated/paper")
 """The version-1 study, kept as committed (moved from results/paper and results/calibrated)."""
 STUDIES = (*FINAL, *V1)
-"""On disk, from the project root; docs/results.md's markers name them from docs/."""
+"""On disk, from the project root."""
+DOC_OF = {**{study: RESULTS_DOC for study in FINAL}, **{study: ARCHIVE_DOC for study in V1}}
+MARKER_PREFIX = {**dict.fromkeys(FINAL, "../"), **dict.fromkeys(V1, "../../")}
+"""How each study's document names it in its markers: from docs/, or from docs/archive/."""
 HEADLINE = FINAL[0] if FINAL else V1[0]
 """The study the README's headline block is made from."""
 FIVE = ("selective", "safedagger", "ensembledagger", "dagger", "bc")
@@ -57,9 +63,10 @@ def committed(tmp_path_factory) -> Path:
 
 
 def readme_table(first_label: str, occurrence: int = 0) -> dict[str, list[str]]:
-    """docs/results.md's pipe table holding a row that starts with ``first_label`` (its
-    ``occurrence``-th such table): row label -> cells, bold marks removed."""
-    lines = RESULTS_DOC.splitlines()
+    """The archived version-1 page's pipe table holding a row that starts with
+    ``first_label`` (its ``occurrence``-th such table): row label -> cells, bold marks
+    removed."""
+    lines = ARCHIVE_DOC.splitlines()
     starts = [i for i, line in enumerate(lines) if line.startswith(f"| {first_label} |")]
     i = starts[occurrence]
     while lines[i - 1].startswith("|"):
@@ -114,13 +121,16 @@ def test_the_final_study_holds_every_algorithm_on_one_grid_of_seeds(committed, f
 
 @pytest.mark.parametrize("folder", STUDIES)
 def test_each_results_doc_block_is_what_report_computes_from_the_records(committed, folder):
-    blocks = readme_blocks(RESULTS_DOC)
-    assert set(blocks) == {f"../{study}" for study in STUDIES}
-    assert readme_blocks(RESULTS_DOC, "headline") == {}
+    doc = DOC_OF[folder]
+    blocks = readme_blocks(doc)
+    assert set(blocks) == {f"{MARKER_PREFIX[s]}{s}" for s in STUDIES if DOC_OF[s] is doc}
+    assert readme_blocks(doc, "headline") == {}
     runs, missing = discover_runs(committed / folder)
     assert not missing, missing
-    assert blocks[f"../{folder}"] == results_block(runs, f"../{folder}"), (
-        f"stale: run `sdagger report {folder} --doc docs/results.md`")
+    name = f"{MARKER_PREFIX[folder]}{folder}"
+    where = "docs/results.md" if doc is RESULTS_DOC else "docs/archive/version-1.md"
+    assert blocks[name] == results_block(runs, name), (
+        f"stale: run `sdagger report {folder} --doc {where}`")
 
 
 README_LINES = 250
@@ -200,7 +210,7 @@ def test_the_committed_records_regenerate_the_committed_report(committed, folder
 
 
 @pytest.mark.parametrize("label, algos, occurrence", [
-    ("test1", EIGHT, 1),          # the eight-algorithm table (the first is the expert's)
+    ("test1", EIGHT, 0),          # the eight-algorithm table
     ("test1 mean l2", FIVE, 0),   # the paper protocol's table
 ])
 def test_readme_test_track_l2_is_the_records(paper, label, algos, occurrence):
@@ -212,7 +222,7 @@ def test_readme_test_track_l2_is_the_records(paper, label, algos, occurrence):
 
 
 def test_readme_queries_row_is_the_records(paper):
-    row = readme_table("test1", 1)["queries"]
+    row = readme_table("test1", 0)["queries"]
     assert row == [f"{paper[a][0].summary['queries_total']:g}" for a in EIGHT]
 
 
