@@ -563,3 +563,15 @@ def test_road_network_lanes_agree_with_project_on_180_degree_arcs(tmp_path):
 @pytest.mark.parametrize("name", SHIPPED)
 def test_road_network_lanes_agree_with_project_on_shipped_tracks(name):
     _lanes_agree_with_project(load_track(name, MIN_RADIUS))
+
+
+def test_a_track_file_written_anew_is_read_anew_though_built_tracks_are_kept(tmp_path):
+    """load_track keeps what it built (the overlap check is most of a preflight); a file
+    written again at the same path, even with the same size, gives the new track."""
+    path = write(tmp_path, circle_doc(width=7.0))
+    first = load_track(path, MIN_RADIUS)
+    assert load_track(path, MIN_RADIUS) is first
+    write(tmp_path, circle_doc(width=8.0))  # same length of text: "7.0" -> "8.0"
+    assert load_track(path, MIN_RADIUS).width == 8.0
+    write(tmp_path, circle_doc(width=8.0, pieces=3))
+    load_error(path, "does not close")  # and a bad file is refused again, never served from before

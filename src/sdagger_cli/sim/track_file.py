@@ -79,13 +79,30 @@ def read_track_yaml(path: Path) -> Any:
     return read_plain_yaml(path, "a track file", MAX_FILE_BYTES, MAX_NESTING)
 
 
+_BUILT: dict[tuple, Track] = {}
+"""Tracks built in this process, by (file, its inode, size and modification time, the
+minimum radius): a track is never changed once built, and the overlap check that builds it
+costs a run's preflight most of its half second per track. A file written anew is read
+anew."""
+
+
 def load_track(name_or_path: str | Path, min_turn_radius: float = 0.0) -> Track:
     """Load, validate and build a track. Every problem is one UserInputError line."""
     path = resolve_track_path(name_or_path)
+    try:
+        info = path.stat()
+        key = (str(path.resolve()), info.st_ino, info.st_size, info.st_mtime_ns,
+               float(min_turn_radius))
+    except OSError:  # read_track_yaml names the problem
+        key = None
+    if key in _BUILT:
+        return _BUILT[key]
     spec = parse_track_spec(read_track_yaml(path), str(path), min_turn_radius)
     track = Track(spec)
     check_closure(track)
     check_no_overlap(track)
+    if key is not None:
+        _BUILT[key] = track
     return track
 
 
