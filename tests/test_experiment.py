@@ -365,9 +365,6 @@ def test_other_seed_other_results(grid, tmp_path):
 
 # ------------------------------------------------------------------------ resume after a kill
 
-KILL_ITERATIONS = "loop.iterations=3"
-
-
 def cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "sdagger_cli", *args]
 
@@ -377,20 +374,19 @@ def cli_env() -> dict:
     return {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-@pytest.fixture(scope="module")
-def uninterrupted(smoke_grid, tmp_path_factory) -> Path:
-    """The reference: selective, 3 iterations, never interrupted."""
-    results = tmp_path_factory.mktemp("uninterrupted") / "smoke"
-    copy_shared(smoke_grid["results"], results)
-    run_experiment(config("selective", KILL_ITERATIONS), 0, results, progress=False)
-    return RunDir.of(results, "selective", 0).path
+@pytest.fixture
+def uninterrupted(grid) -> Path:
+    """The reference: the smoke grid's own Selective run (N = 2 iterations), never
+    interrupted; each test kills a run of the same config and resumes it."""
+    return RunDir.of(grid, "selective", 0).path
 
 
 def kill_when(base: Path, ready, timeout: float = HANG_GUARD_S,
               algo: str = "selective") -> subprocess.Popen:
-    """Start ``sdagger run`` (3 iterations), SIGKILL it as soon as ``ready()`` holds."""
+    """Start ``sdagger run`` (the smoke grid's config), SIGKILL it as soon as ``ready()``
+    holds."""
     process = subprocess.Popen(
-        cli("run", "--algo", algo, "--results", str(base), *SMOKE, KILL_ITERATIONS),
+        cli("run", "--algo", algo, "--results", str(base), *SMOKE),
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=cli_env(),
     )
     deadline = time.monotonic() + timeout
@@ -413,14 +409,13 @@ def resume_and_compare(base: Path, reference: Path, via_cli: bool,
                        algo: str = "selective") -> None:
     results = base / "smoke"
     run = RunDir.of(results, algo, 0).path
-    killed_config = config(algo, KILL_ITERATIONS)
+    killed_config = config(algo)
     assert not (run / "DONE").exists()
     with pytest.raises(UserInputError, match="unfinished"):  # no silent overwrite after a kill
         run_experiment(killed_config, 0, results, progress=False)
     if via_cli:
         done = subprocess.run(
-            cli("run", "--algo", algo, "--results", str(base), "--resume", *SMOKE,
-                KILL_ITERATIONS),
+            cli("run", "--algo", algo, "--results", str(base), "--resume", *SMOKE),
             capture_output=True, text=True, env=cli_env(),
         )
         assert done.returncode == 0, done.stderr
@@ -431,7 +426,8 @@ def resume_and_compare(base: Path, reference: Path, via_cli: bool,
     assert without_wall(read_rows(run / "iterations.csv")) == \
         without_wall(read_rows(reference / "iterations.csv"))
     shards = json.loads((run / "data" / "index.json").read_text())["shards"]
-    assert len(shards) == 3 and len(list((run / "data").glob("*.npz"))) == 3
+    rounds = killed_config.loop.iterations
+    assert len(shards) == rounds and len(list((run / "data").glob("*.npz"))) == rounds
 
 
 def data_rows(path: Path) -> int:
@@ -445,7 +441,7 @@ def test_resume_after_sigkill_mid_iterations(grid, uninterrupted, tmp_path):
     base = tmp_path / "killed"
     copy_shared(grid, base / "smoke")
     csv_path = RunDir.of(base / "smoke", "selective", 0).path / "iterations.csv"
-    kill_when(base, lambda: data_rows(csv_path) >= 2)  # iterations 0 and 1 done
+    kill_when(base, lambda: data_rows(csv_path) >= 2)  # iterations 0 and 1 done, 2 running
     assert 2 <= data_rows(csv_path) <= 3
     resume_and_compare(base, uninterrupted, via_cli=True)
 
@@ -453,20 +449,18 @@ def test_resume_after_sigkill_mid_iterations(grid, uninterrupted, tmp_path):
 def test_a_sigkilled_thriftydagger_run_resumes_to_the_uninterrupted_numbers(grid, tmp_path):
     """ThriftyDAgger keeps Q_risk's data across iterations; each iteration saves what it added
     (Algorithm.iteration_state), so a run killed after iteration 1 resumes to the uninterrupted
-    run's rows and summary, bit for bit (without the replay its Q_risk would learn from less)."""
-    reference = tmp_path / "uninterrupted" / "smoke"
-    copy_shared(grid, reference)
-    run_experiment(config("thriftydagger", KILL_ITERATIONS), 0, reference, progress=False)
-    states = sorted(p.name for p in (RunDir.of(reference, "thriftydagger", 0).path
-                                     / "algorithm_state").iterdir())
-    assert states == ["iter_001.npz", "iter_002.npz", "iter_003.npz"]
+    run's rows and summary, bit for bit (without the replay its Q_risk would learn from less).
+    The reference is the smoke grid's own run: killed during iteration 2, the resumed run must
+    replay iteration 1's state."""
+    reference = RunDir.of(grid, "thriftydagger", 0).path
+    states = sorted(p.name for p in (reference / "algorithm_state").iterdir())
+    assert states == ["iter_001.npz", "iter_002.npz"]
     base = tmp_path / "killed"
     copy_shared(grid, base / "smoke")
     csv_path = RunDir.of(base / "smoke", "thriftydagger", 0).path / "iterations.csv"
     kill_when(base, lambda: data_rows(csv_path) >= 2, algo="thriftydagger")
     assert 2 <= data_rows(csv_path) <= 3
-    resume_and_compare(base, RunDir.of(reference, "thriftydagger", 0).path, via_cli=True,
-                       algo="thriftydagger")
+    resume_and_compare(base, reference, via_cli=True, algo="thriftydagger")
 
 
 def test_resume_after_sigkill_during_the_shared_start(uninterrupted, tmp_path):
