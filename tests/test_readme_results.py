@@ -105,8 +105,9 @@ def test_the_version_1_records_hold_all_eight_algorithms(study):
 
 @pytest.mark.parametrize("folder", FINAL)
 def test_the_final_study_holds_every_algorithm_on_one_grid_of_seeds(committed, folder):
-    """Seed by seed (scripts/publish_study.py): every committed seed has all its algorithms,
-    seeds 0..n-1, one protocol version, the one it is declared to be made under."""
+    """Seed by seed (`sdagger report --complete-seeds`): every committed seed has all its
+    algorithms, seeds 0..n-1, one protocol version, the one it is declared to be made
+    under."""
     runs, missing = discover_runs(committed / folder)
     assert not missing, missing
     algos = EIGHT if folder == "results/paper" else FIVE
@@ -190,7 +191,7 @@ def test_the_committed_records_regenerate_the_committed_report(committed, folder
     alone, none skipped (but the beyond-paper table of a study of the paper's five), and
     byte-identical to the committed one; every committed figure is present. The figures are
     not drawn here (test_report.py draws each from constructed records, the smoke grid's
-    report from real ones, and scripts/publish_study.py from these at every seed)."""
+    report from real ones, and each study's publishing from these at every seed)."""
     fresh = tmp_path / "fresh"
     shutil.copytree(committed / folder, fresh, ignore=shutil.ignore_patterns("report"))
     result = write_report(fresh, progress=False, tables_only=True)

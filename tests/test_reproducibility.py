@@ -11,7 +11,6 @@ import importlib.util
 import json
 import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +19,6 @@ import yaml
 
 import sdagger_cli.runs.loop as loop
 from conftest import call_main
-from sdagger_cli.algorithms import available, control_algorithms
 from sdagger_cli.config.load import (
     NOT_OVERRIDES,
     check_same_config,
@@ -287,51 +285,3 @@ def test_the_committed_version_1_records_differ_from_todays_config_only_where_ve
     assert len(configs) == 8 + 5
 
 
-def _publish_study(root: Path, monkeypatch):
-    spec = importlib.util.spec_from_file_location("publish_study",
-                                                  ROOT / "scripts" / "publish_study.py")
-    publish = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(publish)
-    monkeypatch.setattr(publish, "ROOT", root)
-    return publish
-
-
-def test_the_final_study_publishes_a_seed_once_all_eight_algorithms_finished_it(
-        tmp_path, monkeypatch):
-    publish = _publish_study(tmp_path, monkeypatch)
-    algos = publish.STUDIES["results/paper"]
-    algorithms = [name for name in available() if name not in control_algorithms()]  # v2 had none
-    assert algos == tuple(sorted(algorithms, key=algos.index)) and len(algos) == 8
-    for seed, finished in ((0, algos), (1, algos[:-1]), (2, algos)):
-        for algo in algos:
-            run = RunDir.of(tmp_path / "results" / "paper", algo, seed).config.parent
-            run.mkdir(parents=True)
-            if algo in finished:
-                (run / "DONE").touch()
-    assert publish.complete_seeds("results/paper", algos) == [0, 2]  # seed 1 lacks one
-
-
-def test_each_study_folder_is_published_into_documents_that_hold_its_block(monkeypatch):
-    """publish_study passes ``--doc`` only for documents with the folder's markers, checked
-    as the report checks them before any work (the README has no calibrated block)."""
-    from sdagger_cli.report.readme import check_markers, readme_folder
-
-    publish = _publish_study(ROOT, monkeypatch)
-    assert set(publish.DOCUMENTS_OF) == set(publish.STUDIES)
-    for folder, documents in publish.DOCUMENTS_OF.items():
-        for document in documents:
-            path = ROOT / document
-            assert check_markers(path, readme_folder(path, ROOT / folder)), (document, folder)
-
-
-def test_the_seeds_study_refuses_a_seed_made_with_another_thread_count(tmp_path, monkeypatch):
-    publish = _publish_study(tmp_path, monkeypatch)
-    config = load_config(SMOKE, algo="bc")
-    for seed, threads in ((0, 1), (1, 1), (2, 2)):
-        made = replace(with_seed(config, seed), train=replace(config.train, threads=threads))
-        path = RunDir.of(tmp_path / "results" / "smoke", "bc", seed).config
-        path.parent.mkdir(parents=True)
-        path.write_text(yaml.safe_dump(made.to_dict(), sort_keys=False))
-    assert publish.config_mismatches("results/smoke", ("bc",), [0, 1]) == []
-    [line] = publish.config_mismatches("results/smoke", ("bc",), [0, 1, 2])
-    assert line.endswith("seed_2/config.yaml: config differs from seed 0's in train.threads")

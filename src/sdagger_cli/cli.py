@@ -341,6 +341,10 @@ def report(
         "minute.")] = False,
     cost: Annotated[bool, typer.Option("--cost", help="Also write report/cost.md: minutes per "
                                        "seed and algorithm, and each log's host.")] = False,
+    complete_seeds: Annotated[bool, typer.Option(
+        "--complete-seeds", help="Report only the seeds every algorithm has finished (a study "
+        "published seed by seed while later seeds run); the rest are named, not missing.")]
+    = False,
 ) -> None:
     """Regenerate the paper's tables and figures from the files of a results folder."""
     from sdagger_cli.api import write_report
@@ -355,18 +359,13 @@ def report(
     from sdagger_cli.runs.rundir import report_dir
 
     creatable(report_dir(directory), "report", directory, "the report")  # before any figure
-    result = write_report(directory, found=found, tables_only=tables_only, cost=cost)
-    print(f"report: {result.report_dir}  ({len(result.written)} files)")
-    for item in result.skipped:
-        print(f"  skipped {item}")
-    if result.not_redrawn:
-        print(f"  not redrawn (--tables-only): {', '.join(result.not_redrawn)}")
-    for warning in result.warnings:
-        print(warning)
-    if result.not_run:
-        print(f"note: fewer seeds for some algorithms, not run: {', '.join(result.not_run)}")
+    result = write_report(directory, found=found, tables_only=tables_only, cost=cost,
+                          complete_seeds_only=complete_seeds)
+    print("\n".join(result.lines()))
+    reported = {algo: [run for run in found[0][algo] if run.seed in seeds]
+                for algo, seeds in result.runs.items()}  # --complete-seeds: those seeds only
     for doc, folder in folders.items():
-        for kind, changed in update_doc(doc, folder, found[0], result.tables).items():
+        for kind, changed in update_doc(doc, folder, reported, result.tables).items():
             print(f"doc: {doc}, {kind} block of {folder} "
                   f"{'rewritten' if changed else 'unchanged'}")
     if not result.complete:

@@ -55,7 +55,7 @@ from sdagger_cli.report.figures import (
 )
 from sdagger_cli.report.names import display_name
 from sdagger_cli.report.paired import beyond_table, has_beyond, paired_table
-from sdagger_cli.report.read import Run, discover_runs, not_run
+from sdagger_cli.report.read import Run, complete_seeds, discover_runs, not_run
 from sdagger_cli.report.stress import has_stress, stress_figure, stress_table
 from sdagger_cli.report.table import Table
 from sdagger_cli.report.tables import (
@@ -88,6 +88,9 @@ class ReportResult:
     written: list[Path] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
     """Runs that could not be read, as ``"<algo>/<seed dir> (why)"``."""
+    left_out: list[str] = field(default_factory=list)
+    """With ``complete_seeds``: the runs, finished or not, of the seeds that some algorithm
+    has not finished, left out on purpose (``"<algo>/<seed dir> (why)"``)."""
     not_run: list[str] = field(default_factory=list)
     """Seeds that other algorithms have and these have not, as ``"<algo>/<seed dir> (not
     run)"``: each table uses the seeds each algorithm has (read.not_run)."""
@@ -105,6 +108,21 @@ class ReportResult:
     @property
     def complete(self) -> bool:
         return not self.missing
+
+    def lines(self) -> list[str]:
+        """What `sdagger report` prints: the folder written, then what was skipped, not
+        redrawn, warned about, left out and not run."""
+        lines = [f"report: {self.report_dir}  ({len(self.written)} files)"]
+        lines += [f"  skipped {item}" for item in self.skipped]
+        if self.not_redrawn:
+            lines.append(f"  not redrawn (--tables-only): {', '.join(self.not_redrawn)}")
+        lines += self.warnings
+        if self.left_out:
+            lines.append(f"left out (--complete-seeds): {', '.join(self.left_out)}")
+        if self.not_run:
+            lines.append(f"note: fewer seeds for some algorithms, not run: "
+                         f"{', '.join(self.not_run)}")
+        return lines
 
     def missing_line(self) -> str:
         """One line naming everything missing (empty when nothing is)."""
@@ -209,7 +227,7 @@ def _index(result: ReportResult) -> str:
 def write_report(
     results_dir: Path, progress: bool = True,
     found: tuple[dict[str, list[Run]], list[str]] | None = None, tables_only: bool = False,
-    cost: bool = False,
+    cost: bool = False, complete_seeds_only: bool = False,
 ) -> ReportResult:
     """Regenerate every table and figure of ``results_dir`` into its report folder.
 
@@ -224,16 +242,23 @@ def write_report(
     no figure and leave each figure's files as they were (``ReportResult.not_redrawn``); the
     tables and index are rewritten as always, in seconds where the figures take a minute.
     ``cost``: also write cost.md (report.cost), every run's log read before anything is
-    written.
+    written. ``complete_seeds_only``: report only the seeds every algorithm has finished
+    (read.complete_seeds), the others in ``ReportResult.left_out``, not missing.
     """
     results_dir = Path(results_dir)
     runs, missing = found or discover_runs(results_dir, progress)
+    left_out: list[str] = []
+    if complete_seeds_only:
+        runs, left_out = complete_seeds(runs, missing, results_dir)
+        missing = []
     if cost:
         from sdagger_cli.report.cost import cost_markdown
 
         cost_text = cost_markdown(runs, str(results_dir))
     out = report_dir_of(results_dir)
-    result = ReportResult(results_dir, out, missing=missing, not_run=not_run(results_dir),
+    seeds = sorted({run.seed for found in runs.values() for run in found})
+    result = ReportResult(results_dir, out, missing=missing, left_out=left_out,
+                          not_run=not_run(results_dir, seeds if complete_seeds_only else None),
                           runs={algo: [run.seed for run in rs] for algo, rs in runs.items()},
                           warnings=capped_warnings(runs))
     artifacts = _artifacts(runs)

@@ -211,11 +211,32 @@ def check_alike(configs: list[tuple[RunDir, dict]]) -> None:
                 "them alike, or report them from separate folders)")
 
 
-def not_run(results_dir: Path) -> list[str]:
-    """The (algorithm, seed) pairs of the grid with no run directory, as ``"<run> (not run)"``:
-    seeds that some algorithm under ``results_dir`` has and this one has not."""
+def complete_seeds(runs: dict[str, list[Run]], missing: list[str], results_dir: Path
+                   ) -> tuple[dict[str, list[Run]], list[str]]:
+    """Only the seeds that every algorithm with a run directory under ``results_dir`` has
+    finished (``sdagger report --complete-seeds``): what a study commits seed by seed while
+    later seeds run. Returns (those runs by algorithm, every run left out, as ``"<run>
+    (why)"``); UserInputError when no seed is complete."""
     candidates = find_runs(Path(results_dir))
-    seeds = sorted({run.seed for run in candidates})
+    algos = {run.algo for run in candidates}
+    finished = {(algo, run.seed) for algo, found in runs.items() for run in found}
+    seeds = sorted({seed for _, seed in finished
+                    if all((algo, seed) in finished for algo in algos)})
+    if not seeds:
+        raise UserInputError(f"no seed in {results_dir} that every algorithm there "
+                             f"({', '.join(algo_order(algos))}) has finished")
+    kept = {algo: [run for run in found if run.seed in seeds] for algo, found in runs.items()}
+    left_out = [f"{run.run_dir.name} (seed {run.seed} is not finished by every algorithm)"
+                for found in runs.values() for run in found if run.seed not in seeds]
+    return kept, [*missing, *left_out]
+
+
+def not_run(results_dir: Path, seeds: list[int] | None = None) -> list[str]:
+    """The (algorithm, seed) pairs of the grid with no run directory, as ``"<run> (not run)"``:
+    seeds that some algorithm under ``results_dir`` has and this one has not (only
+    ``seeds``, when given)."""
+    candidates = find_runs(Path(results_dir))
+    seeds = sorted({run.seed for run in candidates} if seeds is None else seeds)
     present = {(run.algo, run.seed) for run in candidates}
     return [f"{RunDir.of(Path(results_dir), algo, seed).name} (not run)"
             for algo in algo_order(run.algo for run in candidates) for seed in seeds
