@@ -16,7 +16,11 @@ import pytest
 import torch
 
 from conftest import call_main
-from sdagger_cli.algorithms.detector import own_drive_params, retrain_class_head
+from sdagger_cli.algorithms.detector import (
+    own_drive_params,
+    retrain_class_head,
+    weakness_on_own_drives,
+)
 from sdagger_cli.algorithms.selective import choose_classes
 from sdagger_cli.data.store import Dataset
 from sdagger_cli.labels import SAFE, UNSAFE_CLASS_NAMES
@@ -77,6 +81,10 @@ def test_holdout_is_the_default_and_own_drive_one_override_of_the_two_gated_by_t
         assert params is not None and params.detector_labels == L  # the smoke preset's
     for algo in ("dagger", "bc", "ensembledagger", "lazydagger"):
         assert own_drive_params(build_algorithm(config(algo))) is None
+    cases = [("selective", ()), ("safedagger", OWN_DRIVE), ("selective", OWN_DRIVE),
+             ("selective", (*OWN_DRIVE, "algo.weakness_on=own_drive"))]
+    assert [weakness_on_own_drives(build_algorithm(config(algo, *overrides)))
+            for algo, overrides in cases] == [False, False, False, True]
 
 
 def test_holdout_spends_no_label_on_the_detector(smoke_grid, tmp_path):

@@ -97,12 +97,6 @@ class Algorithm:
         its members."""
         return float(self.learner_params.members)
 
-    def weakness_on_own_drives(self) -> bool:
-        """Whether :meth:`begin_iteration`'s ``validation`` is pi_i's report on its own-drive
-        labels (Selective SafeDAgger's ``algo.weakness_on=own_drive``) instead of on the
-        pre-collected validation set (False, the default)."""
-        return False
-
     # -- learning ----------------------------------------------------------------------------
     def fit(self, samples: Samples, generator: torch.Generator, init, epochs: int | None):
         """pi_i = argmin l_supervised(pi, pi*, D_i) (Eq. primary), warm-started from ``init``;

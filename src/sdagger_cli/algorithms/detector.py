@@ -114,6 +114,14 @@ def own_drive_params(algorithm: Algorithm) -> DetectorParams | None:
     return None
 
 
+def weakness_on_own_drives(algorithm: Algorithm) -> bool:
+    """Whether the ``validation`` report an algorithm's :meth:`begin_iteration` takes is pi_i's
+    on its own-drive labels (a ``Params`` with ``weakness_on="own_drive"``: Selective
+    SafeDAgger's ``algo.weakness_on``) instead of on the pre-collected validation set (every
+    other algorithm, and the default)."""
+    return getattr(algorithm.params, "weakness_on", "validation") == "own_drive"
+
+
 class _LabelEveryKth(Algorithm):
     """The learner drives alone; each car is queried every ``stride``-th of its own steps, the
     cars' phases staggered by stride / cars, so that the labels come from every car and spread

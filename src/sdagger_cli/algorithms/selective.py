@@ -134,9 +134,6 @@ class SelectiveSafeDagger(Algorithm):
     Params = SelectiveParams
     gates_on_class_head = True
 
-    def weakness_on_own_drives(self) -> bool:
-        return self.params.weakness_on == "own_drive"
-
     def begin_iteration(self, iteration, validation, own_drive=None,
                         generator=None) -> SelectivePlan:
         dominant, allowable = choose_classes(

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from sdagger_cli.algorithms import get_algorithm
 from sdagger_cli.algorithms.base import Algorithm
-from sdagger_cli.algorithms.detector import OwnDrives, check_detector
+from sdagger_cli.algorithms.detector import OwnDrives, check_detector, weakness_on_own_drives
 from sdagger_cli.algorithms.rollout import collect, drive_alone
 from sdagger_cli.config.load import changed_keys, check_same_config, parse_params, save_config
 from sdagger_cli.config.schema import Config
@@ -265,7 +265,7 @@ def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state
         own_drive = partial(drive_alone, env, state.learner, config,
                             numpy_rng(seed, "calibrate", i), loop.calibration_steps)
         weakness_on = (state.own_drives.report(state.learner)
-                       if algorithm.weakness_on_own_drives() else state.validation)
+                       if weakness_on_own_drives(algorithm) else state.validation)
         plan = algorithm.begin_iteration(i, weakness_on, own_drive, torch_rng(seed, "risk", i))
         info = plan.log()  # as prepared: a plan may follow its rollout (ThriftyDAgger's)
         charged = state.own_drives.charged(i)  # an own drive's labels, paid from T
