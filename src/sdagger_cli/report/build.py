@@ -56,6 +56,7 @@ from sdagger_cli.report.figures import (
 from sdagger_cli.report.names import display_name
 from sdagger_cli.report.paired import beyond_table, has_beyond, paired_table
 from sdagger_cli.report.read import Run, complete_seeds, discover_runs, not_run
+from sdagger_cli.report.repair import repair_table
 from sdagger_cli.report.stress import has_stress, stress_figure, stress_table
 from sdagger_cli.report.table import Table
 from sdagger_cli.report.tables import (
@@ -71,8 +72,8 @@ from sdagger_cli.report.tables import (
 from sdagger_cli.runs.rundir import report_dir as report_dir_of
 
 TABLES = ("query_table", "weakness_table", "test_tracks_table", "aggregate_table",
-          "paired_table", "beyond_table", "claims_table", "iterations_table", "summary_table",
-          "gates_table", "stress_table")
+          "paired_table", "beyond_table", "claims_table", "repair_table", "iterations_table",
+          "summary_table", "gates_table", "stress_table")
 FIGURES = ("per_class_l2", "convergence", "detector_auroc", "queries_per_class", "unsafe_map",
            "closed_loop", "stress")
 TABLE_SUFFIXES = (".md", ".csv", ".tex")
@@ -182,6 +183,8 @@ def _artifacts(runs: dict[str, list[Run]]) -> list[tuple[str, str, Callable | No
                "needs an algorithm beyond the paper, one of the paper's and test tracks")),
         ("claims_table", "table", *need(has_claims(runs), claims_table,
                                         "no complete selective runs, nor dagger and bc")),
+        ("repair_table", "table",
+         *need(has_eval, repair_table, "no train-track eval l2 in any run")),
         ("iterations_table", "table", iterations_table, ""),
         ("summary_table", "table", summary_table, ""),
         ("gates_table", "table", *need(has_gates(runs), gates_table,

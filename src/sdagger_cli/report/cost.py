@@ -1,8 +1,8 @@
 """What a study cost, from its records alone (``sdagger report FOLDER --cost``): per seed and
 per algorithm, on the host each run's log names.
 
-Per run: its ``wall_s`` (summary.json: the job's minutes at ``train.threads`` torch threads,
-one by default, so CPU-minutes) and its log.txt's span (the first line's time to the last).
+Per run: its summary's ``wall_s`` (the job's minutes at ``train.threads`` torch threads,
+one by default, so CPU-minutes) and its log's span (the first line's time to the last).
 Per seed that every algorithm of the folder finished: the seed's wall span (its runs' first
 log line to their last, so two workers' overlap counts once, and runs made on different days
 make it long), the sum of its jobs' minutes and
@@ -24,11 +24,11 @@ from sdagger_cli.io import read_bounded
 STAMP = "%Y-%m-%d %H:%M:%S"
 """How runs.tracker stamps each log line (its first 19 characters)."""
 MAX_LOG_BYTES = 16 << 20
-"""A run's log.txt is a few KiB; one over 16 MiB is refused unread."""
+"""A run's log is a few KiB; one over 16 MiB is refused unread."""
 
 
 def log_facts(path) -> dict:
-    """(start, end, resumed, host) of one log.txt: its first and last stamped lines, whether
+    """(start, end, resumed, host) of one run's log: its first and last stamped lines, whether
     any line says the run was resumed, and the first line's ``host:`` text ('' when absent).
     One UserInputError line when the file is not a log of stamped lines."""
     text = read_bounded(path, MAX_LOG_BYTES, "a run's log").decode("utf-8", "replace")

@@ -125,9 +125,13 @@ def dotted(loc: tuple) -> str:
 
 def one_line(error: ValidationError, where: str, field: Callable[[tuple], str] = dotted,
              words: dict[str, str] | None = None) -> UserInputError:
-    """The first of ``error``'s mistakes as one line: ``<where>: <field> <what>``, ``field``
-    naming its place (dotted keys by default) and ``words`` overriding :data:`WORDS`."""
-    first = error.errors(include_url=False)[0]
+    """One of ``error``'s mistakes as one line: ``<where>: <field> <what>``, ``field`` naming
+    its place (dotted keys by default) and ``words`` overriding :data:`WORDS`. An unknown key
+    is named before a wrong value, and a wrong value before a missing key (min keeps
+    pydantic's order within each)."""
+    errors = error.errors(include_url=False)
+    # as a reader names them: an unknown key first, then a wrong value, a missing key last
+    first = min(errors, key=lambda e: {"extra_forbidden": 0, "missing": 2}.get(e["type"], 1))
     kind, loc, value = first["type"], tuple(first["loc"]), first.get("input")
     words = WORDS | (words or {})
     if loc and loc[-1] == "[key]":  # a mapping's key (pydantic places it after the key)
