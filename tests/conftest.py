@@ -98,3 +98,14 @@ def call_main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
         main()
     out, err = capsys.readouterr()
     return exited.value.code or 0, out, err
+
+
+def load_script(name: str):
+    """scripts/<name>.py as a module (the scripts are no package), for their tests."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -4,12 +4,12 @@ naming the key."""
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pytest
 import yaml
 
+from conftest import load_script
 from sdagger_cli.config.load import config_differences, load_config, recorded_config
 from sdagger_cli.config.schema import PROTOCOL_VERSION, RUN_ONLY_KEYS
 from sdagger_cli.runs.loop import with_seed
@@ -20,11 +20,7 @@ RECORD = ROOT / "results" / "paper" / "dagger" / "seed_1" / "config.yaml"
 
 
 def relabel_module():
-    spec = importlib.util.spec_from_file_location("relabel_records",
-                                                  ROOT / "scripts" / "relabel_records.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("relabel_records")
 
 
 def test_a_version_2_record_becomes_this_codes_paper_v2_run():

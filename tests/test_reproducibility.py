@@ -7,7 +7,6 @@ touched only those keys."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import subprocess
 import sys
@@ -18,7 +17,7 @@ import pytest
 import yaml
 
 import sdagger_cli.runs.loop as loop
-from conftest import call_main
+from conftest import call_main, load_script
 from sdagger_cli.config.load import (
     NOT_OVERRIDES,
     check_same_config,
@@ -213,11 +212,7 @@ def test_camera_frames_do_not_depend_on_opencv_threads():
 
 
 def _migration():
-    spec = importlib.util.spec_from_file_location("migrate_records",
-                                                  ROOT / "scripts" / "migrate_records.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("migrate_records")
 
 
 def _at_migration(path: Path) -> bytes | None:
