@@ -33,7 +33,7 @@ from sdagger_cli.config.load import config_differences, load_config, recorded_co
 from sdagger_cli.config.schema import PROTOCOL_VERSION, RUN_ONLY_KEYS
 from sdagger_cli.io import atomic_write_text
 from sdagger_cli.runs.loop import with_seed
-from sdagger_cli.runs.rundir import RunDir
+from sdagger_cli.runs.rundir import LOG_STAMP, RunDir
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
             if run.config.resolve() not in [f.resolve() for f in files]:
                 raise SystemExit(f"{run.path}: git tracks no config.yaml there; nothing copied")
             pending.append((run, target, text, before, files))
-    stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S")
+    stamp = datetime.now(UTC).strftime(LOG_STAMP)
     for run, target, text, before, files in pending:
         for path in files:
             destination = target.path / path.resolve().relative_to(run.path.resolve())

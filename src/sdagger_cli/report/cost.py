@@ -8,7 +8,7 @@ log line to their last, so two workers' overlap counts once, and runs made on di
 make it long), the sum of its jobs' minutes and
 its longest job. A run whose log says "resuming" was interrupted and its span holds the pause:
 its seed is marked, and the median span leaves it out. The host is each log's first line
-(``host: <CPU model>; torch ..., CPU capability ..., N thread(s)``, runs.tracker), so a table
+(``host: <CPU model>; torch ..., CPU capability ..., N thread(s)``, runs.loop), so a table
 never hides that two machines made one folder."""
 
 from __future__ import annotations
@@ -20,9 +20,8 @@ import pandas as pd
 
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import read_bounded
+from sdagger_cli.runs.rundir import LOG_STAMP as STAMP
 
-STAMP = "%Y-%m-%d %H:%M:%S"
-"""How runs.tracker stamps each log line (its first 19 characters)."""
 MAX_LOG_BYTES = 16 << 20
 """A run's log is a few KiB; one over 16 MiB is refused unread."""
 

@@ -52,7 +52,7 @@ from sdagger_cli.runs.records import (
     write_iterations,
     write_summary,
 )
-from sdagger_cli.runs.rundir import RunDir
+from sdagger_cli.runs.rundir import LOG_STAMP, RunDir
 from sdagger_cli.runs.seeds import numpy_rng, torch_rng
 from sdagger_cli.runs.select import choices
 from sdagger_cli.runs.shared import shared_members, shared_start
@@ -177,7 +177,7 @@ def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, 
     save_config(config, run.config)
     with open(run.log, "a") as log_file:
         def log(message: str) -> None:
-            log_file.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {message}\n")
+            log_file.write(f"{time.strftime(LOG_STAMP)} {message}\n")
             log_file.flush()
 
         log(f"host: {describe_host(resolve_device(config.train.device))}")
@@ -201,7 +201,7 @@ def _unfinish_to_reselect(config: Config, run: RunDir) -> None:
     config.yaml takes the new rule) and its resume, finding every iteration done, tests and
     records again exactly as a run made with the new rule (the same streams), wall_s aside."""
     with open(run.log, "a") as log_file:
-        log_file.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} reselecting with loop.select="
+        log_file.write(f"{time.strftime(LOG_STAMP)} reselecting with loop.select="
                        f"{config.loop.select}\n")
     run.done.unlink()
     save_config(config, run.config)

@@ -57,6 +57,11 @@ def file_lock(path: Path, wait: bool = True, busy: str = "",
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
+LOG_STAMP = "%Y-%m-%d %H:%M:%S"
+"""How each line of a run's log.txt starts (time.strftime): written by runs.loop, read by
+report.cost."""
+
+
 @dataclass(frozen=True)
 class RunDir:
     """``<results>/<algo>/seed_<S>/`` (module docstring)."""
