@@ -61,10 +61,12 @@ def _within(lo: float | None, hi: float | None) -> Callable[[Any], Any]:
     return check
 
 
+@cache
 def number(kind: str = "float", lo: float | None = 0, hi: float | None = None,
            null: bool = False) -> Any:
     """An ``int`` (no bool; ``hi`` defaults to :data:`MAX_COUNT`) or a finite ``float`` (an
-    int too) within [lo, hi], None only where ``null`` (undefined)."""
+    int too) within [lo, hi], None only where ``null`` (undefined). The same arguments give
+    the same type object, so :func:`check`'s adapter for it is built once."""
     if kind == "int":
         base: Any = Annotated[int, Field(strict=True)]
         hi = MAX_COUNT if hi is None else hi
