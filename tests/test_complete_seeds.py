@@ -10,6 +10,7 @@ import shutil
 import numpy as np
 
 from conftest import call_main
+from sdagger_cli.report.readme import begin_marker, end_marker
 from sdagger_cli.runs.rundir import RunDir
 from test_report import write_run
 
@@ -38,16 +39,24 @@ def test_only_the_seeds_every_algorithm_finished_are_reported(tmp_path, monkeypa
     code, out, err = call_main(monkeypatch, capsys, "report", str(study), "--tables-only")
     assert code == 2 and "selective/seed_2" in err  # unfinished: missing without the option
     shutil.rmtree(study / "report")
+    doc = tmp_path / "doc.md"
+    doc.write_text(f"{begin_marker('study')}\n{end_marker('study')}\n")
     code, out, err = call_main(monkeypatch, capsys, "report", str(study), "--tables-only",
-                               "--complete-seeds")
+                               "--complete-seeds", "--doc", str(doc))
     assert code == 0, err
     left_out = next(line for line in out.splitlines() if line.startswith("left out"))
     for name in ("selective/seed_1", "safedagger/seed_1", "selective/seed_2",
                  "safedagger/seed_2", "bc/seed_2"):
         assert name in left_out, left_out
     assert "not run" not in out  # bc's seed 1 is not "not run": its seed is left out
-    code, _, err = call_main(monkeypatch, capsys, "report", str(reference), "--tables-only")
+    reference_doc = tmp_path / "reference.md"
+    reference_doc.write_text(f"{begin_marker('reference')}\n{end_marker('reference')}\n")
+    code, _, err = call_main(monkeypatch, capsys, "report", str(reference), "--tables-only",
+                             "--doc", str(reference_doc))
     assert code == 0, err
+    block = doc.read_text().replace("study", "<root>")  # the block: the seeds kept, and only
+    assert block == reference_doc.read_text().replace("reference", "<root>")  # those
+    assert "seed" in block and block.count("\n") > 2  # a block was written, not left empty
     for name in TABLES:
         made = (study / "report" / name).read_text().replace(str(study), "<root>")
         kept = (reference / "report" / name).read_text().replace(str(reference), "<root>")

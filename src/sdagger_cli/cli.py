@@ -362,10 +362,8 @@ def report(
     result = write_report(directory, found=found, tables_only=tables_only, cost=cost,
                           complete_seeds_only=complete_seeds)
     print("\n".join(result.lines()))
-    reported = {algo: [run for run in found[0][algo] if run.seed in seeds]
-                for algo, seeds in result.runs.items()}  # --complete-seeds: those seeds only
     for doc, folder in folders.items():
-        for kind, changed in update_doc(doc, folder, reported, result.tables).items():
+        for kind, changed in update_doc(doc, folder, result.reported, result.tables).items():
             print(f"doc: {doc}, {kind} block of {folder} "
                   f"{'rewritten' if changed else 'unchanged'}")
     if not result.complete:

@@ -101,6 +101,9 @@ class ReportResult:
     """Figures left as they were because only the tables were asked for (``tables_only``)."""
     runs: dict[str, list[int]] = field(default_factory=dict)
     """The complete runs that went into the report: algorithm -> seeds."""
+    reported: dict[str, list[Run]] = field(default_factory=dict, repr=False)
+    """Those runs themselves (with ``complete_seeds``, after the filter), for the README's
+    blocks (:mod:`report.readme`), so that no caller filters them again."""
     warnings: list[str] = field(default_factory=list)
     """Runs whose numbers need care, one line each (see :func:`tables.capped_warnings`)."""
     tables: dict[str, Table] = field(default_factory=dict, repr=False)
@@ -263,6 +266,7 @@ def write_report(
     result = ReportResult(results_dir, out, missing=missing, left_out=left_out,
                           not_run=not_run(results_dir, seeds if complete_seeds_only else None),
                           runs={algo: [run.seed for run in rs] for algo, rs in runs.items()},
+                          reported=runs,
                           warnings=capped_warnings(runs))
     artifacts = _artifacts(runs)
     for name, kind, builder, why in progress_bar(artifacts, desc="report", unit="artifact",
