@@ -58,8 +58,8 @@ CAPPED = {("ensembledagger", 1): (1, 3)}
 TABLES = ("query_table", "weakness_table", "test_tracks_table", "aggregate_table",
           "paired_table", "beyond_table", "claims_table", "iterations_table",
           "summary_table", "stress_table")
-FIGURES = ("per_class_l2", "convergence", "detector_auroc", "queries_per_class", "unsafe_map",
-           "closed_loop", "stress")
+FIGURES = ("per_class_l2", "convergence", "paired_iterations", "detector_auroc",
+           "queries_per_class", "unsafe_map", "closed_loop", "stress")
 STATES = 40
 """Closed-loop evaluation states per iteration."""
 STATE_ALGOS = ("selective", "bc")

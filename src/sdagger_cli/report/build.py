@@ -17,7 +17,8 @@ evaluation states of its iterations. Output, in its report folder
   algorithm's rounds: labels by true class, rollout steps, |D_i|, beta and threshold) and
   ``summary_table`` (budget and cost per algorithm), ``gates_table`` (what each gate did);
 - figures (:mod:`sdagger_cli.report.figures`) as .png and .pdf: ``per_class_l2``,
-  ``convergence``, ``detector_auroc``, ``queries_per_class``, ``unsafe_map``,
+  ``convergence``, ``paired_iterations`` (DAgger − BC and Selective − SafeDAgger per
+  iteration, :mod:`.differences`), ``detector_auroc``, ``queries_per_class``, ``unsafe_map``,
   ``closed_loop`` and ``stress``;
 - ``index.md``: what was written, skipped and missing, and warnings (iterations that ended
   on the step cap before spending their queries).
@@ -42,6 +43,7 @@ from sdagger_cli.io import atomic_write, atomic_write_text
 from sdagger_cli.progress import progress_bar
 from sdagger_cli.report.aggregate import aggregate_table
 from sdagger_cli.report.claims import claims_table, has_claims
+from sdagger_cli.report.differences import drawable_pairs, paired_iterations_figure
 from sdagger_cli.report.figures import (
     closed_loop_figure,
     convergence_figure,
@@ -74,8 +76,8 @@ from sdagger_cli.runs.rundir import report_dir as report_dir_of
 TABLES = ("query_table", "weakness_table", "test_tracks_table", "aggregate_table",
           "paired_table", "beyond_table", "claims_table", "repair_table", "iterations_table",
           "summary_table", "gates_table", "stress_table")
-FIGURES = ("per_class_l2", "convergence", "detector_auroc", "queries_per_class", "unsafe_map",
-           "closed_loop", "stress")
+FIGURES = ("per_class_l2", "convergence", "paired_iterations", "detector_auroc",
+           "queries_per_class", "unsafe_map", "closed_loop", "stress")
 TABLE_SUFFIXES = (".md", ".csv", ".tex")
 FIGURE_SUFFIXES = (".png", ".pdf")
 
@@ -196,6 +198,9 @@ def _artifacts(runs: dict[str, list[Run]]) -> list[tuple[str, str, Callable | No
         ("per_class_l2", "figure", *need(has_selective, per_class_l2_figure, no_selective)),
         ("convergence", "figure",
          *need(has_eval, convergence_figure, "no eval_mean_l2 values in any run")),
+        ("paired_iterations", "figure",
+         *need(bool(drawable_pairs(runs)), paired_iterations_figure,
+               "no seed with both dagger and bc, nor selective and safedagger")),
         ("detector_auroc", "figure",
          *need(has_detector(runs), detector_auroc_figure, "no detector_auroc in any run")),
         ("queries_per_class", "figure",

@@ -168,13 +168,16 @@ def track_claims(selective: list[Run], safedagger: list[Run]) -> dict[str, Readi
     return readings
 
 
-def iteration_differences(selective: list[Run], safedagger: list[Run]
+def iteration_differences(first: list[Run], second: list[Run], column: str = "eval_mean_l2"
                           ) -> dict[int, list[float]]:
-    """Per iteration 1..N, the paired per-seed Selective - SafeDAgger train-track eval l2."""
-    iterations = sorted({i for run in selective for i in run.iterations if i >= 1})
+    """Per iteration 1..N of ``first``, first - second of the rows' ``column`` (by default
+    pi_i's train-track eval l2), paired by seed; iterations with no pair are left out. The
+    one owner of a per-iteration paired difference: the claims, the regime table's figure
+    and the report's paired_iterations figure (report.differences) read it."""
+    iterations = sorted({i for run in first for i in run.iterations if i >= 1})
     return {i: d for i in iterations if (d := paired_by_seed(
-        by_seed(selective, lambda r, i=i: r.value(i, "eval_mean_l2")),
-        by_seed(safedagger, lambda r, i=i: r.value(i, "eval_mean_l2"))))}
+        by_seed(first, lambda r, i=i: r.value(i, column)),
+        by_seed(second, lambda r, i=i: r.value(i, column))))}
 
 
 def all_iterations_claim(selective: list[Run], safedagger: list[Run]) -> Reading:

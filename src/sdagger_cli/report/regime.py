@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdagger_cli.report.claims import any_of, by_seed, paired_by_seed
+from sdagger_cli.report.claims import any_of, by_seed, iteration_differences, paired_by_seed
 from sdagger_cli.report.fmt import fmt_ci
 from sdagger_cli.report.paired import mean_over_tracks
 from sdagger_cli.report.read import Run
@@ -87,19 +87,6 @@ def regime_markdown(rows: list[dict]) -> str:
             f"{row['seeds']} | {ci('difference_offroad')} | {ci('bc_speed_part')} | "
             f"{ci('dagger_speed_part')} | {row['verdict']} |")
     return "\n".join(lines) + "\n"
-
-
-def iteration_differences(dagger: list[Run], bc: list[Run],
-                          column: str = "eval_mean_l2") -> dict[int, list[float]]:
-    """Per iteration 0..N, DAgger - BC of the iteration rows' ``column`` (pi_i on the train
-    track), paired by seed."""
-    out: dict[int, list[float]] = {}
-    iterations = sorted({i for run in dagger for i in run.frame.index})
-    for i in iterations:
-        def at(run: Run, i=i) -> float:
-            return float(run.frame[column].get(i, NAN))
-        out[i] = paired_by_seed(by_seed(dagger, at), by_seed(bc, at))
-    return out
 
 
 def regime_figure(cells: Mapping[str, Mapping[str, list[Run]]], bc_cell: str,
