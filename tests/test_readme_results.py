@@ -21,6 +21,7 @@ from sdagger_cli.report.build import FIGURES, TABLE_SUFFIXES, TABLES, write_repo
 from sdagger_cli.report.read import discover_runs
 from sdagger_cli.report.readme import headline_block, readme_blocks, results_block
 from sdagger_cli.report.stress import stress_table
+from sdagger_cli.report.verdicts import verdicts_block
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
@@ -157,19 +158,30 @@ def test_the_readme_headline_block_is_what_report_computes_from_the_records(comm
         f"stale: run `sdagger report {HEADLINE} --doc README.md`")
 
 
-def test_the_readme_headline_states_every_claims_verdict(committed):
-    """Each claim of the committed claims table, with its verdict, is a row of the README's
-    headline block (its first screen)."""
+VERDICT_FOLDERS = ("results/v4/paper", "results/paper")
+"""The regimes whose verdicts the README's first screen states: the paper's clean D0 (the
+current protocol) and the noise-injected D0 (protocol 2's ten-seed study)."""
+
+
+def test_the_readme_states_both_regimes_verdicts_from_the_records(committed):
+    """Each regime's verdicts block is what report.verdicts makes from the committed records,
+    every claim of its committed claims table is there with its verdict, and the two blocks
+    are at most ten lines together (issue 40)."""
     import pandas as pd
 
-    claims = pd.read_csv(committed / HEADLINE / "report" / "claims_table.csv", dtype=str)
-    rows = {cells[0]: cells for cells in (
-        [c.strip().replace("**", "") for c in line.strip().strip("|").split("|")]
-        for line in readme_blocks(README, "headline")[HEADLINE].splitlines()
-        if line.startswith("|"))}
-    assert len(claims) >= 8
-    for claim, verdict, n in zip(claims["claim"], claims["verdict"], claims["n"], strict=True):
-        assert rows[claim][-1] == verdict and rows[claim][-2] == n, claim
+    blocks = readme_blocks(README, "verdicts")
+    assert list(blocks) == list(VERDICT_FOLDERS)
+    assert sum(len(body.splitlines()) for body in blocks.values()) <= 10
+    for folder, body in blocks.items():
+        runs, missing = discover_runs(committed / folder)
+        assert not missing, missing
+        assert body == verdicts_block(runs, folder), (
+            f"stale: run `sdagger report {folder} --doc README.md`")
+        claims = pd.read_csv(committed / folder / "report" / "claims_table.csv", dtype=str)
+        assert len(claims) >= 8
+        for verdict in claims["verdict"]:
+            assert verdict in body, (folder, verdict)
+        assert body.count("inconclusive at") + body.count("supported") >= len(claims)
 
 
 def test_the_readme_algorithm_table_is_the_registry():
@@ -256,3 +268,4 @@ def test_readme_stress_table_is_the_reports(paper):
     for label, track in names.items():
         assert table[label] == [report[track, t][1] for t in titles], label  # off-road / km
     assert table["all five, mean l2"] == [report["all", t][0] for t in titles]
+

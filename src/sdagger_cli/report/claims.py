@@ -339,6 +339,15 @@ def ensemble_claims(runs: dict[str, list[Run]]) -> dict[str, Reading]:
     return readings
 
 
+def track_claim(track: str) -> str:
+    """The claims table's words for the paper's claim on one unseen track."""
+    return f"Selective's {track} l2 below SafeDAgger's"
+
+
+ALL_ITERATIONS_CLAIM = ("Selective better than SafeDAgger in all iterations (train-track eval "
+                        "l2)")
+WEAKNESS_CLAIM = "LS and HS have the lowest weakness"
+TURN_SHARE_CLAIM = "Queries concentrate in the turn classes"
 PREMISE_CLAIM = "DAgger beats BC (the premise: interaction repairs what D0 lacks)"
 
 STRESS_CLAIM = ("The interactive methods leave the road less than BC and DAgger on unseen "
@@ -352,10 +361,11 @@ def has_claims(runs: dict[str, list[Run]]) -> bool:
             or bool(ensemble_claims(runs)))
 
 
-def claims_table(runs: dict[str, list[Run]]) -> Table:
-    """The claims, measured (module docstring), for :func:`has_claims` runs: Selective's claims
-    when it ran (those against SafeDAgger read "no SafeDAgger runs" without it), the premise
-    when DAgger and BC ran, the stress claim when the runs drove the stress suite."""
+def claim_rows(runs: dict[str, list[Run]]) -> list[tuple[str, str, Reading]]:
+    """(claim, measure, reading) per claim (module docstring), for :func:`has_claims` runs:
+    Selective's claims when it ran (those against SafeDAgger read "no SafeDAgger runs"
+    without it), the premise when DAgger and BC ran, the ensemble rows beside DAgger x5,
+    the stress claim when the runs drove the stress suite."""
     selective, safedagger = runs.get("selective", []), runs.get("safedagger", [])
     rows: list[tuple[str, str, Reading | str]] = []
     none = "no SafeDAgger runs"
@@ -363,16 +373,13 @@ def claims_table(runs: dict[str, list[Run]]) -> Table:
         tracks = sorted({t for run in selective for t in run.summary["test_mean_l2"]})
         readings = track_claims(selective, safedagger) if safedagger else {}
         for track in tracks:
-            rows.append((f"Selective's {track} l2 below SafeDAgger's",
+            rows.append((track_claim(track),
                          "Selective - SafeDAgger, paired", readings.get(track, none)))
-        rows.append(("Selective better than SafeDAgger in all iterations (train-track eval "
-                     "l2)", "Selective - SafeDAgger per iteration, paired",
+        rows.append((ALL_ITERATIONS_CLAIM, "Selective - SafeDAgger per iteration, paired",
                      all_iterations_claim(selective, safedagger) if safedagger else none))
-        rows.append(("LS and HS have the lowest weakness",
-                     "turn-class - straight-class mean weakness, per pair",
+        rows.append((WEAKNESS_CLAIM, "turn-class - straight-class mean weakness, per pair",
                      straight_weakness_claim(selective)))
-        rows.append(("Queries concentrate in the turn classes",
-                     "turn classes' share of Selective's queries - 2/3",
+        rows.append((TURN_SHARE_CLAIM, "turn classes' share of Selective's queries - 2/3",
                      turn_share_claim(selective)))
     if all(algo in runs for algo in BASELINES):
         rows.append((PREMISE_CLAIM, "DAgger - BC, paired, test-track l2 or off-road/km",
@@ -383,12 +390,16 @@ def claims_table(runs: dict[str, list[Run]]) -> Table:
     if has_stress(runs) and interactive(runs):
         rows.append((STRESS_CLAIM, "interactive - BC or DAgger off-road/km, paired",
                      stress_claim(runs) or "no BC or DAgger stress runs"))
+    return [(claim, measure, Reading(reading, NAN, NAN, 0) if isinstance(reading, str)
+             else reading) for claim, measure, reading in rows]
+
+
+def claims_table(runs: dict[str, list[Run]]) -> Table:
+    """The claims, measured (:func:`claim_rows`), as a table."""
     header = ["Claim", "measured", "mean ± 95% CI", "seeds", "verdict"]
     csv_header = ["claim", "measure", "mean", "ci95", "n", "verdict"]
     shown, data = [], []
-    for claim, measure, reading in rows:
-        if isinstance(reading, str):
-            reading = Reading(reading, NAN, NAN, 0)
+    for claim, measure, reading in claim_rows(runs):
         what = f"{measure}; shown: {reading.shown}" if reading.shown else measure
         shown.append([claim, what, fmt_ci(reading.mean, reading.half, 4), str(reading.n),
                       reading.verdict])

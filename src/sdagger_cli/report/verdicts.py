@@ -1,0 +1,90 @@
+"""The README's ``verdicts`` block: every claim of the claims table (report.claims) in plain
+words, a few lines per results folder, so that the first screen states each regime's verdicts
+from the records (issue 40). The numbers and rules are the claims table's; this only groups
+and words them:
+
+- the paper's claim: Selective SafeDAgger below SafeDAgger, per unseen track;
+- the premise: DAgger beats BC (without it no claim about DAgger's variants is testable);
+- the gates beyond five networks: each gated ensemble below DAgger ×5 (where the controls ran);
+- the other claims: all iterations, the weakness order, the query share, the stress suite.
+
+Each reading is its verdict, then the shown comparison's mean ± 95% half-width (3 decimals).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+from sdagger_cli.report.claims import (
+    ALL_ITERATIONS_CLAIM,
+    GATED_ENSEMBLES,
+    PREMISE_CLAIM,
+    STRESS_CLAIM,
+    TURN_SHARE_CLAIM,
+    WEAKNESS_CLAIM,
+    Reading,
+    claim_rows,
+    ensemble_claim,
+    has_claims,
+    track_claim,
+)
+from sdagger_cli.report.fmt import fmt_ci
+from sdagger_cli.report.names import display_name
+from sdagger_cli.report.read import Run
+from sdagger_cli.report.table import Table
+from sdagger_cli.runs.records import read_run_config
+
+OTHER_CLAIMS = {ALL_ITERATIONS_CLAIM: "better in all iterations",
+                WEAKNESS_CLAIM: "LS and HS the least weak classes",
+                TURN_SHARE_CLAIM: "queries in the turn classes",
+                STRESS_CLAIM: "the interactive methods off the road less (ours)"}
+"""The short words of the claims the last line groups."""
+
+
+def said(reading: Reading) -> str:
+    """'verdict (mean ± half)', or the verdict alone where there is no number."""
+    if not math.isfinite(reading.mean):
+        return reading.verdict
+    return f"{reading.verdict} ({fmt_ci(reading.mean, reading.half, 3)})"
+
+
+def regime(runs: dict[str, list[Run]], folder: str) -> str:
+    """The regime in words, from the first run's config.yaml: its D0 (noise-injected when
+    ``data.steering_noise`` or ``data.speed_noise`` is set, the paper's clean D0 otherwise),
+    its protocol version, preset and folder."""
+    first = next(run for found in runs.values() for run in found)
+    config = read_run_config(first.run_dir.config)
+    data = config.get("data", {})
+    noisy = any(data.get(key) for key in ("steering_noise", "speed_noise"))
+    d0 = "Noise-injected D0" if noisy else "The paper's clean D0"
+    return (f"{d0} (protocol {config.get('protocol_version', 1)}, "
+            f"`experiment={config.get('experiment', '?')}`, `{folder}/`)")
+
+
+def verdicts_block(runs: dict[str, list[Run]], folder: str,
+                   tables: Mapping[str, Table] | None = None) -> str:
+    """The block's body (module docstring): a heading line, then one line per group of
+    claims that the runs measure. ``tables`` is unused (the claims are re-read from the runs,
+    as the claims table reads them)."""
+    if not has_claims(runs):
+        return f"{regime(runs, folder)}: no claim is measured by these runs.\n"
+    readings = {claim: reading for claim, _, reading in claim_rows(runs)}
+    lines = [f"**{regime(runs, folder)}**:"]
+    tracks = sorted({t for run in runs.get("selective", []) for t in run.summary["test_mean_l2"]})
+    if tracks:
+        lines.append("- the paper's claim (Selective SafeDAgger below SafeDAgger): " + "; ".join(
+            f"{track} {said(readings[track_claim(track)])}" for track in tracks) + ";")
+    if PREMISE_CLAIM in readings:
+        lines.append(f"- the premise (DAgger beats BC): {said(readings[PREMISE_CLAIM])};")
+    gates = [gate for gate in GATED_ENSEMBLES if ensemble_claim(gate) in readings]
+    if gates:
+        lines.append("- the gate beyond five networks (below DAgger ×5): " + "; ".join(
+            f"{display_name(gate)} {said(readings[ensemble_claim(gate)])}" for gate in gates)
+            + ";")
+    others = [f"{words} {said(readings[claim])}" for claim, words in OTHER_CLAIMS.items()
+              if claim in readings]
+    if others:
+        lines.append("- the other claims: " + "; ".join(others) + ".")
+    lines[-1] = lines[-1].rstrip(";") + ("" if lines[-1].endswith(".") else ".")
+    return "\n".join(lines) + "\n"
