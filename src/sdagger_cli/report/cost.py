@@ -8,8 +8,9 @@ log line to their last, so two workers' overlap counts once, and runs made on di
 make it long), the sum of its jobs' minutes and
 its longest job. A run whose log says "resuming" was interrupted and its span holds the pause:
 its seed is marked, and the median span leaves it out. The host is each log's first line
-(``host: <CPU model>; torch ..., CPU capability ..., N thread(s)``, runs.loop), so a table
-never hides that two machines made one folder."""
+(``host: <CPU model> (AMX or no AMX); torch ..., CPU capability ..., N thread(s)``, runs.loop;
+logs older than the AMX note lack it), so a table never hides that two machines made one
+folder."""
 
 from __future__ import annotations
 
