@@ -82,3 +82,14 @@ def test_a_log_without_stamps_is_one_line_and_nothing_is_written(tree, monkeypat
     assert code == 2 and err.startswith("sdagger: error: ") and err.count("\n") == 1, err
     assert str(bad) in err and "time stamp" in err and "Traceback" not in err
     assert not (tree / "report").exists()
+
+
+def test_a_log_before_the_amx_note_is_the_same_host():
+    from sdagger_cli.report.cost import same_hosts
+
+    old = "AMD EPYC; torch 2.13.0+cpu, CPU capability AVX2, 1 thread(s)"
+    new = "AMD EPYC (no AMX); torch 2.13.0+cpu, CPU capability AVX2, 1 thread(s)"
+    other = "Intel Xeon (AMX); torch 2.13.0+cpu, CPU capability AVX512, 1 thread(s)"
+    assert same_hosts([old, new, old]) == [new]
+    assert same_hosts([old]) == [old]
+    assert same_hosts([new, other, old]) == [new, other]

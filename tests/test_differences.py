@@ -44,5 +44,8 @@ def test_both_pairs_are_panels_and_no_common_seed_is_none():
                                                    "Selective SafeDAgger − SafeDAgger (n=1)"]
     assert [y for ax in fig.axes for y in ax.get_lines()[0].get_ydata()] == pytest.approx(
         [-1.0, -0.2])
+    assert all(not ax.collections for ax in fig.axes)  # one seed: no interval, no band
     apart = {"dagger": runs["dagger"], "bc": [_claims_run("bc", 1, eval_l2=(1.0, 1.5))]}
     assert drawable_pairs(apart) == []
+    with pytest.raises(ValueError, match="no pair"):
+        paired_iterations_figure(apart)

@@ -103,11 +103,10 @@ def test_run_directory_layout(grid, algo):
     capability = torch.backends.cpu.get_cpu_capability()
     assert first[20:].startswith("host: ") and f"torch {torch.__version__}, CPU capability " \
         f"{capability}, {saved['train']['threads']} thread(s)" in first, first
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.is_file():  # Linux: the model says whether the CPU has AMX (bf16 in hardware)
-        amx = any(line.startswith("flags") and "amx_tile" in line.split()
-                  for line in cpuinfo.read_text().splitlines())
-        assert ("(AMX); torch" if amx else "(no AMX); torch") in first, first
+    from sdagger_cli.learning.precision import cpu_flags
+
+    if cpu_flags():  # x86 Linux: the model says whether the CPU has AMX
+        assert ("(AMX); torch" if "amx_tile" in cpu_flags() else "(no AMX); torch") in first
     rows = read_rows(run / "iterations.csv")
     assert list(rows[0]) == columns()
     assert [int(r["iteration"]) for r in rows] == list(range(N + 1))

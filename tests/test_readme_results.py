@@ -164,10 +164,12 @@ current protocol) and the noise-injected D0 (protocol 2's ten-seed study)."""
 
 
 def test_the_readme_states_both_regimes_verdicts_from_the_records(committed):
-    """Each regime's verdicts block is what report.verdicts makes from the committed records,
-    every claim of its committed claims table is there with its verdict, and the two blocks
-    are at most ten lines together (issue 40)."""
+    """Each regime's verdicts block is what report.verdicts makes from the committed records
+    (which words every claims-table row in its place: tests/test_verdicts.py), and the two
+    blocks are at most ten lines together (issue 40)."""
     import pandas as pd
+
+    from test_verdicts import readings
 
     blocks = readme_blocks(README, "verdicts")
     assert list(blocks) == list(VERDICT_FOLDERS)
@@ -178,10 +180,8 @@ def test_the_readme_states_both_regimes_verdicts_from_the_records(committed):
         assert body == verdicts_block(runs, folder), (
             f"stale: run `sdagger report {folder} --doc README.md`")
         claims = pd.read_csv(committed / folder / "report" / "claims_table.csv", dtype=str)
-        assert len(claims) >= 8
-        for verdict in claims["verdict"]:
-            assert verdict in body, (folder, verdict)
-        assert body.count("inconclusive at") + body.count("supported") >= len(claims)
+        said = [verdict for line in body.splitlines() for verdict, _, _ in readings(line)]
+        assert len(claims) >= 8 and sorted(said) == sorted(claims["verdict"])  # every claim
 
 
 def test_the_readme_algorithm_table_is_the_registry():

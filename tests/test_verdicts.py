@@ -67,7 +67,7 @@ def test_every_claim_of_the_table_is_in_its_group_with_its_verdict_and_interval(
     assert set(table) == {claim for claims in GROUPS.values() for claim in claims}
     block = verdicts_block(discover_runs(root, progress=False)[0], "smoke")
     heading, *bullets = block.splitlines()
-    assert heading == "**Noise-injected D0 (protocol 4, `experiment=default`, `smoke/`)**:"
+    assert heading == "**Noise-injected D0 (protocol 4, `smoke/`)**:"
     assert len(bullets) == len(GROUPS)
     assert all(bullet.startswith(opening) for bullet, opening in zip(bullets, GROUPS,
                                                                      strict=True)), bullets
@@ -97,6 +97,14 @@ def test_a_clean_d0_is_named_and_the_doc_block_is_rewritten(report, tmp_path, mo
     assert code == 0, err
     assert "verdicts block of clean rewritten" in out
     body = readme_blocks(doc.read_text(), "verdicts")["clean"]
-    assert body.startswith("**The paper's clean D0 (protocol 4, ")
+    assert body.startswith("**The paper's clean D0 (protocol 4, `clean/`)**:\n- the paper's")
     assert body == verdicts_block(discover_runs(clean, progress=False)[0], "clean")
     assert doc.read_text().endswith(f"{end_marker('clean', 'verdicts')}\nafter\n")
+    for other in clean.glob("*/seed_*/config.yaml"):  # BC's seeds clean, the others not
+        if other.parent.parent.name != "bc":
+            noisy = yaml.safe_load(other.read_text())
+            noisy["data"]["speed_noise"] = 3.0
+            other.write_text(yaml.safe_dump(noisy, sort_keys=False))
+    runs = discover_runs(clean, progress=False)[0]
+    assert verdicts_block(runs, "clean").startswith("**Mixed D0 (noise-injected and clean)")
+    assert verdicts_block({}, "none") == "No runs (`none/`): no claim is measured by these runs.\n"

@@ -22,7 +22,7 @@ from sdagger_cli.data.samples import Samples
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import action_scale
 from sdagger_cli.learning.model import MultiTaskNet
-from sdagger_cli.learning.precision import autocast, resolve_precision
+from sdagger_cli.learning.precision import autocast, cpu_flags, resolve_precision
 
 
 def resolve_device(name: str = "auto") -> torch.device:
@@ -41,20 +41,18 @@ def resolve_device(name: str = "auto") -> torch.device:
 
 def describe_host(device: torch.device) -> str:
     """The machine that computes a run's floats, as one line: CPU model and whether it has
-    AMX (from /proc/cpuinfo's flags, on Linux), torch build, torch's CPU kernel level and
-    thread count, and the CUDA device where one is used. Records compare
-    bit for bit only on one kind of CPU (docs/CHANGELOG.md, version 2), so each run logs it."""
+    AMX (precision.cpu_flags, where /proc/cpuinfo lists flags), torch build, torch's CPU
+    kernel level and thread count, and the CUDA device where one is used. Records compare bit
+    for bit only on one kind of CPU (docs/CHANGELOG.md, version 2), so each run logs it."""
     cpu = platform.processor() or platform.machine()
     try:
-        info = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:  # not Linux: the model only
-        info = []
-    cpu = next((line.split(":", 1)[1].strip() for line in info
-                if line.startswith("model name")), cpu)
-    flags = next((line.split(":", 1)[1].split() for line in info
-                  if line.startswith("flags")), None)
-    if flags is not None:  # AMX runs bf16 in hardware; without it bf16 is emulated (speed.md)
-        cpu += " (AMX)" if "amx_tile" in flags else " (no AMX)"
+        cpu = next((line.split(":", 1)[1].strip()
+                    for line in Path("/proc/cpuinfo").read_text().splitlines()
+                    if line.startswith("model name")), cpu)
+    except OSError:  # not Linux
+        pass
+    if cpu_flags():  # where /proc/cpuinfo lists x86 flags
+        cpu += " (AMX)" if "amx_tile" in cpu_flags() else " (no AMX)"
     line = (f"{cpu}; torch {torch.__version__}, CPU capability "
             f"{torch.backends.cpu.get_cpu_capability()}, {torch.get_num_threads()} thread(s)")
     if device.type == "cuda":

@@ -200,7 +200,8 @@ def _artifacts(runs: dict[str, list[Run]]) -> list[tuple[str, str, Callable | No
          *need(has_eval, convergence_figure, "no eval_mean_l2 values in any run")),
         ("paired_iterations", "figure",
          *need(bool(drawable_pairs(runs)), paired_iterations_figure,
-               "no seed with both dagger and bc, nor selective and safedagger")),
+               "no seed with a train-track eval l2 at iterations 1..N for both dagger and bc, "
+               "nor for both selective and safedagger")),
         ("detector_auroc", "figure",
          *need(has_detector(runs), detector_auroc_figure, "no detector_auroc in any run")),
         ("queries_per_class", "figure",

@@ -14,7 +14,8 @@ folder."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import re
+from collections.abc import Iterable, Mapping, Sequence
 from datetime import datetime
 
 import pandas as pd
@@ -76,11 +77,26 @@ def seed_costs(jobs: pd.DataFrame) -> pd.DataFrame:
                                        "resumed"]).set_index("seed")
 
 
+AMX_TAG = re.compile(r" \((?:no )?AMX\);")
+
+
+def same_hosts(hosts: Iterable[str]) -> list[str]:
+    """The distinct hosts, sorted; a log older than the AMX note names the same machine as
+    one with it, so the two are one host, named with the note."""
+    named: dict[str, str] = {}
+    for host in hosts:
+        key = AMX_TAG.sub(";", host)
+        if key not in named or AMX_TAG.search(host):
+            named[key] = host
+    return sorted(named.values())
+
+
 def cost_markdown(runs: Mapping[str, Sequence], folder: str) -> str:
     """cost.md: the hosts, the per-seed table, the medians, and each algorithm's job minutes
     (median, min, max over its seeds)."""
     jobs = job_costs(runs)
-    hosts = sorted({host or "unnamed (a log of before the host line)" for host in jobs["host"]})
+    hosts = same_hosts(host or "unnamed (a log of before the host line)"
+                       for host in jobs["host"])
     lines = [f"# What {folder} cost", "",
              f"From its records alone (`sdagger report {folder} --cost`): minutes throughout. "
              f"Host{'s' if len(hosts) > 1 else ''} (the logs' first line): "

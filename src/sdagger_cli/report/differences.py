@@ -34,9 +34,12 @@ def drawable_pairs(runs: dict[str, list[Run]]) -> list[tuple[str, str]]:
 
 
 def paired_iterations_figure(runs: dict[str, list[Run]]) -> Figure:
-    """One panel per drawable pair (:func:`drawable_pairs`): the per-iteration difference's
-    mean and 95% t-interval over the paired seeds (no band below two seeds)."""
+    """One panel per drawable pair (:func:`drawable_pairs`; ValueError when there is none):
+    the per-iteration difference's mean, with its 95% t-interval where two or more seeds
+    pair; the title gives the paired seeds (their range where iterations differ)."""
     pairs = drawable_pairs(runs)
+    if not pairs:
+        raise ValueError("no pair of PAIRS has a paired eval_mean_l2 at iterations 1..N")
     fig = Figure(figsize=(4.2 * len(pairs), 3.6), layout="constrained")
     for ax, (first, second) in zip(np.atleast_1d(fig.subplots(1, len(pairs))), pairs,
                                    strict=True):
@@ -44,10 +47,14 @@ def paired_iterations_figure(runs: dict[str, list[Run]]) -> Figure:
         xs = sorted(diffs)
         stats = [mean_ci(diffs[i]) for i in xs]
         means = np.array([m for m, _, _ in stats])
-        halves = np.array([h if math.isfinite(h) else 0.0 for _, h, _ in stats])
-        seeds = max(n for _, _, n in stats)
         ax.plot(xs, means, marker="o", ms=3, color="C0")
-        ax.fill_between(xs, means - halves, means + halves, color="C0", alpha=0.2, lw=0)
+        banded = [k for k, (_, h, _) in enumerate(stats) if math.isfinite(h)]
+        if banded:
+            halves = np.array([stats[k][1] for k in banded])
+            ax.fill_between([xs[k] for k in banded], means[banded] - halves,
+                            means[banded] + halves, color="C0", alpha=0.2, lw=0)
+        counts = sorted({n for _, _, n in stats})
+        seeds = str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
         ax.axhline(0.0, color="black", lw=0.8)
         ax.set_title(f"{display_name(first)} − {display_name(second)} (n={seeds})",
                      fontsize="medium")

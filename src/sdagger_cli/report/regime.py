@@ -91,8 +91,9 @@ def regime_markdown(rows: list[dict]) -> str:
 
 def regime_figure(cells: Mapping[str, Mapping[str, list[Run]]], bc_cell: str,
                   stem: Path) -> list[Path]:
-    """Per cell, DAgger - BC of the train-track eval l2 per iteration, mean and 95% band over
-    seeds; written as ``stem``.png and .pdf (report.build.save_figure)."""
+    """Per cell, DAgger - BC of the train-track eval l2 per iteration 1..N (claims.
+    iteration_differences; figures drawn before it also showed iteration 0), mean and 95%
+    band over seeds; written as ``stem``.png and .pdf (report.build.save_figure)."""
     from matplotlib.figure import Figure
 
     from sdagger_cli.report.build import save_figure

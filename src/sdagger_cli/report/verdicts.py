@@ -8,7 +8,11 @@ and words them:
 - the gates beyond five networks: each gated ensemble below DAgger ×5 (where the controls ran);
 - the other claims: all iterations, the weakness order, the query share, the stress suite.
 
-Each reading is its verdict, then the shown comparison's mean ± 95% half-width (3 decimals).
+Each reading is its verdict, then the claims table's shown comparison: its mean ± the
+half-width of its interval (95%; for a claim over m comparisons the one the claims table
+shows, at 1 - 5%/m), 3 decimals, in that comparison's unit (the claims table's "measured"
+column: l2 for the track claims and the premise, off-road events per km for the stress claim,
+a share or a weakness difference for the query and weakness claims).
 """
 
 from __future__ import annotations
@@ -50,16 +54,19 @@ def said(reading: Reading) -> str:
 
 
 def regime(runs: dict[str, list[Run]], folder: str) -> str:
-    """The regime in words, from the first run's config.yaml: its D0 (noise-injected when
-    ``data.steering_noise`` or ``data.speed_noise`` is set, the paper's clean D0 otherwise),
-    its protocol version, preset and folder."""
-    first = next(run for found in runs.values() for run in found)
-    config = read_run_config(first.run_dir.config)
-    data = config.get("data", {})
-    noisy = any(data.get(key) for key in ("steering_noise", "speed_noise"))
-    d0 = "Noise-injected D0" if noisy else "The paper's clean D0"
-    return (f"{d0} (protocol {config.get('protocol_version', 1)}, "
-            f"`experiment={config.get('experiment', '?')}`, `{folder}/`)")
+    """The regime in words, from the runs' config.yaml: their D0 (noise-injected where
+    ``data.steering_noise`` or ``data.speed_noise`` is set, the paper's clean D0 where
+    neither is; "mixed" if the runs differ), their protocol version (one per report,
+    report.read.check_alike) and folder. The preset's name is left out: a record keeps the
+    name it ran under, and ``experiment=paper`` was protocol 2's before it was protocol 4's."""
+    configs = [read_run_config(run.run_dir.config) for found in runs.values() for run in found]
+    if not configs:
+        return f"No runs (`{folder}/`)"
+    noisy = {any(config.get("data", {}).get(key) for key in ("steering_noise", "speed_noise"))
+             for config in configs}
+    d0 = {frozenset({True}): "Noise-injected D0", frozenset({False}): "The paper's clean D0"}.get(
+        frozenset(noisy), "Mixed D0 (noise-injected and clean)")
+    return f"{d0} (protocol {configs[0].get('protocol_version', 1)}, `{folder}/`)"
 
 
 def verdicts_block(runs: dict[str, list[Run]], folder: str,
@@ -67,7 +74,7 @@ def verdicts_block(runs: dict[str, list[Run]], folder: str,
     """The block's body (module docstring): a heading line, then one line per group of
     claims that the runs measure. ``tables`` is unused (the claims are re-read from the runs,
     as the claims table reads them)."""
-    if not has_claims(runs):
+    if not any(runs.values()) or not has_claims(runs):
         return f"{regime(runs, folder)}: no claim is measured by these runs.\n"
     readings = {claim: reading for claim, _, reading in claim_rows(runs)}
     lines = [f"**{regime(runs, folder)}**:"]
