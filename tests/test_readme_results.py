@@ -269,3 +269,30 @@ def test_readme_stress_table_is_the_reports(paper):
         assert table[label] == [report[track, t][1] for t in titles], label  # off-road / km
     assert table["all five, mean l2"] == [report["all", t][0] for t in titles]
 
+
+
+COMMITTED_STUDIES = ("regime_v4",)
+"""The studies of studies/ whose runs, table and figure are committed under results/."""
+
+
+@pytest.mark.parametrize("name", COMMITTED_STUDIES)
+def test_the_committed_study_regenerates_its_table_from_its_spec(committed, name, monkeypatch,
+                                                                 capsys):
+    """`sdagger study studies/<name>.yaml --results results` in a fresh clone: every job is
+    finished, so nothing runs, and the table it writes is byte-identical to the committed
+    one, beside a freshly drawn figure."""
+    from conftest import call_main
+    from sdagger_cli.tools.study import plan
+
+    shutil.copytree(ROOT / "studies", committed / "studies", dirs_exist_ok=True)
+    monkeypatch.chdir(committed)
+    spec, table = Path(f"studies/{name}.yaml"), Path("results") / name / "study.md"
+    jobs = plan(spec, Path("results")).jobs
+    assert all(job.run.finished for job in jobs), [job.run.path for job in jobs]
+    kept = table.read_bytes()
+    (table.parent / "study.png").unlink()
+    code, out, err = call_main(monkeypatch, capsys, "study", str(spec), "--results", "results")
+    assert code == 0, err
+    assert f"skipped {len(jobs)} finished job(s)" in out  # nothing ran
+    assert table.read_bytes() == kept, f"results/{name}/study.md is stale"
+    assert (table.parent / "study.png").is_file()
