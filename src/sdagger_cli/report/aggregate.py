@@ -25,7 +25,7 @@ from scipy import stats as scipy_stats
 
 from sdagger_cli.report.fmt import fmt_float
 from sdagger_cli.report.names import display_name
-from sdagger_cli.report.read import Run
+from sdagger_cli.report.read import Run, tested_tracks
 from sdagger_cli.report.stats import NAN, best
 from sdagger_cli.report.table import Table, frame
 
@@ -43,7 +43,7 @@ def track_scores(runs: list[Run], reference: list[Run] | None = None) -> dict[st
     """Per test track, the finite test l2 of every seed, in seed order; with ``reference``
     runs, each divided by the reference's score of the same seed and track (a seed or track
     the reference lacks, or where it scored 0, drops out)."""
-    tracks = sorted({t for run in runs for t in run.summary["test_mean_l2"]})
+    tracks = tested_tracks(runs)
     base = {run.seed: run.summary["test_mean_l2"] for run in reference or []}
     scores = {}
     for track in tracks:

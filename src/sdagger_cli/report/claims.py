@@ -66,7 +66,7 @@ from sdagger_cli.report.paired import (
     paired,
     paired_values,
 )
-from sdagger_cli.report.read import Run
+from sdagger_cli.report.read import Run, tested_tracks
 from sdagger_cli.report.stats import (
     NAN,
     holm,
@@ -157,7 +157,7 @@ def track_claims(selective: list[Run], safedagger: list[Run]) -> dict[str, Readi
     paper's family of the paired table, read by its rule (Holm over the tracks; report.paired),
     so both tables give one verdict. Null: the paired difference has mean zero on every
     track."""
-    tracks = sorted({t for run in selective for t in run.summary["test_mean_l2"]})
+    tracks = tested_tracks(selective)
     results = [paired(selective, safedagger, track) for track in tracks]
     readings = {}
     for track, result, (holm_p, words) in zip(tracks, results, family_verdicts(results),
@@ -370,7 +370,7 @@ def claim_rows(runs: dict[str, list[Run]]) -> list[tuple[str, str, Reading]]:
     rows: list[tuple[str, str, Reading | str]] = []
     none = "no SafeDAgger runs"
     if selective:
-        tracks = sorted({t for run in selective for t in run.summary["test_mean_l2"]})
+        tracks = tested_tracks(selective)
         readings = track_claims(selective, safedagger) if safedagger else {}
         for track in tracks:
             rows.append((track_claim(track),

@@ -27,23 +27,30 @@ PAIRS = (("dagger", "bc"), ("selective", "safedagger"))
 """(first, second): each panel shows first − second."""
 
 
+def paired_differences(runs: dict[str, list[Run]]
+                       ) -> dict[tuple[str, str], dict[int, list[float]]]:
+    """Per pair of :data:`PAIRS` with a paired value at some iteration 1..N, its per-iteration
+    differences (claims.iteration_differences)."""
+    found = {(first, second): iteration_differences(runs.get(first, []), runs.get(second, []))
+             for first, second in PAIRS}
+    return {pair: diffs for pair, diffs in found.items() if diffs}
+
+
 def drawable_pairs(runs: dict[str, list[Run]]) -> list[tuple[str, str]]:
-    """The pairs of :data:`PAIRS` with a paired value at some iteration 1..N."""
-    return [(first, second) for first, second in PAIRS
-            if iteration_differences(runs.get(first, []), runs.get(second, []))]
+    """The pairs the figure draws (:func:`paired_differences`)."""
+    return list(paired_differences(runs))
 
 
 def paired_iterations_figure(runs: dict[str, list[Run]]) -> Figure:
     """One panel per drawable pair (:func:`drawable_pairs`; ValueError when there is none):
     the per-iteration difference's mean, with its 95% t-interval where two or more seeds
     pair; the title gives the paired seeds (their range where iterations differ)."""
-    pairs = drawable_pairs(runs)
+    pairs = paired_differences(runs)
     if not pairs:
         raise ValueError("no pair of PAIRS has a paired eval_mean_l2 at iterations 1..N")
     fig = Figure(figsize=(4.2 * len(pairs), 3.6), layout="constrained")
-    for ax, (first, second) in zip(np.atleast_1d(fig.subplots(1, len(pairs))), pairs,
-                                   strict=True):
-        diffs = iteration_differences(runs[first], runs[second])
+    for ax, ((first, second), diffs) in zip(np.atleast_1d(fig.subplots(1, len(pairs))),
+                                            pairs.items(), strict=True):
         xs = sorted(diffs)
         stats = [mean_ci(diffs[i]) for i in xs]
         means = np.array([m for m, _, _ in stats])

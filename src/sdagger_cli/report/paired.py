@@ -33,7 +33,7 @@ from scipy import stats as scipy_stats
 
 from sdagger_cli.report.fmt import fmt_ci, fmt_float
 from sdagger_cli.report.names import display_name, is_control
-from sdagger_cli.report.read import Run
+from sdagger_cli.report.read import Run, tested_tracks
 from sdagger_cli.report.stats import (
     NAN,
     holm,
@@ -148,7 +148,7 @@ def within_families(rows: list[tuple[str, Paired]]) -> list[tuple[float, str]]:
 
 def paired_table(runs: dict[str, list[Run]]) -> Table:
     """Per test track and algorithm: Selective minus it, paired over seeds (module doc)."""
-    tracks = sorted({t for run in runs[REFERENCE] for t in run.summary["test_mean_l2"]})
+    tracks = tested_tracks(runs[REFERENCE])
     others = [algo for algo in runs if algo != REFERENCE]
     header = ["Track", "Algorithm", "paired seeds", f"{display_name(REFERENCE)} − it",
               "paired t p", "Holm p", "Wilcoxon p", "verdict"]

@@ -95,6 +95,12 @@ class Run:
         return float(values.sum(min_count=1))
 
 
+def tested_tracks(runs: Sequence[Run]) -> list[str]:
+    """The unseen test tracks any of ``runs`` was tested on (summary's ``test_mean_l2``),
+    sorted: the tracks a per-track table or claim reads."""
+    return sorted({track for run in runs for track in run.summary["test_mean_l2"]})
+
+
 def mean_over_seeds(runs: Sequence[Run], columns: Sequence[str]) -> pd.DataFrame:
     """Per iteration (index) the mean over the seeds that have a value of each column."""
     frames = [run.frame[list(columns)] for run in runs]

@@ -35,7 +35,7 @@ from sdagger_cli.report.claims import (
 )
 from sdagger_cli.report.fmt import fmt_ci
 from sdagger_cli.report.names import display_name
-from sdagger_cli.report.read import Run
+from sdagger_cli.report.read import Run, tested_tracks
 from sdagger_cli.report.table import Table
 from sdagger_cli.runs.records import read_run_config
 
@@ -77,21 +77,21 @@ def verdicts_block(runs: dict[str, list[Run]], folder: str,
     if not any(runs.values()) or not has_claims(runs):
         return f"{regime(runs, folder)}: no claim is measured by these runs.\n"
     readings = {claim: reading for claim, _, reading in claim_rows(runs)}
-    lines = [f"**{regime(runs, folder)}**:"]
-    tracks = sorted({t for run in runs.get("selective", []) for t in run.summary["test_mean_l2"]})
+    bullets = []
+    tracks = tested_tracks(runs.get("selective", []))
     if tracks:
-        lines.append("- the paper's claim (Selective SafeDAgger below SafeDAgger): " + "; ".join(
-            f"{track} {said(readings[track_claim(track)])}" for track in tracks) + ";")
+        bullets.append("the paper's claim (Selective SafeDAgger below SafeDAgger): " + "; ".join(
+            f"{track} {said(readings[track_claim(track)])}" for track in tracks))
     if PREMISE_CLAIM in readings:
-        lines.append(f"- the premise (DAgger beats BC): {said(readings[PREMISE_CLAIM])};")
+        bullets.append(f"the premise (DAgger beats BC): {said(readings[PREMISE_CLAIM])}")
     gates = [gate for gate in GATED_ENSEMBLES if ensemble_claim(gate) in readings]
     if gates:
-        lines.append("- the gate beyond five networks (below DAgger ×5): " + "; ".join(
-            f"{display_name(gate)} {said(readings[ensemble_claim(gate)])}" for gate in gates)
-            + ";")
+        bullets.append("the gate beyond five networks (below DAgger ×5): " + "; ".join(
+            f"{display_name(gate)} {said(readings[ensemble_claim(gate)])}" for gate in gates))
     others = [f"{words} {said(readings[claim])}" for claim, words in OTHER_CLAIMS.items()
               if claim in readings]
     if others:
-        lines.append("- the other claims: " + "; ".join(others) + ".")
-    lines[-1] = lines[-1].rstrip(";") + ("" if lines[-1].endswith(".") else ".")
+        bullets.append("the other claims: " + "; ".join(others))
+    lines = [f"**{regime(runs, folder)}**:"] + [
+        f"- {bullet}{'.' if k == len(bullets) - 1 else ';'}" for k, bullet in enumerate(bullets)]
     return "\n".join(lines) + "\n"
