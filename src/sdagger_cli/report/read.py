@@ -42,7 +42,8 @@ STRING_COLUMNS = tuple(c for c, (kind, _) in COLUMN_KINDS.items() if kind == "st
 
 @dataclass
 class Run:
-    """One finished run: its rows (by iteration), its summary, its directory.
+    """One finished run: its rows (by iteration), its summary, its directory and its
+    config.yaml as a mapping (empty where a test builds a run without one).
 
     ``frame`` is the rows as a DataFrame indexed by iteration: numbers as floats (NaN where
     undefined or absent from an older file), text columns as str ('' where absent).
@@ -51,6 +52,7 @@ class Run:
     run_dir: RunDir
     rows: list[IterationRow]
     summary: dict[str, Any]
+    config: dict[str, Any] = field(default_factory=dict, repr=False)
     frame: pd.DataFrame = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -151,8 +153,8 @@ def discover_runs(
         if absent:
             missing.append(f"{run_dir.name} (no {' or '.join(absent)})")
             continue
-        run, config = read_run(run_dir)
-        configs.append((run_dir, config))
+        run = read_run(run_dir)
+        configs.append((run_dir, run.config))
         runs.setdefault(run.algo, []).append(run)
     if not runs:
         raise UserInputError(
@@ -162,9 +164,9 @@ def discover_runs(
     return {algo: runs[algo] for algo in algo_order(runs)}, missing
 
 
-def read_run(run_dir: RunDir) -> tuple[Run, dict]:
+def read_run(run_dir: RunDir) -> Run:
     """One finished run, every file checked (rows, summary, config and evaluation states,
-    alone and against each other); also its config.yaml as a mapping."""
+    alone and against each other)."""
     rows = read_iterations(run_dir.iterations)
     summary = load_summary(run_dir.summary)
     config = read_run_config(run_dir.config)
@@ -181,7 +183,7 @@ def read_run(run_dir: RunDir) -> tuple[Run, dict]:
                     f"{path}: its unsafe states are a share {share}, but "
                     f"{run_dir.iterations} row {row.iteration} has eval_unsafe_share "
                     f"{row.eval_unsafe_share}")
-    return Run(run_dir, rows, report_view(summary)), config
+    return Run(run_dir, rows, report_view(summary), config)
 
 
 def check_alike(configs: list[tuple[RunDir, dict]]) -> None:

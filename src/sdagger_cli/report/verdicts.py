@@ -37,7 +37,6 @@ from sdagger_cli.report.fmt import fmt_ci
 from sdagger_cli.report.names import display_name
 from sdagger_cli.report.read import Run, tested_tracks
 from sdagger_cli.report.table import Table
-from sdagger_cli.runs.records import read_run_config
 
 OTHER_CLAIMS = {ALL_ITERATIONS_CLAIM: "better in all iterations",
                 WEAKNESS_CLAIM: "LS and HS the least weak classes",
@@ -54,12 +53,12 @@ def said(reading: Reading) -> str:
 
 
 def regime(runs: dict[str, list[Run]], folder: str) -> str:
-    """The regime in words, from the runs' config.yaml: their D0 (noise-injected where
+    """The regime in words, from the runs' configs (:attr:`Run.config`): their D0 (noise-injected where
     ``data.steering_noise`` or ``data.speed_noise`` is set, the paper's clean D0 where
     neither is; "mixed" if the runs differ), their protocol version (one per report,
     report.read.check_alike) and folder. The preset's name is left out: a record keeps the
     name it ran under, and ``experiment=paper`` was protocol 2's before it was protocol 4's."""
-    configs = [read_run_config(run.run_dir.config) for found in runs.values() for run in found]
+    configs = [run.config for found in runs.values() for run in found]
     if not configs:
         return f"No runs (`{folder}/`)"
     noisy = {any(config.get("data", {}).get(key) for key in ("steering_noise", "speed_noise"))
