@@ -21,7 +21,6 @@ from sdagger_cli.errors import UserInputError
 from sdagger_cli.progress import progress_bar
 from sdagger_cli.report.names import algo_order
 from sdagger_cli.runs.records import (
-    COLUMN_KINDS,
     SAME_CONFIG_IGNORES,
     IterationRow,
     check_run,
@@ -37,7 +36,6 @@ from sdagger_cli.runs.records import rows_frame as records_frame
 from sdagger_cli.runs.rundir import RunDir, find_runs
 
 NAN = float("nan")
-STRING_COLUMNS = tuple(c for c, (kind, _) in COLUMN_KINDS.items() if kind == "str")
 
 
 @dataclass
@@ -56,13 +54,8 @@ class Run:
     frame: pd.DataFrame = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        frame = records_frame(self.rows).set_index("iteration", drop=False)
-        text = [*STRING_COLUMNS, *(c for c in frame.columns if c not in STRING_COLUMNS
-                                   and not pd.api.types.is_numeric_dtype(frame[c]))]
-        numeric = [c for c in frame.columns if c not in text]
-        frame[numeric] = frame[numeric].astype(float)
-        for column in text:  # an algorithm's own text column (runs.records) among them
-            frame[column] = frame[column].fillna("").astype(object)
+        frame = records_frame(self.rows, missing_text="")
+        frame.index = pd.Index([row.iteration for row in self.rows], name="iteration")
         self.frame = frame
 
     @property

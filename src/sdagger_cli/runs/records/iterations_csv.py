@@ -145,14 +145,24 @@ def read_iterations(path: Path) -> list[IterationRow]:
     return rows
 
 
-def rows_frame(rows: list[IterationRow]):
-    """The rows as a pandas DataFrame, one column per CSV column, NaN where undefined."""
+def rows_frame(rows: list[IterationRow], missing_text: Any = math.nan):
+    """The rows as a pandas DataFrame, one column per CSV column: numbers (bools and ints too)
+    as floats, NaN where undefined; text columns (kind str, or an algorithm's own column that
+    holds a string) as objects, ``missing_text`` where undefined. Built column by column from
+    the values, in one construction (assigning ~100 converted columns to a frame took 10x as
+    long, and every report builds a frame per run)."""
+    import numpy as np
     import pandas as pd
 
     header = columns(rows)
-    frame = pd.DataFrame([row.flat() for row in rows], columns=header)
-    numeric = [c for c, (kind, _) in COLUMN_KINDS.items() if kind != "str"]
-    numeric += [c for c in header if c not in COLUMN_KINDS and all(
-        not isinstance(row.extra.get(c), str) for row in rows)]
-    frame[numeric] = frame[numeric].apply(pd.to_numeric, errors="coerce")
-    return frame
+    flat = [row.flat() for row in rows]
+    text = {c for c, (kind, _) in COLUMN_KINDS.items() if kind == "str"}
+    text |= {c for c in header if c not in COLUMN_KINDS and any(
+        isinstance(row.extra.get(c), str) for row in rows)}
+    data = {}
+    for column in header:
+        values = [row.get(column) for row in flat]
+        data[column] = (pd.Series([missing_text if v is None else v for v in values],
+                                  dtype=object)  # object: pandas would infer its str dtype
+                        if column in text else np.array(values, dtype=float))  # None: NaN
+    return pd.DataFrame(data, columns=header)

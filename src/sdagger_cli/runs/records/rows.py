@@ -268,7 +268,8 @@ class IterationRow:
 
     def value(self, column: str) -> Any:
         """One column's value by its CSV name (None where undefined or absent)."""
-        return self.flat().get(column)
+        plain = column in COLUMNS and "prefix" not in COLUMNS[column]  # a field's own name
+        return getattr(self, column) if plain else self.flat().get(column)
 
     @property
     def spent(self) -> int:
