@@ -249,3 +249,23 @@ def test_render_roi_is_the_crop_of_the_full_frame(rig, track, camera):
         pose = car_pose(track, s)
         np.testing.assert_array_equal(rig.render_roi(*pose, camera=camera),
                                       rig.roi(rig.render(*pose, camera=camera)))
+
+
+def test_the_rigs_of_a_track_share_one_read_only_texture_equal_to_a_fresh_painting(track):
+    """A process paints a track's texture once per resolution (camera.ground_texture): every
+    rig gets that one array, which no renderer may change, equal to the painting it stands for."""
+    from dataclasses import replace
+
+    from sdagger_cli.sim.camera import paint_ground_texture
+
+    camera = CFG.camera
+    first, second = CameraRig(track, camera), CameraRig(track, camera)
+    assert first.texture is second.texture and not first.texture.flags.writeable
+    texture, world_to_texture = paint_ground_texture(track, camera.texture_resolution_m)
+    np.testing.assert_array_equal(first.texture, texture)
+    np.testing.assert_array_equal(first.world_to_texture, world_to_texture)
+    coarser = replace(camera, texture_resolution_m=2 * camera.texture_resolution_m)
+    other = CameraRig(track, coarser)
+    assert other.texture is not first.texture
+    np.testing.assert_array_equal(
+        other.texture, paint_ground_texture(track, coarser.texture_resolution_m)[0])

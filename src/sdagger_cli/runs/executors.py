@@ -1,7 +1,7 @@
 """The executors of a grid's jobs (runs.jobs): ``local``, each job in its own child process
-(at most ``workers`` at once), needing nothing running; ``ray``, the same function as Ray
-tasks (``pip install 'sdagger[ray]'``). Either way a job whose process dies (SIGKILL, out of
-memory) is that job's failure alone.
+(at most ``workers`` at once, forked from a fork server), needing nothing running; ``ray``,
+the same function as Ray tasks (``pip install 'sdagger[ray]'``). Either way a job whose
+process dies (SIGKILL, out of memory) is that job's failure alone.
 
 Test hook (unset in normal use): ``SDAGGER_TEST_JOB_PIDS=<folder>`` makes each local job's
 process write ``<algo>.seed_<S>.pid`` (its PID) into that folder as it starts, so the tests
@@ -45,22 +45,26 @@ def _write_pid(job: Job) -> None:
         os.replace(staged, path)
 
 
-def _exit_with_parent(parent: int) -> None:
-    """A job's process ends when compare's does (even by SIGKILL): no orphan keeps writing."""
+def _exit_with_parent() -> None:
+    """A job's process ends when compare's does (even by SIGKILL): no orphan keeps writing.
+    Its parent is the fork server, which exits when compare does (compare's end of its pipe
+    closes), so the parent changes once compare is gone."""
+    parent = os.getppid()
+
     def watch() -> None:
-        while os.getppid() == parent:
+        while os.getppid() == parent and parent != 1:
             time.sleep(1.0)
         os._exit(1)
 
     threading.Thread(target=watch, daemon=True).start()
 
 
-def job_process(job: Job, parent: int, conn) -> None:
+def job_process(job: Job, conn) -> None:
     """The entry of a local job's own process: run the job, send back ("ok", summary),
     ("in_use", why) or ("error", why). SIGINT is ignored here (started so, and kept: a Ctrl-C
     reaches the whole process group), since compare itself stops its jobs, by SIGTERM."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _exit_with_parent(parent)
+    _exit_with_parent()
     _write_pid(job)
     try:
         message = ("ok", run_job(job))
@@ -125,12 +129,21 @@ def _stop_all(running: list[_Running], grace: float = 30.0) -> None:
         entry.conn.close()
 
 
+FORKSERVER_PRELOAD = ["sdagger_cli.runs.jobs", "sdagger_cli.runs.loop", "torch._dynamo",
+                      "scipy.stats"]
+"""What the fork server imports once, so that no job pays for it: the loop and everything it
+imports, and the two that a run imports late (torch.optim's constructor imports torch._dynamo;
+the detector's AUROC, scipy.stats)."""
+
+
 def run_local(jobs: list[Job], workers: int, bar, outcome: Outcome) -> None:
-    """Each job in its own process ('spawn'), at most ``workers`` at once, started in the
-    planned order. A process that dies fails its job alone (named with the signal that killed
-    it); the others run on. SIGTERM or SIGINT stops every running job and raises
-    :class:`CompareStopped`."""
-    context = get_context("spawn")
+    """Each job in its own process, at most ``workers`` at once, started in the planned order:
+    forked from a fork server ('forkserver') that has imported :data:`FORKSERVER_PRELOAD` and
+    run nothing, so that each job starts as a fresh process would but for the imports. A
+    process that dies fails its job alone (named with the signal that killed it); the others
+    run on. SIGTERM or SIGINT stops every running job and raises :class:`CompareStopped`."""
+    context = get_context("forkserver")
+    context.set_forkserver_preload(FORKSERVER_PRELOAD)
     queue = list(jobs)
     running: list[_Running] = []
     try:
@@ -139,7 +152,7 @@ def run_local(jobs: list[Job], workers: int, bar, outcome: Outcome) -> None:
                 while queue and len(running) < max(workers, 1):
                     job = queue.pop(0)
                     reader, writer = context.Pipe(duplex=False)
-                    process = context.Process(target=job_process, args=(job, os.getpid(), writer),
+                    process = context.Process(target=job_process, args=(job, writer),
                                               name=f"sdagger {job.name}", daemon=True)
                     running.append(_Running(job, process, reader))
                     with sigint_ignored():  # inherited: a Ctrl-C to the process group

@@ -10,6 +10,7 @@ The left and right cameras of the paper's three-camera set-up are the same camer
 from __future__ import annotations
 
 import math
+import weakref
 import zlib
 
 import cv2
@@ -87,13 +88,30 @@ def paint_ground_texture(track: Track, resolution_m: float) -> tuple[np.ndarray,
     return texture, world_to_texture
 
 
+_TEXTURES: weakref.WeakKeyDictionary[Track, dict[float, tuple[np.ndarray, np.ndarray]]] = (
+    weakref.WeakKeyDictionary())
+"""Track -> resolution -> its painted texture (read-only), so that the rigs of one process share
+it: a run builds a rig per environment, and painting took about 0.3 s a rig."""
+
+
+def ground_texture(track: Track, resolution_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`paint_ground_texture`, painted once per track and resolution in a process."""
+    painted = _TEXTURES.setdefault(track, {})
+    if resolution_m not in painted:
+        texture, world_to_texture = paint_ground_texture(track, resolution_m)
+        texture.setflags(write=False)
+        world_to_texture.setflags(write=False)
+        painted[resolution_m] = texture, world_to_texture
+    return painted[resolution_m]
+
+
 class CameraRig:
     """Renders frames from a car pose; one ground texture per track, shared by all cameras."""
 
     def __init__(self, track: Track, cfg: CameraConfig):
         self.track = track
         self.cfg = cfg
-        self.texture, self.world_to_texture = paint_ground_texture(track, cfg.texture_resolution_m)
+        self.texture, self.world_to_texture = ground_texture(track, cfg.texture_resolution_m)
         self.focal = (cfg.width / 2) / math.tan(math.radians(cfg.hfov_deg) / 2)
         self.cx = (cfg.width - 1) / 2
         self.cy = (cfg.height - 1) / 2
