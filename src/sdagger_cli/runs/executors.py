@@ -15,7 +15,7 @@ import signal
 import threading
 import time
 from dataclasses import dataclass
-from multiprocessing import get_context
+from multiprocessing import get_all_start_methods, get_context
 from multiprocessing.connection import wait
 from pathlib import Path
 
@@ -142,8 +142,11 @@ def run_local(jobs: list[Job], workers: int, bar, outcome: Outcome) -> None:
     run nothing, so that each job starts as a fresh process would but for the imports. A
     process that dies fails its job alone (named with the signal that killed it); the others
     run on. SIGTERM or SIGINT stops every running job and raises :class:`CompareStopped`."""
-    context = get_context("forkserver")
-    context.set_forkserver_preload(FORKSERVER_PRELOAD)
+    if "forkserver" in get_all_start_methods():
+        context = get_context("forkserver")
+        context.set_forkserver_preload(FORKSERVER_PRELOAD)
+    else:  # Windows: no fork, so each job is spawned and imports for itself
+        context = get_context("spawn")
     queue = list(jobs)
     running: list[_Running] = []
     try:
