@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from sdagger_cli.runs.executors import PIDS_ENV
+from sdagger_cli.runs.executors import FORKSERVER_PRELOAD, PIDS_ENV, job_context
 from sdagger_cli.runs.grid import compare, plan
 from sdagger_cli.runs.jobs import JobsFailed
 from sdagger_cli.runs.rundir import RunDir
@@ -181,3 +181,25 @@ def test_a_sigkilled_compare_takes_its_workers_with_it(smoke_grid, tmp_path):
         wait_for(lambda: not any(alive(pid) for pid in workers), "the orphaned workers to end")
     finally:
         kill_leftovers(pids)
+
+
+def _send_imported(names, conn) -> None:
+    """A job process's view: which of ``names`` were imported before it ran anything."""
+    conn.send([name for name in names if name in sys.modules])
+    conn.close()
+
+
+def test_a_local_job_starts_with_the_fork_servers_imports_done():
+    """Each local job is forked from a server that has imported FORKSERVER_PRELOAD, so no job
+    imports the loop, torch._dynamo or scipy.stats itself (multiprocessing skips a preload
+    name that fails to import without a word: a renamed module would show here)."""
+    context = job_context()
+    if context.get_start_method() != "forkserver":
+        pytest.skip("no fork server on this platform: each job is spawned")
+    reader, writer = context.Pipe(duplex=False)
+    process = context.Process(target=_send_imported, args=(FORKSERVER_PRELOAD, writer))
+    process.start()
+    writer.close()
+    assert reader.recv() == FORKSERVER_PRELOAD
+    process.join()
+    assert process.exitcode == 0

@@ -136,17 +136,23 @@ imports, and the two that a run imports late (torch.optim's constructor imports 
 the detector's AUROC, scipy.stats)."""
 
 
+def job_context():
+    """The multiprocessing context of local jobs: a fork server ('forkserver') that imports
+    :data:`FORKSERVER_PRELOAD` and runs nothing, so that each job starts as a fresh process
+    would but for the imports; 'spawn' where the platform has no fork server (Windows)."""
+    if "forkserver" not in get_all_start_methods():
+        return get_context("spawn")
+    context = get_context("forkserver")
+    context.set_forkserver_preload(FORKSERVER_PRELOAD)
+    return context
+
+
 def run_local(jobs: list[Job], workers: int, bar, outcome: Outcome) -> None:
-    """Each job in its own process, at most ``workers`` at once, started in the planned order:
-    forked from a fork server ('forkserver') that has imported :data:`FORKSERVER_PRELOAD` and
-    run nothing, so that each job starts as a fresh process would but for the imports. A
-    process that dies fails its job alone (named with the signal that killed it); the others
-    run on. SIGTERM or SIGINT stops every running job and raises :class:`CompareStopped`."""
-    if "forkserver" in get_all_start_methods():
-        context = get_context("forkserver")
-        context.set_forkserver_preload(FORKSERVER_PRELOAD)
-    else:  # Windows: no fork, so each job is spawned and imports for itself
-        context = get_context("spawn")
+    """Each job in its own process (:func:`job_context`), at most ``workers`` at once, started
+    in the planned order. A process that dies fails its job alone (named with the signal that
+    killed it); the others run on. SIGTERM or SIGINT stops every running job and raises
+    :class:`CompareStopped`."""
+    context = job_context()
     queue = list(jobs)
     running: list[_Running] = []
     try:
