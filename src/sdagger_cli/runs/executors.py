@@ -59,11 +59,16 @@ def _exit_with_parent() -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-def job_process(job: Job, conn) -> None:
+def job_process(job: Job, conn, environ: dict[str, str], cwd: str) -> None:
     """The entry of a local job's own process: run the job, send back ("ok", summary),
     ("in_use", why) or ("error", why). SIGINT is ignored here (started so, and kept: a Ctrl-C
-    reaches the whole process group), since compare itself stops its jobs, by SIGTERM."""
+    reaches the whole process group), since compare itself stops its jobs, by SIGTERM. The
+    job takes compare's environment and working directory as they are when it starts (a fork
+    server keeps its own, from when it started)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.environ.clear()
+    os.environ.update(environ)
+    os.chdir(cwd)
     _exit_with_parent()
     _write_pid(job)
     try:
@@ -161,7 +166,8 @@ def run_local(jobs: list[Job], workers: int, bar, outcome: Outcome) -> None:
                 while queue and len(running) < max(workers, 1):
                     job = queue.pop(0)
                     reader, writer = context.Pipe(duplex=False)
-                    process = context.Process(target=job_process, args=(job, writer),
+                    process = context.Process(target=job_process,
+                                              args=(job, writer, dict(os.environ), os.getcwd()),
                                               name=f"sdagger {job.name}", daemon=True)
                     running.append(_Running(job, process, reader))
                     with sigint_ignored():  # inherited: a Ctrl-C to the process group
