@@ -136,7 +136,6 @@ def discover_runs(
     candidates.sort(key=lambda run: (order.index(run.algo), run.seed))
     runs: dict[str, list[Run]] = {}
     missing: list[str] = []
-    configs: list[tuple[RunDir, dict]] = []
     for run_dir in progress_bar(candidates, desc="reading runs", unit="run", disable=not progress):
         if not run_dir.finished:
             missing.append(f"{run_dir.name} (no {run_dir.done.name}: unfinished run)")
@@ -147,13 +146,12 @@ def discover_runs(
             missing.append(f"{run_dir.name} (no {' or '.join(absent)})")
             continue
         run = read_run(run_dir)
-        configs.append((run_dir, run.config))
         runs.setdefault(run.algo, []).append(run)
     if not runs:
         raise UserInputError(
             f"no complete runs in {results_dir}: missing " + "; ".join(missing)
         )
-    check_alike(configs)
+    check_alike([run for found in runs.values() for run in found])
     return {algo: runs[algo] for algo in algo_order(runs)}, missing
 
 
@@ -179,24 +177,26 @@ def read_run(run_dir: RunDir) -> Run:
     return Run(run_dir, rows, report_view(summary), config)
 
 
-def check_alike(configs: list[tuple[RunDir, dict]]) -> None:
+def check_alike(runs: list[Run]) -> None:
     """Runs that one report may hold: all of one ``protocol_version`` (a config.yaml without
     it is version 1), and the seeds of each algorithm of one config, but for the keys that
     differ by seed (records.PER_SEED_KEYS). One line naming the two config files and the keys
     otherwise."""
-    if not configs:
+    if not runs:
         return
-    first, first_config = configs[0]
-    version = first_config.get("protocol_version", 1)
-    for run_dir, config in configs[1:]:
-        if config.get("protocol_version", 1) != version:
+    first = runs[0]
+    version = first.config.get("protocol_version", 1)
+    for run in runs[1:]:
+        if run.config.get("protocol_version", 1) != version:
             raise UserInputError(
-                f"{run_dir.config}: protocol_version {config.get('protocol_version', 1)}, "
-                f"but {first.config} has {version}: one report never mixes protocol versions "
-                "(report each version's runs from their own folder)")
+                f"{run.run_dir.config}: protocol_version "
+                f"{run.config.get('protocol_version', 1)}, but {first.run_dir.config} has "
+                f"{version}: one report never mixes protocol versions (report each version's "
+                "runs from their own folder)")
     by_algo: dict[str, tuple[RunDir, dict]] = {}
-    for run_dir, config in configs:
-        flat = recorded_config(config, str(run_dir.config))
+    for run in runs:
+        run_dir = run.run_dir
+        flat = recorded_config(run.config, str(run_dir.config))
         if run_dir.algo not in by_algo:
             by_algo[run_dir.algo] = (run_dir, flat)
             continue
