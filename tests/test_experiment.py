@@ -686,6 +686,33 @@ def test_a_second_compare_skips_the_jobs_another_holds_and_says_so(grid, tmp_pat
     assert not RunDir.of(results, "dagger", 0).path.exists()
 
 
+def test_compare_plan_lists_each_algorithms_seeds_by_state_and_writes_nothing(
+        grid, tmp_path, monkeypatch, capsys):
+    """`compare --plan`: per algorithm its finished seeds, those another process holds and
+    those left to run, as the same compare would find them; nothing is run or written."""
+    from conftest import call_main
+
+    base = tmp_path / "results"
+    copy_shared(grid, base / "smoke")
+    shutil.copytree(RunDir.of(grid, "bc", 0).path, RunDir.of(base / "smoke", "bc", 0).path)
+    plan = ["compare", "--plan", "--algos", "bc,dagger", "--seeds", "3", *SMOKE]
+    def tree() -> list:
+        return sorted((str(p), p.stat().st_mtime_ns) for p in base.rglob("*"))
+
+    with RunDir.of(base / "smoke", "dagger", 1).exclusive():
+        before = tree()
+        code, out, err = call_main(monkeypatch, capsys, *plan, "--results", str(base))
+        assert tree() == before
+    assert (code, err) == (0, "")
+    header, *per_algo = out.splitlines()
+    assert header == f"compare: 6 job(s) in {base / 'smoke'}, 1 finished"
+    assert sorted(per_algo) == ["  bc: finished 0; to run 1-2",
+                                "  dagger: running 1; to run 0, 2"]
+    fresh = tmp_path / "fresh"
+    code, out, _ = call_main(monkeypatch, capsys, *plan, "--results", str(fresh))
+    assert code == 0 and "6 job(s)" in out and not fresh.exists()
+
+
 @pytest.mark.parametrize("kwargs, message", [
     ({"algos": ["bc", "nope"]}, "unknown algorithm 'nope'"),
     ({"seeds": 0}, "--seeds"),

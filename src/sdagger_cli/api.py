@@ -114,6 +114,25 @@ class Grid:
 
         return run(self.jobs, self.executor, address, self.workers, progress, log)
 
+    def lines(self) -> list[str]:
+        """The plan in words (``sdagger compare --plan``): the folder, then per algorithm,
+        the costliest first, its seeds finished, running in another process (skipped, as
+        :func:`sdagger_cli.runs.grid.run_grid` skips them) and left to run."""
+        from sdagger_cli.report.fmt import seed_ranges
+
+        def state(job: Job) -> str:
+            return "finished" if job.run.finished else "running" if job.run.running else "to run"
+
+        states = [(job, state(job)) for job in self.jobs]
+        finished = sum(word == "finished" for _, word in states)
+        out = [f"compare: {len(self.jobs)} job(s) in {self.folder}, {finished} finished"]
+        for algo in dict.fromkeys(job.algo for job in self.jobs):
+            parts = [f"{word} {seed_ranges(seeds)}" for word in ("finished", "running", "to run")
+                     if (seeds := sorted(job.seed for job, w in states
+                                         if job.algo == algo and w == word))]
+            out.append(f"  {algo}: " + "; ".join(parts))
+        return out
+
 
 def plan_grid(algos: Sequence[str] | None = None, seeds: int = 1, overrides: Sequence[str] = (),
               results: str | Path = RESULTS, executor: str = "local",

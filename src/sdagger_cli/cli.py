@@ -56,6 +56,8 @@ Executor = Annotated[str, typer.Option("--executor", help="local or ray.")]
 Address = Annotated[str | None, typer.Option("--address", help="Ray cluster address.")]
 Workers = Annotated[int, typer.Option("--workers", min=1, max=MAX_WORKERS)]
 Results = Annotated[Path | None, typer.Option("--results", help="Base folder (results/).")]
+PlanOnly = Annotated[bool, typer.Option(
+    "--plan", help="List the jobs and which are finished; run nothing, write nothing.")]
 Overrides = Annotated[
     list[str] | None, typer.Argument(help="Hydra overrides, key=value (e.g. expert.v_cruise=12).")
 ]
@@ -292,6 +294,7 @@ def compare(
     address: Address = None,
     workers: Workers = 2,
     results: Results = None,
+    plan_only: PlanOnly = False,
     overrides: Overrides = None,
 ) -> None:
     """Run the grid of algorithms x seeds as independent jobs; finished jobs are skipped."""
@@ -300,6 +303,9 @@ def compare(
     names = [a.strip() for a in algos.split(",") if a.strip()]
     grid = plan_grid(None if names == [ALL_ALGOS] else names, seeds, overrides or [],
                      results or Path("results"), executor, workers)
+    if plan_only:
+        print("\n".join(escaped(line) for line in grid.lines()))
+        return
     make_results(results_base(results))  # last: no other mistake hides behind it
     grid.run(address)
     print(f"results: {escaped(grid.folder)}  (next: sdagger report {escaped(grid.folder)})")
@@ -312,8 +318,7 @@ def study(
     address: Address = None,
     workers: Workers = 2,
     results: Results = None,
-    plan_only: Annotated[bool, typer.Option(
-        "--plan", help="List the study's jobs and what is finished; write nothing.")] = False,
+    plan_only: PlanOnly = False,
 ) -> None:
     """Run a declared sweep (settings x algorithms x seeds) and write its table and figure."""
     from sdagger_cli.tools.study import plan, run

@@ -35,3 +35,15 @@ def fmt_ci_n(mean: float, half: float, n: int, digits: int) -> str:
     """``mean ± half (n=6)``: :func:`fmt_ci` with its number of seeds; '' for NaN."""
     text = fmt_ci(mean, half, digits)
     return f"{text} (n={n})" if text else ""
+
+
+def seed_ranges(seeds: list[int]) -> str:
+    """Sorted seeds in words: [0, 1, 2, 4] -> '0-2, 4'."""
+    parts, start = [], None
+    for i, seed in enumerate(seeds):
+        if start is None:
+            start = seed
+        if i + 1 == len(seeds) or seeds[i + 1] != seed + 1:
+            parts.append(str(start) if start == seed else f"{start}-{seed}")
+            start = None
+    return ", ".join(parts)

@@ -28,6 +28,7 @@ from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write_text, read_bounded
 from sdagger_cli.report.aggregate import aggregate_table
 from sdagger_cli.report.claims import claims_table, has_claims
+from sdagger_cli.report.fmt import seed_ranges
 from sdagger_cli.report.names import display_name
 from sdagger_cli.report.paired import beyond_table, has_beyond, paired_table
 from sdagger_cli.report.read import Run
@@ -53,18 +54,6 @@ def end_marker(folder: str, kind: str = "results") -> str:
     return f"<!-- end {kind} {folder} -->"
 
 
-def _seed_ranges(seeds: list[int]) -> str:
-    """[0, 1, 2, 4] -> '0-2, 4'."""
-    parts, start = [], None
-    for i, seed in enumerate(seeds):
-        if start is None:
-            start = seed
-        if i + 1 == len(seeds) or seeds[i + 1] != seed + 1:
-            parts.append(str(start) if start == seed else f"{start}-{seed}")
-            start = None
-    return ", ".join(parts)
-
-
 def _details(summary: str, body: str) -> list[str]:
     return ["<details><summary>" + summary + "</summary>", "", body, "</details>", ""]
 
@@ -83,7 +72,7 @@ def results_block(runs: dict[str, list[Run]], folder: str,
             built[name] = builder(runs)
         return built[name].pipe_table()
 
-    seeds = "; ".join(f"{display_name(a)} {_seed_ranges([r.seed for r in rs])} ({len(rs)})"
+    seeds = "; ".join(f"{display_name(a)} {seed_ranges([r.seed for r in rs])} ({len(rs)})"
                       for a, rs in runs.items())
     lines = [f"Seeds per algorithm (`{folder}/`): {seeds}.", "",
              "**Test-track mean l2** (`test_tracks_table`: mean ± half-width of the 95% "
