@@ -696,6 +696,7 @@ def test_compare_plan_lists_each_algorithms_seeds_by_state_and_writes_nothing(
     copy_shared(grid, base / "smoke")
     shutil.copytree(RunDir.of(grid, "bc", 0).path, RunDir.of(base / "smoke", "bc", 0).path)
     plan = ["compare", "--plan", "--algos", "bc,dagger", "--seeds", "3", *SMOKE]
+
     def tree() -> list:
         return sorted((str(p), p.stat().st_mtime_ns) for p in base.rglob("*"))
 

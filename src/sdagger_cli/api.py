@@ -123,14 +123,15 @@ class Grid:
         def state(job: Job) -> str:
             return "finished" if job.run.finished else "running" if job.run.running else "to run"
 
-        states = [(job, state(job)) for job in self.jobs]
-        finished = sum(word == "finished" for _, word in states)
+        seeds: dict[str, dict[str, list[int]]] = {}  # algo -> state -> seeds, in plan order
+        for job in self.jobs:
+            seeds.setdefault(job.algo, {}).setdefault(state(job), []).append(job.seed)
+        finished = sum(len(by_state.get("finished", [])) for by_state in seeds.values())
         out = [f"compare: {len(self.jobs)} job(s) in {self.folder}, {finished} finished"]
-        for algo in dict.fromkeys(job.algo for job in self.jobs):
-            parts = [f"{word} {seed_ranges(seeds)}" for word in ("finished", "running", "to run")
-                     if (seeds := sorted(job.seed for job, w in states
-                                         if job.algo == algo and w == word))]
-            out.append(f"  {algo}: " + "; ".join(parts))
+        for algo, by_state in seeds.items():
+            out.append(f"  {algo}: " + "; ".join(
+                f"{word} {seed_ranges(sorted(by_state[word]))}"
+                for word in ("finished", "running", "to run") if word in by_state))
         return out
 
 
