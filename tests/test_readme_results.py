@@ -20,6 +20,7 @@ from sdagger_cli.config.schema import PROTOCOL_VERSION
 from sdagger_cli.report.build import FIGURES, TABLE_SUFFIXES, TABLES, write_report
 from sdagger_cli.report.read import discover_runs
 from sdagger_cli.report.readme import headline_block, readme_blocks, results_block
+from sdagger_cli.report.selection import has_selections
 from sdagger_cli.report.stress import stress_table
 from sdagger_cli.report.verdicts import verdicts_block
 
@@ -209,11 +210,13 @@ def test_the_committed_records_regenerate_the_committed_report(committed, folder
     result = write_report(fresh, progress=False, tables_only=True)
     assert result.complete, result.missing
     five_only = set(result.runs) == set(FIVE)
-    assert [item.split(" ")[0] for item in result.skipped] == (  # the five have no gate columns
-        ["beyond_table", "gates_table"] if five_only else [])
+    # the five have no gate columns; records made before protocol 3 have no selections
+    skipped = [t for t in TABLES if (five_only and t in ("beyond_table", "gates_table"))
+               or (t == "selection_table" and not has_selections(result.reported))]
+    assert [item.split(" ")[0] for item in result.skipped] == skipped
     assert result.not_redrawn == list(FIGURES)
     assert not (committed / folder / "report" / "beyond_table.md").exists() or not five_only
-    for name in (t for t in TABLES if not (five_only and t in ("beyond_table", "gates_table"))):
+    for name in (t for t in TABLES if t not in skipped):
         for suffix in TABLE_SUFFIXES:
             made = (fresh / "report" / name).with_suffix(suffix).read_bytes()
             kept = (committed / folder / "report" / name).with_suffix(suffix).read_bytes()

@@ -10,7 +10,9 @@ import pandas as pd
 import pytest
 
 from sdagger_cli.report import regime
+from sdagger_cli.report.paired import selected_mean
 from sdagger_cli.report.read import Run
+from sdagger_cli.report.selection import selection_table
 from sdagger_cli.runs.records import IterationRow
 from sdagger_cli.runs.rundir import RunDir
 
@@ -70,5 +72,21 @@ def test_a_record_without_selections_has_no_value(tmp_path):
     """A protocol-2 record tested one pi_i: it gives no number under any rule."""
     run = Run(RunDir(tmp_path / "bc" / "seed_0"), [IterationRow(iteration=0)],
               {"seed": 0, "test_mean_l2": {"test1": 1.0}})
-    assert all(math.isnan(regime.selected_mean(rule, "mean_l2")(run)) for rule in regime.RULES)
+    assert all(math.isnan(selected_mean(rule, "mean_l2")(run)) for rule in regime.RULES)
     assert isinstance(run.frame, pd.DataFrame)
+
+
+def test_the_selection_table_leaves_out_and_names_the_runs_without_selections(tmp_path):
+    """A run made before protocol 3 (no ``selections``) has no row and no CSV row, and the
+    note names it; the runs with selections keep theirs, their mean over only themselves."""
+    with_rules = [_run(tmp_path, "bc", seed, {r: [1.0 + seed, 2.0, 3.0] for r in regime.RULES},
+                       0.5, [1.0]) for seed in (0, 2)]
+    old = Run(RunDir(tmp_path / "bc" / "seed_1"), [], {"seed": 1})
+    older = Run(RunDir(tmp_path / "dagger" / "seed_0"), [], {"seed": 0})
+    table = selection_table({"bc": [with_rules[0], old, with_rules[1]], "dagger": [older]})
+    assert list(table.shown["seed"]) == ["0", "2", "mean (n=2)"]
+    assert list(table.shown["last"]) == ["2.000 (π0)", "2.667 (π0)", "2.333 ± 4.235"]
+    assert sorted(set(zip(table.data["algo"], table.data["seed"], strict=True))) == [
+        ("bc", 0), ("bc", 2)]
+    assert table.notes[-1] == ("Left out, made before protocol 3 and so without selections: "
+                               "BC seeds 1; DAgger seeds 0.")

@@ -56,8 +56,8 @@ NEW_FIELDS = ("queries_true", "rollout_steps", "rollout_offroad_events", "datase
 CAPPED = {("ensembledagger", 1): (1, 3)}
 """Iterations that end on the step cap, with 5 queries short of QUERIES."""
 TABLES = ("query_table", "weakness_table", "test_tracks_table", "aggregate_table",
-          "paired_table", "beyond_table", "claims_table", "iterations_table",
-          "summary_table", "stress_table")
+          "paired_table", "beyond_table", "claims_table", "selection_table",
+          "iterations_table", "summary_table", "stress_table")
 FIGURES = ("per_class_l2", "convergence", "paired_iterations", "detector_auroc",
            "queries_per_class", "unsafe_map", "closed_loop", "stress")
 STATES = 40
@@ -396,6 +396,30 @@ def test_partial_results_report_the_rest_and_name_what_is_missing(tmp_path):
     assert "dagger/seed_1 (no DONE" in index and "ensembledagger/seed_1 (not run)" in index
 
 
+def test_the_selection_table_is_each_seeds_pick_under_each_rule(report):
+    """Each CSV row is its run's summary: the pi_i the rule chose and its test-track l2, the
+    mean of the summary's per-track l2 of that pi_i; each algorithm's mean row (md) is the
+    mean over its seeds, and the tex names pi_i as LaTeX does."""
+    root, truth, _ = report
+    rows = read_csv(root / "report" / "selection_table.csv")
+    assert sorted((r["algo"], int(r["seed"]), r["rule"]) for r in rows) == sorted(
+        (a, s, rule) for a, s in truth for rule in ("validation", "closed_loop", "last"))
+    for row in rows:
+        entry = truth[row["algo"], int(row["seed"])]["summary"]["selections"][row["rule"]]
+        assert int(row["iteration"]) == entry["iteration"]
+        assert float(row["test_l2"]) == pytest.approx(
+            np.mean(list(entry["test_mean_l2"].values())), abs=5e-5)
+    header, shown = md_table(root / "report" / "selection_table.md")
+    for algo, title in titles().items():
+        l2 = [np.mean(list(truth[algo, s]["summary"]["selections"]["last"]["test_mean_l2"]
+                           .values())) for s in SEEDS]
+        mean_row = next(r for r in shown if r[0] == title and r[1].startswith("mean"))
+        assert mean_row[1] == f"mean (n={len(SEEDS)})"
+        assert mean_row[header.index("last")] == (
+            f"{np.mean(l2):.3f} ± {mean_ci(l2)[1]:.3f}")
+    assert "$\\pi_{" in (root / "report" / "selection_table.tex").read_text()
+
+
 def test_tables_needing_an_absent_algorithm_are_skipped(tmp_path):
     root = tmp_path / "noselective"
     make_tree(root, ("selective", "safedagger", "dagger", "bc"))
@@ -696,6 +720,7 @@ def test_runs_without_the_new_columns_or_states_still_report(tmp_path):
         drop_fields(run.iterations, NEW_FIELDS)
         summary = json.loads(run.summary.read_text())
         del summary["stress"]  # written before the stress suite, by a config without it
+        del summary["select"], summary["selections"]  # and before protocol 3's rules
         run.summary.write_text(json.dumps(summary))
         config = yaml.safe_load(run.config.read_text())
         del config["loop"]["stress_tracks"]
@@ -704,7 +729,8 @@ def test_runs_without_the_new_columns_or_states_still_report(tmp_path):
             run.eval_states(iteration).unlink(missing_ok=True)
     result = write_report(root, progress=False)
     assert [item.split(" ")[0] for item in result.skipped] == [
-        "beyond_table", "gates_table", "detector_auroc", "unsafe_map", "stress_table", "stress"]
+        "beyond_table", "selection_table", "gates_table", "detector_auroc", "unsafe_map",
+        "stress_table", "stress"]
     assert result.missing == [] and result.warnings == []
     new = ("rollout_steps_total", "capped_count", "capped_iterations", "query_unsafe_share",
            "steps_per_query", "detector_auroc_mean", "pi0_val_unsafe_share",

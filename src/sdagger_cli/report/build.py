@@ -13,7 +13,9 @@ evaluation states of its iterations. Output, in its report folder
   ``paired_table`` (each algorithm against Selective SafeDAgger, paired over seeds:
   :mod:`.paired`), ``beyond_table`` (each algorithm beyond the paper against the paper's four
   DAgger variants, paired over seeds), ``claims_table`` (each claim of the paper, and ours on
-  the stress suite, with its measured verdict: :mod:`.claims`), ``iterations_table`` (every
+  the stress suite, with its measured verdict: :mod:`.claims`), ``repair_table`` (labels
+  until the train-track l2 is repaired: :mod:`.repair`), ``selection_table`` (each seed's
+  test-track l2 under every selection rule: :mod:`.selection`), ``iterations_table`` (every
   algorithm's rounds: labels by true class, rollout steps, |D_i|, beta and threshold) and
   ``summary_table`` (budget and cost per algorithm), ``gates_table`` (what each gate did);
 - figures (:mod:`sdagger_cli.report.figures`) as .png and .pdf: ``per_class_l2``,
@@ -59,6 +61,7 @@ from sdagger_cli.report.names import display_name
 from sdagger_cli.report.paired import beyond_table, has_beyond, paired_table
 from sdagger_cli.report.read import Run, complete_seeds, discover_runs, not_run
 from sdagger_cli.report.repair import repair_table
+from sdagger_cli.report.selection import has_selections, selection_table
 from sdagger_cli.report.stress import has_stress, stress_figure, stress_table
 from sdagger_cli.report.table import Table
 from sdagger_cli.report.tables import (
@@ -74,8 +77,8 @@ from sdagger_cli.report.tables import (
 from sdagger_cli.runs.rundir import report_dir as report_dir_of
 
 TABLES = ("query_table", "weakness_table", "test_tracks_table", "aggregate_table",
-          "paired_table", "beyond_table", "claims_table", "repair_table", "iterations_table",
-          "summary_table", "gates_table", "stress_table")
+          "paired_table", "beyond_table", "claims_table", "repair_table", "selection_table",
+          "iterations_table", "summary_table", "gates_table", "stress_table")
 FIGURES = ("per_class_l2", "convergence", "paired_iterations", "detector_auroc",
            "queries_per_class", "unsafe_map", "closed_loop", "stress")
 TABLE_SUFFIXES = (".md", ".csv", ".tex")
@@ -190,6 +193,9 @@ def _artifacts(runs: dict[str, list[Run]]) -> list[tuple[str, str, Callable | No
                                         "no complete selective runs, nor dagger and bc")),
         ("repair_table", "table",
          *need(has_eval, repair_table, "no train-track eval l2 in any run")),
+        ("selection_table", "table",
+         *need(has_selections(runs), selection_table,
+               "no selections in any run's summary (runs made before protocol 3)")),
         ("iterations_table", "table", iterations_table, ""),
         ("summary_table", "table", summary_table, ""),
         ("gates_table", "table", *need(has_gates(runs), gates_table,

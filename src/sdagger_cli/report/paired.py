@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -196,6 +197,15 @@ def mean_over_tracks(tested: dict, key: str) -> float:
     if not values or any(v is None or not math.isfinite(v) for v in values):
         return NAN
     return float(np.mean(values))
+
+
+def selected_mean(rule: str, key: str) -> Callable[[Run], float]:
+    """A run's ``key`` of the test evaluations of the pi_i ``rule`` chose, mean over the test
+    tracks (NaN where the run has no selections, or a track lacks the key)."""
+    def value(run: Run) -> float:
+        entry = run.summary.get("selections", {}).get(rule)
+        return NAN if entry is None else mean_over_tracks(entry["test"], key)
+    return value
 
 
 def mean_test(key: str):

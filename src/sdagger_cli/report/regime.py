@@ -18,28 +18,19 @@ chosen setting is confirmed on seeds of its own (docs/results.md).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
 from sdagger_cli.report.claims import any_of, by_seed, iteration_differences, paired_by_seed
 from sdagger_cli.report.fmt import fmt_ci
-from sdagger_cli.report.paired import mean_over_tracks
+from sdagger_cli.report.paired import selected_mean
 from sdagger_cli.report.read import Run
-from sdagger_cli.report.stats import NAN, mean_ci
+from sdagger_cli.report.stats import mean_ci
 from sdagger_cli.runs.records import SELECTIONS
 
 RULES = SELECTIONS
-
-
-def selected_mean(rule: str, key: str) -> Callable[[Run], float]:
-    """A run's ``key`` of the test evaluations of the pi_i ``rule`` chose, mean over the test
-    tracks (NaN where the run has no selections, or a track lacks the key)."""
-    def value(run: Run) -> float:
-        entry = run.summary.get("selections", {}).get(rule)
-        return NAN if entry is None else mean_over_tracks(entry["test"], key)
-    return value
 
 
 def cell_rows(cells: Mapping[str, Mapping[str, list[Run]]], bc_cell: str) -> list[dict]:
