@@ -20,7 +20,7 @@ import pandas as pd
 
 from sdagger_cli.report.fmt import fmt_ci, fmt_float, seed_ranges
 from sdagger_cli.report.names import display_name
-from sdagger_cli.report.paired import selected_mean
+from sdagger_cli.report.paired import mean_over_tracks
 from sdagger_cli.report.read import Run
 from sdagger_cli.report.stats import mean_ci
 from sdagger_cli.report.table import Table, frame
@@ -40,8 +40,8 @@ def chosen(run: Run, rule: str) -> tuple[int, float, float]:
     """(the iteration ``rule`` chose, its test-track l2 and off-road events per km, each a
     mean over the test tracks) of a run with selections."""
     entry = run.summary["selections"][rule]
-    return (int(entry["iteration"]), selected_mean(rule, "mean_l2")(run),
-            selected_mean(rule, "offroad_per_km")(run))
+    return (int(entry["iteration"]), mean_over_tracks(entry["test"], "mean_l2"),
+            mean_over_tracks(entry["test"], "offroad_per_km"))
 
 
 def _cell(iteration: int, l2: float) -> str:
