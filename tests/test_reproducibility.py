@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -27,6 +28,7 @@ from sdagger_cli.config.load import (
 )
 from sdagger_cli.config.schema import PROTOCOL_VERSION, RUN_ONLY_KEYS
 from sdagger_cli.errors import UserInputError
+from sdagger_cli.learning.precision import cpu_flags
 from sdagger_cli.runs.loop import run_experiment, with_seed
 from sdagger_cli.runs.rundir import RunDir
 
@@ -39,6 +41,38 @@ MIGRATED_FROM = "a1f7872"
 def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "sdagger_cli", *args], capture_output=True,
                           text=True, timeout=600, cwd=cwd)
+
+
+# ------------------------------------------------------------------ CPU kernels
+
+KERNEL_PROBE = """
+import sdagger_cli, torch
+torch.set_num_threads(1)
+torch.nn.Conv2d(3, 8, 3)(torch.randn(4, 3, 32, 32)).sum().backward()
+print("aten:" + torch.backends.cpu.get_cpu_capability())
+"""
+"""Imports sdagger_cli, then runs one convolution forward and back with oneDNN's verbose log
+on: it names the ISA oneDNN dispatched to, and ATen's kernel level is printed."""
+
+
+def kernels_used(**env: str) -> tuple[str, str]:
+    """(ATen's CPU capability, oneDNN's ISA) in a fresh process with none of the caps set."""
+    caps = ("ONEDNN_MAX_CPU_ISA", "ATEN_CPU_CAPABILITY", "SDAGGER_KERNELS")
+    environ = {k: v for k, v in os.environ.items() if k not in caps}
+    environ.update(env, ONEDNN_VERBOSE="1")
+    out = subprocess.run([sys.executable, "-c", KERNEL_PROBE], env=environ, check=True,
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         timeout=600).stdout.splitlines()
+    isa = next(line.split(",isa:", 1)[1] for line in out if ",isa:" in line)
+    return next(line[5:] for line in out if line.startswith("aten:")), isa
+
+
+@pytest.mark.skipif("avx2" not in cpu_flags(), reason="needs an x86 host with AVX2")
+def test_torch_cpu_kernels_are_capped_at_avx2_so_avx512_hosts_give_the_same_floats():
+    assert kernels_used() == ("AVX2", "Intel AVX2")
+    if "avx512f" in cpu_flags():  # a wider host: native takes its own kernels
+        aten, isa = kernels_used(SDAGGER_KERNELS="native")
+        assert aten == "AVX512" and "AVX-512" in isa, (aten, isa)
 
 
 # ------------------------------------------------------------------ not overrides

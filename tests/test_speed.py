@@ -56,6 +56,15 @@ def test_auto_picks_bf16_only_where_the_cpu_has_it(monkeypatch, native, expected
     assert resolve_precision("bf16", cpu) == "bf16"
 
 
+def test_an_isa_cap_below_avx512_bf16_means_no_native_bf16(monkeypatch):
+    monkeypatch.setattr(precision_module, "cpu_flags", lambda: frozenset({"avx512_bf16"}))
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX512_CORE_BF16")
+    assert precision_module.cpu_has_bf16()
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX2")  # the default cap
+    assert not precision_module.cpu_has_bf16()
+    assert resolve_precision("auto", torch.device("cpu")) == "fp32"
+
+
 def test_a_run_records_the_resolved_precision_and_member_workers(monkeypatch):
     import sdagger_cli.learning.members as members_module
     from sdagger_cli.runs.loop import resolve_hardware

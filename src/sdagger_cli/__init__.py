@@ -1,8 +1,32 @@
 """sdagger: interactive imitation learning for self-driving (Bicer et al., Selective SafeDAgger)."""
 
+import os as _os
+import platform as _platform
+
 from gymnasium.envs.registration import register, registry
 
 __version__ = "0.1.0"
+
+KERNELS_ENV = "SDAGGER_KERNELS"
+"""``SDAGGER_KERNELS=native`` lets torch pick the host's widest CPU kernels; by default they
+are capped at AVX2 (:func:`_cap_cpu_kernels`)."""
+
+
+def _cap_cpu_kernels() -> None:
+    """Cap torch's CPU kernels at AVX2 on x86, so that one seed and config give the same
+    floats on every AVX2 host, AVX-512 ones included: oneDNN's convolutions round otherwise
+    on AVX-512 (seed 4's pi_0 of ``experiment=paper``: validation l2 0.132924 there, 0.129891
+    with the cap and on the 2-core Zen 3 host of the committed records; docs/CHANGELOG.md,
+    interface changes). Both variables are read when torch first runs a kernel, so setting
+    them at import is early enough; a value the user set is kept."""
+    if _os.environ.get(KERNELS_ENV, "avx2") == "native":
+        return
+    if _platform.machine().lower() in ("x86_64", "amd64"):
+        _os.environ.setdefault("ONEDNN_MAX_CPU_ISA", "AVX2")
+        _os.environ.setdefault("ATEN_CPU_CAPABILITY", "avx2")
+
+
+_cap_cpu_kernels()
 
 ENV_ID = "sdagger/Track-v0"
 

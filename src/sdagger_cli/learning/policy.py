@@ -8,6 +8,7 @@ targets (and the speed profile input) are standardised with the fitted data's me
 
 from __future__ import annotations
 
+import os
 import platform
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,8 +43,9 @@ def resolve_device(name: str = "auto") -> torch.device:
 def describe_host(device: torch.device) -> str:
     """The machine that computes a run's floats, as one line: CPU model and whether it has
     AMX (precision.cpu_flags, where /proc/cpuinfo lists flags), torch build, torch's CPU
-    kernel level and thread count, and the CUDA device where one is used. Records compare bit
-    for bit only on one kind of CPU (docs/CHANGELOG.md, version 2), so each run logs it."""
+    kernel level and thread count, oneDNN's ISA cap, and the CUDA device where one is used.
+    Records compare bit for bit only where the kernels are the same (docs/CHANGELOG.md,
+    version 2 and interface changes), so each run logs them."""
     cpu = platform.processor() or platform.machine()
     try:
         cpu = next((line.split(":", 1)[1].strip()
@@ -55,6 +57,8 @@ def describe_host(device: torch.device) -> str:
         cpu += " (AMX)" if "amx_tile" in cpu_flags() else " (no AMX)"
     line = (f"{cpu}; torch {torch.__version__}, CPU capability "
             f"{torch.backends.cpu.get_cpu_capability()}, {torch.get_num_threads()} thread(s)")
+    if os.environ.get("ONEDNN_MAX_CPU_ISA"):  # the cap of sdagger_cli._cap_cpu_kernels
+        line += f", oneDNN ISA at most {os.environ['ONEDNN_MAX_CPU_ISA']}"
     if device.type == "cuda":
         line += f"; {torch.cuda.get_device_name(device)}"
     return line

@@ -2,7 +2,8 @@
 autocast with float32 master weights and optimiser state.
 
 :func:`resolve_precision` turns ``auto`` into what the hardware has: bf16 where a CPU has
-AMX or AVX512-BF16 (oneDNN runs bf16 convolutions and matmuls natively there) or a CUDA device
+AMX or AVX512-BF16 that oneDNN may use (it runs bf16 convolutions and matmuls natively there:
+``SDAGGER_KERNELS=native``, since the kernels are capped at AVX2 by default) or a CUDA device
 supports bf16; fp32 elsewhere (emulated bf16 on a CPU without those units is slower than
 fp32). :func:`autocast` is the context every forward pass of training, rollouts and evaluation
 runs in; under fp32 it is a no-op, so fp32 numbers are those of a plain forward pass.
@@ -10,6 +11,7 @@ runs in; under fp32 it is a no-op, so fp32 numbers are those of a plain forward 
 
 from __future__ import annotations
 
+import os
 from contextlib import nullcontext
 from functools import cache
 from pathlib import Path
@@ -33,8 +35,17 @@ def cpu_flags() -> frozenset[str]:
     return frozenset()
 
 
+ISA_CAPS_WITHOUT_BF16 = ("SSE41", "AVX", "AVX2", "AVX2_VNNI", "AVX512_CORE",
+                         "AVX512_CORE_VNNI")
+"""Values of ``ONEDNN_MAX_CPU_ISA`` below AVX512-BF16: oneDNN emulates bf16 under them, as it
+does under the default AVX2 cap (sdagger_cli._cap_cpu_kernels)."""
+
+
 def cpu_has_bf16() -> bool:
-    """Native bf16 on this CPU: AMX or AVX512-BF16 (the flags, or torch's own probe)."""
+    """Native bf16 on this CPU: AMX or AVX512-BF16 (the flags, or torch's own probe), and no
+    oneDNN ISA cap below them."""
+    if os.environ.get("ONEDNN_MAX_CPU_ISA", "").upper() in ISA_CAPS_WITHOUT_BF16:
+        return False
     probes = (getattr(torch.cpu, "_is_amx_tile_supported", None),
               getattr(torch.cpu, "_is_avx512_bf16_supported", None))
     return bool(cpu_flags() & set(CPU_BF16_FLAGS)) or any(p() for p in probes if p)
