@@ -8,7 +8,6 @@ targets (and the speed profile input) are standardised with the fitted data's me
 
 from __future__ import annotations
 
-import os
 import platform
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +22,12 @@ from sdagger_cli.data.samples import Samples
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import action_scale
 from sdagger_cli.learning.model import MultiTaskNet
-from sdagger_cli.learning.precision import autocast, cpu_flags, resolve_precision
+from sdagger_cli.learning.precision import (
+    autocast,
+    cpu_flags,
+    onednn_isa_cap,
+    resolve_precision,
+)
 
 
 def resolve_device(name: str = "auto") -> torch.device:
@@ -57,8 +61,8 @@ def describe_host(device: torch.device) -> str:
         cpu += " (AMX)" if "amx_tile" in cpu_flags() else " (no AMX)"
     line = (f"{cpu}; torch {torch.__version__}, CPU capability "
             f"{torch.backends.cpu.get_cpu_capability()}, {torch.get_num_threads()} thread(s)")
-    if os.environ.get("ONEDNN_MAX_CPU_ISA"):  # the cap of sdagger_cli._cap_cpu_kernels
-        line += f", oneDNN ISA at most {os.environ['ONEDNN_MAX_CPU_ISA']}"
+    if onednn_isa_cap():  # by default the cap of sdagger_cli._cap_cpu_kernels
+        line += f", oneDNN ISA at most {onednn_isa_cap()}"
     if device.type == "cuda":
         line += f"; {torch.cuda.get_device_name(device)}"
     return line

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import torch
 
+from sdagger_cli import ONEDNN_ISA_ENV
+
 CPU_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
 """/proc/cpuinfo flags of native bf16 arithmetic (either is enough for oneDNN)."""
 
@@ -41,10 +43,16 @@ ISA_CAPS_WITHOUT_BF16 = ("SSE41", "AVX", "AVX2", "AVX2_VNNI", "AVX512_CORE",
 does under the default AVX2 cap (sdagger_cli._cap_cpu_kernels)."""
 
 
+def onednn_isa_cap() -> str:
+    """The instruction set oneDNN is capped at, as set (sdagger_cli._cap_cpu_kernels sets
+    AVX2 by default); empty where none is."""
+    return os.environ.get(ONEDNN_ISA_ENV, "")
+
+
 def cpu_has_bf16() -> bool:
     """Native bf16 on this CPU: AMX or AVX512-BF16 (the flags, or torch's own probe), and no
     oneDNN ISA cap below them."""
-    if os.environ.get("ONEDNN_MAX_CPU_ISA", "").upper() in ISA_CAPS_WITHOUT_BF16:
+    if onednn_isa_cap().upper() in ISA_CAPS_WITHOUT_BF16:
         return False
     probes = (getattr(torch.cpu, "_is_amx_tile_supported", None),
               getattr(torch.cpu, "_is_avx512_bf16_supported", None))
