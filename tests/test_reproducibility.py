@@ -75,6 +75,24 @@ def test_torch_cpu_kernels_are_capped_at_avx2_so_avx512_hosts_give_the_same_floa
         assert aten == "AVX512" and "AVX-512" in isa, (aten, isa)
 
 
+LATE_CAP_PROBE = """
+import torch
+torch.nn.Conv2d(3, 8, 3)(torch.randn(1, 3, 16, 16))  # a kernel before sdagger_cli's cap
+from sdagger_cli.learning.policy import describe_host
+print(describe_host(torch.device("cpu")))
+"""
+
+
+@pytest.mark.skipif("avx512f" not in cpu_flags(), reason="a late cap shows only on AVX-512")
+def test_a_cap_set_after_torch_ran_a_kernel_is_named_in_the_host_line_not_claimed():
+    environ = {k: v for k, v in os.environ.items()
+               if k not in ("ONEDNN_MAX_CPU_ISA", "ATEN_CPU_CAPABILITY", "SDAGGER_KERNELS")}
+    line = subprocess.run([sys.executable, "-c", LATE_CAP_PROBE], env=environ, check=True,
+                          capture_output=True, text=True, timeout=600).stdout
+    assert "CPU capability AVX512" in line and "the AVX2 cap set too late" in line, line
+    assert "oneDNN ISA at most" not in line
+
+
 # ------------------------------------------------------------------ not overrides
 
 

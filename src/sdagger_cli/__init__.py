@@ -10,6 +10,9 @@ __version__ = "0.1.0"
 ONEDNN_ISA_ENV = "ONEDNN_MAX_CPU_ISA"
 """oneDNN's cap on the instruction set it dispatches to (read by learning.precision)."""
 
+ATEN_CAPABILITY_ENV = "ATEN_CPU_CAPABILITY"
+"""ATen's cap on its vectorised CPU kernels (read by learning.precision)."""
+
 KERNELS_ENV = "SDAGGER_KERNELS"
 """``SDAGGER_KERNELS=native`` lets torch pick the host's widest CPU kernels; by default they
 are capped at AVX2 (:func:`_cap_cpu_kernels`)."""
@@ -26,7 +29,7 @@ def _cap_cpu_kernels() -> None:
         return
     if _platform.machine().lower() in ("x86_64", "amd64"):
         _os.environ.setdefault(ONEDNN_ISA_ENV, "AVX2")
-        _os.environ.setdefault("ATEN_CPU_CAPABILITY", "avx2")
+        _os.environ.setdefault(ATEN_CAPABILITY_ENV, "avx2")
 
 
 _cap_cpu_kernels()

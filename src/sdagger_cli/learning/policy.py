@@ -24,6 +24,7 @@ from sdagger_cli.labels import action_scale
 from sdagger_cli.learning.model import MultiTaskNet
 from sdagger_cli.learning.precision import (
     autocast,
+    cap_came_too_late,
     cpu_flags,
     onednn_isa_cap,
     resolve_precision,
@@ -61,7 +62,9 @@ def describe_host(device: torch.device) -> str:
         cpu += " (AMX)" if "amx_tile" in cpu_flags() else " (no AMX)"
     line = (f"{cpu}; torch {torch.__version__}, CPU capability "
             f"{torch.backends.cpu.get_cpu_capability()}, {torch.get_num_threads()} thread(s)")
-    if onednn_isa_cap():  # by default the cap of sdagger_cli._cap_cpu_kernels
+    if cap_came_too_late():
+        line += ", the AVX2 cap set too late (torch ran before sdagger_cli was imported)"
+    elif onednn_isa_cap():  # by default the cap of sdagger_cli._cap_cpu_kernels
         line += f", oneDNN ISA at most {onednn_isa_cap()}"
     if device.type == "cuda":
         line += f"; {torch.cuda.get_device_name(device)}"

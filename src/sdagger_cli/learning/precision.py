@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from sdagger_cli import ONEDNN_ISA_ENV
+from sdagger_cli import ATEN_CAPABILITY_ENV, ONEDNN_ISA_ENV
 
 CPU_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
 """/proc/cpuinfo flags of native bf16 arithmetic (either is enough for oneDNN)."""
@@ -47,6 +47,14 @@ def onednn_isa_cap() -> str:
     """The instruction set oneDNN is capped at, as set (sdagger_cli._cap_cpu_kernels sets
     AVX2 by default); empty where none is."""
     return os.environ.get(ONEDNN_ISA_ENV, "")
+
+
+def cap_came_too_late() -> bool:
+    """ATen was asked for AVX2 kernels but runs wider ones: torch had run a kernel before
+    ``sdagger_cli`` was imported and set the cap (an API script that used torch first), so
+    neither ATen nor oneDNN took it and the floats are the host's own."""
+    return (os.environ.get(ATEN_CAPABILITY_ENV, "").lower() == "avx2"
+            and torch.backends.cpu.get_cpu_capability().startswith("AVX512"))
 
 
 def cpu_has_bf16() -> bool:
