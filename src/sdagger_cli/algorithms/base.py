@@ -22,6 +22,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
+from sdagger_cli.algorithms.budget import BUDGET_PROTOCOLS
 from sdagger_cli.algorithms.types import CollectStats, Decision, Plan, StepView
 from sdagger_cli.config.ranges import check_ranges, ranged
 from sdagger_cli.config.schema import Config
@@ -192,6 +193,33 @@ class Algorithm:
     def restore(self, states: list[dict[str, np.ndarray]]) -> None:
         """On resume, before :meth:`resumed`: :meth:`iteration_state` of iterations 1..k, in
         order, to rebuild that memory. Default: nothing."""
+
+    # -- budget-matched gates (algorithms.budget) ----------------------------------------------
+    def gate_score(self, step: StepView, plan: Plan) -> float | None:
+        """Under ``loop.protocol=budget`` or ``budget_pool``: how much the state of ``step``
+        deserves a label, higher first; the shared mechanism of algorithms.budget turns it into
+        exactly T queries a round. None (the default): the algorithm has no gate to match and
+        decides by :meth:`decide` under every protocol."""
+        return None
+
+    def budget_decision(self, step: StepView, plan: Plan, query: bool) -> Decision:
+        """The decision at a step the budget-matched gate has ruled on: the expert takes over
+        and the state is queried, or the learner drives on (SafeDAgger's hand-over)."""
+        return Decision(expert_drives=query, query=query)
+
+    @property
+    def budget_matched(self) -> bool:
+        """Whether its rounds run under a budget-matched gate: a budget protocol, and a
+        :meth:`gate_score` of its own."""
+        return (self.config.loop.protocol in BUDGET_PROTOCOLS
+                and type(self).gate_score is not Algorithm.gate_score)
+
+    def plan_log(self, plan: Plan) -> dict[str, Any]:
+        """What the round's row records of ``plan`` (:meth:`Plan.log`); under a budget-matched
+        gate without the fixed ``threshold``, which no decision used (the row's
+        ``budget_threshold`` holds the gate's)."""
+        log = plan.log()
+        return {k: v for k, v in log.items() if k != "threshold"} if self.budget_matched else log
 
     @property
     def calibrating(self) -> bool:

@@ -8,10 +8,11 @@ from __future__ import annotations
 import numpy as np
 
 from sdagger_cli.algorithms.base import Algorithm
+from sdagger_cli.algorithms.budget import BudgetGate, pool_choice
 from sdagger_cli.algorithms.types import CollectStats, Plan, StepView
-from sdagger_cli.config.schema import Config
+from sdagger_cli.config.schema import Config, round_horizon
 from sdagger_cli.data.drives import OwnDrive
-from sdagger_cli.data.samples import Samples, profile_length, record_state
+from sdagger_cli.data.samples import CAMERA_NAMES, Samples, profile_length, record_state
 from sdagger_cli.labels import trajectory_class
 from sdagger_cli.sim.env import TrackEnv
 from sdagger_cli.sim.expert import Expert
@@ -31,6 +32,10 @@ def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Ex
     if gathered is not None:
         return gathered
     config = algorithm.config
+    if algorithm.budget_matched and config.loop.protocol == "budget_pool":
+        return _collect_pool(algorithm, plan, env, learner, expert, budget, rng)
+    gate = (BudgetGate(budget, round_horizon(budget, config.loop.query_rate))
+            if algorithm.budget_matched else None)
     fleet = Fleet.on_track(env.track, config, config.loop.rollout_cars, rng, first=env)
     stats = CollectStats(takeovers_by_rule=dict.fromkeys(algorithm.rules, 0),
                          handbacks=0 if algorithm.rules else None)
@@ -50,7 +55,9 @@ def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Ex
                 break
             step = StepView(output.row(k), lambda car=car: expert.act(car.state), rng, car,
                             in_control[k], None if risks is None else float(risks[k]))
-            decision = algorithm.decide(step, plan)
+            decision = (algorithm.decide(step, plan) if gate is None else
+                        algorithm.budget_decision(step, plan,
+                                                  gate.offer(algorithm.gate_score(step, plan))))
             if decision.query:
                 expert_action = step.expert_action()
                 parts.append(record_state(car, expert_action, config,
@@ -86,6 +93,43 @@ def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Ex
                 previous_driver[k] = None
                 in_control[k] = False
     stats.capped = stats.queries < budget
+    if gate is not None:
+        stats.columns = {"budget_filled": gate.filled, "budget_threshold": gate.threshold}
+    roi = config.camera.roi_height, config.camera.roi_width
+    samples = Samples.concat(parts) if parts else Samples.empty(roi, profile_length(config))
+    return samples, stats
+
+
+def _collect_pool(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Expert,
+                  budget: int, rng: np.random.Generator) -> tuple[Samples, CollectStats]:
+    """``loop.protocol=budget_pool`` (algorithms.budget): the learner drives the round's
+    horizon alone, the expert never drives; then the ``budget`` states of the highest
+    :meth:`Algorithm.gate_score` are labelled. A state is kept as the policy saw it (its front
+    ROI and speed profile, LoopConfig refuses other query cameras) with the car's state, which
+    is all the expert's label needs (sim.expert.Expert.act)."""
+    config = algorithm.config
+    fleet = Fleet.on_track(env.track, config, config.loop.rollout_cars, rng, first=env)
+    stats = CollectStats(takeovers_by_rule=dict.fromkeys(algorithm.rules, 0),
+                         handbacks=0 if algorithm.rules else None)
+    scores, kept, consulted = [], [], []
+    for count in fleet.batches(round_horizon(budget, config.loop.query_rate)):
+        frames, speeds = fleet.observe(count)
+        output = learner.act(frames, speeds)
+        for k in range(count):
+            car = fleet.cars[k]
+            step = StepView(output.row(k), lambda car=car: expert.act(car.state), rng, car)
+            scores.append(float(algorithm.gate_score(step, plan)))
+            consulted.append(step.expert_consulted)
+            kept.append((frames[k], speeds[k], car.state, step.action))
+            _, left_road = fleet.step(k, step.action)
+            stats.steps += 1
+            stats.offroad_events += left_road
+    chosen = pool_choice(scores, budget)
+    parts = [_label_kept(*kept[index], expert, config, stats) for index in chosen]
+    stats.expert_calls = sum(consulted) - sum(consulted[index] for index in chosen)
+    stats.capped = stats.queries < budget
+    stats.columns = {"budget_filled": 0,
+                     "budget_threshold": min(scores[index] for index in chosen) if chosen else None}
     roi = config.camera.roi_height, config.camera.roi_width
     samples = Samples.concat(parts) if parts else Samples.empty(roi, profile_length(config))
     return samples, stats
@@ -116,3 +160,19 @@ def drive_alone(env: TrackEnv, learner, config: Config, rng: np.random.Generator
     return drive
 
 
+def _label_kept(frame: np.ndarray, speed: np.ndarray, state, action: np.ndarray,
+                expert: Expert, config: Config, stats: CollectStats) -> Samples:
+    """A kept state labelled by the expert as :func:`record_state` labels a front-camera
+    query, counted in ``stats``."""
+    expert_action = np.asarray(expert.act(state), np.float64)
+    maneuver = expert.maneuver(state, config.labels)
+    true_class = int(trajectory_class(action, expert_action, maneuver, config.labels))
+    stats.queries += 1
+    stats.true_classes[true_class] += 1
+    stats.queries_by_class[true_class] += 1
+    return Samples(images=frame[None], speeds=speed[None],
+                   actions=np.asarray(expert_action, np.float32)[None],
+                   classes=np.array([maneuver], np.int64),
+                   camera=np.array([CAMERA_NAMES.index("front")], np.int8),
+                   s=np.array([state.s], np.float32),
+                   lateral=np.array([state.lateral], np.float32))

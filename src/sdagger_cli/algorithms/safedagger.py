@@ -6,8 +6,9 @@ unsafe iff P(unsafe) = 1 - P(safe) exceeds ``algo.unsafe_threshold`` (0.5, the p
 P(safe) >= 0.5 for safe). This way SafeDAgger and Selective SafeDAgger differ only in which
 unsafe states they query (Algorithm 1's blue lines). Under ``loop.protocol=calibrated`` the
 threshold is instead set before every iteration so that ``loop.query_rate`` of the states pi_i
-reaches driving alone would be flagged (base.calibrated_threshold). Where the class head learns
-is ``algo.detector`` (algorithms.detector).
+reaches driving alone would be flagged (base.calibrated_threshold); under
+``loop.protocol=budget`` P(unsafe) is the score that the budget-matched gate ranks
+(algorithms.budget). Where the class head learns is ``algo.detector`` (algorithms.detector).
 """
 
 from __future__ import annotations
@@ -40,3 +41,7 @@ class SafeDagger(Algorithm):
     def decide(self, step: StepView, plan: ThresholdPlan) -> Decision:
         unsafe = float(unsafe_probability(step.class_probs)) > plan.threshold
         return Decision(expert_drives=unsafe, query=unsafe)
+
+    def gate_score(self, step: StepView, plan: ThresholdPlan) -> float:
+        """Budget-matched: the safety classifier's P(unsafe)."""
+        return float(unsafe_probability(step.class_probs))

@@ -14,8 +14,9 @@ The safe/unsafe decision is SafeDAgger's: unsafe when P(unsafe) exceeds
 ``algo.unsafe_threshold`` (0.5, the paper's P(safe) >= 0.5), so the dominant and allowable rule
 is the only difference between the two. Under ``loop.protocol=calibrated`` the threshold is set
 before every iteration so that ``loop.query_rate`` of the states pi_i reaches driving alone
-would be queried by the rule above (:func:`queryable_scores`). Where the class head learns is
-``algo.detector``, as for SafeDAgger (algorithms.detector).
+would be queried by the rule above (:func:`queryable_scores`); under ``loop.protocol=budget``
+that score is what the budget-matched gate ranks (algorithms.budget). Where the class head
+learns is ``algo.detector``, as for SafeDAgger (algorithms.detector).
 
 Where the weakness coefficients (and the allowable classes' mean l2) are taken is
 ``algo.weakness_on``: ``validation``, the paper's pre-collected validation set (the default);
@@ -153,3 +154,12 @@ class SelectiveSafeDagger(Algorithm):
         if predicted == SAFE or predicted in plan.allowable:
             return Decision(expert_drives=False, query=False)
         return Decision(expert_drives=True, query=True, trigger_class=predicted)
+
+    def gate_score(self, step: StepView, plan: SelectivePlan) -> float:
+        """Budget-matched: P(unsafe) within the classes the plan queries, 0 elsewhere
+        (:func:`queryable_scores`), so only the weak classes compete for T."""
+        return float(queryable_scores(step.class_probs[None], plan)[0])
+
+    def budget_decision(self, step: StepView, plan: SelectivePlan, query: bool) -> Decision:
+        trigger = int(likeliest_unsafe_class(step.class_probs[None])[0]) if query else -1
+        return Decision(expert_drives=query, query=query, trigger_class=trigger)

@@ -150,6 +150,9 @@ class CollectStats:
     handbacks: int | None = None
     """Steps at which the expert handed the car back (:attr:`Decision.hand_back`); counted
     (from 0) for an algorithm with take-over rules only, else None."""
+    columns: dict[str, int | float] = field(default_factory=dict)
+    """What the round adds to its row beyond the fixed columns, by column name: a
+    budget-matched gate's ``budget_filled`` and ``budget_threshold`` (algorithms.budget)."""
 
     @property
     def query_unsafe_share(self) -> float | None:

@@ -14,6 +14,7 @@ failure is one UserInputError line naming the field.
 from __future__ import annotations
 
 import importlib.util
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -28,7 +29,8 @@ from sdagger_cli.config.world import (
 )
 from sdagger_cli.errors import UserInputError
 
-PROTOCOLS = ("paper", "calibrated")
+PROTOCOLS = ("paper", "calibrated", "budget", "budget_pool")
+"""``loop.protocol``'s values (LoopConfig.protocol)."""
 PRECISIONS = ("fp32", "bf16", "auto")
 """``train.precision``'s values (learning.precision)."""
 LAST_BATCHES = ("merge", "keep")
@@ -278,10 +280,14 @@ class LoopConfig:
     """How the interactive algorithms decide to hand over. ``paper``: each one's own fixed rule
     (SafeDAgger and Selective SafeDAgger P(unsafe) > 0.5, EnsembleDAgger's doubt threshold);
     ``calibrated`` (our variant): before every iteration the threshold is set so that
-    ``query_rate`` of the states pi_i reaches driving alone would be queried."""
+    ``query_rate`` of the states pi_i reaches driving alone would be queried; ``budget`` and
+    ``budget_pool`` (our variants, budget-matched gates, algorithms.budget): every round of an
+    algorithm with a gate score spends exactly T, the gate choosing only which states, by a
+    threshold re-estimated within the round (``budget``) or as the T highest-scoring states of
+    a drive alone (``budget_pool``), over T / ``query_rate`` car-steps."""
     query_rate: float = ranged(0.1, 0.0, 1.0, lo_open=True, hi_open=True)
-    """``calibrated`` only: the share of pi_i's own states its rule is set to query, in
-    (0, 1)."""
+    """``calibrated``: the share of pi_i's own states its rule is set to query; ``budget`` and
+    ``budget_pool``: T over the car-steps of a round's horizon; in (0, 1)."""
     calibration_steps: int = ranged(1000, 1, 10_000_000)
     """Car-steps pi_i drives alone, no expert, before an iteration: to set the threshold
     under ``calibrated``, and for ThriftyDAgger under either protocol (``paper`` too); in
@@ -296,6 +302,23 @@ class LoopConfig:
         cameras_subset("loop.query_cameras", self.query_cameras, allow_empty=False)
         for key in ("test_tracks", "stress_tracks", "query_cameras"):
             unique(f"loop.{key}", getattr(self, key))
+        if self.protocol in ("budget", "budget_pool"):
+            horizon = round_horizon(self.queries_per_iteration, self.query_rate)
+            if horizon > self.max_rollout_steps:
+                raise UserInputError(
+                    f"config: loop.protocol={self.protocol} spends T over T / loop.query_rate = "
+                    f"{horizon} car-steps, more than loop.max_rollout_steps "
+                    f"({self.max_rollout_steps}); raise it or loop.query_rate")
+        if self.protocol == "budget_pool" and self.query_cameras != ["front"]:
+            raise UserInputError("config: loop.protocol=budget_pool labels the front-camera "
+                                 "frames the learner saw; it takes loop.query_cameras=[front]")
+
+def round_horizon(budget: int, query_rate: float) -> int:
+    """H, the car-steps over which a budget-matched round spends ``budget`` labels
+    (algorithms.budget): ceil(budget / query_rate), so that the gate queries ``query_rate`` of
+    pi_i's states."""
+    return max(budget, math.ceil(budget / query_rate - 1e-9))
+
 
 LOGGERS = ("none", "tensorboard")
 """The values of :attr:`Config.logger`."""

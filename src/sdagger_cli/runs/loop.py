@@ -267,7 +267,7 @@ def _iterate(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state
         weakness_on = (state.own_drives.report(state.learner)
                        if weakness_on_own_drives(algorithm) else state.validation)
         plan = algorithm.begin_iteration(i, weakness_on, own_drive, torch_rng(seed, "risk", i))
-        info = plan.log()  # as prepared: a plan may follow its rollout (ThriftyDAgger's)
+        info = algorithm.plan_log(plan)  # as prepared: a plan may follow its rollout
         charged = state.own_drives.charged(i)  # an own drive's labels, paid from T
         new, stats = collect(algorithm, plan, env, state.learner, expert,  # while k <= T
                              loop.queries_per_iteration - charged,

@@ -44,6 +44,7 @@ from sdagger_cli.runs.records.iterations_csv import (  # noqa: F401
     rows_frame,
     write_iterations,
 )
+from sdagger_cli.runs.records.row_rules import check_rows  # noqa: F401
 from sdagger_cli.runs.records.rows import (  # noqa: F401
     CLASS_LISTS,
     COLUMN_KINDS,
@@ -53,7 +54,6 @@ from sdagger_cli.runs.records.rows import (  # noqa: F401
     REQUIRED_COLUMNS,
     TAKEOVER_PREFIX,
     IterationRow,
-    check_rows,
     columns,
 )
 from sdagger_cli.runs.records.run import (  # noqa: F401

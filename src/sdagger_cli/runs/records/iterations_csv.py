@@ -13,13 +13,13 @@ from typing import Any
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write_text
 from sdagger_cli.runs.records.checks import RecordInvalid, _read_record, short
+from sdagger_cli.runs.records.row_rules import check_rows
 from sdagger_cli.runs.records.rows import (
     COLUMN_KINDS,
     EXTRA_COLUMN,
     REQUIRED_COLUMNS,
     IterationRow,
     _cell,
-    check_rows,
     columns,
 )
 

@@ -12,7 +12,8 @@ from sdagger_cli.config.schema import RUN_ONLY_KEYS, SELECTIONS
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import UNSAFE_CLASS_NAMES
 from sdagger_cli.runs.records.checks import NAME, check, number, shown
-from sdagger_cli.runs.records.rows import IterationRow, _close
+from sdagger_cli.runs.records.row_rules import _close
+from sdagger_cli.runs.records.rows import IterationRow
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,84 @@
+"""Budget-matched gates (``loop.protocol=budget`` and ``budget_pool``): every interactive round
+spends exactly its budget T, and the gate decides only *which* states get the labels.
+
+The paper claims that Selective SafeDAgger does better than SafeDAgger "while limited to the
+same number of calls to the expert" (abstract; Algorithm 1 loops ``while k <= T``). Under a
+fixed threshold a from-scratch pi_i that its class head seldom flags drives until the step cap
+(``loop.max_rollout_steps``) and forfeits most of T, so two gates that spend different shares
+of T are not compared at one budget. Under budget matching a gate is its score
+(:meth:`Algorithm.gate_score`: P(unsafe) for SafeDAgger, P(unsafe) within the classes the plan
+queries for Selective SafeDAgger, a uniform draw for the random gate, pi_i's true error for the
+oracle gate), and this module's one mechanism turns any score into T queries a round:
+
+- ``budget`` (:class:`BudgetGate`): the learner drives and the expert takes over at each
+  queried state, as under the paper's rule. The threshold is re-estimated at every car-step
+  from the scores seen so far in the round: their (1 - r) quantile, where r is the remaining
+  budget over the remaining car-steps of the round's horizon H = ceil(T /
+  ``loop.query_rate``) (config.schema.round_horizon). A state is queried when its score
+  exceeds it. Once no more car-steps remain than labels, every state is queried: a *fill*,
+  counted in the row's ``budget_filled``. So the round spends T within H car-steps.
+- ``budget_pool`` (algorithms.rollout's pool collection): pi_i drives H car-steps alone, the
+  expert never drives, and afterwards the T highest-scoring states it visited are labelled
+  (ties: the earlier state first).
+
+The row records the labels spent (``queries``), the car-steps driven (``rollout_steps``), the
+fills (``budget_filled``, 0 under ``budget_pool``) and the last threshold (``budget_threshold``:
+the one in force at the round's last unforced decision; under ``budget_pool`` the T-th highest
+score).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+
+BUDGET_PROTOCOLS = ("budget", "budget_pool")
+"""The values of ``loop.protocol`` under which every gated round spends T."""
+
+
+def quantile(ordered: list[float], q: float) -> float:
+    """The q-quantile of ``ordered`` (ascending, non-empty), linearly interpolated between
+    order statistics as numpy's default ``np.quantile``."""
+    position = q * (len(ordered) - 1)
+    low = math.floor(position)
+    high = min(low + 1, len(ordered) - 1)
+    return ordered[low] + (position - low) * (ordered[high] - ordered[low])
+
+
+class BudgetGate:
+    """``loop.protocol=budget``'s rule for one round (module docstring): :meth:`offer` each
+    state's score in the order the rollout decides them; it answers whether to query it."""
+
+    def __init__(self, budget: int, horizon: int):
+        self.remaining_budget = budget
+        self.remaining_steps = horizon
+        self.seen: list[float] = []
+        """The round's scores so far, ascending."""
+        self.filled = 0
+        """States queried because no more car-steps remained than labels."""
+        self.threshold: float | None = None
+        """The threshold of the last unforced decision."""
+
+    def offer(self, score: float) -> bool:
+        """Whether the state of ``score`` is queried (each call is one car-step)."""
+        score = float(score)
+        bisect.insort(self.seen, score)
+        if self.remaining_budget <= 0:
+            query = False
+        elif self.remaining_steps <= self.remaining_budget:
+            query = True
+            self.filled += 1
+        else:
+            rate = self.remaining_budget / self.remaining_steps
+            self.threshold = quantile(self.seen, 1.0 - rate)
+            query = score > self.threshold
+        self.remaining_steps -= 1
+        self.remaining_budget -= query
+        return query
+
+
+def pool_choice(scores: list[float], budget: int) -> list[int]:
+    """``budget_pool``: the indices (in driving order) of the ``budget`` highest ``scores``,
+    the earlier state first among equal scores."""
+    ranked = sorted(range(len(scores)), key=lambda i: (-scores[i], i))
+    return sorted(ranked[:budget])

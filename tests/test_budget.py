@@ -1,0 +1,185 @@
+"""Budget-matched gates (algorithms.budget): every round spends exactly T within its horizon,
+whatever the scores; a gate chooses only which states; the random and oracle gates are the
+brackets; a budget-matched round through the one rollout loop on the real train track."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sdagger_cli.algorithms import get_algorithm
+from sdagger_cli.algorithms.budget import BudgetGate, pool_choice, quantile
+from sdagger_cli.algorithms.rollout import collect
+from sdagger_cli.algorithms.types import Plan
+from sdagger_cli.config.load import load_config, parse_params
+from sdagger_cli.config.schema import round_horizon
+from sdagger_cli.errors import UserInputError
+from sdagger_cli.labels import CLASS_NAMES, SAFE, scaled_l2
+from sdagger_cli.learning.policy import PolicyOutput
+from sdagger_cli.sim.expert import Expert
+from sdagger_cli.sim.fleet import make_env
+
+
+def offer_all(gate: BudgetGate, scores) -> list[bool]:
+    return [gate.offer(score) for score in scores]
+
+
+@pytest.mark.parametrize("scores", [
+    np.random.default_rng(0).random(400),          # any scores
+    np.zeros(400),                                 # a gate that never ranks one state higher
+    np.linspace(1.0, 0.0, 400),                    # the best states first
+    np.linspace(0.0, 1.0, 400),                    # the best states last
+])
+def test_a_round_spends_exactly_its_budget_within_the_horizon(scores):
+    budget, horizon = 40, 400
+    gate = BudgetGate(budget, horizon)
+    queries = offer_all(gate, scores)
+    assert sum(queries) == budget
+    # what a fill queried is the round's tail, where no more steps remained than labels
+    steps_left = horizon - np.arange(horizon)
+    labels_left = budget - np.concatenate([[0], np.cumsum(queries)[:-1]])
+    forced = (steps_left <= labels_left) & (labels_left > 0)
+    assert gate.filled == int(forced.sum())
+    assert all(queries[i] for i in np.flatnonzero(forced))
+
+
+def test_equal_scores_are_all_filled_and_rising_scores_are_chosen_by_rank():
+    flat = BudgetGate(10, 100)
+    assert sum(offer_all(flat, np.zeros(100))) == 10 and flat.filled == 10
+    rising = BudgetGate(10, 100)
+    queries = offer_all(rising, np.arange(100.0))
+    # every new score is the highest so far, so each beats the running quantile until spent
+    assert queries[1:11] == [True] * 10 and rising.filled == 0
+
+
+def test_a_spent_gate_queries_nothing_more():
+    gate = BudgetGate(3, 100)
+    queries = offer_all(gate, np.arange(100.0))
+    assert sum(queries) == 3 and not any(queries[4:])
+
+
+def test_the_running_quantile_is_numpys():
+    values = sorted(np.random.default_rng(1).random(37).tolist())
+    for q in (0.0, 0.1, 0.5, 0.93, 1.0):
+        assert quantile(values, q) == pytest.approx(float(np.quantile(values, q)), abs=1e-12)
+
+
+def test_the_pool_takes_the_highest_scores_earlier_first_among_equals():
+    scores = [0.1, 0.9, 0.5, 0.9, 0.2, 0.5]
+    assert pool_choice(scores, 3) == [1, 2, 3]
+    assert pool_choice(scores, 10) == list(range(6))
+
+
+@pytest.mark.parametrize("budget, rate, horizon", [(320, 0.1, 3200), (16, 0.1, 160),
+                                                   (7, 0.3, 24), (5, 0.99, 6)])
+def test_the_horizon_is_the_budget_over_the_rate(budget, rate, horizon):
+    assert round_horizon(budget, rate) == horizon == max(budget, math.ceil(budget / rate - 1e-9))
+
+
+def test_a_horizon_beyond_the_step_cap_is_refused_in_one_line():
+    with pytest.raises(UserInputError, match="loop.max_rollout_steps"):
+        load_config(["experiment=smoke", "loop.protocol=budget", "loop.query_rate=0.01"])
+    with pytest.raises(UserInputError, match="loop.query_cameras"):
+        load_config(["experiment=smoke", "loop.protocol=budget_pool",
+                     "loop.query_cameras=[front,left]"])
+
+
+def make(algo: str, *overrides: str):
+    cls = get_algorithm(algo)
+    config = load_config(["experiment=smoke", "loop.rollout_cars=1", *overrides], algo=algo)
+    return cls(config, parse_params(cls.Params, {}, cls.name))
+
+
+def probs(p_safe: float) -> np.ndarray:
+    out = np.full(len(CLASS_NAMES), (1.0 - p_safe) / (len(CLASS_NAMES) - 1))
+    out[SAFE] = p_safe
+    return out
+
+
+@pytest.fixture(scope="module")
+def env():
+    return make_env("train", load_config(["experiment=smoke", "loop.rollout_cars=1"]))
+
+
+class WobblingLearner:
+    """Steers off the expert by a sine of its step count (so its true error varies from state
+    to state) and says P(safe) 0.9 everywhere: a class head that ranks nothing."""
+
+    device = "cpu"
+
+    def __init__(self, env):
+        self.env, self.n = env, 0
+        self.expert = Expert(env.track, load_config(["experiment=smoke"]).expert)
+
+    def act(self, frames, speeds):
+        steering, speed = self.expert.act(self.env.state)
+        self.n += 1
+        return PolicyOutput(np.array([steering + math.radians(3 * math.sin(self.n / 5))]),
+                            np.array([speed]), probs(0.9)[None], None)
+
+
+@pytest.mark.parametrize("protocol", ["budget", "budget_pool"])
+@pytest.mark.parametrize("algo", ["safedagger", "selective", "random", "oracle"])
+def test_every_gate_spends_t_within_the_horizon_through_the_rollout(env, algo, protocol):
+    algorithm = make(algo, f"loop.protocol={protocol}")
+    plan = (algorithm.begin_iteration(1, {"per_class": {
+        name: {"weakness": 0.0, "mean_l2": 2.0} for name in CLASS_NAMES}}, None)
+        if algo == "selective" else Plan())
+    budget, horizon = 12, round_horizon(12, algorithm.config.loop.query_rate)
+    samples, stats = collect(algorithm, plan, env, WobblingLearner(env),
+                             Expert(env.track, algorithm.config.expert), budget,
+                             np.random.default_rng(0), 10_000)
+    assert stats.queries == budget == len(samples) and not stats.capped
+    assert stats.steps <= horizon
+    if protocol == "budget_pool":
+        assert stats.steps == horizon and stats.handovers == 0
+        assert stats.columns["budget_filled"] == 0
+    # the oracle asks the expert at every state; every ask that labels nothing is counted
+    expected_calls = stats.steps - stats.queries if algo == "oracle" else 0
+    assert stats.expert_calls == expected_calls
+
+
+def test_the_pool_oracle_labels_the_states_of_highest_true_error(env):
+    """Under budget_pool the oracle's labels are the T states of the highest true l2 of the
+    drive, and its logged threshold is the lowest of them."""
+    algorithm = make("oracle", "loop.protocol=budget_pool")
+    seen = []
+    score = algorithm.gate_score
+
+    def recording(step, plan):
+        seen.append(score(step, plan))
+        return seen[-1]
+
+    algorithm.gate_score = recording
+    learner = WobblingLearner(env)
+    samples, stats = collect(algorithm, Plan(), env, learner,
+                             Expert(env.track, algorithm.config.expert), 12,
+                             np.random.default_rng(0), 10_000)
+    assert stats.columns["budget_threshold"] == sorted(seen)[-12]
+    assert len(samples) == 12 and (samples.camera == 0).all()
+    assert stats.true_classes[SAFE] == sum(score <= algorithm.config.labels.tau_safe
+                                           for score in sorted(seen)[-12:])
+
+
+def test_the_random_gate_queries_at_the_query_rate_under_the_papers_protocol(env):
+    algorithm = make("random")
+    _, stats = collect(algorithm, Plan(), env, WobblingLearner(env),
+                       Expert(env.track, algorithm.config.expert), 10**6,
+                       np.random.default_rng(0), 2000)
+    rate = algorithm.config.loop.query_rate
+    assert stats.queries == pytest.approx(rate * 2000, abs=4 * math.sqrt(2000 * rate))
+
+
+def test_the_oracle_under_the_papers_protocol_queries_the_truly_unsafe_states():
+    algorithm = make("oracle")
+    out = PolicyOutput(np.array([0.0]), np.array([10.0]), probs(0.9)[None], None)
+    from sdagger_cli.algorithms.types import StepView
+    tau = algorithm.config.labels.tau_safe
+    for offset_deg in (0.0, 0.1, 0.3, 1.0):
+        expert_action = np.array([math.radians(offset_deg), 10.0])
+        view = StepView(out, lambda a=expert_action: a, np.random.default_rng(0))
+        unsafe = float(scaled_l2(view.action, expert_action, algorithm.config.labels)) > tau
+        decision = algorithm.decide(view, Plan())
+        assert decision.query == decision.expert_drives == unsafe
