@@ -31,9 +31,10 @@ from sdagger_cli.learning.policy import EnsemblePolicy, PolicyOutput
 from sdagger_cli.sim.expert import Expert
 from sdagger_cli.sim.fleet import make_env
 
-ALGOS = ["selective", "safedagger", "ensembledagger", "dagger", "bc", "hgdagger", "lazydagger",
-         "thriftydagger", "bc_x5", "dagger_x5"]
-"""The registry's order: the paper's five, the three beyond it, then the two controls."""
+ALGOS = ["selective", "safedagger", "random", "oracle", "ensembledagger", "dagger", "bc",
+         "hgdagger", "lazydagger", "thriftydagger", "bc_x5", "dagger_x5"]
+"""The registry's order: the paper's five with SafeDAgger's two reference gates after it, the
+three beyond the paper, then the two ensemble controls."""
 LL, HL, LR, HR, LS, HS = (CLASS_NAMES.index(n) for n in UNSAFE_CLASS_NAMES)
 
 
@@ -554,9 +555,11 @@ def test_registry_lists_the_algorithms_and_controls_in_rank_order_with_titles():
         cls = get_algorithm(name)
         assert issubclass(cls, Algorithm) and cls.name == name
     assert list(titles().values()) == [
-        "Selective SafeDAgger", "SafeDAgger", "EnsembleDAgger", "DAgger", "BC", "HG-DAgger",
-        "LazyDAgger", "ThriftyDAgger", "BC ×5", "DAgger ×5"]
-    assert control_algorithms() == {"bc_x5": "bc", "dagger_x5": "dagger"}
+        "Selective SafeDAgger", "SafeDAgger", "Random gate", "Oracle gate (not deployable)",
+        "EnsembleDAgger", "DAgger", "BC", "HG-DAgger", "LazyDAgger", "ThriftyDAgger", "BC ×5",
+        "DAgger ×5"]
+    assert control_algorithms() == {"random": "safedagger", "oracle": "safedagger",
+                                    "bc_x5": "bc", "dagger_x5": "dagger"}
 
 
 def test_unknown_algorithm_names_the_available_ones():

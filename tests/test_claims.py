@@ -275,7 +275,9 @@ def test_claims_table_has_the_stress_row():
     assert row["verdict"] == "supported" and row["n"] == str(STRESS_SEEDS)
     assert float(row["mean"]) == pytest.approx(-4.0, abs=1.0)
     verdicts = {"supported", "not supported", "inconclusive at 0 seeds",
-                f"inconclusive at {STRESS_SEEDS} seeds"}
+                f"inconclusive at {STRESS_SEEDS} seeds",
+                # the constructed Selective and SafeDAgger runs are the same run at every seed
+                f"untestable: identical row for row at seeds 0-{STRESS_SEEDS - 1}"}
     assert set(data["verdict"]) <= verdicts
 
 

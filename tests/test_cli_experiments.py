@@ -257,6 +257,6 @@ def test_algos_lists_every_algorithm(monkeypatch, capsys):
     assert code == 0
     lines = out.strip().splitlines()
     assert [line.split()[0] for line in lines] == ALGOS == [
-        "selective", "safedagger", "ensembledagger", "dagger", "bc", "hgdagger", "lazydagger",
-        "thriftydagger", "bc_x5", "dagger_x5"]
-    assert lines[5].split(maxsplit=1)[1] == "HG-DAgger             Kelly et al. 2019"
+        "selective", "safedagger", "random", "oracle", "ensembledagger", "dagger", "bc",
+        "hgdagger", "lazydagger", "thriftydagger", "bc_x5", "dagger_x5"]
+    assert lines[7].split(maxsplit=1)[1] == "HG-DAgger             Kelly et al. 2019"

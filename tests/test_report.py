@@ -200,7 +200,7 @@ def write_run(root: Path, algo: str, seed: int, rng: np.random.Generator,
     return {"rows": rows, "summary": summary, "states": states}
 
 
-PAPER_ALGOS = ALGOS[:5]
+PAPER_ALGOS = [algo for algo in ALGOS if algo not in ("random", "oracle")][:5]
 """The paper's five (a results tree of before the algorithms beyond it)."""
 
 
@@ -262,9 +262,9 @@ def test_every_table_and_figure_is_written(report):
     assert set(expected) <= set(result.written)
     assert (root / "report" / "index.md").is_file()
     assert result.missing == [] and result.skipped == [] and result.complete
-    assert list(result.runs) == ["selective", "safedagger", "ensembledagger", "dagger", "bc",
-                                 "hgdagger", "lazydagger", "thriftydagger", "bc_x5",
-                                 "dagger_x5"]
+    assert list(result.runs) == ["selective", "safedagger", "random", "oracle",
+                                 "ensembledagger", "dagger", "bc", "hgdagger", "lazydagger",
+                                 "thriftydagger", "bc_x5", "dagger_x5"]
     gates = {(r["algo"], r["column"]): r for r in read_csv(root / "report" / "gates_table.csv")}
     assert sorted(gates) == [("hgdagger", "handbacks"), ("hgdagger", "takeovers_heading")]
     mean_round = sum(range(1, ITERATIONS + 1)) / ITERATIONS  # round i holds i
@@ -612,8 +612,9 @@ def test_iterations_table_shows_true_classes_rollout_steps_dataset_beta_threshol
     assert header[:4] == ["Algorithm", "Iter.", "queries", "true safe"]
     assert {"rollout steps", "dataset size", "β", "threshold", "capped"} <= set(header)
     assert [row[0] for row in rows if row[0]] == [
-        "Selective SafeDAgger", "SafeDAgger", "EnsembleDAgger", "DAgger", "BC", "HG-DAgger",
-        "LazyDAgger", "ThriftyDAgger", "BC ×5", "DAgger ×5"]
+        "Selective SafeDAgger", "SafeDAgger", "Random gate", "Oracle gate (not deployable)",
+        "EnsembleDAgger", "DAgger", "BC", "HG-DAgger", "LazyDAgger", "ThriftyDAgger", "BC ×5",
+        "DAgger ×5"]
     ensemble = next(i for i, row in enumerate(rows) if row[0] == "EnsembleDAgger")
     cells = dict(zip(header, rows[ensemble + 1], strict=True))
     assert (cells["Iter."], cells["capped"]) == ("1", "**1**")

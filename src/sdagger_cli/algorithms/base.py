@@ -76,9 +76,9 @@ class Algorithm:
     """Whether its queries are gated on the policy's P(unsafe) (the class head): the report
     draws these algorithms' detector AUROC apart from the others', where it is only measured."""
     control_of: ClassVar[str] = ""
-    """A control (algorithms.controls): the algorithm it is, with another learner; the report
-    keeps it out of the interactive methods and of the beyond-the-paper family. Empty for an
-    algorithm."""
+    """A control: the algorithm it is, with another learner (algorithms.controls) or another
+    gate (the random and oracle gates, SafeDAgger's brackets); the report keeps it out of the
+    interactive methods and of the beyond-the-paper family. Empty for an algorithm."""
     rules: ClassVar[tuple[str, ...]] = ()
     """The names of its take-over rules (:attr:`Decision.rule`), each counted per iteration
     from 0 (rollout.CollectStats.takeovers_by_rule)."""

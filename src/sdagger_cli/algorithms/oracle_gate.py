@@ -23,6 +23,7 @@ from sdagger_cli.labels import scaled_l2
 @register("oracle", title="Oracle gate (not deployable)", rank=24,
           cite="reference: the ceiling of every gate, not deployable")
 class OracleGate(Algorithm):
+    control_of = "safedagger"  # SafeDAgger's loop and hand-over, another gate
     def gate_score(self, step: StepView, plan: Plan) -> float:
         """pi_i's true scaled l2 at the state (consults the expert)."""
         return float(scaled_l2(step.action, step.expert_action(), self.config.labels))

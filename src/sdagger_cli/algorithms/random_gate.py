@@ -18,6 +18,7 @@ from sdagger_cli.algorithms.types import Decision, Plan, StepView
 
 @register("random", title="Random gate", rank=22, cite="reference: the null of every gate")
 class RandomGate(Algorithm):
+    control_of = "safedagger"  # SafeDAgger's loop and hand-over, another gate
     def decide(self, step: StepView, plan: Plan) -> Decision:
         query = bool(step.rng.random() < self.config.loop.query_rate)
         return Decision(expert_drives=query, query=query)

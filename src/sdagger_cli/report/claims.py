@@ -51,12 +51,18 @@ null:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
+from sdagger_cli.report.declared import (
+    declared_measure,
+    declared_reading,
+    held_to,
+    preregistration_of,
+)
 from sdagger_cli.report.fmt import fmt_ci
 from sdagger_cli.report.names import display_name, is_control
 from sdagger_cli.report.paired import (
@@ -67,76 +73,29 @@ from sdagger_cli.report.paired import (
     paired_values,
 )
 from sdagger_cli.report.read import Run, tested_tracks
+from sdagger_cli.report.readings import (  # noqa: F401 (Reading, verdict: the readings' own)
+    SIDE_LEVEL,
+    Reading,
+    any_of,
+    every,
+    holm_step_levels,
+    single,
+    verdict,
+)
 from sdagger_cli.report.stats import (
     NAN,
-    holm,
-    inconclusive,
-    interval_side,
     mean_ci,
-    one_sided_p,
 )
 from sdagger_cli.report.stress import ALL, has_stress, run_value
 from sdagger_cli.report.table import Table, frame
+from sdagger_cli.report.testable import untestable
 
 TURN_CLASSES = ("LL", "HL", "LR", "HR")
 STRAIGHT_CLASSES = ("LS", "HS")
 EVEN_TURN_SHARE = len(TURN_CLASSES) / (len(TURN_CLASSES) + len(STRAIGHT_CLASSES))
-SIDE_LEVEL = 0.025
-"""The error allowed on each side: a two-sided 95% interval."""
 BASELINES = ("bc", "dagger")
 """The non-interactive methods of the stress claim: BC never hands over, DAgger mixes by a
 fixed beta, neither asks who should drive at a state."""
-
-
-@dataclass(frozen=True)
-class Reading:
-    """A claim's verdict and the one comparison the table shows for it."""
-
-    verdict: str
-    mean: float
-    half: float
-    n: int
-    """The seeds: for a claim over several comparisons, the fewest any of them has."""
-    shown: str = ""
-    """Which comparison ``mean ± half`` is, for a claim over several ('' for one)."""
-
-
-def verdict(mean: float, half: float, n: int, supported_when_positive: bool) -> str:
-    """The claim's verdict from the interval mean ± half over n seeds (module docstring)."""
-    side = interval_side(mean, half, n) * (1 if supported_when_positive else -1)
-    return {1: "supported", -1: "not supported"}.get(side, inconclusive(n))
-
-
-def single(values: Sequence[float], side: int) -> Reading:
-    """One per-seed number, claimed above zero (``side`` +1) or below (-1): its 95% interval."""
-    mean, half, n = mean_ci(values)
-    return Reading(verdict(mean, half, n, side > 0), mean, half, n)
-
-
-def every(comparisons: Sequence[Sequence[float]], side: int,
-          labels: Sequence[str]) -> Reading:
-    """Every comparison (its per-seed paired differences) claimed above zero (``side`` +1) or
-    below (-1): the intersection-union test for "supported", Holm's correction for "not
-    supported" (module docstring)."""
-    stats = [mean_ci(d) for d in comparisons]
-    against = holm([one_sided_p(d, -side) for d in comparisons])
-    fewest = min((n for _, _, n in stats), default=0)
-    if not stats:
-        return Reading(inconclusive(0), NAN, NAN, 0)
-    if fewest >= 2 and all(interval_side(*s) == side for s in stats):
-        k = min(range(len(stats)), key=lambda j: side * stats[j][0] - stats[j][1])
-        return Reading("supported", *stats[k][:2], fewest,
-                       f"{labels[k]} (n={stats[k][2]}), the least clear")
-    finite = [j for j, p in enumerate(against) if math.isfinite(p)]
-    if not finite:
-        return Reading(inconclusive(fewest), *stats[0][:2], fewest,
-                       f"{labels[0]} (n={stats[0][2]})")
-    k = min(finite, key=lambda j: against[j])
-    m = len(finite)
-    mean, half, n = mean_ci(comparisons[k], confidence=1 - 2 * SIDE_LEVEL / m)
-    words = "not supported" if against[k] <= SIDE_LEVEL else inconclusive(fewest)
-    of = f" of {len(stats)}" if m < len(stats) else ""
-    return Reading(words, mean, half, fewest, f"{labels[k]} (n={n}), Holm over {m}{of}")
 
 
 def by_seed(runs: Sequence[Run], value: Callable[[Run], float]) -> dict[int, float]:
@@ -160,11 +119,11 @@ def track_claims(selective: list[Run], safedagger: list[Run]) -> dict[str, Readi
     tracks = tested_tracks(selective)
     results = [paired(selective, safedagger, track) for track in tracks]
     readings = {}
-    for track, result, (holm_p, words) in zip(tracks, results, family_verdicts(results),
-                                              strict=True):
+    for track, result, (holm_p, words), level in zip(
+            tracks, results, family_verdicts(results), holm_step_levels(results), strict=True):
         shown = f"Holm p {holm_p:.3f} over {len(tracks)} tracks" if math.isfinite(holm_p) else ""
         readings[track] = Reading(TRACK_VERDICTS.get(words, words), result.mean,
-                                  result.half_width, result.n, shown)
+                                  mean_ci(result.differences, level)[1], result.n, shown, level)
     return readings
 
 
@@ -259,36 +218,6 @@ def stress_claim(runs: dict[str, list[Run]]) -> Reading | None:
                  [f"{display_name(m)} - {display_name(b)}" for m, b in pairs])
 
 
-def any_of(comparisons: Sequence[Sequence[float]], side: int,
-           labels: Sequence[str]) -> Reading:
-    """At least one of several comparisons (per-seed paired differences) claimed above zero
-    (``side`` +1) or below (-1), the others not against it: "supported" when one is on the
-    claim's side after Holm's correction over the comparisons (one-sided p <= 2.5%
-    adjusted) and none is on the other side after it; "not supported" when one is on the
-    other side and none on the claim's. Null: every comparison has mean zero; each verdict
-    then comes out in at most 2.5% of studies. The interval shown is the most decisive
-    comparison's at 1 - 5%/m."""
-    stats = [mean_ci(d) for d in comparisons]
-    fewest = min((n for _, _, n in stats), default=0)
-    if not stats:
-        return Reading(inconclusive(0), NAN, NAN, 0)
-    m = len(comparisons)
-    toward = holm([one_sided_p(d, side) for d in comparisons])
-    against = holm([one_sided_p(d, -side) for d in comparisons])
-    hit = [j for j in range(m) if math.isfinite(toward[j]) and toward[j] <= SIDE_LEVEL]
-    miss = [j for j in range(m) if math.isfinite(against[j]) and against[j] <= SIDE_LEVEL]
-    if hit and not miss:
-        words, k = "supported", min(hit, key=lambda j: toward[j])
-    elif miss and not hit:
-        words, k = "not supported", min(miss, key=lambda j: against[j])
-    else:
-        words = inconclusive(fewest)
-        finite = [j for j in range(m) if math.isfinite(toward[j])]
-        k = min(finite, key=lambda j: toward[j]) if finite else 0
-    mean, half, n = mean_ci(comparisons[k], confidence=1 - 2 * SIDE_LEVEL / m)
-    return Reading(words, mean, half, fewest, f"{labels[k]} (n={n}), Holm over {m}")
-
-
 def premise_claim(dagger: list[Run], bc: list[Run]) -> Reading:
     """DAgger - BC per seed, paired, claimed below zero on the test-track l2 or on the
     test-track off-road events per km (each the mean over the test tracks; :func:`any_of`
@@ -329,13 +258,14 @@ def ensemble_claims(runs: dict[str, list[Run]]) -> dict[str, Reading]:
     results = [paired_values(by_seed(runs[gate], mean_test_l2), control) for gate in gates]
     names = [display_name(gate) for gate in gates]
     readings = {}
-    for gate, name, result, (holm_p, words) in zip(gates, names, results,
-                                                   family_verdicts(results, names),
-                                                   strict=True):
+    for gate, name, result, (holm_p, words), level in zip(
+            gates, names, results, family_verdicts(results, names), holm_step_levels(results),
+            strict=True):
         words = {f"{name} lower": "supported", f"{name} higher": "not supported"}.get(words,
                                                                                    words)
         shown = f"Holm p {holm_p:.3f} over {len(gates)}" if math.isfinite(holm_p) else ""
-        readings[gate] = Reading(words, result.mean, result.half_width, result.n, shown)
+        readings[gate] = Reading(words, result.mean, mean_ci(result.differences, level)[1],
+                                 result.n, shown, level)
     return readings
 
 
@@ -355,10 +285,10 @@ STRESS_CLAIM = ("The interactive methods leave the road less than BC and DAgger 
 
 
 def has_claims(runs: dict[str, list[Run]]) -> bool:
-    """Whether the claims table has a row to read: Selective's runs, DAgger's and BC's, or a
-    gated ensemble's beside DAgger x5's."""
+    """Whether the claims table has a row to read: Selective's runs, DAgger's and BC's, a
+    gated ensemble's beside DAgger x5's, or a pre-registered claim (report.declared)."""
     return ("selective" in runs or all(algo in runs for algo in BASELINES)
-            or bool(ensemble_claims(runs)))
+            or bool(ensemble_claims(runs)) or preregistration_of(runs) is not None)
 
 
 def claim_rows(runs: dict[str, list[Run]]) -> list[tuple[str, str, Reading]]:
@@ -371,12 +301,19 @@ def claim_rows(runs: dict[str, list[Run]]) -> list[tuple[str, str, Reading]]:
     none = "no SafeDAgger runs"
     if selective:
         tracks = tested_tracks(selective)
+        blocked = (untestable(("selective", selective), ("safedagger", safedagger))
+                   if safedagger else None)
+
+        def read(reading: Reading) -> Reading:
+            return dataclasses.replace(reading, verdict=blocked) if blocked else reading
+
         readings = track_claims(selective, safedagger) if safedagger else {}
         for track in tracks:
-            rows.append((track_claim(track),
-                         "Selective - SafeDAgger, paired", readings.get(track, none)))
+            rows.append((track_claim(track), "Selective - SafeDAgger, paired",
+                         read(readings[track]) if track in readings else none))
         rows.append((ALL_ITERATIONS_CLAIM, "Selective - SafeDAgger per iteration, paired",
-                     all_iterations_claim(selective, safedagger) if safedagger else none))
+                     read(all_iterations_claim(selective, safedagger)) if safedagger
+                     else none))
         rows.append((WEAKNESS_CLAIM, "turn-class - straight-class mean weakness, per pair",
                      straight_weakness_claim(selective)))
         rows.append((TURN_SHARE_CLAIM, "turn classes' share of Selective's queries - 2/3",
@@ -390,36 +327,53 @@ def claim_rows(runs: dict[str, list[Run]]) -> list[tuple[str, str, Reading]]:
     if has_stress(runs) and interactive(runs):
         rows.append((STRESS_CLAIM, "interactive - BC or DAgger off-road/km, paired",
                      stress_claim(runs) or "no BC or DAgger stress runs"))
-    return [(claim, measure, Reading(reading, NAN, NAN, 0) if isinstance(reading, str)
+    rows = [(claim, measure, Reading(reading, NAN, NAN, 0) if isinstance(reading, str)
              else reading) for claim, measure, reading in rows]
+    plan = preregistration_of(runs)
+    if plan is None:
+        return rows
+    declared = [(claim.words, declared_measure(claim), declared_reading(claim, runs))
+                for claim in plan.claims]
+    declared = [(words, measure, Reading(reading, NAN, NAN, 0) if isinstance(reading, str)
+                 else reading) for words, measure, reading in declared]
+    return [(claim, measure, held_to(reading, plan)) for claim, measure, reading in
+            declared + [(claim, f"{measure} (secondary)", reading)
+                        for claim, measure, reading in rows]]
 
 
 def claims_table(runs: dict[str, list[Run]]) -> Table:
-    """The claims, measured (:func:`claim_rows`), as a table."""
-    header = ["Claim", "measured", "mean ± 95% CI", "seeds", "verdict"]
-    csv_header = ["claim", "measure", "mean", "ci95", "n", "verdict"]
+    """The claims, measured (:func:`claim_rows`), as a table: each row's interval at the level
+    its verdict reads (the ``level`` column), and the side it is claimed on."""
+    header = ["Claim", "measured", "mean ± CI", "CI level", "seeds", "verdict"]
+    csv_header = ["claim", "measure", "mean", "ci_half", "level", "claimed", "n", "verdict"]
     shown, data = [], []
     for claim, measure, reading in claim_rows(runs):
         what = f"{measure}; shown: {reading.shown}" if reading.shown else measure
-        shown.append([claim, what, fmt_ci(reading.mean, reading.half, 4), str(reading.n),
-                      reading.verdict])
+        level = f"{100 * reading.level:.4g}%" if math.isfinite(reading.half) else ""
+        shown.append([claim, what, fmt_ci(reading.mean, reading.half, 4), level,
+                      str(reading.n), reading.verdict])
         data.append([claim, what, "" if not math.isfinite(reading.mean) else
                      f"{reading.mean:.4f}", "" if not math.isfinite(reading.half) else
-                     f"{reading.half:.4f}", str(reading.n), reading.verdict])
-    bold = np.array([[False] * 4 + [row[-1] in ("supported", "not supported")]
+                     f"{reading.half:.4f}", f"{reading.level:.4f}",
+                     "below 0" if reading.side < 0 else "above 0", str(reading.n),
+                     reading.verdict])
+    bold = np.array([[False] * 5 + [row[-1] in ("supported", "not supported")]
                      for row in shown], dtype=bool)
     family = (" the gated ensembles against DAgger ×5 are one family, Holm over the gates;"
               if ensemble_claims(runs) else "")
     notes = ["Each claim of the paper (and ours on the stress suite) from per-seed numbers, "
              "paired by seed. supported: the data show it at the 5% level (2.5% a side); "
              "not supported: they show the opposite; inconclusive otherwise (always at one "
-             "seed). Selective − SafeDAgger per track is one family, Holm over the tracks, as "
-             f"in the paired table;{family} another claim about one difference reads its 95% "
-             "t-interval; a claim about "
-             "every one of several comparisons (iterations, class pairs, algorithm pairs) "
-             "is supported when every comparison's 95% interval is on its side and not "
-             "supported when one is on the other after Holm's correction; the interval shown "
-             "is then that comparison's (at 1 - 5%/m for m comparisons). The readings and "
-             "their null hypotheses are in sdagger_cli/report/claims.py."]
+             "seed); untestable: the compared runs spent under 90% of their budget or are "
+             "identical row for row, so no difference can be measured. Selective − "
+             f"SafeDAgger per track is one family, Holm over the tracks, as in the paired "
+             f"table;{family} another claim about one difference reads its 95% t-interval; a "
+             "claim about every one of several comparisons (iterations, class pairs, algorithm "
+             "pairs) is supported when every comparison's 95% interval is on its side and not "
+             "supported when one is on the other after Holm's correction. The interval "
+             "printed is the one the verdict reads, at the level in its row: 1 − 5%/k at the "
+             "Holm step with k comparisons left, so a verdict implies it excludes zero. A "
+             "claim read on two metrics names both in its row. The readings and their null "
+             "hypotheses are in sdagger_cli/report/claims.py."]
     return Table("claims_table", "The paper's claims, measured", notes, frame(header, shown),
                  frame(csv_header, data), bold=bold)

@@ -84,6 +84,12 @@ class RunDir:
         return int(match.group(1))
 
     @property
+    def results(self) -> Path:
+        """``<results>``, the folder the run was laid out in (its study's declaration,
+        runs.preregistration, lies there)."""
+        return self.path.parent.parent
+
+    @property
     def name(self) -> str:
         """``<algo>/seed_<S>``, as messages name a run."""
         return f"{self.algo}/{self.path.name}"

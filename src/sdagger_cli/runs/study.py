@@ -11,6 +11,10 @@ A spec file (``studies/*.yaml``) names the study and its grid::
       indicator: {overrides: [algo_presets.dagger.beta_schedule=indicator], algos: [dagger]}
     table: regime                    # what the study writes: regime (DAgger - BC per setting,
     baseline: linear                 # report.regime), pairing every setting with this one's BC
+    preregistered:                   # optional: the seeds and claims declared before any run
+      seeds: 5                       # (runs.preregistration; the report holds verdicts to it)
+      claims: [{first: dagger, second: bc, metric: test_l2, select: validation,
+                side: below, words: DAgger below BC}]
 
 Each setting is one ``compare`` grid (runs.grid.plan) in ``<results>/<name>/<setting>/``, so its
 runs are laid out as any other (``<experiment>/<algo>/seed_<S>/``) and ``sdagger report`` reads
@@ -30,6 +34,7 @@ from typing import Any
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import read_plain_yaml
 from sdagger_cli.runs.jobs import Job
+from sdagger_cli.runs.preregistration import Preregistration, parse_preregistration
 
 MAX_SPEC_BYTES = 1 << 20
 """A spec is a few hundred bytes; a file over 1 MiB is refused before it is read."""
@@ -41,7 +46,8 @@ TABLES = ("regime", "none")
 the per-iteration figure), none (the runs only)."""
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 """A study's or a setting's name: a folder name (letters, digits, ``_ . -``), 1 to 64 long."""
-_KEYS = {"name", "algos", "seeds", "overrides", "settings", "table", "baseline"}
+_KEYS = {"name", "algos", "seeds", "overrides", "settings", "table", "baseline",
+         "preregistered"}
 _REQUIRED = {"name", "algos", "seeds", "settings"}
 _SETTING_KEYS = {"overrides", "algos"}
 
@@ -66,6 +72,8 @@ class StudySpec:
     table: str = "regime"
     baseline: str = ""
     """The setting whose BC runs the regime table pairs every setting's DAgger with."""
+    preregistered: Preregistration | None = None
+    """The claims and seeds declared before any run (runs.preregistration), or None."""
 
     def folder(self, results: Path) -> Path:
         """``<results>/<name>/``: the study's settings and its table."""
@@ -163,7 +171,21 @@ def parse_study_spec(raw: Any, source: str) -> StudySpec:
         if lacking is not None:
             raise UserInputError(f"{source}: settings.{lacking} runs no dagger, which the "
                                  "regime table compares with bc (or give table: none)")
-    return StudySpec(source, name, seeds, tuple(settings), table, str(baseline))
+    declared = None
+    if "preregistered" in raw:
+        declared = parse_preregistration(raw["preregistered"], f"{source}: preregistered")
+        if declared.seeds != seeds:
+            raise UserInputError(f"{source}: preregistered.seeds ({declared.seeds}) must be "
+                                 f"the study's seeds ({seeds}): the verdicts are read at the "
+                                 "seeds that run")
+        for k, claim in enumerate(declared.claims):
+            lacking = next((s.name for s in settings for algo in (claim.first, claim.second)
+                            if algo not in s.algos), None)
+            if lacking is not None:
+                raise UserInputError(f"{source}: preregistered.claims[{k}] compares "
+                                     f"{claim.first} and {claim.second}, which settings."
+                                     f"{lacking} does not run both of")
+    return StudySpec(source, name, seeds, tuple(settings), table, str(baseline), declared)
 
 
 def read_study_spec(path: Path) -> StudySpec:

@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write_text
 from sdagger_cli.runs.jobs import Job, Outcome
 from sdagger_cli.runs.study import StudySpec, plan_study, read_study_spec
@@ -69,10 +70,42 @@ def run(planned: PlannedStudy, address: str | None = None, progress: bool = True
     from sdagger_cli.runs.grid import run_grid
 
     planned.folder.mkdir(parents=True, exist_ok=True)
+    for path in write_preregistration(planned.spec, planned.folders):
+        log(f"pre-registered: {path}")
     outcome = run_grid(planned.jobs, planned.executor, address, planned.workers, progress, log)
     for path in write_outputs(planned.spec, planned.results, planned.folders):
         log(f"wrote {path}")
     return outcome
+
+
+def write_preregistration(spec: StudySpec, folders: dict[str, Path]) -> list[Path]:
+    """The spec's declaration (runs.preregistration) as ``preregistration.yaml`` in every
+    setting's runs folder, before any run; one already there must say the same, else the study
+    is refused in one line (a declaration is never changed after the runs began). Returns the
+    files written."""
+    if spec.preregistered is None:
+        return []
+    import yaml
+
+    from sdagger_cli.runs.preregistration import PREREGISTRATION, read_preregistration
+
+    text = yaml.safe_dump(spec.preregistered.raw, sort_keys=False)
+    written = []
+    for folder in folders.values():
+        path = folder / PREREGISTRATION
+        if path.is_file():
+            kept = read_preregistration(path)
+            if kept != spec.preregistered:
+                raise UserInputError(f"{path}: declares other seeds or claims than "
+                                     f"{spec.source}'s preregistered block; a declaration is "
+                                     "not changed once its runs began (remove the folder to "
+                                     "start a new study)")
+            continue
+        folder.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, f"# Declared by {spec.source} before any run (sdagger study)."
+                                f"\n{text}")
+        written.append(path)
+    return written
 
 
 def write_outputs(spec: StudySpec, results: Path, folders: dict[str, Path]) -> list[Path]:
