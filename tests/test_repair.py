@@ -46,6 +46,7 @@ def test_the_target_is_the_median_of_the_folders_last_iterates_controls_left_out
     assert repair_target(controls) == pytest.approx(0.015)
     table = repair_table(runs)
     assert "0.6000" in table.notes[0] and "5 runs" in table.notes[0]
+    assert "its 2 control runs left out" in table.notes[0]
     assert set(table.data["target_l2"]) == {"0.600000"}
 
 

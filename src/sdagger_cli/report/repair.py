@@ -173,10 +173,12 @@ def repair_table(runs: dict[str, Sequence[Run]]) -> Table:
                   "gap_closed": fmt_float(shares[algo], 4) if algo in shares else ""}
                  for s in sorted(seeds)]
     learners = sum(len(found) for algo, found in runs.items() if not is_control(algo))
-    counted = learners or sum(len(found) for found in runs.values())
+    controls = sum(len(found) for found in runs.values()) - learners
+    counted, left = (learners, controls) if learners else (controls, 0)
     notes = [f"The target, {fmt_float(target, 4)}, is this folder's median train-track eval l2 "
-             f"of the last pi_N over its {counted} runs{' but the controls' if learners else ''}"
-             " (every algorithm and seed, under this folder's evaluation). Per seed (seed: "
+             f"of the last pi_N over its {counted} runs (every algorithm and seed, under this "
+             f"folder's evaluation{f'; its {left} control runs left out' if left else ''}). "
+             "Per seed (seed: "
              "labels): the expert labels spent until the first pi_i below the target whose "
              "next iterate pi_{i+1} is below it too, or which is the run's selected policy (0: "
              "pi_0 already was); >N: never, N labels spent in all (censored, not counted as "
