@@ -34,19 +34,21 @@ def run(tmp_path, algo, seed, eval_l2, detector_labels=0, best=None, test_l2=Non
     return Run(RunDir.of(tmp_path, algo, seed), rows, summary)
 
 
-def test_the_target_is_the_median_of_the_folders_last_iterates_controls_left_out(tmp_path):
+def test_the_target_is_daggers_median_last_iterate_else_the_folders_controls_left_out(tmp_path):
     runs = {"dagger": [run(tmp_path, "dagger", 0, [9.0, 0.2]),
                        run(tmp_path, "dagger", 1, [0.1, 0.7])],
             "selective": [run(tmp_path, "selective", 0, [0.0, 0.4])],
             "bc": [run(tmp_path, "bc", 0, [0.3, 0.9]), run(tmp_path, "bc", 1, [0.3, 0.6])],
             "dagger_x5": [run(tmp_path, "dagger_x5", 0, [0.3, 0.01]),
                           run(tmp_path, "dagger_x5", 1, [0.3, 0.02])]}
-    assert repair_target(runs) == pytest.approx(0.6)  # 0.2, 0.4, 0.6, 0.7, 0.9
+    assert repair_target(runs) == pytest.approx(0.45)  # DAgger's 0.2 and 0.7
+    del runs["dagger"]
+    assert repair_target(runs) == pytest.approx(0.6)  # 0.4, 0.6, 0.9; the control left out
     controls = {"dagger_x5": runs["dagger_x5"]}
     assert repair_target(controls) == pytest.approx(0.015)
     table = repair_table(runs)
-    assert "0.6000" in table.notes[0] and "5 runs" in table.notes[0]
-    assert "its 2 control runs left out" in table.notes[0]
+    assert "0.6000" in table.notes[0] and "3 runs" in table.notes[0]
+    assert "controls left out" in table.notes[0]
     assert set(table.data["target_l2"]) == {"0.600000"}
 
 
@@ -129,5 +131,5 @@ def test_the_table_shows_each_seed_and_each_pairing_that_ran(tmp_path):
     assert len(sign) == 3
     assert "Selective SafeDAgger fewer labels in 3 seeds, SafeDAgger in 0" in sign[0]
     assert "p 0.250: inconclusive" in sign[0]
-    assert "SafeDAgger fewer labels in 0 seeds, random in 3" in sign[1]
-    assert "Selective SafeDAgger fewer labels in 3 seeds, random in 0" in sign[2]
+    assert "SafeDAgger fewer labels in 0 seeds, Random gate in 3" in sign[1]
+    assert "Selective SafeDAgger fewer labels in 3 seeds, Random gate in 0" in sign[2]

@@ -1,13 +1,13 @@
 """Labels to repair: the paper's title, "sample efficient", made a number.
 
 The target (:func:`repair_target`) is measured under the evaluation of the runs it judges: the
-median, over every run of the folder, of the last iterate pi_N's train-track eval l2 (the last
-row's ``eval_mean_l2``), the definition of protocol 2's level (the median over the 80 runs of
-its ten-seed study). A folder evaluated otherwise (protocol 4: 16 cars x 625 steps, against
-protocol 2's 4 x 2500) so gets a target on its own scale. Controls (``names.is_control``: BC
-x5, DAgger x5) are left out: each re-runs a learner of the study with one ingredient changed,
-so counting it would count that learner twice and move the target with which controls a
-folder holds; protocol 2's study had none. A folder of controls alone takes them all.
+median, over the folder's DAgger runs, of the last iterate pi_N's train-track eval l2 (the last
+row's ``eval_mean_l2``): the level that the learner of the premise, which queries every state
+it visits, ends at, driving alone in the same evaluation (protocol 4: 16 cars x 625 steps). A
+folder without DAgger runs takes the median over its runs, controls left out
+(``names.is_control``: each re-runs a learner with one ingredient changed), the definition of
+protocol 2's former constant (0.3137, the median of its 80 runs). A median over every run of a
+protocol-4 folder would sit among BC's runaways and call half of BC's seeds repaired.
 
 A run is repaired at iteration i when pi_i's train-track eval l2 is below the target and
 either pi_{i+1}'s is too, or pi_i is the run's selected policy (``best_iteration``, the pi_i
@@ -59,13 +59,18 @@ def _last_l2(run: Run) -> float | None:
 
 
 def repair_target(runs: dict[str, Sequence[Run]]) -> float:
-    """The median over the folder's runs, controls left out, of the last pi_N's train-track
-    eval l2 (module docstring); NaN where no run has one."""
+    """The median of the folder's DAgger runs' last pi_N train-track eval l2, or without them
+    of every run's, controls left out (module docstring); NaN where no run has one."""
     def values(keep) -> list[float]:
         return [v for algo, found in runs.items() if keep(algo) for run in found
                 if (v := _last_l2(run)) is not None and math.isfinite(v)]
-    found = values(lambda algo: not is_control(algo)) or values(lambda algo: True)
+    found = (values(lambda algo: algo == REPAIR_REFERENCE)
+             or values(lambda algo: not is_control(algo)) or values(lambda algo: True))
     return float(statistics.median(found)) if found else math.nan
+
+
+REPAIR_REFERENCE = "dagger"
+"""The algorithm whose last iterates set the repair target (module docstring)."""
 
 
 def selected_iteration(run: Run) -> int | None:
@@ -172,12 +177,12 @@ def repair_table(runs: dict[str, Sequence[Run]]) -> Table:
                   "target_l2": fmt_float(target, 6),
                   "gap_closed": fmt_float(shares[algo], 4) if algo in shares else ""}
                  for s in sorted(seeds)]
+    reference = len(runs.get(REPAIR_REFERENCE, []))
     learners = sum(len(found) for algo, found in runs.items() if not is_control(algo))
-    controls = sum(len(found) for found in runs.values()) - learners
-    counted, left = (learners, controls) if learners else (controls, 0)
+    source = (f"of DAgger's last pi_N over its {reference} runs" if reference else
+              f"of the last pi_N over the folder's {learners} runs, controls left out")
     notes = [f"The target, {fmt_float(target, 4)}, is this folder's median train-track eval l2 "
-             f"of the last pi_N over its {counted} runs (every algorithm and seed, under this "
-             f"folder's evaluation{f'; its {left} control runs left out' if left else ''}). "
+             f"{source} (under this folder's evaluation). "
              "Per seed (seed: "
              "labels): the expert labels spent until the first pi_i below the target whose "
              "next iterate pi_{i+1} is below it too, or which is the run's selected policy (0: "
@@ -191,6 +196,6 @@ def repair_table(runs: dict[str, Sequence[Run]]) -> Table:
                                          "oracle gates ran, or oracle's mean is not below "
                                          "random's."))
     return Table("repair_table", "Labels to repair: expert labels until the train-track l2 "
-                 "stays below this folder's median last iterate", notes, frame(header, rows),
+                 "stays below DAgger's median last iterate", notes, frame(header, rows),
                  pd.DataFrame(data, columns=["algo", "seed", "labels", "reached", "target_l2",
                                              "gap_closed"]))
