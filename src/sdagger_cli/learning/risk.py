@@ -158,15 +158,19 @@ class RiskCritic:
         return self.net(x).min(dim=0).values
 
     def __call__(self, frames, speeds, actions) -> np.ndarray:
-        return self.values(self.inputs(self.features(frames, speeds), actions)).double().numpy()
+        values = self.values(self.inputs(self.features(frames, speeds), actions))
+        return values.double().cpu().numpy()
 
 
 class TwinQ(nn.Module):
     """``count`` Q networks (the reference's q1, q2) as one batched MLP: (in, hidden, hidden, 1)
     with ReLU and a sigmoid output (its MLPQFunction); forward gives (count, B). Batched so one
-    update costs a handful of kernel calls instead of a few dozen."""
+    update costs a handful of kernel calls instead of a few dozen. Its weights are drawn on the
+    CPU from ``generator`` and then placed on ``device``: every device starts from the same
+    weights, drawn from the same stream."""
 
-    def __init__(self, width: int, hidden: int, generator: torch.Generator, count: int = 2):
+    def __init__(self, width: int, hidden: int, generator: torch.Generator, count: int = 2,
+                 device: torch.device | str = "cpu"):
         super().__init__()
         sizes = [width, hidden, hidden, 1]
         self.weights = nn.ParameterList()
@@ -175,8 +179,8 @@ class TwinQ(nn.Module):
             layer = torch.empty(count, n_in, n_out)
             for k in range(count):  # Kaiming-uniform, as learning.model.init_weights
                 nn.init.kaiming_uniform_(layer[k].T, nonlinearity="relu", generator=generator)
-            self.weights.append(nn.Parameter(layer))
-            self.biases.append(nn.Parameter(torch.zeros(count, 1, n_out)))
+            self.weights.append(nn.Parameter(layer.to(device)))
+            self.biases.append(nn.Parameter(torch.zeros(count, 1, n_out, device=device)))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         h = x.unsqueeze(0).expand(len(self.weights[0]), *x.shape)
@@ -230,36 +234,55 @@ def fit_risk_critic(learner: EnsemblePolicy, drives: list[OwnDrive], params: Ris
     critic = RiskCritic(policy, None)
     x = critic.inputs(critic.features(frames, speeds), actions)
     bellman = params.risk_target == "bellman"
-    net = TwinQ(x.shape[1], params.risk_hidden, generator, 2 if bellman else 1)
+    net = TwinQ(x.shape[1], params.risk_hidden, generator, 2 if bellman else 1,
+                device=x.device)
     critic.net = net.eval()
     if not len(rows):
         return critic, failures
+    x_next = None
     if bellman:
         next_actions = np.concatenate([  # a' = the ensemble's mean action
             learner.act(frames[i:i + 256], speeds[i:i + 256]).actions
             for i in range(0, len(frames), 256)])
-        x_next = critic.inputs(x[:, :-2], next_actions)[nxt]
-        target = copy.deepcopy(net)
+        x_next = critic.inputs(x.narrow(1, 0, x.shape[1] - 2), next_actions).index_select(
+            0, torch.from_numpy(nxt).to(x.device))
         positive = rows[reward[rows] == 1]  # rewarded transitions: the reference's pos_fraction
     else:
         positive = rows[reward[rows] == 0]  # the rarer failures
-    negative = np.setdiff1d(rows, positive)
-    reward_t, done_t = torch.from_numpy(reward), torch.from_numpy(done)
+    train_twin_q(net, x, x_next, reward, done, positive, np.setdiff1d(rows, positive), params,
+                 generator)
+    return critic, failures
+
+
+def train_twin_q(net: TwinQ, x: torch.Tensor, x_next: torch.Tensor | None, reward: np.ndarray,
+                 done: np.ndarray, positive: np.ndarray, negative: np.ndarray,
+                 params: RiskSettings, generator: torch.Generator) -> None:
+    """``params.risk_updates`` Adam steps of ``net`` on the rows ``x`` (on ``net``'s device):
+    Bellman backups through a Polyak-averaged copy where ``x_next`` (the next rows) is given,
+    else binary cross-entropy against ``reward`` (the H-step outcomes). Batches are drawn on
+    the CPU from ``generator`` and moved to ``x.device``, so every device sees the same rows
+    (gathered with index_select, the same copy as indexing: tensor methods, which the CPU-only
+    suite can also trace on fake CUDA tensors)."""
+    bellman = x_next is not None
+    target = copy.deepcopy(net) if bellman else None
+    reward_t = torch.from_numpy(reward).to(x.device)
+    done_t = torch.from_numpy(done).to(x.device)
     optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
     net.train()
     params_now, params_target = list(net.parameters()), (
         list(target.parameters()) if bellman else [])
     for update in range(params.risk_updates):
         idx = torch.from_numpy(_batch(positive, negative, params.risk_batch,
-                                      params.risk_positive_share, generator))
-        q = net(x[idx])
+                                      params.risk_positive_share, generator)).to(x.device)
+        q = net(x.index_select(0, idx))
         if bellman:
             with torch.no_grad():
-                y = (reward_t[idx] + params.gamma * (1 - done_t[idx])
-                     * target(x_next[idx]).min(dim=0).values)
+                y = (reward_t.index_select(0, idx)
+                     + params.gamma * (1 - done_t.index_select(0, idx))
+                     * target(x_next.index_select(0, idx)).min(dim=0).values)
             loss = F.mse_loss(q, y.expand_as(q), reduction="sum") / len(idx)  # q1's + q2's
         else:
-            loss = F.binary_cross_entropy(q[0], reward_t[idx])
+            loss = F.binary_cross_entropy(q.select(0, 0), reward_t.index_select(0, idx))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -268,4 +291,3 @@ def fit_risk_critic(learner: EnsemblePolicy, drives: list[OwnDrive], params: Ris
                 torch._foreach_mul_(params_target, 0.995)
                 torch._foreach_add_(params_target, params_now, alpha=0.005)
     net.eval()
-    return critic, failures
