@@ -190,10 +190,16 @@ def flat_config(tree: dict, where: str = "the config") -> dict:
 
 KEYS_ADDED_WITH_DEFAULT = {"train.precision": "fp32", "expert.heading_feedback": "course",
                            "model.wheel_angle_input": False, "train.last_batch": "keep",
-                           "loop.select": "validation"}
+                           "loop.select": "validation", "train.device_name": None}
 """Keys added after records were made, with the value every older record ran: a config.yaml
 without the key is that value (the observable-label variants, fp32 the only precision; before
-protocol 3, a kept last partial batch and selection on the validation set)."""
+protocol 3, a kept last partial batch and selection on the validation set; the CPU, no GPU)."""
+
+UNRESOLVED_DEVICE_RAN_ON = "cpu"
+"""What a ``train.device: auto`` of a record made before runs recorded their device means: the
+CPU, where every committed record ran (ThriftyDAgger could not run on CUDA then). A resolved
+config never holds auto, so such a record resumes, is reused and is reported beside newer
+seeds on the CPU, and is refused on a GPU."""
 ALGO_KEYS_ADDED_WITH_DEFAULT = {
     ("safedagger", "selective"): {"algo.detector": "holdout", "algo.detector_labels": 100,
                                   "algo.detector_stride": 10, "algo.detector_epochs": 50,
@@ -214,11 +220,14 @@ unbagged."""
 
 def recorded_config(tree: dict, where: str = "the config") -> dict:
     """A run's config.yaml as ``{dotted key: value}`` (:func:`flat_config`), with what a record
-    made before a key existed means: no ``protocol_version`` is version 1, and a key of
+    made before a key existed means: no ``protocol_version`` is version 1, ``train.device``
+    auto is :data:`UNRESOLVED_DEVICE_RAN_ON`, and a key of
     :data:`KEYS_ADDED_WITH_DEFAULT` (or of :data:`ALGO_KEYS_ADDED_WITH_DEFAULT`, for its
     algorithms) missing is its value there."""
     flat = flat_config(tree, where)
     flat.setdefault("protocol_version", 1)
+    if flat.get("train.device") == "auto":
+        flat["train.device"] = UNRESOLVED_DEVICE_RAN_ON
     for key, value in KEYS_ADDED_WITH_DEFAULT.items():
         flat.setdefault(key, value)
     for algos, keys in ALGO_KEYS_ADDED_WITH_DEFAULT.items():

@@ -182,7 +182,11 @@ class TrainConfig:
     """In (0, 1]."""
     device: str = "auto"
     """auto: cuda when available, else cpu; or cpu, cuda, cuda:N (resolved before any work:
-    learning.policy.resolve_device)."""
+    learning.policy.resolve_device). A run records the device it resolved to (cpu or cuda:N)
+    in its config.yaml, so a resume or a reused shared start on another kind is refused."""
+    device_name: str | None = None
+    """The GPU a run computed on (torch.cuda.get_device_name), null on the CPU: written by the
+    run beside ``device`` (runs.loop.resolve_hardware), never read as a setting."""
     threads: int = ranged(1, 1, 1024)
     """torch's CPU threads for training, in [1, 1024], the same for `run` and every `compare` job
     on any machine: results are bit-identical only at the same thread count, and the committed

@@ -22,6 +22,7 @@ from sdagger_cli import __version__
 from sdagger_cli.config.schema import Config, ModelConfig
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write
+from sdagger_cli.learning.cuda import cuda_versions
 from sdagger_cli.learning.model import MultiTaskNet, check_model
 from sdagger_cli.learning.policy import (
     EnsemblePolicy,
@@ -49,6 +50,7 @@ def save_checkpoint(policy: Policy, path: Path, meta: dict | None = None) -> Non
             "torch": str(torch.__version__),
             "numpy": np.__version__,
             "python": platform.python_version(),
+            **cuda_versions(policy.device),
         },
         "meta": meta or {},
     }

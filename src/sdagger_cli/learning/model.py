@@ -84,7 +84,8 @@ class MultiTaskNet(nn.Module):
             visual = torch.cat([visual, speeds[:, -1:]], dim=1)
             speeds = speeds[:, :-1]
         # The LSTM stays fp32 under bf16 autocast (train.precision): its recurrence compounds
-        # bf16's 8-bit mantissa over the speed profile, and its few FLOPs gain nothing.
+        # bf16's 8-bit mantissa over the speed profile, and its few FLOPs gain nothing. On
+        # CUDA it is IEEE fp32, not cuDNN's default TF32, once learning.cuda.pin_numerics ran.
         with torch.autocast(images.device.type, enabled=False):
             _, (hidden, _) = self.lstm(speeds.float().unsqueeze(-1))
         return torch.cat([visual, self.speed_fc(hidden[-1])], dim=1)

@@ -21,6 +21,7 @@ from sdagger_cli.config.world import LabelsConfig
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import action_scale
+from sdagger_cli.learning.cuda import pin_numerics
 from sdagger_cli.learning.model import MultiTaskNet
 from sdagger_cli.learning.precision import (
     autocast,
@@ -33,15 +34,18 @@ from sdagger_cli.learning.precision import (
 
 def resolve_device(name: str = "auto") -> torch.device:
     """``train.device`` as a torch device: ``auto`` is CUDA when available, else CPU; a CUDA
-    device this machine does not have is one UserInputError line (called before any work)."""
+    device this machine does not have is one UserInputError line (called before any work).
+    A CUDA device has its numerics pinned (learning.cuda.pin_numerics) before it is returned,
+    so before its first kernel."""
     if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        name = "cuda" if torch.cuda.is_available() else "cpu"
     if name.startswith("cuda"):
         count = torch.cuda.device_count() if torch.cuda.is_available() else 0
         index = int(name.partition(":")[2] or 0)
         if index >= count:
             raise UserInputError(f"config: train.device={name}: this machine has {count} CUDA "
                                  f"device{'' if count == 1 else 's'} (use auto or cpu)")
+        pin_numerics()
     return torch.device(name)
 
 

@@ -4,9 +4,10 @@ autocast with float32 master weights and optimiser state.
 :func:`resolve_precision` turns ``auto`` into what the hardware has: bf16 where a CPU has
 AMX or AVX512-BF16 that oneDNN may use (it runs bf16 convolutions and matmuls natively there:
 ``SDAGGER_KERNELS=native``, since the kernels are capped at AVX2 by default) or a CUDA device
-supports bf16; fp32 elsewhere (emulated bf16 on a CPU without those units is slower than
-fp32). :func:`autocast` is the context every forward pass of training, rollouts and evaluation
-runs in; under fp32 it is a no-op, so fp32 numbers are those of a plain forward pass.
+supports bf16 natively (compute capability 8.0 and later, learning.cuda.native_bf16); fp32
+elsewhere (emulated bf16, on a CPU without those units or a V100 or T4, is slower than fp32).
+:func:`autocast` is the context every forward pass of training, rollouts and evaluation runs
+in; under fp32 it is a no-op, so fp32 numbers are those of a plain forward pass.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 import torch
 
 from sdagger_cli import ATEN_CAPABILITY_ENV, ONEDNN_ISA_ENV
+from sdagger_cli.learning.cuda import native_bf16
 
 CPU_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
 """/proc/cpuinfo flags of native bf16 arithmetic (either is enough for oneDNN)."""
@@ -69,7 +71,7 @@ def cpu_has_bf16() -> bool:
 
 def device_has_bf16(device: torch.device) -> bool:
     if device.type == "cuda":
-        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+        return native_bf16(device)
     return device.type == "cpu" and cpu_has_bf16()
 
 

@@ -191,8 +191,9 @@ def run_local(jobs: list[Job], workers: int, bar, outcome: Outcome) -> None:
 
 
 def run_ray(jobs: list[Job], address: str | None, workers: int, bar, outcome: Outcome) -> None:
-    """The same jobs as Ray tasks, one CPU each, never retried: a task whose worker dies is
-    that job's failure, and rerunning the compare resumes it."""
+    """The same jobs as Ray tasks, one CPU each and the GPUs their device takes (Job.gpus),
+    never retried: a task whose worker dies is that job's failure, and rerunning the compare
+    resumes it."""
     try:
         import ray
     except ImportError:
@@ -205,7 +206,8 @@ def run_ray(jobs: list[Job], address: str | None, workers: int, bar, outcome: Ou
         ray.init(include_dashboard=False, log_to_driver=False, **options)
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(run_job)
-        refs = {task.options(name=f"sdagger {job.name}").remote(job): job for job in jobs}
+        refs = {task.options(name=f"sdagger {job.name}", num_gpus=job.gpus).remote(job): job
+                for job in jobs}
         with watching(jobs, bar):
             while refs:
                 ready, _ = ray.wait(list(refs), num_returns=1)

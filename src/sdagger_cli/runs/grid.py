@@ -45,7 +45,8 @@ def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path
     cost = {algo: preflight(config).relative_cost() for algo, config in configs.items()}
     ordered = sorted(algos, key=lambda algo: -cost[algo])  # longest first: shortest makespan
     jobs = [Job(a, s, tuple(overrides), str(results), configs[a].train.threads,
-                configs[a].loop.iterations) for s in seeds for a in ordered]
+                configs[a].loop.iterations, int(configs[a].train.device.startswith("cuda")))
+            for s in seeds for a in ordered]
     for job in jobs:  # a finished or half-done run is reused only under the same config
         check_same_config(with_seed(configs[job.algo], job.seed), job.run.config,
                           "rerun with the same overrides, or give another --results")

@@ -24,6 +24,9 @@ class Job:
     threads: int = 1
     iterations: int = 0
     """loop.iterations of its config (for the progress line)."""
+    gpus: int = 0
+    """GPUs its device takes (1 on CUDA): a Ray task asks for them, since Ray hides every GPU
+    from a task that asks for none (and auto would quietly become the CPU there)."""
 
     @property
     def run(self) -> RunDir:

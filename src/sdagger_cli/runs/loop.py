@@ -33,6 +33,7 @@ from sdagger_cli.data.store import Dataset
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write_npz, read_npz
 from sdagger_cli.learning.checkpoint import load_learner, save_learner
+from sdagger_cli.learning.cuda import device_record
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, torch_threads, validation_report
 from sdagger_cli.learning.members import resolve_member_workers
 from sdagger_cli.learning.policy import (
@@ -69,11 +70,15 @@ def build_algorithm(config: Config) -> Algorithm:
 
 def resolve_hardware(config: Config) -> Config:
     """``config`` with what the machine decides written in, as the run's config.yaml records
-    it: ``train.precision`` (auto: fp32 or bf16) and ``train.member_workers`` (null: a
-    count)."""
+    it: ``train.device`` and ``train.device_name`` (auto: cpu, or cuda:N and its GPU's name,
+    learning.cuda.device_record), ``train.precision`` (auto: fp32 or bf16) and
+    ``train.member_workers`` (null: a count)."""
     train = config.train
-    precision = resolve_precision(train.precision, resolve_device(train.device))
-    return replace(config, train=replace(train, precision=precision,
+    device = resolve_device(train.device)
+    name, gpu = device_record(device)
+    precision = resolve_precision(train.precision, device)
+    return replace(config, train=replace(train, device=name, device_name=gpu,
+                                         precision=precision,
                                          member_workers=resolve_member_workers(config)))
 
 

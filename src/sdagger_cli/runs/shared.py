@@ -35,9 +35,11 @@ part of the shared start's key, so a code change there never reuses a stale cach
 
 def shared_key(config: Config) -> str:
     """What the shared start depends on: the config (less the loop, the algorithm and the
-    settings that change no metric) and the source of :data:`SHARED_START_PACKAGES` and
-    ``labels.py``."""
+    settings that change no metric), the device kind it computes on (:func:`device_key`) and
+    the source of :data:`SHARED_START_PACKAGES` and ``labels.py``."""
     parts = {k: v for k, v in config.to_dict().items() if k not in ("loop", "algo", "seed")}
+    parts["train"] = {k: v for k, v in parts["train"].items() if k != "device_name"}
+    parts["train"]["device"] = device_key(config)
     for key in RUN_ONLY_KEYS:  # "group.key" or a top-level key
         group, _, name = key.rpartition(".")
         (parts.get(group, {}) if group else parts).pop(name, None)
@@ -51,6 +53,19 @@ def shared_key(config: Config) -> str:
         digest.update(path.relative_to(package).as_posix().encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:12]
+
+
+def device_key(config: Config) -> str:
+    """``train.device`` as the shared start's key holds it: a pi_0 trained on one device kind
+    is never reused on another. On the CPU it is ``auto``, the value every key held before runs
+    recorded their device, so a CPU key stays the one it was (the same config and source
+    reuse the same cache, whether train.device was auto or cpu); on CUDA it is the device and
+    its GPU's name (``cuda:0 NVIDIA H100 80GB HBM3``), since the floats differ between GPU
+    models."""
+    train = config.train
+    if not train.device.startswith("cuda"):
+        return "auto"
+    return f"{train.device} {train.device_name}" if train.device_name else train.device
 
 
 def _front_camera_only(config: Config) -> Config:
