@@ -1,6 +1,7 @@
-"""Shared test set-up: keep torch (imported by later parts of the package) on one thread, the
-smoke grid that several modules read, and the xdist groups that keep each module-scoped
-fixture's tests on one worker (`make test` runs `pytest -n auto --dist loadgroup`)."""
+"""Shared test set-up: keep torch (imported by later parts of the package) on one thread and
+on the CPU, the smoke grid that several modules read, and the xdist groups that keep each
+module-scoped fixture's tests on one worker (`make test` runs `pytest -n auto --dist
+loadgroup`)."""
 
 import json
 import os
@@ -11,6 +12,11 @@ from pathlib import Path
 
 import pytest
 from filelock import FileLock
+
+VISIBLE_GPUS = os.environ.get("CUDA_VISIBLE_DEVICES")
+"""The GPUs of the machine as the suite found them: only the cuda-marked tests use them, in
+child processes (tests/test_cuda_smoke.py)."""
+os.environ["CUDA_VISIBLE_DEVICES"] = ""  # auto is the CPU here: the fixtures are CPU numbers
 
 try:
     import torch

@@ -33,7 +33,7 @@ from sdagger_cli.runs.loop import run_experiment, with_seed
 from sdagger_cli.runs.rundir import RunDir
 
 ROOT = Path(__file__).resolve().parents[1]
-SMOKE = ["experiment=smoke"]
+SMOKE = ["experiment=smoke", "train.device=cpu"]  # the records are CPU numbers
 MIGRATED_FROM = "a1f7872"
 """The commit whose records scripts/migrate_records.py corrected."""
 

@@ -53,8 +53,8 @@ have held 3 members since session 28 (conf/experiment/smoke.yaml), the fixtures 
 @pytest.mark.slow
 @pytest.mark.parametrize("preset", ["smoke", "demo"])
 def test_metrics_equal_the_flat_layouts_records(tmp_path, preset):
-    compare(ALGOS, 1, [f"experiment={preset}", *AS_RECORDED[preset]], tmp_path, workers=2,
-            progress=False)
+    compare(ALGOS, 1, [f"experiment={preset}", "train.device=cpu", *AS_RECORDED[preset]],
+            tmp_path, workers=2, progress=False)  # the fixtures are CPU numbers
     runs = {run.algo: run for run in find_runs(tmp_path)}
     assert sorted(runs) == sorted(ALGOS)
     for algo, run in runs.items():
