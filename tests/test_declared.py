@@ -177,3 +177,14 @@ def test_a_declaration_must_be_read_at_the_study_seeds_on_algorithms_it_runs(tmp
                                                                    "claims": [claim]}}))
     with pytest.raises(UserInputError, match="claims\\[0\\]"):
         read_study_spec(spec_path)
+
+
+def test_the_committed_paper_threshold_claim_reads_untestable():
+    """At protocol 4 under the paper's gate the two learners forfeit their budget and are the
+    same run at some seeds: the paper's claim cannot be tested there, and says so."""
+    table = pd.read_csv(ROOT / "results/v4/paper/report/claims_table.csv", dtype=str,
+                        keep_default_na=False)
+    paper = table[table["claim"].str.contains("SafeDAgger's|than SafeDAgger")]
+    assert len(paper) == 4
+    assert all(v.startswith("untestable: ") and "of their budget" in v
+               for v in paper["verdict"])

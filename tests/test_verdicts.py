@@ -56,7 +56,8 @@ GROUPS = {
 
 def readings(bullet: str) -> list[tuple[str, float, float]]:
     """Every 'verdict (mean ± half)' of a bullet, in order, as (verdict, mean, half)."""
-    found = re.findall(r"((?:inconclusive at \d+ seeds)|(?:not supported)|(?:supported)) "
+    found = re.findall(r"((?:inconclusive at \d+ seeds)|(?:interim at \d+ of \d+ seeds)|"
+                       r"(?:untestable: [^(]*?)|(?:not supported)|(?:supported)) "
                        r"\((-?[\d.]+) ± ([\d.]+)\)", bullet)
     return [(verdict, float(mean), float(half)) for verdict, mean, half in found]
 
@@ -76,7 +77,7 @@ def test_every_claim_of_the_table_is_in_its_group_with_its_verdict_and_interval(
         assert [verdict for verdict, _, _ in said] == [table[c]["verdict"] for c in claims]
         for (_, mean, half), claim in zip(said, claims, strict=True):  # CSV keeps 4 decimals)
             assert abs(mean - float(table[claim]["mean"])) <= 6e-4, (claim, bullet)
-            assert abs(half - float(table[claim]["ci95"])) <= 6e-4, (claim, bullet)
+            assert abs(half - float(table[claim]["ci_half"])) <= 6e-4, (claim, bullet)
     assert bullets[-1].endswith(".") and all(b.endswith(";") for b in bullets[:-1])
 
 
