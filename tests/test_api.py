@@ -50,3 +50,14 @@ def test_the_readme_api_example_runs(tmp_path, monkeypatch, capsys):
     assert report.complete and report.report_dir.resolve() == (run / "report").resolve()
     assert report.runs == {"dagger": [0], "bc": [0]}
     assert str(report.report_dir) in capsys.readouterr().out
+
+
+def test_overrides_beside_a_loaded_config_are_refused_in_one_line(tmp_path):
+    import pytest
+
+    from sdagger_cli.errors import UserInputError
+
+    config = api.load_config(["experiment=smoke"], algo="dagger")
+    with pytest.raises(UserInputError, match="overrides or config, not both") as error:
+        api.run_experiment("dagger", 0, ["loop.iterations=1"], results=tmp_path, config=config)
+    assert "\n" not in str(error.value) and not any(tmp_path.iterdir())

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from sdagger_cli.errors import UserInputError
+
 if TYPE_CHECKING:
     from sdagger_cli.config.schema import Config
     from sdagger_cli.learning.policy import Learner
@@ -89,9 +91,13 @@ def run_experiment(algo: str, seed: int = 0, overrides: Sequence[str] = (),
     """One algorithm, one seed (Algorithm 1: D0, pi_0, N aggregation iterations, the best pi_i
     on the test tracks) into ``<results>/<experiment>/<algo>/seed_<seed>/``; returns its
     summary.json. ``config``: an already loaded config for ``algo`` (else
-    :func:`load_config` ``(overrides, algo)``)."""
+    :func:`load_config` ``(overrides, algo)``); giving both is refused in one line, since the
+    overrides would be silently ignored."""
     from sdagger_cli.runs.loop import run_experiment as run
 
+    if config is not None and overrides:
+        raise UserInputError("run_experiment: give overrides or config, not both (a loaded "
+                             "config already holds its overrides)")
     config = config or load_config(overrides, algo=algo)
     out = Path(results) / config.experiment
     return run(config, seed, out, resume=resume, force=force, progress=progress)

@@ -1,4 +1,4 @@
-"""The unsafe detector trained where it is used (issue 23): ``algo.detector=own_drive``.
+"""The unsafe detector trained where it is used: ``algo.detector=own_drive``.
 
 SafeDAgger's safety network (Zhang and Cho 2017) and the paper's classifier predict where *the
 policy* fails. Under ``algo.detector=holdout`` (the default, the paper's reading) the class head
@@ -76,7 +76,7 @@ class DetectorParams(LearnerParams):
 
     detector: str = "holdout"
     """holdout (the default): on D_i's held-out split, labelled by pi_i's error there
-    (learning.train); own_drive (a named variant, issue 23): also on expert-labelled drives of
+    (learning.train); own_drive (a named variant): also on expert-labelled drives of
     the learner itself, each drive's labels charged to the next round's budget T
     (algorithms.detector)."""
     detector_labels: int = ranged(100, 1, 10**6)

@@ -20,7 +20,7 @@ learns is ``algo.detector``, as for SafeDAgger (algorithms.detector).
 
 Where the weakness coefficients (and the allowable classes' mean l2) are taken is
 ``algo.weakness_on``: ``validation``, the paper's pre-collected validation set (the default);
-or ``own_drive`` (a named variant, with ``algo.detector=own_drive``; issue 23), pi_i's own-drive
+or ``own_drive`` (a named variant, with ``algo.detector=own_drive``), pi_i's own-drive
 labels, every drive so far (the set its class head is retrained on), so that the classes the
 rule queries are those where the states the learner visits are weak. iterations.csv's
 ``weakness_*`` columns stay the validation set's; its ``dominant`` and ``allowable`` are what

@@ -127,7 +127,7 @@ class ModelConfig:
     head_fc: int = ranged(32, 1, 4096)
     """Hidden width of the speed and class heads on [visual, speed] features, in [1, 4096]."""
     wheel_angle_input: bool = False
-    """Ours, a named variant (issue 23's observable label): the previous executed steering
+    """Ours, a named variant (an observable label, docs/protocol.md): the previous executed steering
     command (alpha units; it sets the wheel angle, hence the slip the expert's course feedback
     sees) enters beside the speed profile, as the last column of the speed-profile row
     (sim.env.TrackEnv.policy_profile), and feeds the steering, speed and class heads."""

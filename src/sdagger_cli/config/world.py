@@ -133,7 +133,7 @@ class ExpertConfig:
     """Ours: the heading whose error k_heading feeds back: ``course`` (the direction of
     travel, which holds the slip from the current wheel angle, i.e. from the previous executed
     steering command, hidden from the policy) or ``body`` (the car's heading, which the
-    body-fixed camera sees), a named variant (issue 23's observable label)."""
+    body-fixed camera sees), a named variant (an observable label, docs/protocol.md)."""
 
     def validate(self) -> None:
         check_ranges("expert", self)

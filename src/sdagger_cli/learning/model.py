@@ -10,7 +10,7 @@ Inputs are normalised by the caller (train.Policy): images in [0, 1] as (B, 3, H
 standardised; outputs are standardised steering and speed, and class logits. Images enter in
 channels_last memory order (a permuted (B, H, W, 3) batch), which is the fast layout on CPU.
 
-Under the named variant ``model.wheel_angle_input`` (issue 23) the speed row carries one more
+Under the named variant ``model.wheel_angle_input`` the speed row carries one more
 column, the previous executed steering command (standardised as the steering target): it skips
 the LSTM and joins the visual features, so the steering head and both other heads see it.
 """

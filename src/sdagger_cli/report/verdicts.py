@@ -1,6 +1,6 @@
 """The README's ``verdicts`` block: every claim of the claims table (report.claims) in plain
 words, a few lines per results folder, so that the first screen states each regime's verdicts
-from the records (issue 40). The numbers and rules are the claims table's; this only groups
+from the records. The numbers and rules are the claims table's; this only groups
 and words them:
 
 - the paper's claim: Selective SafeDAgger below SafeDAgger, per unseen track;

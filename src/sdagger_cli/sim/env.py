@@ -155,7 +155,7 @@ class TrackEnv(gym.Env):
     def policy_profile(self) -> np.ndarray:
         """The policy's non-image input, float32: the speed profile, and under the named
         variant ``model.wheel_angle_input`` the :attr:`executed_steering` appended as its last
-        column (issue 23)."""
+        column (a named variant)."""
         if not self.cfg.model.wheel_angle_input:
             return self.speed_profile
         return np.append(self.speed_profile, np.float32(self.executed_steering))

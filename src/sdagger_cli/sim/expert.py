@@ -13,7 +13,7 @@ drifts off. We add the smallest feedback that keeps it on the road:
 where the course error is the angle between the direction of travel and the road tangent.
 The course holds the slip from the current wheel angle (the previous executed steering
 command), which the policy's camera and speed profile do not show; the named variant
-``expert.heading_feedback=body`` feeds back the body heading's error instead (issue 23).
+``expert.heading_feedback=body`` feeds back the body heading's error instead.
 """
 
 from __future__ import annotations
