@@ -26,8 +26,8 @@ intervention's states are aggregated. Ours, and every departure as a named varia
   ``algo.handback_margin_m``);
 - the reference also runs one policy (num_nets=1) and retrains it from scratch every
   iteration; ours warm-starts (``loop.warm_start``, the project's shared choice).
-Before this version the gate was the tracking error (0.22 m offset or 1 deg course error),
-which the expert itself crosses: no longer available.
+A gate on the tracking error (0.22 m offset or 1 deg course error) would fire on the expert's
+own driving, which crosses those bounds; the edge margin leaves it well inside.
 """
 
 from __future__ import annotations
