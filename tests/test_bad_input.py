@@ -519,3 +519,30 @@ def test_a_bad_test_track_fails_before_the_run_and_writes_nothing(tmp_path, monk
     code, _, err, _ = call_main(monkeypatch, capsys, args)
     assert (code, err.strip()) == (2, line)
     assert list(results.iterdir()) == []
+
+
+# ------------------------------------------------------------------------ the environment
+
+@pytest.mark.parametrize("args", [["algos"], ["run", "--algo", "bc", *R, "experiment=smoke"]],
+                         ids=["algos", "run"])
+def test_a_bad_environment_value_is_refused_in_one_line_listing_the_accepted(
+        tmp_path, monkeypatch, capsys, sentinels, args):
+    """SDAGGER_KERNELS is checked as an override is: a value it does not take is one line
+    that lists the ones it does, before any command does anything."""
+    from sdagger_cli import KERNELS_CHOICES
+    from sdagger_cli.config.load import load_config
+    from sdagger_cli.errors import UserInputError
+
+    out = tmp_path / "out"
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("SDAGGER_KERNELS", "bogus")
+    code, stdout, stderr, _ = call_main(monkeypatch, capsys, _fill(args, tmp_path, out))
+    assert (code, stdout) == (2, "")
+    assert stderr == ("sdagger: error: environment: SDAGGER_KERNELS='bogus' is not one of "
+                      f"{', '.join(KERNELS_CHOICES)} (unset means avx2)\n")
+    assert not out.exists()
+    with pytest.raises(UserInputError, match="SDAGGER_KERNELS='bogus'"):  # the API's door
+        load_config(["experiment=smoke"])
+    for accepted in (*KERNELS_CHOICES, ""):
+        monkeypatch.setenv("SDAGGER_KERNELS", accepted)
+        assert load_config(["experiment=smoke"]).experiment == "smoke"

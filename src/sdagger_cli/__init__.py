@@ -17,6 +17,10 @@ KERNELS_ENV = "SDAGGER_KERNELS"
 """``SDAGGER_KERNELS=native`` lets torch pick the host's widest CPU kernels; by default they
 are capped at AVX2 (:func:`_cap_cpu_kernels`)."""
 
+KERNELS_CHOICES = ("avx2", "native")
+"""The values :data:`KERNELS_ENV` takes (unset or empty: ``avx2``); any other is refused by
+:func:`sdagger_cli.environment.check_environment`."""
+
 
 def _cap_cpu_kernels() -> None:
     """Cap torch's CPU kernels at AVX2 on x86, so that one seed and config give the same
@@ -25,7 +29,7 @@ def _cap_cpu_kernels() -> None:
     with the cap and on the 2-core Zen 3 host of the committed records; docs/CHANGELOG.md,
     interface changes). Both variables are read when torch first runs a kernel, so setting
     them at import is early enough; a value the user set is kept."""
-    if _os.environ.get(KERNELS_ENV, "avx2") == "native":
+    if _os.environ.get(KERNELS_ENV) == "native":  # a bad value keeps the cap (and is refused)
         return
     if _platform.machine().lower() in ("x86_64", "amd64"):
         _os.environ.setdefault(ONEDNN_ISA_ENV, "AVX2")

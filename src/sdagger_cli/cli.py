@@ -13,7 +13,8 @@ from typing import Annotated
 
 import typer
 
-from sdagger_cli.errors import RunFailed, UserInputError, escaped
+from sdagger_cli.environment import check_environment
+from sdagger_cli.errors import RunFailed, UserInputError, escaped, os_error_line
 from sdagger_cli.outputs import creatable, make_results, output_path, results_base
 
 app = typer.Typer(
@@ -426,6 +427,7 @@ def _usage_line(error) -> str:
 def main() -> None:
     """Entry point: one line and exit code 2 for any bad input, never a traceback."""
     try:
+        check_environment()  # SDAGGER_KERNELS and the like, as an override is checked
         code = app(standalone_mode=False)
     except typer.TyperException as error:  # Click's usage errors: bad options and arguments
         if type(error).__name__ == "NoArgsIsHelpError":
@@ -435,15 +437,10 @@ def main() -> None:
     except typer.Abort:
         print("sdagger: error: aborted", file=sys.stderr)
         sys.exit(1)
-    except UserInputError as error:
+    except (UserInputError, RunFailed) as error:
         print(f"sdagger: error: {escaped(error)}", file=sys.stderr)
-        sys.exit(UserInputError.exit_code)
-    except RunFailed as error:
-        print(f"sdagger: error: {escaped(error)}", file=sys.stderr)
-        sys.exit(error.exit_code)  # 1; 128 + signal for a stopped compare
-    except OSError as error:
-        where = f"{error.filename}: " if error.filename else ""
-        print(f"sdagger: error: {escaped(where)}{escaped(error.strerror or error)}",
-              file=sys.stderr)
+        sys.exit(error.exit_code)  # 2; 1, or 128 + signal for a stopped compare
+    except OSError as error:  # a full disk, a read-only folder: named (errors.os_error_line)
+        print(f"sdagger: error: {escaped(os_error_line(error))}", file=sys.stderr)
         sys.exit(2)
     sys.exit(code if isinstance(code, int) else 0)

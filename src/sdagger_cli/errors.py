@@ -32,3 +32,12 @@ def escaped(text: object) -> str:
         return text
     return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii")
                    for ch in text)
+
+
+def os_error_line(error: OSError) -> str:
+    """An OSError that reached the CLI (ENOSPC, EACCES, EROFS) as one line naming the place it
+    concerns: ``error.filename`` (and ``filename2``, a rename's target) where set, which the
+    writers of sdagger_cli.io always set, then what the system said."""
+    places = [str(name) for name in (error.filename, error.filename2) if name is not None]
+    what = error.strerror or str(error) or type(error).__name__
+    return f"{' -> '.join(places)}: {what}" if places else what

@@ -64,6 +64,9 @@ def load_config(overrides: list[str] | None = None, algo: str | None = None) -> 
     overrides = list(overrides or [])
     for item in overrides:
         _check_override_key(item)
+    from sdagger_cli.environment import check_environment
+
+    check_environment()  # SDAGGER_KERNELS is refused as a bad override is
     if algo is not None:
         prefix = [f"loop.algo={algo}"]
         if (conf_dir() / "algo" / f"{algo}.yaml").is_file():
