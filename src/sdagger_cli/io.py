@@ -76,8 +76,28 @@ def _locked_temp(path: Path) -> tuple[int, Path]:
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     """Call ``write(tmp_path)``, then move the temporary file onto ``path`` in one step; the
-    folder's stale temporary files (:func:`remove_stale_temps`) are removed first."""
+    folder's stale temporary files (:func:`remove_stale_temps`) are removed first.
+
+    An OSError names its place (:func:`place`): a write into an open file (numpy's, a
+    full disk's ENOSPC) raises one without a filename, and one naming the temporary file
+    names a file that is gone by the time the user reads it."""
     path = Path(path)
+    try:
+        _atomic_write(path, write)
+    except OSError as error:
+        place(error, path)
+        raise
+
+
+def place(error: OSError, path: Path) -> None:
+    """Give ``error`` ``path`` as its filename where it has none or names one of
+    :func:`atomic_write`'s temporary files (which is gone once the error is read)."""
+    name = error.filename
+    if name is None or (isinstance(name, str | Path) and TEMP_NAME.match(Path(name).name)):
+        error.filename = str(path)
+
+
+def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temps(path.parent)
     fd, tmp = _locked_temp(path)

@@ -6,10 +6,12 @@ per member.
 
 from __future__ import annotations
 
+import errno
 import math
 import pickle
 import platform
 import re
+import shutil
 import warnings
 import zipfile
 from dataclasses import asdict
@@ -52,7 +54,23 @@ def save_checkpoint(policy: Policy, path: Path, meta: dict | None = None) -> Non
         },
         "meta": meta or {},
     }
-    atomic_write(Path(path), lambda tmp: torch.save(payload, tmp))
+    atomic_write(Path(path), lambda tmp: _torch_save(payload, tmp))
+
+
+def _torch_save(payload: dict, tmp: Path) -> None:
+    """torch.save, its failed writes as OSError: torch's zip writer reports a full disk as a
+    RuntimeError without errno or file ("unexpected pos 576 vs 534"), which the CLI would
+    show as a traceback; this one names the file (io.atomic_write) and the space left."""
+    try:
+        torch.save(payload, tmp)
+    except RuntimeError as error:
+        try:
+            free = f"{shutil.disk_usage(tmp.parent).free} bytes free there"
+        except OSError:
+            free = "its free space unknown"
+        torch_said = str(error).strip().splitlines()[0] if str(error).strip() else "no reason"
+        raise OSError(errno.EIO, f"torch.save could not write it ({free}; torch: "
+                                 f"{torch_said})") from error
 
 
 ZIP_MAGIC = b"PK\x03\x04"

@@ -31,7 +31,7 @@ from sdagger_cli.config.world import EnvConfig
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.data.store import Dataset
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.io import atomic_write_npz, read_npz
+from sdagger_cli.io import atomic_write_npz, place, read_npz
 from sdagger_cli.learning.checkpoint import load_learner, save_learner
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, torch_threads, validation_report
 from sdagger_cli.learning.members import resolve_member_workers
@@ -177,8 +177,12 @@ def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, 
     save_config(config, run.config)
     with open(run.log, "a") as log_file:
         def log(message: str) -> None:
-            log_file.write(f"{time.strftime(LOG_STAMP)} {message}\n")
-            log_file.flush()
+            try:
+                log_file.write(f"{time.strftime(LOG_STAMP)} {message}\n")
+                log_file.flush()
+            except OSError as error:  # a full disk: the error names the log, not nothing
+                place(error, run.log)
+                raise
 
         log(f"host: {describe_host(resolve_device(config.train.device))}")
         start = time.perf_counter()
