@@ -209,13 +209,14 @@ class OwnDrives:
 
     def __init__(self, config: Config, algorithm: Algorithm, store: Path,
                  numpy_stream: Callable[[str, int], np.random.Generator],
-                 torch_stream: Callable[[str, int], torch.Generator]):
+                 torch_stream: Callable[[str, int], torch.Generator], rows: int | None = None):
         """``store``: the run's ``detector_data/`` folder; ``numpy_stream(name, i)`` and
-        ``torch_stream(name, i)``: the run's named seed streams (runs.seeds)."""
+        ``torch_stream(name, i)``: the run's named seed streams (runs.seeds); ``rows``: read
+        only the drives of that many committed rows (:meth:`keep` drops the others)."""
         self.config = config
         self.params = own_drive_params(algorithm)
         self.labels = self.params.detector_labels if self.params else 0
-        self.drives = Dataset(store) if self.labels else None
+        self.drives = Dataset(store, rows) if self.labels else None
         self.numpy_stream, self.torch_stream = numpy_stream, torch_stream
         self._env = self._expert = None
 

@@ -23,22 +23,30 @@ import numpy as np
 
 from sdagger_cli.data.samples import CAMERA_NAMES, Samples
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.io import atomic_write_json, atomic_write_npz
+from sdagger_cli.io import atomic_write_json, atomic_write_npz, read_npz
 from sdagger_cli.labels import CLASS_NAMES
 
 FORMAT = "sdagger-dataset-v1"
 
 
+def shard_name(k: int) -> str:
+    """The file of the ``k``-th shard (from 0): the D' of aggregation round k + 1 in a run's
+    data/, pi_k's own drive in its detector_data/ (runs.manifest names them by this)."""
+    return f"shard_{k:05d}.npz"
+
+
 class Dataset:
     """D_i held in memory and, when ``root`` is given, as append-only shards on disk."""
 
-    def __init__(self, root: Path | None = None):
+    def __init__(self, root: Path | None = None, rounds: int | None = None):
+        """``rounds``: read only the first ``rounds`` shards of ``root`` (a resume's committed
+        ones; :meth:`truncate` drops the rest unread)."""
         self.root = Path(root) if root is not None else None
         self._parts: list[Samples] = []
         self._tags: list[str] = []
         self._cache: Samples | None = None
         if self.root is not None and (self.root / "index.json").exists():
-            self._load()
+            self._load(rounds)
 
     def __len__(self) -> int:
         return sum(len(p) for p in self._parts)
@@ -60,7 +68,7 @@ class Dataset:
         """D_i = D_{i-1} + D': one new shard on disk (if rooted), then the index."""
         if self.root is not None:
             index = self._index()
-            name = f"shard_{len(index['shards']):05d}.npz"
+            name = shard_name(len(index["shards"]))
             arrays = {f.name: getattr(samples, f.name) for f in fields(Samples)}
             atomic_write_npz(self.root / name, arrays)
             counts = np.bincount(samples.classes, minlength=len(CLASS_NAMES))
@@ -81,13 +89,12 @@ class Dataset:
         """Keep the first ``rounds`` rounds: drop what an interrupted run appended after its
         last completed iteration (the index is rewritten atomically, then the orphan shards
         are deleted)."""
-        if len(self._parts) <= rounds:
-            return
-        if self.root is not None:
+        if self.root is not None and (self.root / "index.json").exists():
             index = self._index()
             dropped = index["shards"][rounds:]
-            index["shards"] = index["shards"][:rounds]
-            atomic_write_json(self.root / "index.json", index)
+            if dropped:
+                index["shards"] = index["shards"][:rounds]
+                atomic_write_json(self.root / "index.json", index)
             for shard in dropped:
                 (self.root / shard["file"]).unlink(missing_ok=True)
         del self._parts[rounds:]
@@ -100,14 +107,19 @@ class Dataset:
             return json.loads(path.read_text())
         return {"format": FORMAT, "camera_names": list(CAMERA_NAMES), "shards": []}
 
-    def _load(self) -> None:
+    def _load(self, rounds: int | None) -> None:
+        """The index's shards (its first ``rounds``), each read as plain arrays (no pickles):
+        a missing, damaged or incomplete one is one UserInputError line naming it."""
         index = self._index()
         if index.get("format") != FORMAT:
             raise UserInputError(f"{self.root}: not an sdagger dataset (index.json format)")
-        for shard in index["shards"]:
+        for shard in index["shards"][:rounds]:
             path = self.root / shard["file"]
             if not path.exists():
                 raise UserInputError(f"{self.root}: missing shard {shard['file']}")
-            with np.load(path) as arrays:
-                self._parts.append(Samples(**{f.name: arrays[f.name] for f in fields(Samples)}))
+            arrays = read_npz(path)
+            absent = [f.name for f in fields(Samples) if f.name not in arrays]
+            if absent:
+                raise UserInputError(f"{path}: not a dataset shard (no {absent[0]!r} array)")
+            self._parts.append(Samples(**{f.name: arrays[f.name] for f in fields(Samples)}))
             self._tags.append(shard["tag"])

@@ -44,6 +44,7 @@ from sdagger_cli.learning.policy import (
 )
 from sdagger_cli.learning.precision import resolve_precision
 from sdagger_cli.progress import progress_bar
+from sdagger_cli.runs import manifest
 from sdagger_cli.runs.records import (
     IterationRow,
     build_summary,
@@ -167,12 +168,17 @@ class _State:
 
 def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, run: RunDir,
                 resume: bool, force: bool, progress: bool) -> dict:
+    unverified = None
     if resume:
-        if run.finished and changed_keys(config, run.config) == ["loop.select"]:
+        reselect = run.finished and changed_keys(config, run.config) == ["loop.select"]
+        if not reselect:
+            check_same_config(config, run.config)
+            if run.finished:
+                return json.loads(run.summary.read_text())
+        if run.iterations.exists():  # every file the resume reads, before anything is written
+            unverified = manifest.verify(run, len(read_iterations(run.iterations)) - 1)
+        if reselect:
             _unfinish_to_reselect(config, run)
-        check_same_config(config, run.config)
-        if run.finished:
-            return json.loads(run.summary.read_text())
     run.prepare(resume, force)
     save_config(config, run.config)
     with open(run.log, "a") as log_file:
@@ -185,6 +191,8 @@ def _run_locked(config: Config, algorithm: Algorithm, seed: int, results: Path, 
                 raise
 
         log(f"host: {describe_host(resolve_device(config.train.device))}")
+        if unverified:
+            log(unverified)
         start = time.perf_counter()
         d0, validation_set, pi0, pi0_val, pi0_eval = shared_start(config, seed, results,
                                                                   log=log)
@@ -215,11 +223,11 @@ def _start(config, algorithm, seed, results: Path, run: RunDir, d0, validation_s
            pi0_val, pi0_eval, log, tracker: Tracker) -> _State:
     """Resume after the last completed iteration, or write row 0 for the initial learner."""
     rows = read_iterations(run.iterations) if run.iterations.exists() else []
-    dataset = Dataset(run.data)
     completed = max(len(rows) - 1, 0)
+    dataset = Dataset(run.data, completed)  # a killed round's shard is dropped unread
     dataset.truncate(completed)
     own_drives = OwnDrives(config, algorithm, run.detector_data, partial(numpy_rng, seed),
-                           partial(torch_rng, seed))
+                           partial(torch_rng, seed), len(rows))
     own_drives.keep(len(rows))
     resuming = bool(rows)
     if resuming:
@@ -237,6 +245,7 @@ def _start(config, algorithm, seed, results: Path, run: RunDir, d0, validation_s
             learner, config, numpy_rng(seed, "eval0"), "train")
         save_learner(learner, run.iteration_dir(0),
                      {"algo": algorithm.name, "seed": seed, "iteration": 0})
+        manifest.record(run, 0)
         rows = [IterationRow.build(0, None, {}, validation, evaluation, len(d0), 0.0)]
         write_iterations(run.iterations, rows)
         tracker.iteration(rows[0])
@@ -299,7 +308,8 @@ def _commit(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state:
             tracker: Tracker) -> None:
     """Iteration ``row.iteration``'s files, its row last (the commit point of the iteration):
     pi_i's checkpoint, its evaluation states, what the algorithm keeps across iterations,
-    then iterations.csv; then the tracker and the log."""
+    their digests in the manifest (runs.manifest), then iterations.csv; then the tracker and
+    the log."""
     i, loop = row.iteration, config.loop
     save_learner(state.learner, run.iteration_dir(i),
                  {"algo": algorithm.name, "seed": seed, "iteration": i})
@@ -307,6 +317,7 @@ def _commit(config: Config, algorithm: Algorithm, seed: int, run: RunDir, state:
     kept = algorithm.iteration_state()
     if kept is not None:
         atomic_write_npz(run.algorithm_state(i), kept)
+    manifest.record(run, i)  # the digests of all the above and of round i's shards
     state.rows.append(row)
     write_iterations(run.iterations, state.rows)
     tracker.iteration(row)

@@ -6,6 +6,8 @@
       <algo>/seed_<S>/          RunDir: one run of one algorithm for one seed
         config.yaml             the resolved config, written first
         iterations.csv          one row per completed iteration (runs.records), its commit point
+        manifest.json           the digest of each file a committed iteration wrote
+                                (runs.manifest), written just before its row
         iter_<i>/policy_*.pt    the learner of iteration i (learning.checkpoint)
         iter_<i>/eval_states.npz  pi_i's closed-loop states on the train track (x, y, l2, unsafe)
         iter_<i>/detector.pt    its dedicated safety network, algo.detector_network=dedicated
@@ -96,6 +98,10 @@ class RunDir:
     @property
     def iterations(self) -> Path:
         return self.path / "iterations.csv"
+
+    @property
+    def manifest(self) -> Path:
+        return self.path / "manifest.json"
 
     @property
     def summary(self) -> Path:
