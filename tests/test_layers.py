@@ -1,7 +1,7 @@
 """The package's layers, enforced: every import of every module (function-local ones too) goes
 down the dependency order, never up.
 
-    errors io paths progress outputs  <  config  <  labels  <  sim  <  data  <  learning
+    errors io paths progress outputs environment  <  config  <  labels  <  sim  <  data  <  learning
         <  algorithms  <  runs  <  report  <  tools  <  api  <  cli
 
 and, within that order:
@@ -26,7 +26,8 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "sdagger_cli"
 LAYERS = {
-    "errors": 0, "io": 0, "paths": 0, "progress": 0, "outputs": 0, "config": 1, "labels": 2,
+    "errors": 0, "io": 0, "paths": 0, "progress": 0, "outputs": 0, "environment": 0,
+    "config": 1, "labels": 2,
     "sim": 3, "data": 4,
     "learning": 5, "algorithms": 6, "runs": 7, "report": 8, "tools": 9, "api": 10, "cli": 11,
     "__main__": 11, "__init__": 0,
