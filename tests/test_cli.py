@@ -137,10 +137,21 @@ def test_bench_json_has_the_peer_baselines():
     for key in ("env_steps_per_s", "camera_fps", "racetrack_v0_steps_per_s",
                 "pygame_topdown_fps", "train_samples_per_s", "eval_10k_s"):
         assert figures[key] > 0
-    assert figures["env_speedup_vs_racetrack_v0"] == pytest.approx(
-        figures["env_steps_per_s"] / figures["racetrack_v0_steps_per_s"], abs=0.051)
-    assert figures["train_pipeline_ratio"] == pytest.approx(
-        figures["train_samples_per_s"] / figures["train_reference_samples_per_s"], abs=5e-4)
+    assert within_rounding(figures["env_speedup_vs_racetrack_v0"], 0.1,
+                           figures["env_steps_per_s"], figures["racetrack_v0_steps_per_s"], 0.1)
+    assert within_rounding(figures["train_pipeline_ratio"], 1e-3, figures["train_samples_per_s"],
+                           figures["train_reference_samples_per_s"], 0.1)
+
+
+def within_rounding(ratio: float, ratio_step: float, top: float, bottom: float,
+                    step: float) -> bool:
+    """``ratio`` (rounded to ``ratio_step``) is top / bottom of the unrounded rates that round
+    to ``top`` and ``bottom`` (each to ``step``): the ratio of the rounded rates can be off by
+    more than half a ratio step (a speedup of 503.4 printed beside rates whose ratio is
+    503.08)."""
+    low = (top - step / 2) / (bottom + step / 2) - ratio_step / 2
+    high = (top + step / 2) / (bottom - step / 2) + ratio_step / 2
+    return low <= ratio <= high
 
 
 def test_the_descriptions_name_no_fixed_set_of_algorithms():
