@@ -184,11 +184,14 @@ def test_an_edited_manifest_is_refused_naming_the_field(grid, tmp_path, edit, fr
 def test_records_made_before_manifests_resume_and_the_log_says_unverified(grid, tmp_path):
     """A run begun before manifests (none in its folder), cut back after iteration 1: it
     resumes to the uninterrupted run's numbers, its log says iterations 0-1 were not
-    verified, and the manifest it starts covers iteration 2 on."""
+    verified, and the manifest it starts covers iteration 2 on. The shard of the round it
+    redoes, truncated, is dropped unread (it was read, and crashed the resume, before)."""
     results = tmp_path / "smoke"
     run = copy_run(grid, results)
     cut_back(run, 1)
     run.manifest.unlink()
+    orphan = run.data / "shard_00001.npz"  # round 2's D', past the last row
+    orphan.write_bytes(orphan.read_bytes()[:orphan.stat().st_size // 2])
     resumed = run_experiment(load_config(SMOKE, "selective"), 0, results, resume=True,
                              progress=False)
     reference = json.loads(RunDir.of(grid, "selective", 0).summary.read_text())

@@ -80,6 +80,8 @@ def verify(run: RunDir, completed: int) -> str | None:
     manifest: a missing, changed or unrecorded file is one UserInputError line naming it and
     what differs. Returns the line the log takes for iterations no manifest covers (a run
     begun before manifests), or None when every one was verified."""
+    if completed < 0:  # no row committed yet: the resume reads none of these files
+        return None
     if not run.manifest.is_file():
         return (f"iterations 0-{completed} were written before runs kept a manifest "
                 f"({run.manifest.name}): their files are not verified")
