@@ -5,7 +5,7 @@ SDAG   := $(VENV)/bin/sdagger
 # torch is pinned to the CPU wheel on this machine's disk; set TORCH_SPEC="torch" to take your own build.
 TORCH_SPEC ?= torch==2.13.0
 
-.PHONY: install test demo bench lint clean
+.PHONY: install test test-slow demo bench lint clean
 
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
@@ -19,6 +19,11 @@ install: $(VENV)/.installed
 # One pytest-xdist worker per core; tests that share a fixture stay on one worker (tests/conftest.py).
 test: $(VENV)/.installed
 	$(PY) -m pytest -q -n auto --dist loadgroup
+
+# The slow tier (`pytest -m slow`, which the default run deselects): the bench commands and the
+# same-metrics fixtures (tests/fixtures/metrics/README.md), one process, about 15 minutes on 2 cores.
+test-slow: $(VENV)/.installed
+	$(PY) -m pytest -q -m slow -p no:xdist
 
 demo: $(VENV)/.installed
 	$(SDAG) demo
