@@ -21,7 +21,7 @@ test: $(VENV)/.installed
 	$(PY) -m pytest -q -n auto --dist loadgroup
 
 # The slow tier (`pytest -m slow`, which the default run deselects): the bench commands and the
-# same-metrics fixtures (tests/fixtures/metrics/README.md), one process, about 15 minutes on 2 cores.
+# same-metrics fixtures (tests/fixtures/metrics/README.md), one process: 17 min on a loaded 2-core EPYC.
 test-slow: $(VENV)/.installed
 	$(PY) -m pytest -q -m slow -p no:xdist
 
