@@ -21,8 +21,8 @@ from sdagger_cli.report.declared import held_to
 from sdagger_cli.report.read import Run
 from sdagger_cli.report.readings import Reading
 from sdagger_cli.report.testable import budget_share, untestable
-from sdagger_cli.runs.preregistration import PREREGISTRATION, parse_preregistration
 from sdagger_cli.runs.records import IterationRow
+from sdagger_cli.runs.records.preregistration import PREREGISTRATION, parse_preregistration
 from sdagger_cli.runs.rundir import RunDir
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -255,7 +255,7 @@ def run(
     out = base / config.experiment
     RunDir.of(out, algorithm.name, seed).check(resume, force)
     make_results(base)
-    summary = run_experiment(algo, seed, overrides or [], base, resume, force, config=config)
+    summary = run_experiment(algo, seed, results=base, resume=resume, force=force, config=config)
     run_dir = RunDir.of(out, summary["algo"], seed).path
     tests = ", ".join(f"{k} {v:.4f}" for k, v in summary["test_mean_l2"].items())
     print(f"{summary['algo']} seed {seed}: {summary['queries_total']} queries, best iteration "

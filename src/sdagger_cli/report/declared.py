@@ -31,7 +31,7 @@ from sdagger_cli.report.paired import selected_mean
 from sdagger_cli.report.read import Run
 from sdagger_cli.report.readings import Reading, single
 from sdagger_cli.report.testable import untestable
-from sdagger_cli.runs.preregistration import (
+from sdagger_cli.runs.records.preregistration import (
     METRICS,
     PREREGISTRATION,
     DeclaredClaim,

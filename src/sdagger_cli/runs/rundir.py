@@ -88,7 +88,7 @@ class RunDir:
     @property
     def results(self) -> Path:
         """``<results>``, the folder the run was laid out in (its study's declaration,
-        runs.preregistration, lies there)."""
+        runs.records.preregistration, lies there)."""
         return self.path.parent.parent
 
     @property

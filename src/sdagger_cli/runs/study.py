@@ -12,7 +12,7 @@ A spec file (``studies/*.yaml``) names the study and its grid::
     table: regime                    # what the study writes: regime (DAgger - BC per setting,
     baseline: linear                 # report.regime), pairing every setting with this one's BC
     preregistered:                   # optional: the seeds and claims declared before any run
-      seeds: 5                       # (runs.preregistration; the report holds verdicts to it)
+      seeds: 5                       # (runs.records.preregistration; the report holds to it)
       claims: [{first: dagger, second: bc, metric: test_l2, select: validation,
                 side: below, words: DAgger below BC}]
 
@@ -34,7 +34,7 @@ from typing import Any
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import read_plain_yaml
 from sdagger_cli.runs.jobs import Job
-from sdagger_cli.runs.preregistration import Preregistration, parse_preregistration
+from sdagger_cli.runs.records.preregistration import Preregistration, parse_preregistration
 
 MAX_SPEC_BYTES = 1 << 20
 """A spec is a few hundred bytes; a file over 1 MiB is refused before it is read."""
@@ -73,7 +73,7 @@ class StudySpec:
     baseline: str = ""
     """The setting whose BC runs the regime table pairs every setting's DAgger with."""
     preregistered: Preregistration | None = None
-    """The claims and seeds declared before any run (runs.preregistration), or None."""
+    """The claims and seeds declared before any run (runs.records.preregistration), or None."""
 
     def folder(self, results: Path) -> Path:
         """``<results>/<name>/``: the study's settings and its table."""

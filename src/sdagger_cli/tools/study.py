@@ -79,7 +79,7 @@ def run(planned: PlannedStudy, address: str | None = None, progress: bool = True
 
 
 def write_preregistration(spec: StudySpec, folders: dict[str, Path]) -> list[Path]:
-    """The spec's declaration (runs.preregistration) as ``preregistration.yaml`` in every
+    """The spec's declaration (runs.records.preregistration) as ``preregistration.yaml`` in every
     setting's runs folder, before any run; one already there must say the same, else the study
     is refused in one line (a declaration is never changed after the runs began). Returns the
     files written."""
@@ -87,7 +87,7 @@ def write_preregistration(spec: StudySpec, folders: dict[str, Path]) -> list[Pat
         return []
     import yaml
 
-    from sdagger_cli.runs.preregistration import PREREGISTRATION, read_preregistration
+    from sdagger_cli.runs.records.preregistration import PREREGISTRATION, read_preregistration
 
     text = yaml.safe_dump(spec.preregistered.raw, sort_keys=False)
     written = []
