@@ -37,8 +37,7 @@ def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Ex
     gate = (BudgetGate(budget, round_horizon(budget, config.loop.query_rate))
             if algorithm.budget_matched else None)
     fleet = Fleet.on_track(env.track, config, config.loop.rollout_cars, rng, first=env)
-    stats = CollectStats(takeovers_by_rule=dict.fromkeys(algorithm.rules, 0),
-                         handbacks=0 if algorithm.rules else None)
+    stats = _new_stats(algorithm)
     parts: list[Samples] = []
     previous_driver: list[str | None] = [None] * len(fleet)
     in_control = [False] * len(fleet)
@@ -65,10 +64,7 @@ def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Ex
                 true_class = int(trajectory_class(
                     step.action, expert_action, expert.maneuver(car.state, config.labels),
                     config.labels))
-                stats.queries += 1
-                stats.true_classes[true_class] += 1
-                trigger = decision.trigger_class if decision.trigger_class >= 0 else true_class
-                stats.queries_by_class[trigger] += 1
+                _count_query(stats, true_class, decision.trigger_class)
             elif decision.expert_drives or step.expert_consulted:
                 stats.expert_calls += 1
             if decision.rule:
@@ -95,9 +91,7 @@ def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Ex
     stats.capped = stats.queries < budget
     if gate is not None:
         stats.columns = {"budget_filled": gate.filled, "budget_threshold": gate.threshold}
-    roi = config.camera.roi_height, config.camera.roi_width
-    samples = Samples.concat(parts) if parts else Samples.empty(roi, profile_length(config))
-    return samples, stats
+    return _samples(parts, config), stats
 
 
 def _collect_pool(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Expert,
@@ -109,8 +103,7 @@ def _collect_pool(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expe
     is all the expert's label needs (sim.expert.Expert.act)."""
     config = algorithm.config
     fleet = Fleet.on_track(env.track, config, config.loop.rollout_cars, rng, first=env)
-    stats = CollectStats(takeovers_by_rule=dict.fromkeys(algorithm.rules, 0),
-                         handbacks=0 if algorithm.rules else None)
+    stats = _new_stats(algorithm)
     scores, kept, consulted = [], [], []
     for count in fleet.batches(round_horizon(budget, config.loop.query_rate)):
         frames, speeds = fleet.observe(count)
@@ -130,9 +123,7 @@ def _collect_pool(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expe
     stats.capped = stats.queries < budget
     stats.columns = {"budget_filled": 0,
                      "budget_threshold": min(scores[index] for index in chosen) if chosen else None}
-    roi = config.camera.roi_height, config.camera.roi_width
-    samples = Samples.concat(parts) if parts else Samples.empty(roi, profile_length(config))
-    return samples, stats
+    return _samples(parts, config), stats
 
 
 def drive_alone(env: TrackEnv, learner, config: Config, rng: np.random.Generator,
@@ -166,13 +157,30 @@ def _label_kept(frame: np.ndarray, speed: np.ndarray, state, action: np.ndarray,
     query, counted in ``stats``."""
     expert_action = np.asarray(expert.act(state), np.float64)
     maneuver = expert.maneuver(state, config.labels)
-    true_class = int(trajectory_class(action, expert_action, maneuver, config.labels))
-    stats.queries += 1
-    stats.true_classes[true_class] += 1
-    stats.queries_by_class[true_class] += 1
+    _count_query(stats, int(trajectory_class(action, expert_action, maneuver, config.labels)))
     return Samples(images=frame[None], speeds=speed[None],
                    actions=np.asarray(expert_action, np.float32)[None],
                    classes=np.array([maneuver], np.int64),
                    camera=np.array([CAMERA_NAMES.index("front")], np.int8),
                    s=np.array([state.s], np.float32),
                    lateral=np.array([state.lateral], np.float32))
+
+
+def _new_stats(algorithm: Algorithm) -> CollectStats:
+    """A round's empty bookkeeping: every take-over rule of ``algorithm`` counted from 0."""
+    return CollectStats(takeovers_by_rule=dict.fromkeys(algorithm.rules, 0),
+                        handbacks=0 if algorithm.rules else None)
+
+
+def _count_query(stats: CollectStats, true_class: int, trigger: int = -1) -> None:
+    """One labelled state in ``stats``: by its true class, and by the class that triggered it
+    (``trigger``; -1: its true class)."""
+    stats.queries += 1
+    stats.true_classes[true_class] += 1
+    stats.queries_by_class[trigger if trigger >= 0 else true_class] += 1
+
+
+def _samples(parts: list[Samples], config: Config) -> Samples:
+    """A round's labelled samples in order (an empty set of the ROI's shape without any)."""
+    roi = config.camera.roi_height, config.camera.roi_width
+    return Samples.concat(parts) if parts else Samples.empty(roi, profile_length(config))
