@@ -327,15 +327,15 @@ def claim_rows(runs: dict[str, list[Run]]) -> list[tuple[str, str, Reading]]:
     if has_stress(runs) and interactive(runs):
         rows.append((STRESS_CLAIM, "interactive - BC or DAgger off-road/km, paired",
                      stress_claim(runs) or "no BC or DAgger stress runs"))
-    rows = [(claim, measure, Reading(reading, NAN, NAN, 0) if isinstance(reading, str)
-             else reading) for claim, measure, reading in rows]
+    def as_reading(reading: Reading | str) -> Reading:
+        return Reading(reading, NAN, NAN, 0) if isinstance(reading, str) else reading
+
+    rows = [(claim, measure, as_reading(reading)) for claim, measure, reading in rows]
     plan = preregistration_of(runs)
     if plan is None:
         return rows
-    declared = [(claim.words, declared_measure(claim), declared_reading(claim, runs))
+    declared = [(claim.words, declared_measure(claim), as_reading(declared_reading(claim, runs)))
                 for claim in plan.claims]
-    declared = [(words, measure, Reading(reading, NAN, NAN, 0) if isinstance(reading, str)
-                 else reading) for words, measure, reading in declared]
     return [(claim, measure, held_to(reading, plan)) for claim, measure, reading in
             declared + [(claim, f"{measure} (secondary)", reading)
                         for claim, measure, reading in rows]]

@@ -107,7 +107,7 @@ def holm_step_levels(results: Sequence[Paired]) -> list[float]:
     ranked = sorted((r.t_p, j) for j, r in enumerate(results) if math.isfinite(r.t_p))
     levels = [0.95] * len(results)
     for rank, (_, j) in enumerate(ranked):
-        levels[j] = 1 - 2 * SIDE_LEVEL / (len(ranked) - rank)
+        levels[j] = holm_level(len(ranked) - rank)
     return levels
 
 
