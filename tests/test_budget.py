@@ -183,3 +183,23 @@ def test_the_oracle_under_the_papers_protocol_queries_the_truly_unsafe_states():
         unsafe = float(scaled_l2(view.action, expert_action, algorithm.config.labels)) > tau
         decision = algorithm.decide(view, Plan())
         assert decision.query == decision.expert_drives == unsafe
+
+
+@pytest.mark.parametrize("protocol", ["budget", "budget_pool"])
+def test_dagger_has_no_gate_and_collects_the_same_round_under_a_budget_protocol(env, protocol):
+    """DAgger (no gate score) runs its own rule under a budget protocol: the same samples and
+    stats as under the paper's, which is why runs.grid.unread_keys lets its finished runs
+    stand beside budget-matched gates."""
+    from dataclasses import asdict, fields
+
+    def round_under(setting: str):
+        algorithm = make("dagger", f"loop.protocol={setting}")
+        assert not algorithm.budget_matched and not algorithm.has_gate_score()
+        return collect(algorithm, algorithm.begin_iteration(1, {}), env, WobblingLearner(env),
+                       Expert(env.track, algorithm.config.expert), 12,
+                       np.random.default_rng(0), 10_000)
+
+    (paper_samples, paper_stats), (samples, stats) = round_under("paper"), round_under(protocol)
+    assert asdict(stats) == asdict(paper_stats) and stats.queries == 12
+    for f in fields(samples):
+        np.testing.assert_array_equal(getattr(samples, f.name), getattr(paper_samples, f.name))

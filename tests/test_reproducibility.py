@@ -332,3 +332,30 @@ def test_the_committed_version_1_records_differ_from_todays_config_only_where_ve
     assert len(configs) == 8 + 5
 
 
+
+
+@pytest.mark.parametrize(("algo", "saved_protocol", "finished", "reused"), [
+    ("dagger", "paper", True, True),         # no gate score: the paper's run is the budget run
+    ("bc", "budget_pool", True, True),
+    ("dagger", "calibrated", True, False),   # calibrated is not among the alike protocols
+    ("dagger", "paper", False, False),       # an unfinished run resumes only under its config
+    ("safedagger", "paper", True, False),    # a gate: its rounds differ under budget matching
+])
+def test_a_finished_gateless_run_stands_under_a_budget_protocol(tmp_path, algo, saved_protocol,
+                                                                finished, reused):
+    """compare under ``loop.protocol=budget`` reuses a finished BC or DAgger run made under the
+    paper's protocol (runs.grid.unread_keys), and refuses every other protocol difference."""
+    from sdagger_cli.runs.grid import plan
+
+    saved = with_seed(load_config([*SMOKE, f"loop.protocol={saved_protocol}"], algo=algo), 0)
+    run = RunDir.of(tmp_path, algo, 0)
+    run.config.parent.mkdir(parents=True)
+    run.config.write_text(yaml.safe_dump(saved.to_dict(), sort_keys=False))
+    if finished:
+        run.done.write_text("")
+    if reused:
+        assert [job.name for job in plan([algo], [0], [*SMOKE, "loop.protocol=budget"],
+                                         tmp_path, 1)] == [run.name]
+    else:
+        with pytest.raises(UserInputError, match=f"loop.protocol: '{saved_protocol}' -> 'budget'"):
+            plan([algo], [0], [*SMOKE, "loop.protocol=budget"], tmp_path, 1)

@@ -211,8 +211,14 @@ class Algorithm:
     def budget_matched(self) -> bool:
         """Whether its rounds run under a budget-matched gate: a budget protocol, and a
         :meth:`gate_score` of its own."""
-        return (self.config.loop.protocol in BUDGET_PROTOCOLS
-                and type(self).gate_score is not Algorithm.gate_score)
+        return self.config.loop.protocol in BUDGET_PROTOCOLS and self.has_gate_score()
+
+    @classmethod
+    def has_gate_score(cls) -> bool:
+        """Whether it overrides :meth:`gate_score`. One that does not (BC, DAgger) runs its own
+        rule under the paper's protocol and under either budget protocol alike, so a finished
+        run under one is the run under the others (runs.grid.plan reuses it)."""
+        return cls.gate_score is not Algorithm.gate_score
 
     def plan_log(self, plan: Plan) -> dict[str, Any]:
         """What the round's row records of ``plan`` (:meth:`Plan.log`); under a budget-matched

@@ -250,24 +250,37 @@ def config_differences(before: dict, after: dict, ignore: tuple[str, ...] = ()) 
                   if k not in ignore and before.get(k, _ABSENT) != after.get(k, _ABSENT))
 
 
-def changed_keys(config: Config, saved: Path) -> list[str]:
+def changed_keys(config: Config, saved: Path, ignore: tuple[str, ...] = ()) -> list[str]:
     """The dotted keys in which ``config`` differs from the saved config.yaml (none when there
-    is no file), less :data:`RUN_ONLY_KEYS`, sorted."""
+    is no file), less :data:`RUN_ONLY_KEYS` and ``ignore``, sorted."""
     import yaml
 
     if not saved.exists():
         return []
     before = recorded_config(yaml.safe_load(saved.read_text()) or {})
-    return config_differences(before, recorded_config(config.to_dict()), ignore=RUN_ONLY_KEYS)
+    return config_differences(before, recorded_config(config.to_dict()),
+                              ignore=RUN_ONLY_KEYS + ignore)
+
+
+def saved_value(saved: Path, key: str) -> Any:
+    """The value of the dotted ``key`` in a saved config.yaml (as :func:`recorded_config`
+    reads it), or None when the file or the key is absent."""
+    import yaml
+
+    if not saved.exists():
+        return None
+    return recorded_config(yaml.safe_load(saved.read_text()) or {}).get(key)
 
 
 def check_same_config(config: Config, saved: Path,
-                      remedy: str = "resume with the same overrides or use --force") -> None:
+                      remedy: str = "resume with the same overrides or use --force",
+                      ignore: tuple[str, ...] = ()) -> None:
     """A resumed (or, in compare, reused) run must go on with the configuration it started
     with, seed, ``train.threads`` and ``protocol_version`` included: the first key that
     differs from the saved config.yaml is named. Settings that change no metric
-    (:data:`RUN_ONLY_KEYS`, the tracker) may differ."""
-    changed = changed_keys(config, saved)
+    (:data:`RUN_ONLY_KEYS`, the tracker) may differ, and so may ``ignore``, keys the caller
+    knows the run does not read (runs.grid.plan)."""
+    changed = changed_keys(config, saved, ignore)
     if changed:
         import yaml
 

@@ -27,6 +27,7 @@ from sdagger_cli.runs.jobs import (
     job_config,
     stopped_by_signals,
 )
+from sdagger_cli.runs.rundir import RunDir
 
 
 def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path,
@@ -42,15 +43,35 @@ def plan(algos: list[str], seeds: list[int], overrides: list[str], results: Path
 
     configs = {algo: job_config(Job(algo, seeds[0], tuple(overrides), str(results)))
                for algo in algos}
-    cost = {algo: preflight(config).relative_cost() for algo, config in configs.items()}
+    algorithms = {algo: preflight(config) for algo, config in configs.items()}
+    cost = {algo: algorithm.relative_cost() for algo, algorithm in algorithms.items()}
     ordered = sorted(algos, key=lambda algo: -cost[algo])  # longest first: shortest makespan
     jobs = [Job(a, s, tuple(overrides), str(results), configs[a].train.threads,
                 configs[a].loop.iterations, int(configs[a].train.device.startswith("cuda")))
             for s in seeds for a in ordered]
     for job in jobs:  # a finished or half-done run is reused only under the same config
         check_same_config(with_seed(configs[job.algo], job.seed), job.run.config,
-                          "rerun with the same overrides, or give another --results")
+                          "rerun with the same overrides, or give another --results",
+                          ignore=unread_keys(algorithms[job.algo], job.run))
     return jobs
+
+
+def unread_keys(algorithm, run: RunDir) -> tuple[str, ...]:
+    """The config keys in which a finished run on disk may differ from the one ``algorithm``
+    would make and still be that run: ``loop.protocol`` between ``paper`` and a budget
+    protocol, for an algorithm with no gate score (Algorithm.has_gate_score), which runs its
+    own rule under each alike. So BC's and DAgger's finished runs under the paper's protocol
+    stand beside budget-matched gates in one folder without being run again; an unfinished one
+    resumes only under its own config (runs.loop)."""
+    from sdagger_cli.algorithms.budget import BUDGET_PROTOCOLS
+    from sdagger_cli.config.load import saved_value
+
+    alike = ("paper", *BUDGET_PROTOCOLS)
+    if (not run.finished or algorithm.has_gate_score()
+            or algorithm.config.loop.protocol not in alike
+            or saved_value(run.config, "loop.protocol") not in alike):
+        return ()
+    return ("loop.protocol",)
 
 
 def check_grid(algos: list[str], seeds: int, executor: str) -> None:
