@@ -4,6 +4,7 @@ brackets; a budget-matched round through the one rollout loop on the real train 
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -105,7 +106,8 @@ def env():
 
 class WobblingLearner:
     """Steers off the expert by a sine of its step count (so its true error varies from state
-    to state) and says P(safe) 0.9 everywhere: a class head that ranks nothing."""
+    to state), says P(safe) 0.9 everywhere (a class head that ranks nothing) and doubts by
+    another sine (an ensemble's doubt that varies)."""
 
     device = "cpu"
 
@@ -117,16 +119,41 @@ class WobblingLearner:
         steering, speed = self.expert.act(self.env.state)
         self.n += 1
         return PolicyOutput(np.array([steering + math.radians(3 * math.sin(self.n / 5))]),
-                            np.array([speed]), probs(0.9)[None], None)
+                            np.array([speed]), probs(0.9)[None],
+                            np.array([0.05 * (1 + math.sin(self.n / 7))]))
+
+
+def risk_of_steering(frames, speeds, actions):
+    """A stand-in Q_risk: lower the further the learner steers from straight."""
+    return 1.0 / (1.0 + 50.0 * np.abs(actions[:, 0]))
+
+
+def budget_plan(algorithm, algo: str) -> Plan:
+    """The plan a budget-matched round of ``algo`` runs under, without a trained learner:
+    Selective's weak classes everywhere, ThriftyDAgger's solo drive as a spread of doubts and
+    Q_risk values (and the stand-in Q_risk)."""
+    if algo == "selective":
+        return algorithm.begin_iteration(1, {"per_class": {
+            name: {"weakness": 0.0, "mean_l2": 2.0} for name in CLASS_NAMES}}, None)
+    if algo == "lazydagger":
+        return algorithm.begin_iteration(1, {}, None)
+    if algo == "thriftydagger":
+        from sdagger_cli.algorithms.thriftydagger import ThriftyPlan
+        return ThriftyPlan(0.09, 0.3, 0.6, 0.05, risk_of_steering, 0,
+                           np.linspace(0.0, 0.1, 100), np.linspace(0.2, 1.0, 100))
+    return Plan()
+
+
+GATES = ["safedagger", "selective", "random", "oracle", "hgdagger", "lazydagger",
+         "thriftydagger"]
 
 
 @pytest.mark.parametrize("protocol", ["budget", "budget_pool"])
-@pytest.mark.parametrize("algo", ["safedagger", "selective", "random", "oracle"])
+@pytest.mark.parametrize("algo", GATES)
 def test_every_gate_spends_t_within_the_horizon_through_the_rollout(env, algo, protocol):
     algorithm = make(algo, f"loop.protocol={protocol}")
-    plan = (algorithm.begin_iteration(1, {"per_class": {
-        name: {"weakness": 0.0, "mean_l2": 2.0} for name in CLASS_NAMES}}, None)
-        if algo == "selective" else Plan())
+    assert algorithm.budget_matched
+    plan = budget_plan(algorithm, algo)
     budget, horizon = 12, round_horizon(12, algorithm.config.loop.query_rate)
     samples, stats = collect(algorithm, plan, env, WobblingLearner(env),
                              Expert(env.track, algorithm.config.expert), budget,
@@ -136,8 +163,9 @@ def test_every_gate_spends_t_within_the_horizon_through_the_rollout(env, algo, p
     if protocol == "budget_pool":
         assert stats.steps == horizon and stats.handovers == 0
         assert stats.columns["budget_filled"] == 0
-    # the oracle asks the expert at every state; every ask that labels nothing is counted
-    expected_calls = stats.steps - stats.queries if algo == "oracle" else 0
+    # the oracle asks the expert at every state, HG-DAgger watches every state the learner
+    # drives; every ask that labels nothing is counted
+    expected_calls = stats.steps - stats.queries if algo in ("oracle", "hgdagger") else 0
     assert stats.expert_calls == expected_calls
 
 
@@ -203,3 +231,106 @@ def test_dagger_has_no_gate_and_collects_the_same_round_under_a_budget_protocol(
     assert asdict(stats) == asdict(paper_stats) and stats.queries == 12
     for f in fields(samples):
         np.testing.assert_array_equal(getattr(samples, f.name), getattr(paper_samples, f.name))
+
+
+@pytest.mark.parametrize("length", [1, 4, 10])
+def test_interventions_spend_exactly_t_their_states_unscored_and_spread_over_the_horizon(
+        length):
+    """Each started intervention labels ``length`` states in all (its forced ones through
+    take()): the round still spends exactly T within the horizon, no forced state is scored,
+    and the rate allows for the labels an intervention costs, so T is not spent early."""
+    budget, horizon = 320, 3200  # the paper preset's round
+    gate, scores = BudgetGate(budget, horizon), np.random.default_rng(2).random(horizon)
+    labels, offers, step, last = 0, 0, 0, 0
+    while step < horizon:
+        offers += 1
+        started = gate.offer(scores[step])
+        labels += started
+        step += 1
+        for _ in range(length - 1 if started else 0):
+            if step == horizon:
+                break
+            labels += gate.take()
+            step += 1
+        if labels and not last and labels == budget:
+            last = step
+    assert labels == budget and gate.remaining_budget == 0
+    assert len(gate.seen) == offers and all(math.isfinite(x) for x in gate.seen)
+    assert gate.forced == budget - gate.started
+    assert last >= 0.9 * horizon  # spent over the round, not in its first part
+
+
+def watched(algorithm):
+    """Wrap ``algorithm``'s gate_score and budget_decision to record what each step saw."""
+    scores, decisions = [], []
+    score, decide = algorithm.gate_score, algorithm.budget_decision
+
+    def scoring(step, plan):
+        assert not step.expert_in_control  # an intervention's states are never scored
+        scores.append(score(step, plan))
+        return scores[-1]
+
+    def deciding(step, plan, query):
+        decisions.append((step.expert_in_control, query, decide(step, plan, query)))
+        return decisions[-1][2]
+
+    algorithm.gate_score, algorithm.budget_decision = scoring, deciding
+    return scores, decisions
+
+
+@pytest.mark.parametrize("algo", ["hgdagger", "lazydagger", "thriftydagger"])
+def test_an_intervention_is_labelled_until_the_expert_hands_back(env, algo):
+    """HG-, Lazy- and ThriftyDAgger keep their reference's intervention under budget matching:
+    once the expert takes the car it drives on, every state labelled and counted against T,
+    until its hand-back rule gives the car back (LazyDAgger's hysteresis, kept); the learner's
+    own states are scored, finitely."""
+    algorithm = make(algo, "loop.protocol=budget")
+    assert algorithm.budget_interventions
+    scores, decisions = watched(algorithm)
+    _, stats = collect(algorithm, budget_plan(algorithm, algo), env, WobblingLearner(env),
+                       Expert(env.track, algorithm.config.expert), 40,
+                       np.random.default_rng(0), 10_000)
+    assert stats.queries == 40 and all(math.isfinite(x) for x in scores)
+    assert len(scores) + sum(in_control for in_control, _, _ in decisions) == stats.steps
+    for (_, _, before), (in_control, query, decision) in itertools.pairwise(decisions):
+        kept = before.expert_drives and not before.hand_back
+        assert in_control == kept  # one car that never left the road here
+        if in_control:
+            assert query and decision.query and decision.expert_drives
+    assert any(in_control for in_control, _, _ in decisions)  # some intervention went on
+    started = sum(stats.takeovers_by_rule.values())
+    assert started == sum(query for in_control, query, _ in decisions if not in_control)
+
+
+def test_hgdaggers_score_is_finite_and_above_one_exactly_where_its_rules_fire():
+    from sdagger_cli.algorithms.hgdagger import danger, unsafe_rule
+
+    params = get_algorithm("hgdagger").Params()
+    for margin in (-0.2, 0.0, 1e-9, 0.5, 1.5, 2.0, 3.5):
+        for seconds in (0.0, 1e-9, 1.0, 2.0, 5.0, math.inf):
+            score, rule = danger(margin, seconds, params)
+            assert math.isfinite(score) and score >= 0
+            assert (score > 1) == bool(unsafe_rule(margin, seconds, params))
+            assert rule in ("margin", "heading")
+    # nearer the edge, or reaching it sooner, never scores lower
+    assert danger(0.5, 5.0, params)[0] > danger(1.0, 5.0, params)[0]
+    assert danger(3.0, 0.5, params)[0] > danger(3.0, 1.0, params)[0]
+
+
+def test_thriftydaggers_score_ranks_novelty_and_risk_alike_within_zero_and_one():
+    """The larger of the doubt's rank and the risk's (low Q_risk ranking high) among the solo
+    drive: finite, in [0, 1], never lower for more doubt or less Q_risk, and a state beyond
+    every solo state on either rule ranks 1."""
+    from sdagger_cli.algorithms.thriftydagger import novelty_risk_rank
+
+    doubts, risks = np.linspace(0.0, 0.1, 50), np.linspace(0.2, 1.0, 50)
+    grid = [(d, q) for d in (-1.0, 0.0, 0.03, 0.05, 0.1, 5.0, math.inf)
+            for q in (-1.0, 0.2, 0.5, 0.9, 1.0, 2.0)]
+    for doubt, risk in grid:
+        score, rule = novelty_risk_rank(doubt, risk, doubts, risks)
+        assert 0.0 <= score <= 1.0 and rule in ("novelty", "risk")
+        assert novelty_risk_rank(doubt + 0.01, risk, doubts, risks)[0] >= score
+        assert novelty_risk_rank(doubt, risk - 0.01, doubts, risks)[0] >= score
+    assert novelty_risk_rank(5.0, 0.9, doubts, risks) == (1.0, "novelty")
+    assert novelty_risk_rank(0.0, 0.1, doubts, risks) == (1.0, "risk")
+    assert novelty_risk_rank(5.0, None, doubts, None) == (1.0, "novelty")  # no Q_risk yet

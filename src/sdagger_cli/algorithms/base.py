@@ -79,6 +79,10 @@ class Algorithm:
     """A control: the algorithm it is, with another learner (algorithms.controls) or another
     gate (the random and oracle gates, SafeDAgger's brackets); the report keeps it out of the
     interactive methods and of the beyond-the-paper family. Empty for an algorithm."""
+    budget_interventions: ClassVar[bool] = False
+    """Under a budget-matched gate: whether the expert, once a queried state hands it the car,
+    drives until :meth:`budget_decision` hands back, every state labelled and counted against T
+    (algorithms.budget); False: it drives the queried state alone (SafeDAgger's hand-over)."""
     rules: ClassVar[tuple[str, ...]] = ()
     """The names of its take-over rules (:attr:`Decision.rule`), each counted per iteration
     from 0 (rollout.CollectStats.takeovers_by_rule)."""

@@ -17,6 +17,15 @@ oracle gate), and this module's one mechanism turns any score into T queries a r
   ``loop.query_rate``) (config.schema.round_horizon). A state is queried when its score
   exceeds it. Once no more car-steps remain than labels, every state is queried: a *fill*,
   counted in the row's ``budget_filled``. So the round spends T within H car-steps.
+  An algorithm whose expert, once in control, drives until its own hand-back rule
+  (:attr:`Algorithm.budget_interventions`: HG-, Lazy- and ThriftyDAgger) has every state of
+  the intervention labelled and counted against T (:meth:`BudgetGate.take`), as its reference
+  labels them; those states are not scored, so no forced score enters the quantile. The
+  quantile's rate then allows for the labels an intervention costs: with L the labels per
+  started intervention so far in the round (1 before any), a share r = B / (L (S - B) + B) of
+  the offered states starts one, B the remaining labels and S the remaining car-steps, the rate
+  at which O offers and their r O (L - 1) forced steps fill S car-steps with B labels (r = B /
+  S when every intervention is one step, as SafeDAgger's).
 - ``budget_pool`` (algorithms.rollout's pool collection): pi_i drives H car-steps alone, the
   expert never drives, and afterwards the T highest-scoring states it visited are labelled
   (ties: the earlier state first).
@@ -47,7 +56,8 @@ def quantile(ordered: list[float], q: float) -> float:
 
 class BudgetGate:
     """``loop.protocol=budget``'s rule for one round (module docstring): :meth:`offer` each
-    state's score in the order the rollout decides them; it answers whether to query it."""
+    state's score in the order the rollout decides them, it answers whether to query it;
+    :meth:`take` each car-step of an intervention in progress instead."""
 
     def __init__(self, budget: int, horizon: int):
         self.remaining_budget = budget
@@ -56,6 +66,10 @@ class BudgetGate:
         """The round's scores so far, ascending."""
         self.filled = 0
         """States queried because no more car-steps remained than labels."""
+        self.started = 0
+        """Offered states queried (interventions started), fills included."""
+        self.forced = 0
+        """States labelled because an intervention was in progress (:meth:`take`)."""
         self.threshold: float | None = None
         """The threshold of the last unforced decision."""
 
@@ -69,11 +83,28 @@ class BudgetGate:
             query = True
             self.filled += 1
         else:
-            rate = self.remaining_budget / self.remaining_steps
-            self.threshold = quantile(self.seen, 1.0 - rate)
+            self.threshold = quantile(self.seen, 1.0 - self.rate())
             query = score > self.threshold
         self.remaining_steps -= 1
         self.remaining_budget -= query
+        self.started += query
+        return query
+
+    def rate(self) -> float:
+        """The share of offered states to query now (module docstring): r = B / (L (S - B)
+        + B), L the labels per started intervention so far; B / S while L is 1."""
+        per_start = (self.started + self.forced) / self.started if self.started else 1.0
+        spare = self.remaining_steps - self.remaining_budget
+        return self.remaining_budget / (per_start * spare + self.remaining_budget)
+
+    def take(self) -> bool:
+        """A car-step of an intervention in progress: labelled, counted against the budget,
+        and not scored (so no forced score enters the quantile). False once the budget is
+        spent (the rollout ends the round at T first)."""
+        query = self.remaining_budget > 0
+        self.remaining_steps -= 1
+        self.remaining_budget -= query
+        self.forced += query
         return query
 
 

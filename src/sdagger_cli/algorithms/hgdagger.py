@@ -28,10 +28,18 @@ intervention's states are aggregated. Ours, and every departure as a named varia
   iteration; ours warm-starts (``loop.warm_start``, the project's shared choice).
 A gate on the tracking error (0.22 m offset or 1 deg course error) would fire on the expert's
 own driving, which crosses those bounds; the edge margin leaves it well inside.
+
+Under ``loop.protocol=budget`` (algorithms.budget) the judgement is a score
+(:func:`danger`): each take-over threshold over the car's value, ``takeover_margin_m`` /
+margin and ``takeover_horizon_s`` / seconds, the larger of the two, so that it exceeds 1
+exactly where a rule above fires. The gate's running threshold on it replaces the two fixed
+ones; the expert then drives until the hand-back rule above, every state labelled and counted
+against T, as the reference's intervention (:attr:`Algorithm.budget_interventions`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
@@ -59,6 +67,22 @@ class HgDaggerParams(LearnerParams):
                                  "algo.takeover_margin_m")
 
 
+SMALLEST_MARGIN = 1e-3
+"""A margin (m) or a time to the edge (s) below it is scored as it: :func:`danger` stays
+finite at the edge itself."""
+
+
+def danger(margin_m: float, seconds: float, params: HgDaggerParams) -> tuple[float, str]:
+    """The budget-matched score of a car with ``margin_m`` to the edge, reached in ``seconds``:
+    max(takeover_margin_m / margin, takeover_horizon_s / seconds), each value floored at
+    :data:`SMALLEST_MARGIN` (0 when the course runs parallel), and the rule of the larger
+    ("margin" first on a tie). Finite, and above 1 exactly where :func:`unsafe_rule` fires."""
+    by_margin = params.takeover_margin_m / max(margin_m, SMALLEST_MARGIN)
+    by_heading = (0.0 if math.isinf(seconds)
+                  else params.takeover_horizon_s / max(seconds, SMALLEST_MARGIN))
+    return (by_margin, "margin") if by_margin >= by_heading else (by_heading, "heading")
+
+
 def unsafe_rule(margin_m: float, seconds: float, params: HgDaggerParams) -> str:
     """The take-over rule a car with ``margin_m`` to the edge, reached in ``seconds``, breaks:
     "margin", "heading", or "" when it is safe."""
@@ -73,13 +97,33 @@ def unsafe_rule(margin_m: float, seconds: float, params: HgDaggerParams) -> str:
 class HgDagger(Algorithm):
     Params = HgDaggerParams
     rules = ("margin", "heading")
+    budget_interventions = True
 
     def decide(self, step: StepView, plan: Plan) -> Decision:
-        params = self.params
         margin, seconds = step.edge_margin()
-        rule = unsafe_rule(margin, seconds, params)
+        rule = unsafe_rule(margin, seconds, self.params)
         if not (step.expert_in_control or rule):
             return Decision(expert_drives=False, query=False)
+        return self.intervene(step, margin, seconds, rule)
+
+    def intervene(self, step: StepView, margin: float, seconds: float, rule: str) -> Decision:
+        """The expert drives and labels the state; it hands back once the car has recovered
+        (margin at least ``handback_margin_m``, the edge beyond the horizon)."""
+        params = self.params
         recovered = margin >= params.handback_margin_m and seconds >= params.takeover_horizon_s
         return Decision(expert_drives=True, query=True, hand_back=recovered,
                         rule="" if step.expert_in_control else rule)
+
+    def gate_score(self, step: StepView, plan: Plan) -> float:
+        """Budget-matched: the car's :func:`danger` (watching it counts as consulting the
+        expert, as under the paper's rule)."""
+        return danger(*step.edge_margin(), self.params)[0]
+
+    def budget_decision(self, step: StepView, plan: Plan, query: bool) -> Decision:
+        """Not queried: the learner drives on. Queried, or an intervention in progress: the
+        expert drives until the hand-back rule, the take-over counted under the rule of the
+        larger ratio (:func:`danger`)."""
+        if not query:
+            return Decision(expert_drives=False, query=False)
+        margin, seconds = step.edge_margin()
+        return self.intervene(step, margin, seconds, danger(margin, seconds, self.params)[1])

@@ -32,7 +32,10 @@ named variant (``algo.NAME=VALUE``):
 - Policies warm-start (``loop.warm_start``, the project's shared choice), where the reference
   retrains pi and pi_safe from scratch every iteration.
 Under ``loop.protocol=calibrated`` the switch threshold is set per iteration, as SafeDAgger's
-(base.calibrated_threshold). The row counts ``handbacks``.
+(base.calibrated_threshold). Under ``loop.protocol=budget`` (algorithms.budget) the switch's
+P(unsafe) is the score, SafeDAgger's, whose running threshold replaces tau_sup, and the
+hysteresis stays: the expert drives until the hand-back rule, every state labelled and counted
+against T (:attr:`Algorithm.budget_interventions`). The row counts ``handbacks``.
 """
 
 from __future__ import annotations
@@ -103,6 +106,7 @@ class LazyDagger(SafeDagger):
 
     Params = LazyDaggerParams
     rules = ("classifier",)
+    budget_interventions = True
 
     def class_rows(self, n: int):
         """The rows of D_i (of ``n``; D0 is its first ``data.d0_samples``) the class head
@@ -138,6 +142,19 @@ class LazyDagger(SafeDagger):
         switch = float(unsafe_probability(step.class_probs)) > plan.threshold
         if not (step.expert_in_control or switch):
             return Decision(expert_drives=False, query=False)
+        return self.intervene(step, plan)
+
+    def budget_decision(self, step: StepView, plan: LazyPlan, query: bool) -> Decision:
+        """The gate's score is SafeDAgger's P(unsafe) (inherited :meth:`gate_score`). Not
+        queried: the learner drives on. Queried, or an intervention in progress: the expert
+        drives until the hand-back rule (the hysteresis, kept)."""
+        if not query:
+            return Decision(expert_drives=False, query=False)
+        return self.intervene(step, plan)
+
+    def intervene(self, step: StepView, plan: LazyPlan) -> Decision:
+        """The expert drives (noisy with ``algo.noise``) and labels the state; it hands back
+        once ||pi - pi*|| is below the hand-back discrepancy."""
         expert = step.expert_action()
         error = float(scaled_l2(step.action, expert, self.config.labels))
         back = error < plan.handback

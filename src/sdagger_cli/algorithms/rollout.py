@@ -9,7 +9,7 @@ import numpy as np
 
 from sdagger_cli.algorithms.base import Algorithm
 from sdagger_cli.algorithms.budget import BudgetGate, pool_choice
-from sdagger_cli.algorithms.types import CollectStats, Plan, StepView
+from sdagger_cli.algorithms.types import CollectStats, Decision, Plan, StepView
 from sdagger_cli.config.schema import Config, round_horizon
 from sdagger_cli.data.drives import OwnDrive
 from sdagger_cli.data.samples import CAMERA_NAMES, Samples, profile_length, record_state
@@ -54,9 +54,13 @@ def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Ex
                 break
             step = StepView(output.row(k), lambda car=car: expert.act(car.state), rng, car,
                             in_control[k], None if risks is None else float(risks[k]))
-            decision = (algorithm.decide(step, plan) if gate is None else
-                        algorithm.budget_decision(step, plan,
-                                                  gate.offer(algorithm.gate_score(step, plan))))
+            if gate is None:
+                decision = algorithm.decide(step, plan)
+            elif in_control[k] and algorithm.budget_interventions:
+                decision = algorithm.budget_decision(step, plan, gate.take())
+            else:
+                decision = algorithm.budget_decision(
+                    step, plan, gate.offer(algorithm.gate_score(step, plan)))
             if decision.query:
                 expert_action = step.expert_action()
                 parts.append(record_state(car, expert_action, config,
@@ -98,9 +102,12 @@ def _collect_pool(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expe
                   budget: int, rng: np.random.Generator) -> tuple[Samples, CollectStats]:
     """``loop.protocol=budget_pool`` (algorithms.budget): the learner drives the round's
     horizon alone, the expert never drives; then the ``budget`` states of the highest
-    :meth:`Algorithm.gate_score` are labelled. A state is kept as the policy saw it (its front
-    ROI and speed profile, LoopConfig refuses other query cameras) with the car's state, which
-    is all the expert's label needs (sim.expert.Expert.act)."""
+    :meth:`Algorithm.gate_score` are labelled. Each state is scored on its own (there is no
+    intervention) with the algorithm's :meth:`Algorithm.round_risk`, and every step is passed
+    to :meth:`Algorithm.after_step` as the learner's (ThriftyDAgger keeps them for Q_risk). A
+    state is kept as the policy saw it (its front ROI and speed profile, LoopConfig refuses
+    other query cameras) with the car's state, which is all the expert's label needs
+    (sim.expert.Expert.act)."""
     config = algorithm.config
     fleet = Fleet.on_track(env.track, config, config.loop.rollout_cars, rng, first=env)
     stats = _new_stats(algorithm)
@@ -108,13 +115,17 @@ def _collect_pool(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expe
     for count in fleet.batches(round_horizon(budget, config.loop.query_rate)):
         frames, speeds = fleet.observe(count)
         output = learner.act(frames, speeds)
+        risks = algorithm.round_risk(frames, speeds, output, plan)
         for k in range(count):
             car = fleet.cars[k]
-            step = StepView(output.row(k), lambda car=car: expert.act(car.state), rng, car)
+            step = StepView(output.row(k), lambda car=car: expert.act(car.state), rng, car,
+                            risk=None if risks is None else float(risks[k]))
             scores.append(float(algorithm.gate_score(step, plan)))
             consulted.append(step.expert_consulted)
             kept.append((frames[k], speeds[k], car.state, step.action))
             _, left_road = fleet.step(k, step.action)
+            algorithm.after_step(k, step, Decision(expert_drives=False, query=False),
+                                 step.action, left_road, plan)
             stats.steps += 1
             stats.offroad_events += left_road
     chosen = pool_choice(scores, budget)

@@ -63,6 +63,15 @@ Ours, and every departure as a named variant (``algo.NAME=VALUE``):
   bagged) so that the two start alike; bagging begins with the first retraining.
 - Policies warm-start (``loop.warm_start``, the project's shared choice), where the reference
   retrains from scratch.
+
+Under ``loop.protocol=budget`` (algorithms.budget) novelty and risk become one score
+(:func:`novelty_risk_rank`): each state's rank among the learner's solo drive of the iteration
+(the states its starting thresholds are quantiles of), its doubt's for novelty and one minus
+its Q_risk's for risk, the larger of the two. The reference's gate is that score above 1 -
+alpha_h (both rules at one rate), so the budget gate's running threshold on it chooses alpha_h
+to spend T, where the reference fixes it and re-estimates the quantiles each episode. The
+hand-back is the reference's: the expert drives until it, every state labelled and counted
+against T (:attr:`Algorithm.budget_interventions`), eps_r re-estimated after every episode.
 """
 
 from __future__ import annotations
@@ -151,6 +160,26 @@ def episode_thresholds(doubts, risks, rate: float, minimum: int = MIN_ESTIMATES)
     return novelty, float(ordered[::-1][index]), float(ordered[int(0.5 * n)])
 
 
+def rank_in(value: float, ordered: np.ndarray) -> float:
+    """The mid-rank of ``value`` among ``ordered`` (ascending, non-empty), in [0, 1]: the
+    share below it plus half the share equal to it."""
+    below = np.searchsorted(ordered, value, side="left")
+    above = np.searchsorted(ordered, value, side="right")
+    return float(below + above) / (2 * len(ordered))
+
+
+def novelty_risk_rank(doubt: float, risk: float | None, doubts: np.ndarray,
+                      risks: np.ndarray | None) -> tuple[float, str]:
+    """The budget-matched score: max(rank of ``doubt`` among ``doubts``, rank of -``risk``
+    among -``risks``), the ranks of :func:`rank_in` over the solo drive; the risk rank only
+    with a ``risk`` and ``risks``. With the rule of the larger ("novelty" first on a tie)."""
+    novelty = rank_in(doubt, doubts)
+    if risk is None or risks is None:
+        return novelty, "novelty"
+    risky = 1.0 - rank_in(risk, risks)
+    return (novelty, "novelty") if novelty >= risky else (risky, "risk")
+
+
 def mean_squared_discrepancy(learner, samples: Samples, labels) -> float:
     """beta_r: the learner's mean ||pi(s) - pi*(s)||^2 (scaled l2 squared) over ``samples``."""
     if not len(samples):
@@ -196,6 +225,10 @@ class ThriftyPlan(Plan):
     """Q_risk (None: no risk rule, as before any is trained)."""
     failures: int = 0
     """The failures (steps off the road) among Q_risk's data."""
+    solo_doubts: np.ndarray | None = None
+    """The solo drive's doubts, ascending: what the budget-matched score ranks novelty in."""
+    solo_risks: np.ndarray | None = None
+    """The solo drive's Q_risk(s, pi(s)), ascending (None without Q_risk)."""
     rollout: ThriftyRollout = field(init=False)
 
     def __post_init__(self):
@@ -212,6 +245,7 @@ class ThriftyPlan(Plan):
 class ThriftyDagger(EnsembleDagger):
     Params = ThriftyParams
     rules = ("novelty", "risk")
+    budget_interventions = True
 
     def __init__(self, config, params):
         super().__init__(config, params)
@@ -295,7 +329,9 @@ class ThriftyDagger(EnsembleDagger):
                                            self.params.episode_steps, generator)
         q = critic(drive.frames, drive.speeds, drive.actions)
         novelty, risky, safe = episode_thresholds(drive.doubt, q, self.target_rate, minimum=0)
-        return ThriftyPlan(novelty, risky, safe, self._handback, critic, failures)
+        return ThriftyPlan(novelty, risky, safe, self._handback, critic, failures,
+                           np.sort(np.asarray(drive.doubt, np.float64)),
+                           None if q is None else np.sort(np.asarray(q, np.float64)))
 
     # -- the rollout ---------------------------------------------------------------------------
     def round_risk(self, frames, speeds, output, plan: ThriftyPlan):
@@ -315,10 +351,33 @@ class ThriftyDagger(EnsembleDagger):
                 rule = "risk"
             else:
                 return Decision(expert_drives=False, query=False)
+        return self.intervene(step, plan, rule)
+
+    def intervene(self, step: StepView, plan: ThriftyPlan, rule: str) -> Decision:
+        """The expert drives and labels the state; it hands back when ||pi - pi*||^2 < beta_r
+        and Q_risk(s, pi(s)) > eps_r."""
         error = float(scaled_l2(step.action, step.expert_action(), self.config.labels))
         back = error**2 < plan.handback and (
-            step.risk is None or now.safe is None or step.risk > now.safe)
+            step.risk is None or plan.rollout.safe is None or step.risk > plan.rollout.safe)
         return Decision(expert_drives=True, query=True, hand_back=back, rule=rule)
+
+    def gate_score(self, step: StepView, plan: ThriftyPlan) -> float:
+        """Budget-matched: :func:`novelty_risk_rank` against the solo drive."""
+        return self._rank(step, plan)[0]
+
+    def budget_decision(self, step: StepView, plan: ThriftyPlan, query: bool) -> Decision:
+        """Not queried: the learner drives on. Queried: the expert takes over, the take-over
+        counted under the rule of the larger rank; an intervention in progress goes on until
+        the reference's hand-back."""
+        if not query:
+            return Decision(expert_drives=False, query=False)
+        rule = "" if step.expert_in_control else self._rank(step, plan)[1]
+        return self.intervene(step, plan, rule)
+
+    def _rank(self, step: StepView, plan: ThriftyPlan) -> tuple[float, str]:
+        doubt = np.inf if step.doubt is None else step.doubt
+        risk = None if plan.critic is None else step.risk
+        return novelty_risk_rank(doubt, risk, plan.solo_doubts, plan.solo_risks)
 
     def after_step(self, car, step, decision, action, left_road, plan: ThriftyPlan):
         """Keep a robot-driven state's doubt and Q_risk for the thresholds and the step for
