@@ -319,8 +319,8 @@ def test_hgdaggers_score_is_finite_and_above_one_exactly_where_its_rules_fire():
 
 def test_thriftydaggers_score_ranks_novelty_and_risk_alike_within_zero_and_one():
     """The larger of the doubt's rank and the risk's (low Q_risk ranking high) among the solo
-    drive: finite, in [0, 1], never lower for more doubt or less Q_risk, and a state beyond
-    every solo state on either rule ranks 1."""
+    drive: finite, in [0, 1], never lower for more doubt or less Q_risk, and states beyond
+    every solo state on either rule rank above all of them and apart (no tie at the top)."""
     from sdagger_cli.algorithms.thriftydagger import novelty_risk_rank
 
     doubts, risks = np.linspace(0.0, 0.1, 50), np.linspace(0.2, 1.0, 50)
@@ -331,6 +331,14 @@ def test_thriftydaggers_score_ranks_novelty_and_risk_alike_within_zero_and_one()
         assert 0.0 <= score <= 1.0 and rule in ("novelty", "risk")
         assert novelty_risk_rank(doubt + 0.01, risk, doubts, risks)[0] >= score
         assert novelty_risk_rank(doubt, risk - 0.01, doubts, risks)[0] >= score
-    assert novelty_risk_rank(5.0, 0.9, doubts, risks) == (1.0, "novelty")
-    assert novelty_risk_rank(0.0, 0.1, doubts, risks) == (1.0, "risk")
-    assert novelty_risk_rank(5.0, None, doubts, None) == (1.0, "novelty")  # no Q_risk yet
+    top = max(novelty_risk_rank(d, q, doubts, risks)[0] for d, q in zip(doubts, risks,
+                                                                         strict=True))
+    beyond = [novelty_risk_rank(d, 0.9, doubts, risks) for d in (0.2, 1.0, 5.0)]
+    assert [rule for _, rule in beyond] == ["novelty"] * 3
+    assert top < beyond[0][0] < beyond[1][0] < beyond[2][0] < 1.0
+    riskier = [novelty_risk_rank(0.0, q, doubts, risks) for q in (0.1, 0.0)]
+    assert [rule for _, rule in riskier] == ["risk"] * 2
+    assert top < riskier[0][0] < riskier[1][0] < 1.0
+    assert novelty_risk_rank(5.0, None, doubts, None)[1] == "novelty"  # no Q_risk yet
+    tied = np.array([0.0, 0.0, 0.0, 1.0])  # a solo drive with ties ranks them at their mid-rank
+    assert novelty_risk_rank(0.0, None, tied, None)[0] == pytest.approx(3 / 8)

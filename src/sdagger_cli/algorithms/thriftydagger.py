@@ -161,11 +161,21 @@ def episode_thresholds(doubts, risks, rate: float, minimum: int = MIN_ESTIMATES)
 
 
 def rank_in(value: float, ordered: np.ndarray) -> float:
-    """The mid-rank of ``value`` among ``ordered`` (ascending, non-empty), in [0, 1]: the
-    share below it plus half the share equal to it."""
-    below = np.searchsorted(ordered, value, side="left")
-    above = np.searchsorted(ordered, value, side="right")
-    return float(below + above) / (2 * len(ordered))
+    """The rank of ``value`` among ``ordered`` (ascending, non-empty), in [0, 1] and strictly
+    increasing in ``value``: each distinct value of ``ordered`` at its mid-rank (the share below
+    it plus half the share equal to it), linear between them; beyond the smallest and the
+    largest, squeezed into the half-step that remains, so that states beyond every solo state
+    still rank apart rather than tie at 1."""
+    distinct, first = np.unique(ordered, return_index=True)
+    n = len(ordered)
+    last = np.append(first[1:], n)
+    mid = (first + last) / (2.0 * n)
+    spread = float(distinct[-1] - distinct[0]) or 1.0
+    if value > distinct[-1]:
+        return float(1.0 - (1.0 - mid[-1]) * spread / (spread + value - distinct[-1]))
+    if value < distinct[0]:
+        return float(mid[0] * spread / (spread + distinct[0] - value))
+    return float(np.interp(value, distinct, mid))
 
 
 def novelty_risk_rank(doubt: float, risk: float | None, doubts: np.ndarray,
