@@ -109,7 +109,8 @@ def test_the_shipped_specs_plan(monkeypatch, capsys, tmp_path):
     from pathlib import Path
 
     specs = sorted((Path(__file__).resolve().parents[1] / "studies").glob("*.yaml"))
-    assert [p.name for p in specs] == ["budget_design.yaml", "budget_v4.yaml", "regime_v4.yaml",
+    assert [p.name for p in specs] == ["beyond_thrifty_v4.yaml", "beyond_v4.yaml",
+                                       "budget_design.yaml", "budget_v4.yaml", "regime_v4.yaml",
                                        "smoke.yaml"]
     for spec in specs:
         code, out, err = call_main(monkeypatch, capsys, "study", str(spec), "--results",
