@@ -421,7 +421,7 @@ def sentinels(monkeypatch):
     import sdagger_cli.tools.drive as drive
     import sdagger_cli.tools.viz as viz
 
-    for module, name in ((loop, "_run_locked"), (grid, "compare"), (demo, "run_demo"),
+    for module, name in ((loop.Run, "_run"), (grid, "compare"), (demo, "run_demo"),
                          (drive, "drive"), (evaluate, "evaluate_closed_loop"),
                          (viz, "save_track_figure"), (bench, "run_bench"),
                          (build, "write_report")):
@@ -513,8 +513,8 @@ def test_a_bad_test_track_fails_before_the_run_and_writes_nothing(tmp_path, monk
     assert line.startswith("sdagger: error: ") and "\n" not in line, result.stderr
     assert "loop.test_tracks" in line and "unknown track 'nosuch'" in line
     assert list(results.iterdir()) == []
-    for name in ("_run_locked", "shared_start"):
-        monkeypatch.setattr(loop, name, _work)
+    monkeypatch.setattr(loop.Run, "_run", _work)
+    monkeypatch.setattr(loop, "shared_start", _work)
     monkeypatch.chdir(tmp_path)
     code, _, err, _ = call_main(monkeypatch, capsys, args)
     assert (code, err.strip()) == (2, line)

@@ -19,7 +19,7 @@ from sdagger_cli.learning import cuda
 from sdagger_cli.learning import precision as precision_module
 from sdagger_cli.learning.policy import resolve_device
 from sdagger_cli.learning.precision import resolve_precision
-from sdagger_cli.runs.loop import resolve_hardware, run_experiment
+from sdagger_cli.runs.loop import Run, resolve_hardware
 from sdagger_cli.runs.shared import shared_key
 
 GPUS = {"ampere": ("NVIDIA A100-SXM4-40GB", (8, 0)), "volta": ("Tesla V100-SXM2-16GB", (7, 0))}
@@ -128,17 +128,17 @@ def _as_an_older_record(config_yaml) -> None:
 def test_a_cpu_run_resumes_on_the_cpu_and_is_refused_on_a_gpu(monkeypatch, restored_numerics,
                                                               tmp_path):
     config = load_config(TINY, algo="bc")
-    summary = run_experiment(config, 0, tmp_path, progress=False)
+    summary = Run(config, 0, tmp_path).execute(progress=False)
     config_yaml = tmp_path / "bc" / "seed_0" / "config.yaml"
     assert yaml.safe_load(config_yaml.read_text())["train"]["device"] == "cpu"
     for older in (False, True):
         if older:
             _as_an_older_record(config_yaml)
-        assert run_experiment(config, 0, tmp_path, resume=True, progress=False) == summary
+        assert Run(config, 0, tmp_path, resume=True).execute(progress=False) == summary
         with monkeypatch.context() as gpu:
             fake_gpu(gpu, "ampere")
             with pytest.raises(UserInputError) as refused:
-                run_experiment(config, 0, tmp_path, resume=True, progress=False)
+                Run(config, 0, tmp_path, resume=True).execute(progress=False)
         assert "\n" not in str(refused.value)
         assert "train.device: 'cpu' -> 'cuda:0'" in str(refused.value)
 

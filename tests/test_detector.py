@@ -19,7 +19,6 @@ from conftest import call_main
 from sdagger_cli.algorithms.detector import (
     own_drive_params,
     retrain_class_head,
-    weakness_on_own_drives,
 )
 from sdagger_cli.algorithms.selective import choose_classes
 from sdagger_cli.data.store import Dataset
@@ -49,12 +48,12 @@ OWN_DRIVE = ("algo.detector=own_drive",)  # the smoke preset charges L labels pe
 @pytest.fixture(scope="module")
 def own_drive(smoke_grid, tmp_path_factory) -> tuple[Path, RunDir]:
     """SafeDAgger seed 0 on the smoke preset under own_drive, from the grid's shared start."""
-    from sdagger_cli.runs.loop import run_experiment
+    from sdagger_cli.runs.loop import Run
 
     assert smoke_grid["compare"].returncode == 0, smoke_grid["compare"].stderr
     results = tmp_path_factory.mktemp("own_drive") / "smoke"
     copy_shared(smoke_grid["results"], results)
-    run_experiment(config("safedagger", *OWN_DRIVE), 0, results, progress=False)
+    Run(config("safedagger", *OWN_DRIVE), 0, results).execute(progress=False)
     return results, RunDir.of(results, "safedagger", 0)
 
 
@@ -65,12 +64,12 @@ DEDICATED = (*OWN_DRIVE, "algo.detector_network=dedicated")
 def dedicated(smoke_grid, tmp_path_factory) -> tuple[Path, RunDir]:
     """SafeDAgger seed 0 on the smoke preset with a dedicated safety network (its own xdist
     group: it needs no other module fixture)."""
-    from sdagger_cli.runs.loop import run_experiment
+    from sdagger_cli.runs.loop import Run
 
     assert smoke_grid["compare"].returncode == 0, smoke_grid["compare"].stderr
     results = tmp_path_factory.mktemp("dedicated") / "smoke"
     copy_shared(smoke_grid["results"], results)
-    run_experiment(config("safedagger", *DEDICATED), 0, results, progress=False)
+    Run(config("safedagger", *DEDICATED), 0, results).execute(progress=False)
     return results, RunDir.of(results, "safedagger", 0)
 
 
@@ -83,16 +82,17 @@ def test_holdout_is_the_default_and_own_drive_one_override_of_the_two_gated_by_t
         assert own_drive_params(build_algorithm(config(algo))) is None
     cases = [("selective", ()), ("safedagger", OWN_DRIVE), ("selective", OWN_DRIVE),
              ("selective", (*OWN_DRIVE, "algo.weakness_on=own_drive"))]
-    assert [weakness_on_own_drives(build_algorithm(config(algo, *overrides)))
+    assert [getattr(build_algorithm(config(algo, *overrides)).params, "weakness_on", "") ==
+            "own_drive"
             for algo, overrides in cases] == [False, False, False, True]
 
 
 def test_holdout_spends_no_label_on_the_detector(smoke_grid, tmp_path):
-    from sdagger_cli.runs.loop import run_experiment
+    from sdagger_cli.runs.loop import Run
 
     results = tmp_path / "smoke"
     copy_shared(smoke_grid["results"], results)  # no module fixture: any xdist worker
-    run_experiment(config("safedagger", "algo.detector=holdout"), 0, results, progress=False)
+    Run(config("safedagger", "algo.detector=holdout"), 0, results).execute(progress=False)
     run = RunDir.of(results, "safedagger", 0)
     rows = read_iterations(run.iterations)
     assert [row.detector_labels for row in rows] == [0] * (N + 1)
@@ -197,19 +197,18 @@ def test_a_failed_commit_resumes_to_the_uninterrupted_run_with_a_dedicated_netwo
 def resumes_to_the_reference(reference_results: Path, reference: RunDir, overrides, tmp_path,
                              monkeypatch) -> None:
     import sdagger_cli.io as io_module
-    from sdagger_cli.runs.loop import run_experiment
+    from sdagger_cli.runs.loop import Run
 
     results = tmp_path / "smoke"
     copy_shared(reference_results, results)
     real = io_module.atomic_write
     monkeypatch.setattr(io_module, "atomic_write", full_disk_at(2, real))  # row 0, then row 1
     with pytest.raises(OSError, match="No space left"):
-        run_experiment(config("safedagger", *overrides), 0, results, progress=False)
+        Run(config("safedagger", *overrides), 0, results).execute(progress=False)
     monkeypatch.setattr(io_module, "atomic_write", real)
     run = RunDir.of(results, "safedagger", 0)
     assert Dataset(run.detector_data).rounds == ["pi_0", "pi_1"]
-    resumed = run_experiment(config("safedagger", *overrides), 0, results, resume=True,
-                             progress=False)
+    resumed = Run(config("safedagger", *overrides), 0, results, resume=True).execute(progress=False)
     assert summary_metrics(resumed) == summary_metrics(summary(reference.path))
     assert without_wall(read_rows(run.iterations)) == without_wall(
         read_rows(reference.iterations))
@@ -230,13 +229,13 @@ def test_weakness_on_own_drive_picks_the_classes_from_the_drives(smoke_grid, tmp
     """Round i's dominant and allowable classes are choose_classes over pi_{i-1}'s report on
     the drives so far (pi_0..pi_{i-1}, i x L states); under the default they come from the
     validation set's weakness columns, and the two differ in some round of this run."""
-    from sdagger_cli.runs.loop import run_experiment
+    from sdagger_cli.runs.loop import Run
 
     results = tmp_path / "smoke"
     copy_shared(smoke_grid["results"], results)  # no module fixture: any xdist worker
     overrides = (*OWN_DRIVE, "algo.weakness_on=own_drive")
     cfg = config("selective", *overrides)
-    run_experiment(cfg, 0, results, progress=False)
+    Run(cfg, 0, results).execute(progress=False)
     run = RunDir.of(results, "selective", 0)
     rows, drives = read_iterations(run.iterations), Dataset(run.detector_data).samples
     params = build_algorithm(cfg).params

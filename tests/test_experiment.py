@@ -32,7 +32,7 @@ from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import CLASS_NAMES
 from sdagger_cli.learning.checkpoint import load_checkpoint
 from sdagger_cli.runs.grid import compare
-from sdagger_cli.runs.loop import build_algorithm, run_experiment
+from sdagger_cli.runs.loop import Run, build_algorithm
 from sdagger_cli.runs.records import columns, summary_metrics
 from sdagger_cli.runs.rundir import RunDir, SharedDir
 from sdagger_cli.runs.seeds import torch_rng
@@ -258,10 +258,10 @@ def test_existing_run_dir_needs_resume_or_force(grid):
     run = RunDir.of(grid, "bc", 0).path
     before = {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()}
     with pytest.raises(UserInputError, match="--resume.*--force") as error:
-        run_experiment(config("bc"), 0, grid, progress=False)
+        Run(config("bc"), 0, grid).execute(progress=False)
     assert "finished" in str(error.value) and "\n" not in str(error.value)
     with pytest.raises(UserInputError, match="not both"):
-        run_experiment(config("bc"), 0, grid, resume=True, force=True, progress=False)
+        Run(config("bc"), 0, grid, resume=True, force=True).execute(progress=False)
     after = {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()}
     assert after == before  # nothing touched
 
@@ -271,7 +271,7 @@ def test_unfinished_run_dir_is_not_overwritten_either(tmp_path):
     run.mkdir(parents=True)
     (run / "iterations.csv").write_text("partial\n")
     with pytest.raises(UserInputError, match="unfinished"):
-        run_experiment(config("dagger"), 0, tmp_path, progress=False)
+        Run(config("dagger"), 0, tmp_path).execute(progress=False)
     assert (run / "iterations.csv").read_text() == "partial\n"
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["dagger", "iterations.csv",
                                                            "seed_0"]
@@ -280,8 +280,7 @@ def test_unfinished_run_dir_is_not_overwritten_either(tmp_path):
 def test_resume_of_a_done_run_returns_its_summary(grid):
     run = RunDir.of(grid, "selective", 0).path
     done = (run / "DONE").stat().st_mtime_ns
-    assert run_experiment(config("selective"), 0, grid, resume=True,
-                          progress=False) == summary(run)
+    assert Run(config("selective"), 0, grid, resume=True).execute(progress=False) == summary(run)
     assert (run / "DONE").stat().st_mtime_ns == done
 
 
@@ -291,7 +290,7 @@ def test_force_restarts_a_finished_run(grid, tmp_path):
     run = RunDir.of(results, "bc", 0).path
     (run / "stale.txt").write_text("from an earlier run")
     before = (run / "DONE").stat().st_mtime_ns
-    result = run_experiment(config("bc"), 0, results, force=True, progress=False)
+    result = Run(config("bc"), 0, results, force=True).execute(progress=False)
     assert not (run / "stale.txt").exists()
     assert (run / "DONE").stat().st_mtime_ns > before
     assert summary_metrics(result) == summary_metrics(summary(RunDir.of(grid, "bc", 0).path))
@@ -302,8 +301,8 @@ def test_a_capped_iteration_is_logged_loudly(grid, tmp_path):
     ends on the step cap, and iterations.csv, summary.json and log.txt all say so."""
     results = tmp_path / "smoke"
     copy_shared(grid, results)
-    result = run_experiment(config("safedagger", "algo.unsafe_threshold=0.999",
-                                   "loop.max_rollout_steps=40"), 0, results, progress=False)
+    result = Run(config("safedagger", "algo.unsafe_threshold=0.999",
+                        "loop.max_rollout_steps=40"), 0, results).execute(progress=False)
     run = RunDir.of(results, "safedagger", 0).path
     rows = read_rows(run / "iterations.csv")[1:]
     assert [r["capped"] for r in rows] == ["1"] * N
@@ -337,7 +336,7 @@ def test_same_seed_same_results(grid, tmp_path):
     compare worker: identical CSVs but for wall_s, identical summary metrics."""
     results = tmp_path / "smoke"
     for algo in ("selective", "dagger"):
-        fresh = run_experiment(config(algo), 0, results, progress=False)
+        fresh = Run(config(algo), 0, results).execute(progress=False)
         reference = RunDir.of(grid, algo, 0).path
         assert summary_metrics(fresh) == summary_metrics(summary(reference))
         assert without_wall(read_rows(RunDir.of(results, algo, 0).path / "iterations.csv")) == \
@@ -361,7 +360,7 @@ def untimed(value):
 def test_other_seed_other_results(grid, tmp_path):
     results = tmp_path / "smoke"
     copy_shared(grid, results)
-    other = run_experiment(config("bc"), 1, results, progress=False)
+    other = Run(config("bc"), 1, results).execute(progress=False)
     assert (results / "_shared").is_dir()
     assert len(list((results / "_shared").glob("*/seed_1/DONE"))) == 1
     assert summary_metrics(other) != summary_metrics(summary(RunDir.of(grid, "bc", 0).path))
@@ -416,7 +415,7 @@ def resume_and_compare(base: Path, reference: Path, via_cli: bool,
     killed_config = config(algo)
     assert not (run / "DONE").exists()
     with pytest.raises(UserInputError, match="unfinished"):  # no silent overwrite after a kill
-        run_experiment(killed_config, 0, results, progress=False)
+        Run(killed_config, 0, results).execute(progress=False)
     if via_cli:
         done = subprocess.run(
             cli("run", "--algo", algo, "--results", str(base), "--resume", *SMOKE),
@@ -424,7 +423,7 @@ def resume_and_compare(base: Path, reference: Path, via_cli: bool,
         )
         assert done.returncode == 0, done.stderr
     else:
-        run_experiment(killed_config, 0, results, resume=True, progress=False)
+        Run(killed_config, 0, results, resume=True).execute(progress=False)
     assert (run / "DONE").is_file()
     assert summary_metrics(summary(run)) == summary_metrics(summary(reference))
     assert without_wall(read_rows(run / "iterations.csv")) == \
@@ -509,12 +508,12 @@ def test_train_threads_pins_the_thread_count_of_run_and_compare(tmp_path, monkey
     monkeypatch.setattr(os, "cpu_count", lambda: 64)
     assert {j.threads for w in (1, 2, 8) for j in plan(["bc"], [0], SMOKE, tmp_path, w)} == {1}
     seen = []
-    monkeypatch.setattr(experiment, "_run_locked",
+    monkeypatch.setattr(experiment.Run, "_run",
                         lambda *args: seen.append(torch.get_num_threads()) or {})
     torch.set_num_threads(2)
     try:
-        run_experiment(config("bc", "train.threads=3"), 0, tmp_path)
-        run_experiment(config("bc"), 1, tmp_path)
+        Run(config("bc", "train.threads=3"), 0, tmp_path).execute()
+        Run(config("bc"), 1, tmp_path).execute()
         assert seen == [3, 1] and torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(1)
@@ -658,7 +657,7 @@ def test_a_full_disk_mid_run_keeps_earlier_files_and_resume_continues(grid, tmp_
     real = io_module.atomic_write
     monkeypatch.setattr(io_module, "atomic_write", full_disk_at(3, real))  # row 0, 1, then 2
     with pytest.raises(OSError, match="No space left"):
-        run_experiment(config("dagger"), 0, results, progress=False)
+        Run(config("dagger"), 0, results).execute(progress=False)
     monkeypatch.setattr(io_module, "atomic_write", real)
     rows = read_rows(run.iterations)
     assert [row["iteration"] for row in rows] == ["0", "1"]
@@ -666,7 +665,7 @@ def test_a_full_disk_mid_run_keeps_earlier_files_and_resume_continues(grid, tmp_
     assert not [p for p in run.path.iterdir() if p.name.startswith(".")]
     reference = RunDir.of(grid, "dagger", 0)
     assert without_wall(rows) == without_wall(read_rows(reference.iterations))[:2]
-    resumed = run_experiment(config("dagger"), 0, results, resume=True, progress=False)
+    resumed = Run(config("dagger"), 0, results, resume=True).execute(progress=False)
     assert summary_metrics(resumed) == summary_metrics(summary(reference.path))
 
 
@@ -745,7 +744,7 @@ def test_a_run_directory_in_use_is_refused(tmp_path):
     run = RunDir.of(tmp_path, "dagger", 0)
     with run.exclusive():
         with pytest.raises(UserInputError, match="in use by another sdagger process"):
-            run_experiment(config("dagger"), 0, tmp_path, progress=False)
+            Run(config("dagger"), 0, tmp_path).execute(progress=False)
     assert not run.path.exists()
 
 
@@ -753,8 +752,8 @@ def test_resume_with_a_different_config_is_refused(grid, tmp_path):
     results = tmp_path / "smoke"
     copy_runs(grid, results, "dagger")
     with pytest.raises(UserInputError, match="different config.*loop.retrain_epochs"):
-        run_experiment(config("dagger", "loop.retrain_epochs=3"), 0, results, resume=True,
-                       progress=False)
+        Run(config("dagger", "loop.retrain_epochs=3"), 0, results,
+            resume=True).execute(progress=False)
 
 
 def test_stress_tracks_are_evaluated_at_the_end_with_their_own_stream(grid, tmp_path):
@@ -766,7 +765,7 @@ def test_stress_tracks_are_evaluated_at_the_end_with_their_own_stream(grid, tmp_
     results = tmp_path / "smoke"
     copy_shared(grid, results)
     overrides = ("loop.stress_tracks=[stress_tight,stress_narrow]", "loop.stress_samples=400")
-    done = run_experiment(config("dagger", *overrides), 0, results, progress=False)
+    done = Run(config("dagger", *overrides), 0, results).execute(progress=False)
     reference = summary(RunDir.of(grid, "dagger", 0).path)
     assert summary_metrics({k: v for k, v in done.items() if k != "stress"}) == \
         summary_metrics(reference)

@@ -21,7 +21,7 @@ from conftest import call_main
 from sdagger_cli.config.load import load_config
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.runs import manifest
-from sdagger_cli.runs.loop import run_experiment
+from sdagger_cli.runs.loop import Run
 from sdagger_cli.runs.records import summary_metrics
 from sdagger_cli.runs.rundir import RunDir
 
@@ -63,7 +63,7 @@ def refused(run: RunDir, results: Path, *fragments: str) -> str:
     """Resume ``run``: one UserInputError line holding ``fragments``; nothing written."""
     before = snapshot(results)
     with pytest.raises(UserInputError) as error:
-        run_experiment(load_config(SMOKE, run.algo), 0, results, resume=True, progress=False)
+        Run(load_config(SMOKE, run.algo), 0, results, resume=True).execute(progress=False)
     line = str(error.value)
     assert "\n" not in line and "--force" in line, line
     for fragment in fragments:
@@ -118,8 +118,7 @@ def test_a_truncated_shard_of_a_run_without_a_manifest_is_one_line_too(grid, tmp
     shard = run.data / "shard_00000.npz"
     shard.write_bytes(shard.read_bytes()[:shard.stat().st_size // 2])
     with pytest.raises(UserInputError, match=f"^{shard}: not a readable .npz file"):
-        run_experiment(load_config(SMOKE, "selective"), 0, results, resume=True,
-                       progress=False)
+        Run(load_config(SMOKE, "selective"), 0, results, resume=True).execute(progress=False)
 
 
 def test_a_checkpoint_of_another_run_is_refused(grid, tmp_path):
@@ -192,8 +191,7 @@ def test_records_made_before_manifests_resume_and_the_log_says_unverified(grid, 
     run.manifest.unlink()
     orphan = run.data / "shard_00001.npz"  # round 2's D', past the last row
     orphan.write_bytes(orphan.read_bytes()[:orphan.stat().st_size // 2])
-    resumed = run_experiment(load_config(SMOKE, "selective"), 0, results, resume=True,
-                             progress=False)
+    resumed = Run(load_config(SMOKE, "selective"), 0, results, resume=True).execute(progress=False)
     reference = json.loads(RunDir.of(grid, "selective", 0).summary.read_text())
     assert summary_metrics(resumed) == summary_metrics(reference)
     assert "iterations 0-1 were written before runs kept a manifest (manifest.json): their " \

@@ -540,7 +540,7 @@ def test_a_new_algorithms_rule_and_plan_key_reach_iterations_csv_and_the_report(
     from sdagger_cli.algorithms.dagger import Dagger
     from sdagger_cli.algorithms.types import Decision, Plan
     from sdagger_cli.config.load import load_config
-    from sdagger_cli.runs.loop import run_experiment
+    from sdagger_cli.runs.loop import Run
 
     @dataclass(frozen=True)
     class CoinPlan(Plan):
@@ -562,8 +562,8 @@ def test_a_new_algorithms_rule_and_plan_key_reach_iterations_csv_and_the_report(
 
     try:
         register("test_coin", title="Coin")(Coin)
-        run_experiment(load_config(["experiment=smoke"], algo="test_coin"), 0, tmp_path / "smoke",
-                       progress=False)
+        Run(load_config(["experiment=smoke"], algo="test_coin"), 0,
+            tmp_path / "smoke").execute(progress=False)
         run = RunDir.of(tmp_path / "smoke", "test_coin", 0)
         header = run.iterations.read_text().splitlines()[0].split(",")
         assert header[-3:] == ["plan_coin_label", "plan_coin_share", "takeovers_coin"]

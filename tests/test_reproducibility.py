@@ -29,7 +29,7 @@ from sdagger_cli.config.load import (
 from sdagger_cli.config.schema import PROTOCOL_VERSION, RUN_ONLY_KEYS
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.learning.precision import cpu_flags
-from sdagger_cli.runs.loop import run_experiment, with_seed
+from sdagger_cli.runs.loop import Run, with_seed
 from sdagger_cli.runs.rundir import RunDir
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -156,8 +156,8 @@ def started(tmp_path, monkeypatch):
 
     def start(seed: int, *overrides: str, resume: bool = False) -> dict:
         with pytest.raises(Stop):
-            run_experiment(load_config([*SMOKE, *overrides], algo="bc"), seed, tmp_path,
-                           resume=resume)
+            Run(load_config([*SMOKE, *overrides], algo="bc"), seed, tmp_path,
+                resume=resume).execute()
         return yaml.safe_load(RunDir.of(tmp_path, "bc", seed).config.read_text())
 
     return start

@@ -8,7 +8,7 @@ import pytest
 
 from sdagger_cli.config.load import load_config
 from sdagger_cli.errors import UserInputError
-from sdagger_cli.runs.loop import run_experiment
+from sdagger_cli.runs.loop import Run
 from sdagger_cli.runs.records import IterationRow, read_iterations
 from sdagger_cli.runs.rundir import RunDir
 from sdagger_cli.runs.select import choices, chosen
@@ -43,26 +43,26 @@ def _summary(run: RunDir) -> dict:
 def test_a_finished_run_reselected_equals_one_made_with_the_rule(tmp_path):
     """Every rule's pi_i is tested in every run, and ``--resume`` with another loop.select
     only re-finishes the run: its records equal a run made with that rule (wall_s aside)."""
-    made = run_experiment(load_config(SMOKE, "dagger"), 0, tmp_path / "a", progress=False)
+    made = Run(load_config(SMOKE, "dagger"), 0, tmp_path / "a").execute(progress=False)
     run = RunDir.of(tmp_path / "a", "dagger", 0)
     rows = run.iterations.read_text()
     picks = choices(read_iterations(run.iterations))
     assert made["best_iteration"] == picks["validation"] != picks["last"]  # a real change
     assert {rule: entry["iteration"] for rule, entry in made["selections"].items()} == picks
     assert made["selections"]["validation"]["test"] == made["test"]
-    run_experiment(load_config([*SMOKE, "loop.select=last"], "dagger"), 0, tmp_path / "a",
-                   resume=True, progress=False)
+    Run(load_config([*SMOKE, "loop.select=last"], "dagger"), 0, tmp_path / "a",
+        resume=True).execute(progress=False)
     fresh = RunDir.of(tmp_path / "b", "dagger", 0)
-    run_experiment(load_config([*SMOKE, "loop.select=last"], "dagger"), 0, tmp_path / "b",
-                   progress=False)
+    Run(load_config([*SMOKE, "loop.select=last"], "dagger"), 0,
+        tmp_path / "b").execute(progress=False)
     assert run.finished and run.iterations.read_text() == rows
     assert _summary(run) == _summary(fresh)
     assert _summary(run)["best_iteration"] == 3 == picks["last"]
     assert run.config.read_text() == fresh.config.read_text()
     assert "reselecting with loop.select=last" in run.log.read_text()
     with pytest.raises(UserInputError, match="made with a different config"):
-        run_experiment(load_config([*SMOKE, "loop.select=closed_loop", "train.lr=0.01"],
-                                   "dagger"), 0, tmp_path / "a", resume=True, progress=False)
+        Run(load_config([*SMOKE, "loop.select=closed_loop", "train.lr=0.01"], "dagger"), 0,
+            tmp_path / "a", resume=True).execute(progress=False)
 
 
 @pytest.mark.parametrize("preset, select, beta, noise, cars, last_batch, warm", [

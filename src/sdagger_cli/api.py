@@ -93,14 +93,14 @@ def run_experiment(algo: str, seed: int = 0, overrides: Sequence[str] = (),
     summary.json. ``config``: an already loaded config for ``algo`` (else
     :func:`load_config` ``(overrides, algo)``); giving both is refused in one line, since the
     overrides would be silently ignored."""
-    from sdagger_cli.runs.loop import run_experiment as run
+    from sdagger_cli.runs.loop import Run
 
     if config is not None and overrides:
         raise UserInputError("run_experiment: give overrides or config, not both (a loaded "
                              "config already holds its overrides)")
     config = config or load_config(overrides, algo=algo)
     out = Path(results) / config.experiment
-    return run(config, seed, out, resume=resume, force=force, progress=progress)
+    return Run(config, seed, out, resume, force).execute(progress)
 
 
 @dataclass(frozen=True)

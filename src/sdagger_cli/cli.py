@@ -245,18 +245,15 @@ def run(
     overrides: Overrides = None,
 ) -> None:
     """One algorithm, one seed: D0, pi_0, N aggregation iterations, the best pi_i on the tests."""
-    from sdagger_cli.api import load_config, run_experiment
-    from sdagger_cli.runs.loop import preflight
-    from sdagger_cli.runs.rundir import RunDir
+    from sdagger_cli.api import load_config
+    from sdagger_cli.runs.loop import Run
 
     config = load_config(overrides or [], _algorithm_name(algo))
-    algorithm = preflight(config)
     base = results_base(results)
-    out = base / config.experiment
-    RunDir.of(out, algorithm.name, seed).check(resume, force)
+    experiment = Run(config, seed, base / config.experiment, resume, force)  # checks, no write
     make_results(base)
-    summary = run_experiment(algo, seed, results=base, resume=resume, force=force, config=config)
-    run_dir = RunDir.of(out, summary["algo"], seed).path
+    summary = experiment.execute()
+    run_dir = experiment.dir.path
     tests = ", ".join(f"{k} {v:.4f}" for k, v in summary["test_mean_l2"].items())
     print(f"{summary['algo']} seed {seed}: {summary['queries_total']} queries, best iteration "
           f"{summary['best_iteration']}, test mean l2: {tests}  ({summary['wall_s']:.0f} s)")

@@ -17,13 +17,14 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 import torch
 
 from sdagger_cli.algorithms.budget import BUDGET_PROTOCOLS
-from sdagger_cli.algorithms.types import CollectStats, Decision, Plan, StepView
+from sdagger_cli.algorithms.types import CollectStats, Decision, Plan, StepView, Streams
 from sdagger_cli.config.ranges import check_ranges, ranged
 from sdagger_cli.config.schema import Config
 from sdagger_cli.data.drives import OwnDrive
@@ -140,6 +141,34 @@ class Algorithm:
 
         others = (trained_on_d0 or train)(member_seeds(generator, count - 1))
         return EnsemblePolicy([pi0, *others], self.config.labels)
+
+    # -- the run around it (runs.loop.Run) ----------------------------------------------------
+    def check_settings(self) -> None:
+        """Its parameters against the rest of the run's config, before anything is written
+        (``Params.validate`` sees the ``algo`` group alone); raises UserInputError in one line.
+        Default: nothing to check."""
+
+    def start_run(self, store: Path, streams: Streams, rows: int) -> None:
+        """Called once before the run's first iteration (or its resume): ``store``, a folder of
+        the run for what the algorithm labels and keeps beside D_i; ``streams``, the run's
+        seed streams (runs.seeds); ``rows``, the rows already committed (0 for a new run).
+        Default: nothing."""
+
+    def after_fit(self, learner, iteration: int):
+        """pi_i as the round that follows drives it, after it was fitted (pi_0 included:
+        ``iteration`` 0); default: ``learner`` itself."""
+        return learner
+
+    def planning_report(self, learner, validation: dict) -> dict:
+        """The report :meth:`begin_iteration` plans from: by default ``validation``, pi_i's
+        on the pre-collected validation set (learning.evaluate.validation_report)."""
+        return validation
+
+    def labels_charged(self, iteration: int) -> int:
+        """The expert labels round ``iteration`` spent outside its rollout, paid from its
+        budget T (its row's ``detector_labels``; the rollout spends T minus them). Default:
+        none."""
+        return 0
 
     # -- an iteration's rollout ---------------------------------------------------------------
     def begin_iteration(self, iteration: int, validation: dict,

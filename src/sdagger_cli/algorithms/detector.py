@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,7 +48,7 @@ import torch
 
 from sdagger_cli.algorithms.base import Algorithm, EmptyParams, LearnerParams
 from sdagger_cli.algorithms.rollout import collect
-from sdagger_cli.algorithms.types import Decision, Plan, StepView
+from sdagger_cli.algorithms.types import Decision, Plan, StepView, Streams
 from sdagger_cli.config.ranges import check_choice, check_ranges, ranged
 from sdagger_cli.config.schema import Config
 from sdagger_cli.data.samples import Samples
@@ -112,14 +111,6 @@ def own_drive_params(algorithm: Algorithm) -> DetectorParams | None:
     if isinstance(params, DetectorParams) and params.detector == "own_drive":
         return params
     return None
-
-
-def weakness_on_own_drives(algorithm: Algorithm) -> bool:
-    """Whether the ``validation`` report an algorithm's :meth:`begin_iteration` takes is pi_i's
-    on its own-drive labels (a ``Params`` with ``weakness_on="own_drive"``: Selective
-    SafeDAgger's ``algo.weakness_on``) instead of on the pre-collected validation set (every
-    other algorithm, and the default)."""
-    return getattr(algorithm.params, "weakness_on", "validation") == "own_drive"
 
 
 class _LabelEveryKth(Algorithm):
@@ -190,66 +181,77 @@ def train_dedicated_detector(learner: Policy, drives: Samples, config: Config,
     return GatedPolicy(learner, detector)
 
 
-def check_detector(algorithm: Algorithm, config: Config) -> None:
-    """An own drive's labels leave the round some of its budget: fewer than T."""
-    params = own_drive_params(algorithm)
-    labels = params.detector_labels if params else 0
-    if labels >= config.loop.queries_per_iteration:
-        raise UserInputError(
-            f"config: algo.detector_labels ({labels}) must be fewer than "
-            f"loop.queries_per_iteration ({config.loop.queries_per_iteration}): an own drive's "
-            "labels are charged to the next round's budget")
-
-
-class OwnDrives:
+class OwnDriveDetector:
     """``algo.detector=own_drive`` (module docstring): the run's own drives, kept as one
     ``detector_data/`` shard per drive (the drive after pi_i's fit is shard i), and the step
-    after every fit. With no own-drive labels (every other algorithm and setting) it does
-    nothing and hands the learner back as it was."""
+    after every fit."""
 
-    def __init__(self, config: Config, algorithm: Algorithm, store: Path,
-                 numpy_stream: Callable[[str, int], np.random.Generator],
-                 torch_stream: Callable[[str, int], torch.Generator], rows: int | None = None):
-        """``store``: the run's ``detector_data/`` folder; ``numpy_stream(name, i)`` and
-        ``torch_stream(name, i)``: the run's named seed streams (runs.seeds); ``rows``: read
-        only the drives of that many committed rows (:meth:`keep` drops the others)."""
-        self.config = config
-        self.params = own_drive_params(algorithm)
-        self.labels = self.params.detector_labels if self.params else 0
-        self.drives = Dataset(store, rows) if self.labels else None
-        self.numpy_stream, self.torch_stream = numpy_stream, torch_stream
+    def __init__(self, config: Config, params: DetectorParams, store: Path, streams: Streams,
+                 rows: int):
+        """``store``: the run's ``detector_data/`` folder; ``streams``: the run's seed streams
+        (runs.seeds); ``rows``: the committed rows, whose learners' drives are kept (a killed
+        run's partial one is dropped)."""
+        self.config, self.params, self.streams = config, params, streams
+        self.drives = Dataset(store, rows)
+        self.drives.truncate(rows)
         self._env = self._expert = None
-
-    def keep(self, rows: int) -> None:
-        """Keep the drives of the ``rows`` completed rows' learners (drop a killed run's
-        partial one)."""
-        if self.drives is not None:
-            self.drives.truncate(rows)
 
     def charged(self, iteration: int) -> int:
         """The labels round ``iteration``'s budget paid for: pi_{iteration-1}'s drive."""
-        return self.labels if iteration >= 1 else 0
+        return self.params.detector_labels if iteration >= 1 else 0
 
     def report(self, learner) -> dict:
         """``learner``'s report on every drive so far, each state labelled by the expert
-        (learning.evaluate.validation_report): where ``algo.weakness_on=own_drive`` takes
-        Selective SafeDAgger's weakness coefficients."""
+        (learning.evaluate.validation_report)."""
         return validation_report(learner, self.drives.samples, self.config.labels)
 
     def after_fit(self, learner, iteration: int):
-        """pi_i drives (unless i = N), then its class head is retrained on every drive."""
-        if not self.labels:
-            return learner
+        """pi_i drives (unless i = N), then its detector is retrained on every drive."""
+        params = self.params
         if iteration < self.config.loop.iterations:
             if self._env is None:
                 self._env = make_env("train", self.config)
                 self._expert = Expert(self._env.track, self.config.expert)
             drive = label_own_drive(learner, self._env, self._expert, self.config,
-                                    self.numpy_stream("detector", iteration), self.labels,
-                                    self.params.detector_stride)
+                                    self.streams.numpy("detector", iteration),
+                                    params.detector_labels, params.detector_stride)
             self.drives.append(drive, f"pi_{iteration}")
-        fit = (train_dedicated_detector if self.params.detector_network == "dedicated"
+        fit = (train_dedicated_detector if params.detector_network == "dedicated"
                else retrain_class_head)
         return fit(learner, self.drives.samples, self.config,
-                   self.torch_stream("detector", iteration), self.params.detector_epochs,
-                   self.params.detector_lr)
+                   self.streams.torch("detector", iteration), params.detector_epochs,
+                   params.detector_lr)
+
+
+class DetectorGated(Algorithm):
+    """An algorithm gated by the class head as an unsafe detector (SafeDAgger, Selective
+    SafeDAgger), whose ``algo.detector`` says where that head learns. Under ``own_drive`` the
+    run's hooks (base.Algorithm) carry its :class:`OwnDriveDetector`: it starts with the run,
+    retrains the detector after every fit, and charges each drive's labels to the next
+    round's budget; under ``holdout`` they are the defaults."""
+
+    gates_on_class_head = True
+    own_drives: OwnDriveDetector | None = None
+    """Under ``algo.detector=own_drive``, from :meth:`start_run` on; else None."""
+
+    def check_settings(self) -> None:
+        """An own drive's labels leave the round some of its budget: fewer than T."""
+        params, budget = own_drive_params(self), self.config.loop.queries_per_iteration
+        if params is not None and params.detector_labels >= budget:
+            raise UserInputError(
+                f"config: algo.detector_labels ({params.detector_labels}) must be fewer than "
+                f"loop.queries_per_iteration ({budget}): an own drive's labels are charged to "
+                "the next round's budget")
+
+    def start_run(self, store: Path, streams: Streams, rows: int) -> None:
+        params = own_drive_params(self)
+        self.own_drives = (None if params is None else
+                           OwnDriveDetector(self.config, params, store, streams, rows))
+
+    def after_fit(self, learner, iteration: int):
+        if self.own_drives is None:
+            return learner
+        return self.own_drives.after_fit(learner, iteration)
+
+    def labels_charged(self, iteration: int) -> int:
+        return 0 if self.own_drives is None else self.own_drives.charged(iteration)

@@ -16,8 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Algorithm, unsafe_threshold_field
-from sdagger_cli.algorithms.detector import DetectorParams
+from sdagger_cli.algorithms.base import unsafe_threshold_field
+from sdagger_cli.algorithms.detector import DetectorGated, DetectorParams
 from sdagger_cli.algorithms.types import Decision, StepView, ThresholdPlan
 from sdagger_cli.labels import unsafe_probability
 
@@ -29,9 +29,8 @@ class SafeDaggerParams(DetectorParams):
 
 
 @register("safedagger", title="SafeDAgger", rank=20, cite="Zhang and Cho 2017")
-class SafeDagger(Algorithm):
+class SafeDagger(DetectorGated):
     Params = SafeDaggerParams
-    gates_on_class_head = True
 
     def begin_iteration(self, iteration, validation, own_drive=None,
                         generator=None) -> ThresholdPlan:

@@ -40,8 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Algorithm, unsafe_threshold_field
-from sdagger_cli.algorithms.detector import DetectorParams
+from sdagger_cli.algorithms.base import unsafe_threshold_field
+from sdagger_cli.algorithms.detector import DetectorGated, DetectorParams
 from sdagger_cli.algorithms.types import Decision, Plan, StepView
 from sdagger_cli.config.ranges import check_choice, ranged
 from sdagger_cli.errors import UserInputError
@@ -131,9 +131,15 @@ def queryable_scores(class_probs: np.ndarray, plan: SelectivePlan) -> np.ndarray
 
 
 @register("selective", title="Selective SafeDAgger", rank=10, cite="Bicer et al., the paper")
-class SelectiveSafeDagger(Algorithm):
+class SelectiveSafeDagger(DetectorGated):
     Params = SelectiveParams
-    gates_on_class_head = True
+
+    def planning_report(self, learner, validation: dict) -> dict:
+        """Where the weakness coefficients are measured (``algo.weakness_on``): the validation
+        set, or pi_i's own-drive labels, every drive so far."""
+        if self.params.weakness_on == "own_drive":
+            return self.own_drives.report(learner)
+        return validation
 
     def begin_iteration(self, iteration, validation, own_drive=None,
                         generator=None) -> SelectivePlan:

@@ -11,9 +11,19 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
+import torch
 
 from sdagger_cli.labels import CLASS_NAMES, SAFE, predicted_class
 from sdagger_cli.learning.policy import PolicyOutput
+
+
+class Streams(Protocol):
+    """A run's seed streams by name and index (runs.seeds.SeedStreams), for what an algorithm
+    draws beyond the rollout."""
+
+    def numpy(self, name: str, index: int = 0) -> np.random.Generator: ...
+
+    def torch(self, name: str, index: int = 0) -> torch.Generator: ...
 
 
 class Watched(Protocol):

@@ -354,7 +354,7 @@ class Config:
     ``tb`` extra; runs.tracker). It changes no metric, so a run may resume under another."""
     seed: int = ranged(0, 0, MAX_SEED)
     """The run's seed, in [0, MAX_SEED]: set from ``sdagger run --seed`` or the compare job's
-    seed when the run starts (runs.loop.run_experiment), so config.yaml records the seed that
+    seed when the run starts (runs.loop.Run), so config.yaml records the seed that
     ran. Not an override (config.load refuses ``seed=``)."""
     protocol_version: int = ranged(PROTOCOL_VERSION, PROTOCOL_VERSION, PROTOCOL_VERSION)
     """:data:`PROTOCOL_VERSION` of the code that made the run; not an override."""

@@ -1,6 +1,6 @@
 """`sdagger compare`: the grid of algorithms x seeds as independent jobs, local or on Ray.
 
-Each job is one :func:`~sdagger_cli.runs.loop.run_experiment` that writes only its own run
+Each job is one :class:`~sdagger_cli.runs.loop.Run` that writes only its own run
 directory; a job whose directory holds DONE is skipped, and an interrupted one resumes. The
 local executor runs each job in its own child process (at most ``workers`` at once) and needs
 nothing running; ``--executor ray`` submits the same function as Ray tasks

@@ -1,4 +1,4 @@
-"""One job of a grid (an algorithm and a seed: runs.loop.run_experiment into its own run
+"""One job of a grid (an algorithm and a seed: runs.loop.Run into its own run
 directory), what a grid did with its jobs (:class:`Outcome`), and how a grid stops: SIGTERM or
 SIGINT to compare stops every job (:class:`CompareStopped`). runs.executors runs the jobs,
 runs.grid plans them."""
@@ -48,13 +48,13 @@ def run_job(job: Job) -> dict:
     """Run one (algorithm, seed) to completion, resuming whatever an earlier attempt left."""
     import torch
 
-    from sdagger_cli.runs.loop import run_experiment
+    from sdagger_cli.runs.loop import Run
 
     before = torch.get_num_threads()
     torch.set_num_threads(job.threads)
     try:
-        return run_experiment(job_config(job), job.seed, Path(job.results), resume=True,
-                              progress=False)
+        return Run(job_config(job), job.seed, Path(job.results), resume=True).execute(
+            progress=False)
     finally:
         torch.set_num_threads(before)
 

@@ -190,8 +190,8 @@ class RunDir:
                 "or --force to start again"
             )
 
-    def prepare(self, resume: bool, force: bool) -> None:
-        self.check(resume, force)
+    def prepare(self, force: bool) -> None:
+        """The directory, made (emptied first under ``force``); :meth:`check` has passed."""
         if force and self.path.exists():
             shutil.rmtree(self.path)
         self.path.mkdir(parents=True, exist_ok=True)

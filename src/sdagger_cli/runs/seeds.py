@@ -8,6 +8,8 @@ files needs saving.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
@@ -30,3 +32,17 @@ def numpy_rng(seed: int, name: str, index: int = 0) -> np.random.Generator:
 def torch_rng(seed: int, name: str, index: int = 0) -> torch.Generator:
     state = seed_stream(seed, name, index).generate_state(1, np.uint64)[0]
     return torch.Generator().manual_seed(int(state >> np.uint64(1)))
+
+
+@dataclass(frozen=True)
+class SeedStreams:
+    """One seed's streams, by name and index: what a run draws from, and hands to what it
+    runs (an algorithm's own training, algorithms.base.Algorithm.start_run)."""
+
+    seed: int
+
+    def numpy(self, name: str, index: int = 0) -> np.random.Generator:
+        return numpy_rng(self.seed, name, index)
+
+    def torch(self, name: str, index: int = 0) -> torch.Generator:
+        return torch_rng(self.seed, name, index)

@@ -74,9 +74,22 @@ def _front_camera_only(config: Config) -> Config:
     return dataclasses.replace(config, data=dataclasses.replace(config.data, cameras=["front"]))
 
 
-def shared_start(config: Config, seed: int, results: Path, log=print):
-    """(D0, validation set, pi_0, pi_0's validation report, pi_0's evaluation), computed once
-    per seed and configuration, whichever algorithm asks first (a file lock serialises them)."""
+@dataclasses.dataclass(frozen=True)
+class SharedStart:
+    """Algorithm 1's first two lines for one seed: D0 collected by the expert, pi_0 trained on
+    it, and the pre-collected validation set, with pi_0's validation report and closed-loop
+    evaluation (row 0 when the algorithm starts from pi_0 itself)."""
+
+    d0: Samples
+    validation_set: Samples
+    pi0: Policy
+    pi0_validation: dict
+    pi0_evaluation: dict
+
+
+def shared_start(config: Config, seed: int, results: Path, log=print) -> SharedStart:
+    """The seed's :class:`SharedStart`, computed once per seed and configuration, whichever
+    algorithm asks first (a file lock serialises them)."""
     shared = SharedDir.of(results, shared_key(config), seed)
     with shared.locked():
         if not shared.finished:
@@ -97,11 +110,10 @@ def shared_start(config: Config, seed: int, results: Path, log=print):
             atomic_write_json(shared.pi0_metrics, {"validation": report,
                                                    "evaluation": evaluation})
             shared.mark_done()
-    d0 = Dataset(shared.d0).samples
-    validation = Dataset(shared.validation).samples
-    pi0 = load_checkpoint(shared.pi0, config.train.device)
     metrics = json.loads(shared.pi0_metrics.read_text())
-    return d0, validation, pi0, metrics["validation"], metrics["evaluation"]
+    return SharedStart(Dataset(shared.d0).samples, Dataset(shared.validation).samples,
+                       load_checkpoint(shared.pi0, config.train.device), metrics["validation"],
+                       metrics["evaluation"])
 
 
 def shared_members(config: Config, seed: int, results: Path, d0: Samples,
