@@ -20,7 +20,7 @@ from sdagger_cli.algorithms.rollout import collect
 from sdagger_cli.algorithms.thriftydagger import ThriftyPlan, episode_thresholds
 from sdagger_cli.algorithms.types import Decision, Plan, StepView
 from sdagger_cli.config.load import load_config, parse_params
-from sdagger_cli.data.drives import OwnDrive
+from sdagger_cli.data.drives import SoloDrive
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.labels import CLASS_NAMES, SAFE
 from sdagger_cli.learning.members import bootstrap_indices
@@ -404,7 +404,7 @@ class FakeDrive:
     def __init__(self, config):
         n = 400
         roi = config.camera.roi_height, config.camera.roi_width
-        self.drive = OwnDrive(np.tile(probs(0.9), (n, 1)), np.linspace(0, 1, n),
+        self.drive = SoloDrive(np.tile(probs(0.9), (n, 1)), np.linspace(0, 1, n),
                               actions=np.tile([0.0, 10.0], (n, 1)),
                               frames=np.zeros((n, *roi, 3), np.uint8),
                               speeds=np.full((n, config.env.speed_history), 10.0, np.float32),

@@ -552,7 +552,7 @@ def test_a_new_algorithms_rule_and_plan_key_reach_iterations_csv_and_the_report(
     class Coin(Dagger):
         rules = ("coin",)
 
-        def begin_iteration(self, iteration, validation, own_drive=None, generator=None):
+        def begin_iteration(self, iteration, validation, solo_drive=None, generator=None):
             return CoinPlan(0.25)
 
         def decide(self, step, plan):

@@ -27,7 +27,7 @@ from sdagger_cli.algorithms.budget import BUDGET_PROTOCOLS
 from sdagger_cli.algorithms.types import CollectStats, Decision, Plan, StepView, Streams
 from sdagger_cli.config.ranges import check_ranges, ranged
 from sdagger_cli.config.schema import Config
-from sdagger_cli.data.drives import OwnDrive
+from sdagger_cli.data.drives import SoloDrive
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.learning.members import member_seeds, train_members
 from sdagger_cli.learning.policy import EnsemblePolicy, Policy, PolicyOutput
@@ -172,12 +172,12 @@ class Algorithm:
 
     # -- an iteration's rollout ---------------------------------------------------------------
     def begin_iteration(self, iteration: int, validation: dict,
-                        own_drive: Callable[..., OwnDrive],
+                        solo_drive: Callable[..., SoloDrive],
                         generator: torch.Generator | None = None) -> Plan:
         """The plan of iteration ``iteration``, prepared from the learner's validation report
-        and, where it needs them, ``own_drive()`` (always given; it drives only when called):
+        and, where it needs them, ``solo_drive()`` (always given; it drives only when called):
         its outputs over ``loop.calibration_steps`` states it drives to alone
-        (rollout.drive_alone; ``own_drive(keep_observations=True)`` keeps what it saw too).
+        (rollout.drive_alone; ``solo_drive(keep_observations=True)`` keeps what it saw too).
         ``generator`` (the seed stream ``risk``) is for what an algorithm trains here. Default:
         the empty plan."""
         return Plan()

@@ -55,7 +55,7 @@ class Dagger(Algorithm):
             return float(iteration == 0)
         return self.params.beta_decay**iteration
 
-    def begin_iteration(self, iteration, validation, own_drive=None,
+    def begin_iteration(self, iteration, validation, solo_drive=None,
                         generator=None) -> DaggerPlan:
         return DaggerPlan(self.beta(iteration))
 

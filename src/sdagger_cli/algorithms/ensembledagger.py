@@ -58,10 +58,10 @@ class EnsembleParams(LearnerParams):
 class EnsembleDagger(Algorithm):
     Params = EnsembleParams
 
-    def begin_iteration(self, iteration, validation, own_drive=None,
+    def begin_iteration(self, iteration, validation, solo_drive=None,
                         generator=None) -> ThresholdPlan:
         return ThresholdPlan(self.hand_over_threshold(self.params.doubt_threshold,
-                                                      lambda: own_drive().doubt))
+                                                      lambda: solo_drive().doubt))
 
     def decide(self, step: StepView, plan: ThresholdPlan) -> Decision:
         hand_over = step.doubt is not None and step.doubt > plan.threshold

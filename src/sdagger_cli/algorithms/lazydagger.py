@@ -116,9 +116,9 @@ class LazyDagger(SafeDagger):
             return held[held < d0]
         return None
 
-    def begin_iteration(self, iteration, validation, own_drive=None,
+    def begin_iteration(self, iteration, validation, solo_drive=None,
                         generator=None) -> LazyPlan:
-        switch = super().begin_iteration(iteration, validation, own_drive, generator)
+        switch = super().begin_iteration(iteration, validation, solo_drive, generator)
         return LazyPlan(switch.threshold, self.handback_l2)
 
     @property

@@ -11,7 +11,7 @@ from sdagger_cli.algorithms.base import Algorithm
 from sdagger_cli.algorithms.budget import BudgetGate, pool_choice
 from sdagger_cli.algorithms.types import CollectStats, Plan, StepView
 from sdagger_cli.config.schema import Config, round_horizon
-from sdagger_cli.data.drives import OwnDrive
+from sdagger_cli.data.drives import SoloDrive
 from sdagger_cli.data.samples import CAMERA_NAMES, Samples, profile_length, record_state
 from sdagger_cli.labels import trajectory_class
 from sdagger_cli.sim.env import TrackEnv
@@ -127,7 +127,7 @@ def _collect_pool(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expe
 
 
 def drive_alone(env: TrackEnv, learner, config: Config, rng: np.random.Generator,
-                steps: int, keep_observations: bool = False) -> OwnDrive:
+                steps: int, keep_observations: bool = False) -> SoloDrive:
     """Let the learner drive ``steps`` car-steps alone (``loop.rollout_cars`` cars, ``env`` the
     first) and keep its class probabilities and doubt: the states its aggregation rollout will
     meet, without asking the expert anything."""
@@ -143,7 +143,7 @@ def drive_alone(env: TrackEnv, learner, config: Config, rng: np.random.Generator
         for k in range(count):
             left.append(fleet.step(k, outputs[-1].actions[k])[1])
     doubt = None if outputs[0].doubt is None else np.concatenate([o.doubt for o in outputs])
-    drive = OwnDrive(np.concatenate([o.class_probs for o in outputs]), doubt)
+    drive = SoloDrive(np.concatenate([o.class_probs for o in outputs]), doubt)
     if keep_observations:
         drive.actions = np.concatenate([o.actions for o in outputs])
         drive.frames, drive.speeds = np.concatenate(frames), np.concatenate(speeds)

@@ -32,10 +32,10 @@ class SafeDaggerParams(DetectorParams):
 class SafeDagger(DetectorGated):
     Params = SafeDaggerParams
 
-    def begin_iteration(self, iteration, validation, own_drive=None,
+    def begin_iteration(self, iteration, validation, solo_drive=None,
                         generator=None) -> ThresholdPlan:
         return ThresholdPlan(self.hand_over_threshold(
-            self.params.unsafe_threshold, lambda: unsafe_probability(own_drive().class_probs)))
+            self.params.unsafe_threshold, lambda: unsafe_probability(solo_drive().class_probs)))
 
     def decide(self, step: StepView, plan: ThresholdPlan) -> Decision:
         unsafe = float(unsafe_probability(step.class_probs)) > plan.threshold

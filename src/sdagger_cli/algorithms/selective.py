@@ -141,7 +141,7 @@ class SelectiveSafeDagger(DetectorGated):
             return self.own_drives.report(learner)
         return validation
 
-    def begin_iteration(self, iteration, validation, own_drive=None,
+    def begin_iteration(self, iteration, validation, solo_drive=None,
                         generator=None) -> SelectivePlan:
         dominant, allowable = choose_classes(
             validation["per_class"], self.params.dominant_classes, self.params.allowable_l2
@@ -151,7 +151,7 @@ class SelectiveSafeDagger(DetectorGated):
                              self.params.unsafe_threshold)
         return dataclasses.replace(plan, threshold=self.hand_over_threshold(
             self.params.unsafe_threshold,
-            lambda: queryable_scores(own_drive().class_probs, plan)))
+            lambda: queryable_scores(solo_drive().class_probs, plan)))
 
     def decide(self, step: StepView, plan: SelectivePlan) -> Decision:
         predicted = predicted_class(step.class_probs, plan.threshold)

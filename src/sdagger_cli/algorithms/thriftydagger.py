@@ -76,7 +76,7 @@ from sdagger_cli.algorithms.base import LearnerParams
 from sdagger_cli.algorithms.ensembledagger import EnsembleDagger
 from sdagger_cli.algorithms.types import Decision, Plan, StepView
 from sdagger_cli.config.ranges import check_choice, check_ranges, ranged
-from sdagger_cli.data.drives import OwnDrive
+from sdagger_cli.data.drives import SoloDrive
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.labels import scaled_l2
 from sdagger_cli.learning.policy import EnsemblePolicy
@@ -217,7 +217,7 @@ class ThriftyDagger(EnsembleDagger):
         super().__init__(config, params)
         self.buffer = RiskBuffer(params.risk_buffer)
         self._rollout_steps: list[tuple] = []  # (frame, speed, action, car, left_road), for Q_risk
-        self._own_drive: OwnDrive | None = None  # the solo drive this iteration added
+        self._solo_drive: SoloDrive | None = None  # the solo drive this iteration added
         self._handback: float | None = None  # beta_r of the learner the next iteration drives
         self._learner: EnsemblePolicy | None = None
 
@@ -248,7 +248,7 @@ class ThriftyDagger(EnsembleDagger):
         transitions (added at the next iteration's): replayed in order, they rebuild the
         buffer exactly (:meth:`restore`)."""
         rollout = self._pending_rollout()
-        state = {f"drive_{name}": getattr(self._own_drive, name) for name in DRIVE_FIELDS}
+        state = {f"drive_{name}": getattr(self._solo_drive, name) for name in DRIVE_FIELDS}
         if rollout is not None:
             state |= {f"rollout_{name}": getattr(rollout, name) for name in DRIVE_FIELDS}
         return state
@@ -265,7 +265,7 @@ class ThriftyDagger(EnsembleDagger):
             self._rollout_steps = (list(zip(*rollout, strict=True))
                                    if rollout[0] is not None else [])
 
-    def _pending_rollout(self) -> OwnDrive | None:
+    def _pending_rollout(self) -> SoloDrive | None:
         """The interactive transitions not yet in the buffer, as one drive (None: none)."""
         if not self._rollout_steps:
             return None
@@ -285,12 +285,12 @@ class ThriftyDagger(EnsembleDagger):
         self._handback = mean_squared_discrepancy(learner, samples, self.config.labels)
 
     # -- before the rollout: Q_risk and the starting thresholds -------------------------------
-    def begin_iteration(self, iteration, validation, own_drive=None,
+    def begin_iteration(self, iteration, validation, solo_drive=None,
                         generator=None) -> ThriftyPlan:
         self._flush_rollout()
-        drive = own_drive(keep_observations=True)
-        self._own_drive = drive_of(*(getattr(drive, name) for name in DRIVE_FIELDS))
-        self.buffer.add(self._own_drive)
+        drive = solo_drive(keep_observations=True)
+        self._solo_drive = drive_of(*(getattr(drive, name) for name in DRIVE_FIELDS))
+        self.buffer.add(self._solo_drive)
         critic, failures = fit_risk_critic(self._learner, self.buffer.drives, self.params,
                                            self.params.episode_steps, generator)
         q = critic(drive.frames, drive.speeds, drive.actions)

@@ -1,7 +1,7 @@
 """What passes between the rollout engine (algorithms.rollout) and an algorithm
 (algorithms.base): the step an algorithm sees (:class:`StepView`), what it decides there
 (:class:`Decision`), what it prepares before an iteration (:class:`Plan`), and what the engine
-counts (:class:`CollectStats`; a drive alone is data.drives.OwnDrive). Plain data: no
+counts (:class:`CollectStats`; a drive alone is data.drives.SoloDrive). Plain data: no
 geometry, no engine; an algorithm's file imports its vocabulary from here and its base class
 from base."""
 

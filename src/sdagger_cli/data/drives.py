@@ -10,7 +10,7 @@ import numpy as np
 
 
 @dataclass
-class OwnDrive:
+class SoloDrive:
     """The learner's outputs over the states it reaches driving alone
     (algorithms.rollout.drive_alone), one row per car-step in the order driven; with
     ``keep_observations``, also what it saw, which car drove, and whether that step left the

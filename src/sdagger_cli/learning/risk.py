@@ -13,7 +13,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from sdagger_cli.data.drives import OwnDrive
+from sdagger_cli.data.drives import SoloDrive
 from sdagger_cli.learning.policy import EnsemblePolicy, Policy, image_batch
 
 
@@ -91,17 +91,17 @@ def horizon_outcomes(car: np.ndarray, left_road: np.ndarray, horizon: int) -> np
 
 
 DRIVE_FIELDS = ("frames", "speeds", "actions", "car", "left_road")
-"""What Q_risk keeps of a drive (rollout.OwnDrive's fields, one row per step in the order driven:
+"""What Q_risk keeps of a drive (rollout.SoloDrive's fields, one row per step in the order driven:
 observation, executed action, which car, whether the step left the road)."""
 
 
-def drive_of(frames, speeds, actions, car, left_road) -> OwnDrive:
-    return OwnDrive(None, None, actions=np.asarray(actions), frames=np.asarray(frames),
+def drive_of(frames, speeds, actions, car, left_road) -> SoloDrive:
+    return SoloDrive(None, None, actions=np.asarray(actions), frames=np.asarray(frames),
                     speeds=np.asarray(speeds), car=np.asarray(car),
                     left_road=np.asarray(left_road, bool))
 
 
-def drive_tail(drive: OwnDrive, count: int) -> OwnDrive:
+def drive_tail(drive: SoloDrive, count: int) -> SoloDrive:
     """The last ``count`` steps of ``drive`` (a car's earlier steps dropped)."""
     cut = slice(max(len(drive.car) - count, 0), None)
     return drive_of(*(getattr(drive, name)[cut] for name in DRIVE_FIELDS))
@@ -113,9 +113,9 @@ class RiskBuffer:
 
     def __init__(self, limit: int):
         self.limit = limit
-        self.drives: list[OwnDrive] = []
+        self.drives: list[SoloDrive] = []
 
-    def add(self, drive: OwnDrive) -> None:
+    def add(self, drive: SoloDrive) -> None:
         """Add ``drive``, dropping the oldest steps beyond the limit."""
         self.drives.append(drive)
         total = sum(len(d.car) for d in self.drives)
@@ -208,7 +208,7 @@ def _batch(positive: np.ndarray, negative: np.ndarray, size: int, share: float,
     return np.concatenate([draw(positive, pos), draw(negative, size - pos)])
 
 
-def fit_risk_critic(learner: EnsemblePolicy, drives: list[OwnDrive], params: RiskSettings,
+def fit_risk_critic(learner: EnsemblePolicy, drives: list[SoloDrive], params: RiskSettings,
                     episode_steps: int, generator: torch.Generator) -> tuple[RiskCritic, int]:
     """Q_risk trained on ``drives`` (module docstring), and the failures among its data."""
     policy = learner.members[0]
