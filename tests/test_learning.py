@@ -308,13 +308,13 @@ def test_detector_metrics_on_a_constructed_case():
     unsafe = np.array([True, True, True, True, False, False, False, False])
     out = detector_metrics(p_unsafe, unsafe)
     # flagged: 0.9, 0.6, 0.7, 0.55 -> 2 of 4 truly unsafe; 2 of the 4 unsafe are flagged
-    assert out["precision"] == 0.5 and out["recall"] == 0.5 and out["flagged_share"] == 0.5
+    assert out.precision == 0.5 and out.recall == 0.5 and out.flagged_share == 0.5
     pairs = [(u, s) for u in p_unsafe[unsafe] for s in p_unsafe[~unsafe]]
-    assert out["auroc"] == pytest.approx(np.mean([u > s for u, s in pairs]))  # 10/16
-    assert out["auroc"] == pytest.approx(10 / 16)
+    assert out.auroc == pytest.approx(np.mean([u > s for u, s in pairs]))  # 10/16
+    assert out.auroc == pytest.approx(10 / 16)
     ties = detector_metrics(np.array([0.5, 0.5]), np.array([True, False]))
-    assert ties["auroc"] == 0.5 and ties["precision"] is None and ties["recall"] == 0.0
-    assert detector_metrics(np.array([0.9]), np.array([True]))["auroc"] is None
+    assert ties.auroc == 0.5 and ties.precision is None and ties.recall == 0.0
+    assert detector_metrics(np.array([0.9]), np.array([True])).auroc is None
 
 
 def test_validation_report(trained, data, config):
@@ -345,22 +345,22 @@ def test_evaluation_counts(config):
     circling = evaluate_closed_loop(
         ConstantPolicy(0.2, 10.0), config, np.random.default_rng(0), samples=90
     )
-    assert circling["samples"] == 90
-    assert sum(c["count"] for n, c in circling["per_class"].items() if n != "safe") == 90
-    assert circling["offroad_events"] > 0 and circling["full_laps"] == 0
-    assert circling["offroad_per_km"] == pytest.approx(
-        circling["offroad_events"] / (circling["distance_m"] / 1000)
+    assert circling.samples == 90
+    assert sum(c["count"] for n, c in circling.per_class.items() if n != "safe") == 90
+    assert circling.offroad_events > 0 and circling.full_laps == 0
+    assert circling.offroad_per_km == pytest.approx(
+        circling.offroad_events / (circling.distance_m / 1000)
     )
     parked = evaluate_closed_loop(
         ConstantPolicy(0.0, 0.0), config, np.random.default_rng(0), samples=40
     )
-    assert parked["offroad_events"] == 0 and parked["per_class"]["safe"]["count"] == 0
+    assert parked.offroad_events == 0 and parked.per_class["safe"]["count"] == 0
     lap = lap_test(ConstantPolicy(0.2, 10.0), config)
     assert lap["left_road"] and not lap["full_lap"]
     same = evaluate_closed_loop(
         ConstantPolicy(0.2, 10.0), config, np.random.default_rng(0), samples=90
     )
-    assert same["mean_l2"] == circling["mean_l2"] and same["distance_m"] == circling["distance_m"]
+    assert same.mean_l2 == circling.mean_l2 and same.distance_m == circling.distance_m
 
 
 def test_untrained_policy_has_data_normalisation(config, data):

@@ -497,19 +497,38 @@ def test_write_states_helper_keeps_the_row_consistent(valid, tmp_path):
     assert write_report(root, progress=False, tables_only=True).complete  # read_run checks states
 
 
-def _row_with_takeovers(takeovers: dict[str, int]) -> IterationRow:
+def _evaluation():
+    """A closed-loop evaluation as learning.evaluate returns it, its figures made up."""
+    from sdagger_cli.learning.figures import ClosedLoopEvaluation, DetectorFigures
+
+    return ClosedLoopEvaluation(
+        track="train", samples=100, cars=4, mean_l2=0.3, l2_steering=0.1, l2_speed=0.2,
+        unsafe_share=0.1, per_class={}, detector=DetectorFigures(0.5, 0.5, 0.5, 0.1),
+        mean_abs_steering_error_deg=1.0, mean_abs_speed_error_ms=0.5, mean_speed_ms=10.0,
+        offroad_events=0, offroad_per_km=0.0, mean_abs_lateral_m=0.1, distance_m=100.0,
+        longest_stretch_m=100.0, full_laps=0, clean_laps=0, full_lap_share=None, wall_s=0.1)
+
+
+def _row_with_takeovers(takeovers: dict[str, int], evaluation=None) -> IterationRow:
     from sdagger_cli.algorithms.types import CollectStats
     from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
 
     per_class = {name: {"weakness": 0.1, "mean_l2": 0.2} for name in CLASS_NAMES}
     assert set(UNSAFE_CLASS_NAMES) <= set(per_class)
     validation = {"per_class": per_class, "mean_l2": 0.2, "unsafe_share": 0.1}
-    evaluation = {"mean_l2": 0.3, "l2_steering": 0.1, "l2_speed": 0.2, "mean_speed_ms": 10.0,
-                  "offroad_per_km": 0.0, "mean_abs_lateral_m": 0.1, "distance_m": 100.0,
-                  "unsafe_share": 0.1,
-                  "detector": {"precision": 0.5, "recall": 0.5, "auroc": 0.5}}
     stats = CollectStats(queries=320, takeovers_by_rule=dict(takeovers))
+    evaluation = _evaluation() if evaluation is None else evaluation
     return IterationRow.build(1, stats, {}, validation, evaluation, 3120, 1.0)
+
+
+def test_a_rows_evaluation_is_typed_never_a_plain_dict():
+    """The row takes pi_i's closed-loop evaluation as learning.evaluate returns it, a
+    ClosedLoopEvaluation read by attribute; a dict of the same figures is refused."""
+    row = _row_with_takeovers({})
+    assert (row.eval_mean_l2, row.detector_auroc, row.eval_distance_m) == (0.3, 0.5, 100.0)
+    as_dict = _evaluation().to_dict()
+    with pytest.raises(TypeError, match="ClosedLoopEvaluation, not dict"):
+        _row_with_takeovers({}, as_dict)
 
 
 @pytest.mark.parametrize("algo", available())

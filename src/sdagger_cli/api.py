@@ -23,6 +23,7 @@ from sdagger_cli.errors import UserInputError
 
 if TYPE_CHECKING:
     from sdagger_cli.config.schema import Config
+    from sdagger_cli.learning.figures import ClosedLoopEvaluation
     from sdagger_cli.learning.policy import Learner
     from sdagger_cli.report.build import ReportResult
     from sdagger_cli.runs.jobs import Job, Outcome
@@ -71,10 +72,11 @@ def load_policy(path: str | Path, config: Config | None = None) -> Learner:
 
 
 def evaluate(policy: Learner, track: str = "train", config: Config | None = None,
-             samples: int | None = None, seed: int = 0) -> dict[str, Any]:
+             samples: int | None = None, seed: int = 0) -> ClosedLoopEvaluation:
     """Closed-loop evaluation (what ``sdagger eval`` prints): ``policy`` drives ``track``
     alone for ``samples`` steps (default ``eval.samples``); the result holds ``mean_l2``
-    (Eq. *l2_norm_metric*), ``offroad_per_km``, the detector's figures and per-class l2."""
+    (Eq. *l2_norm_metric*), ``offroad_per_km``, the detector's figures and per-class l2
+    (learning.figures.ClosedLoopEvaluation; ``to_dict()`` gives them by name)."""
     import numpy as np
 
     from sdagger_cli.learning.evaluate import evaluate_closed_loop

@@ -215,22 +215,23 @@ def evaluate(
         result = evaluate_policy(learner, track, config, samples, seed)
     keys = ("mean_l2", "unsafe_share", "detector", "per_class", "offroad_per_km",
             "mean_abs_lateral_m", "distance_m")
-    line = _json({k: result[k] for k in keys}, f"--checkpoint {escaped(checkpoint)}",
+    figures = result.to_dict()
+    line = _json({k: figures[k] for k in keys}, f"--checkpoint {escaped(checkpoint)}",
                  UserInputError)  # a non-finite result is refused, printed or not
     if as_json:
         print(line)
         return
-    print(f"{escaped(result['track'])}: mean l2 {result['mean_l2']:.4f} over "
-          f"{result['samples']} samples, "
-          f"{result['distance_m']:.0f} m, {result['offroad_events']} off-road "
-          f"({result['offroad_per_km'] or 0:.2f}/km), mean |lateral| "
-          f"{result['mean_abs_lateral_m']:.3f} m")
-    detector = {k: "-" if v is None else f"{v:.3f}" for k, v in result["detector"].items()}
-    print(f"  unsafe on {100 * result['unsafe_share']:.1f}% of the states; unsafe detector "
+    print(f"{escaped(result.track)}: mean l2 {result.mean_l2:.4f} over "
+          f"{result.samples} samples, "
+          f"{result.distance_m:.0f} m, {result.offroad_events} off-road "
+          f"({result.offroad_per_km or 0:.2f}/km), mean |lateral| "
+          f"{result.mean_abs_lateral_m:.3f} m")
+    detector = {k: "-" if v is None else f"{v:.3f}" for k, v in figures["detector"].items()}
+    print(f"  unsafe on {100 * result.unsafe_share:.1f}% of the states; unsafe detector "
           f"AUROC {detector['auroc']}, precision {detector['precision']} and recall "
           f"{detector['recall']} at P(unsafe) > 0.5")
     print("  mean l2 per maneuver class (safe and unsafe samples), and over the safe states:")
-    for name, row in result["per_class"].items():
+    for name, row in result.per_class.items():
         mean = "-" if row["mean_l2"] is None else f"{row['mean_l2']:.4f}"
         print(f"  {name:<5} mean l2 {mean:>8}  n={row['count']}")
 

@@ -27,6 +27,7 @@ from sdagger_cli.config.schema import Config
 from sdagger_cli.config.world import LabelsConfig
 from sdagger_cli.data.samples import Samples
 from sdagger_cli.labels import CLASS_NAMES, SAFE, scaled_l2, scaled_parts
+from sdagger_cli.learning.figures import ClosedLoopEvaluation, DetectorFigures
 from sdagger_cli.learning.policy import Policy
 from sdagger_cli.sim.expert import Expert
 from sdagger_cli.sim.fleet import Fleet, make_env
@@ -62,7 +63,8 @@ def class_statistics(l2: np.ndarray, maneuver: np.ndarray, unsafe: np.ndarray) -
     return out
 
 
-def detector_metrics(p_unsafe: np.ndarray, unsafe: np.ndarray, threshold: float = 0.5) -> dict:
+def detector_metrics(p_unsafe: np.ndarray, unsafe: np.ndarray,
+                     threshold: float = 0.5) -> DetectorFigures:
     """How well P(unsafe) detects the truly unsafe states (Eq. l2_norm_metric): precision and
     recall of the rule P(unsafe) > ``threshold`` (the paper's 0.5), and the threshold-free
     AUROC (Mann-Whitney U / (n_unsafe n_safe)). None where a figure is undefined."""
@@ -76,12 +78,12 @@ def detector_metrics(p_unsafe: np.ndarray, unsafe: np.ndarray, threshold: float 
     if n_unsafe and n_safe:
         u = mannwhitneyu(p_unsafe[unsafe], p_unsafe[~unsafe], method="asymptotic").statistic
         auroc = float(u) / (n_unsafe * n_safe)
-    return {
-        "precision": hits / int(flagged.sum()) if flagged.any() else None,
-        "recall": hits / n_unsafe if n_unsafe else None,
-        "auroc": auroc,
-        "flagged_share": float(flagged.mean()) if len(flagged) else None,
-    }
+    return DetectorFigures(
+        precision=hits / int(flagged.sum()) if flagged.any() else None,
+        recall=hits / n_unsafe if n_unsafe else None,
+        auroc=auroc,
+        flagged_share=float(flagged.mean()) if len(flagged) else None,
+    )
 
 
 def validation_report(policy: Policy, samples: Samples, labels: LabelsConfig) -> dict:
@@ -117,14 +119,14 @@ def evaluate_closed_loop(
     track="train",
     samples: int | None = None,
     keep_states: bool = False,
-) -> dict:
+) -> ClosedLoopEvaluation:
     """The policy drives ``samples`` steps in all (default ``eval.samples``) alone on ``track``.
 
     ``eval.cars`` cars drive side by side (a Fleet, one batched inference per step),
     samples / cars steps each; with one car this is the paper's single run. The expert's
     action at every visited state also measures the class head as an unsafe detector
-    (:func:`detector_metrics`), at no extra cost. ``keep_states`` adds ``"states"``: per step
-    x, y, l2 and unsafe (numpy arrays; the paper's Fig. 3 draws them on the track).
+    (:func:`detector_metrics`), at no extra cost. ``keep_states`` keeps its ``states``: per
+    step x, y, l2 and unsafe (numpy arrays; the paper's Fig. 3 draws them on the track).
     """
     n = config.eval.samples if samples is None else samples
     n_cars = max(1, min(config.eval.cars, n))
@@ -173,33 +175,33 @@ def evaluate_closed_loop(
     unsafe = l2 > config.labels.tau_safe
     error = policy_actions - expert_actions
     km = distance / 1000.0
-    result = {
-        "track": fleet.track.name,
-        "samples": n,
-        "cars": n_cars,
-        "mean_l2": float(l2.mean()),
-        "l2_steering": float(parts[0]),
-        "l2_speed": float(parts[1]),
-        "unsafe_share": float(unsafe.mean()),
-        "per_class": class_statistics(l2, maneuver, unsafe),
-        "detector": detector_metrics(p_unsafe, unsafe),
-        "mean_abs_steering_error_deg": float(np.degrees(np.abs(error[:, 0])).mean()),
-        "mean_abs_speed_error_ms": float(np.abs(error[:, 1]).mean()),
-        "mean_speed_ms": float(distance / (n * config.env.dt)),
-        "offroad_events": events,
-        "offroad_per_km": events / km if km > 0 else None,
-        "mean_abs_lateral_m": float(np.abs(lateral).mean()),
-        "distance_m": float(distance),
-        "longest_stretch_m": float(longest.max()),
-        "full_laps": int(longest.max() // lap),
-        "clean_laps": clean_laps,
-        "full_lap_share": clean_laps / attempts if attempts else None,
-        "wall_s": time.perf_counter() - start,
-    }
+    result = ClosedLoopEvaluation(
+        track=fleet.track.name,
+        samples=n,
+        cars=n_cars,
+        mean_l2=float(l2.mean()),
+        l2_steering=float(parts[0]),
+        l2_speed=float(parts[1]),
+        unsafe_share=float(unsafe.mean()),
+        per_class=class_statistics(l2, maneuver, unsafe),
+        detector=detector_metrics(p_unsafe, unsafe),
+        mean_abs_steering_error_deg=float(np.degrees(np.abs(error[:, 0])).mean()),
+        mean_abs_speed_error_ms=float(np.abs(error[:, 1]).mean()),
+        mean_speed_ms=float(distance / (n * config.env.dt)),
+        offroad_events=events,
+        offroad_per_km=events / km if km > 0 else None,
+        mean_abs_lateral_m=float(np.abs(lateral).mean()),
+        distance_m=float(distance),
+        longest_stretch_m=float(longest.max()),
+        full_laps=int(longest.max() // lap),
+        clean_laps=clean_laps,
+        full_lap_share=clean_laps / attempts if attempts else None,
+        wall_s=time.perf_counter() - start,
+    )
     if keep_states:
-        result["states"] = {"x": position[:, 0].astype(np.float32),
-                            "y": position[:, 1].astype(np.float32),
-                            "l2": l2.astype(np.float32), "unsafe": unsafe}
+        result.states = {"x": position[:, 0].astype(np.float32),
+                         "y": position[:, 1].astype(np.float32),
+                         "l2": l2.astype(np.float32), "unsafe": unsafe}
     return result
 
 

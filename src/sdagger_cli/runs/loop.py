@@ -34,6 +34,7 @@ from sdagger_cli.io import atomic_write_npz, place, read_npz
 from sdagger_cli.learning.checkpoint import load_learner, save_learner
 from sdagger_cli.learning.cuda import device_record
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, torch_threads, validation_report
+from sdagger_cli.learning.figures import ClosedLoopEvaluation
 from sdagger_cli.learning.members import resolve_member_workers
 from sdagger_cli.learning.policy import (
     describe_host,
@@ -339,14 +340,15 @@ class Run:
         save_learner(self.learner, self.dir.iteration_dir(iteration),
                      {"algo": self.algorithm.name, "seed": self.seed, "iteration": iteration})
 
-    def _commit(self, row: IterationRow, evaluation: dict, stats, info: dict) -> None:
+    def _commit(self, row: IterationRow, evaluation: ClosedLoopEvaluation, stats,
+                info: dict) -> None:
         """Iteration ``row.iteration``'s files, its row last (the commit point of the
         iteration): pi_i's checkpoint, its evaluation states, what the algorithm keeps
         across iterations, their digests in the manifest (runs.manifest), then iterations.csv;
         then the tracker and the log."""
         i, loop, run = row.iteration, self.config.loop, self.dir
         self._save_learner(i)
-        atomic_write_npz(run.eval_states(i), evaluation.pop("states"))
+        atomic_write_npz(run.eval_states(i), evaluation.states)
         kept = self.algorithm.iteration_state()
         if kept is not None:
             atomic_write_npz(run.algorithm_state(i), kept)
@@ -355,7 +357,7 @@ class Run:
         write_iterations(run.iterations, self.rows)
         self.tracker.iteration(row)
         self.log(f"iteration {i}: {stats.queries} queries in {stats.steps} steps, val l2 "
-                 f"{self.validation['mean_l2']:.4f}, eval l2 {evaluation['mean_l2']:.4f} {info}")
+                 f"{self.validation['mean_l2']:.4f}, eval l2 {evaluation.mean_l2:.4f} {info}")
         if stats.capped:
             self.log(f"WARNING: iteration {i} ended on loop.max_rollout_steps "
                      f"({loop.max_rollout_steps}) with {stats.queries} of "
@@ -368,7 +370,7 @@ class Run:
         config, rows, streams = self.config, self.rows, self.streams
         picks = choices(rows)
         best = rows[picks[config.loop.select]]
-        tested: dict[int, dict] = {}
+        tested: dict[int, dict[str, ClosedLoopEvaluation]] = {}
         for iteration in dict.fromkeys([best.iteration, *picks.values()]):
             learner = load_learner(self.dir.iteration_dir(iteration), config)
             tested[iteration] = {

@@ -22,6 +22,7 @@ from sdagger_cli.data.store import Dataset
 from sdagger_cli.io import atomic_write_json
 from sdagger_cli.learning.checkpoint import load_checkpoint, save_checkpoint
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, validation_report
+from sdagger_cli.learning.figures import ClosedLoopEvaluation
 from sdagger_cli.learning.members import resolve_member_workers, train_members
 from sdagger_cli.learning.policy import Policy
 from sdagger_cli.learning.train import train_policy
@@ -84,7 +85,7 @@ class SharedStart:
     validation_set: Samples
     pi0: Policy
     pi0_validation: dict
-    pi0_evaluation: dict
+    pi0_evaluation: ClosedLoopEvaluation
 
 
 def shared_start(config: Config, seed: int, results: Path, log=print) -> SharedStart:
@@ -108,12 +109,12 @@ def shared_start(config: Config, seed: int, results: Path, log=print) -> SharedS
             report = validation_report(pi0, validation, config.labels)
             evaluation = evaluate_closed_loop(pi0, config, numpy_rng(seed, "eval0"), "train")
             atomic_write_json(shared.pi0_metrics, {"validation": report,
-                                                   "evaluation": evaluation})
+                                                   "evaluation": evaluation.to_dict()})
             shared.mark_done()
     metrics = json.loads(shared.pi0_metrics.read_text())
     return SharedStart(Dataset(shared.d0).samples, Dataset(shared.validation).samples,
                        load_checkpoint(shared.pi0, config.train.device), metrics["validation"],
-                       metrics["evaluation"])
+                       ClosedLoopEvaluation.from_dict(metrics["evaluation"]))
 
 
 def shared_members(config: Config, seed: int, results: Path, d0: Samples,

@@ -180,7 +180,7 @@ def bench_learning(config: Config, samples: int = 1600, repeats: int = 3,
         "infer_batch": config.eval.cars,
         "infer_samples_per_s": by_batch[precision][str(config.eval.cars)],
         "infer_samples_per_s_by_batch": by_batch,
-        "eval_10k_s": round(evaluation["wall_s"], 2),
+        "eval_10k_s": round(evaluation.wall_s, 2),
     }
 
 
@@ -202,8 +202,8 @@ def check_learning(config: Config, seed: int | None = None) -> dict:
         "lap": lap,
         "trained": trained_eval,
         "untrained": untrained_eval,
-        "trained_mean_l2": trained_eval["mean_l2"],
-        "untrained_mean_l2": untrained_eval["mean_l2"],
+        "trained_mean_l2": trained_eval.mean_l2,
+        "untrained_mean_l2": untrained_eval.mean_l2,
         "full_lap": lap["full_lap"],
     }
 

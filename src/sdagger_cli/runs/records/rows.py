@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
+from sdagger_cli.learning.figures import ClosedLoopEvaluation
 
 REQUIRED_COLUMNS = ("iteration", "queries")
 """What a file must hold to be read at all; any other column may be absent (None)."""
@@ -143,7 +144,8 @@ class IterationRow:
     # ---------------------------------------------------------------- building
 
     @classmethod
-    def build(cls, iteration: int, stats, info: dict, validation: dict, evaluation: dict,
+    def build(cls, iteration: int, stats, info: dict, validation: dict,
+              evaluation: ClosedLoopEvaluation,
               dataset_size: int, wall_s: float, detector_labels: int = 0,
               fit_loss: float | None = None) -> IterationRow:
         """A row from aggregation round ``iteration``'s ``stats`` (algorithms.rollout.CollectStats;
@@ -151,24 +153,27 @@ class IterationRow:
         validation report and closed-loop evaluation (learning.evaluate), the own-drive
         labels the round's budget paid for, and pi_i's training loss
         (learning.policy.fit_loss)."""
-        per_class, detector = validation["per_class"], evaluation["detector"]
+        if not isinstance(evaluation, ClosedLoopEvaluation):
+            raise TypeError(f"a row's evaluation is a ClosedLoopEvaluation, not "
+                            f"{type(evaluation).__name__}")
+        per_class, detector = validation["per_class"], evaluation.detector
         row = cls(
             iteration=iteration,
             weakness={name: per_class[name]["weakness"] for name in UNSAFE_CLASS_NAMES},
             val_l2={name: per_class[name]["mean_l2"] for name in CLASS_NAMES},
             val_mean_l2=validation["mean_l2"],
-            eval_mean_l2=evaluation["mean_l2"],
-            eval_l2_steering=evaluation["l2_steering"],
-            eval_l2_speed=evaluation["l2_speed"],
-            eval_mean_speed_ms=evaluation["mean_speed_ms"],
-            eval_offroad_per_km=evaluation["offroad_per_km"],
-            eval_mean_abs_lateral_m=evaluation["mean_abs_lateral_m"],
-            eval_distance_m=evaluation["distance_m"],
+            eval_mean_l2=evaluation.mean_l2,
+            eval_l2_steering=evaluation.l2_steering,
+            eval_l2_speed=evaluation.l2_speed,
+            eval_mean_speed_ms=evaluation.mean_speed_ms,
+            eval_offroad_per_km=evaluation.offroad_per_km,
+            eval_mean_abs_lateral_m=evaluation.mean_abs_lateral_m,
+            eval_distance_m=evaluation.distance_m,
             val_unsafe_share=validation["unsafe_share"],
-            eval_unsafe_share=evaluation["unsafe_share"],
-            detector_precision=detector["precision"],
-            detector_recall=detector["recall"],
-            detector_auroc=detector["auroc"],
+            eval_unsafe_share=evaluation.unsafe_share,
+            detector_precision=detector.precision,
+            detector_recall=detector.recall,
+            detector_auroc=detector.auroc,
             dataset_size=dataset_size,
             wall_s=wall_s,
             fit_loss=fit_loss,

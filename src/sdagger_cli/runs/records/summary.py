@@ -13,6 +13,7 @@ from pydantic import BaseModel, ValidationError, create_model
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.io import atomic_write_json
 from sdagger_cli.labels import CLASS_NAMES
+from sdagger_cli.learning.figures import ClosedLoopEvaluation
 from sdagger_cli.runs.records.checks import (
     COUNT,
     FLAG,
@@ -145,14 +146,17 @@ class Summary(BaseModel):
     selections: dict[NAME, Selection] = None
 
 
-def _test_record(tests: dict[str, dict]) -> dict[str, Any]:
-    return {t: {k: r[k] for k in TEST_KEYS if k in r} for t, r in tests.items()}
+def _test_record(tests: dict[str, ClosedLoopEvaluation]) -> dict[str, Any]:
+    """What summary.json keeps of each test-track evaluation (:class:`Evaluation`)."""
+    return {t: {k: v for k, v in r.to_dict().items() if k in TEST_KEYS}
+            for t, r in tests.items()}
 
 
 def build_summary(algo: str, seed: int, protocol: str, rows: list[IterationRow],
-                  best: IterationRow, tests: dict[str, dict], wall_s: float,
-                  stress: dict[str, dict] | None = None, select: str = "validation",
-                  selections: dict[str, tuple[int, dict[str, dict]]] | None = None,
+                  best: IterationRow, tests: dict[str, ClosedLoopEvaluation], wall_s: float,
+                  stress: dict[str, ClosedLoopEvaluation] | None = None,
+                  select: str = "validation",
+                  selections: dict[str, tuple[int, dict[str, ClosedLoopEvaluation]]] | None = None,
                   ) -> dict[str, Any]:
     """summary.json: the run's totals over rows 1..N, its best iteration (the pi_i that
     ``loop.select`` chose, runs.select) and that learner's test-track evaluations; with
@@ -178,7 +182,7 @@ def build_summary(algo: str, seed: int, protocol: str, rows: list[IterationRow],
         "best_iteration": best.iteration,
         "best_val_mean_l2": _cell(best.val_mean_l2, "float", 6),
         "final_eval_mean_l2": _cell(rows[-1].eval_mean_l2, "float", 6),
-        "test_mean_l2": {t: round(r["mean_l2"], 6) for t, r in tests.items()},
+        "test_mean_l2": {t: round(r.mean_l2, 6) for t, r in tests.items()},
         "test": _test_record(tests),
         "wall_s": round(wall_s, 2),
     }
@@ -186,11 +190,11 @@ def build_summary(algo: str, seed: int, protocol: str, rows: list[IterationRow],
         summary["select"] = select
         summary["selections"] = {
             rule: {"iteration": iteration,
-                   "test_mean_l2": {t: round(r["mean_l2"], 6) for t, r in found.items()},
+                   "test_mean_l2": {t: round(r.mean_l2, 6) for t, r in found.items()},
                    "test": _test_record(found)}
             for rule, (iteration, found) in selections.items()}
     if stress:
-        summary["stress"] = {track: {key: result[key] for key in STRESS_KEYS}
+        summary["stress"] = {track: {key: getattr(result, key) for key in STRESS_KEYS}
                              for track, result in stress.items()}
     return summary
 
