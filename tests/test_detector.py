@@ -97,7 +97,7 @@ def test_holdout_spends_no_label_on_the_detector(smoke_grid, tmp_path):
     rows = read_iterations(run.iterations)
     assert [row.detector_labels for row in rows] == [0] * (N + 1)
     assert all(row.queries == T or row.capped for row in rows[1:])
-    assert not run.detector_data.exists()
+    assert not run.algorithm_data.exists()
 
 
 def shared_pi0(results: Path):
@@ -111,7 +111,7 @@ def test_each_drive_is_charged_to_the_round_it_gates(own_drive):
     assert [row.detector_labels for row in rows] == [0] + [L] * N
     for row in rows[1:]:
         assert row.queries + L == T or (row.capped and row.queries + L < T)
-    drives = Dataset(run.detector_data)
+    drives = Dataset(run.algorithm_data)
     assert drives.rounds == [f"pi_{i}" for i in range(N)]  # pi_N gates no round: no drive
     assert len(drives) == N * L
     assert set(drives.samples.camera.tolist()) == {0}  # the front camera: what the policy sees
@@ -150,7 +150,7 @@ def test_a_dedicated_network_gates_pi_i_and_learns_its_whole_copy(dedicated):
     changed = {name.split(".")[0] for name in driver
                if not torch.equal(driver[name], detector[name])}
     assert "class_head" in changed and changed - {"class_head"}, changed
-    drives = Dataset(run.detector_data).samples
+    drives = Dataset(run.algorithm_data).samples
     gated, alone, safety = (n.predict(drives) for n in (learner, pi0, learner.detector))
     assert np.array_equal(gated.actions, alone.actions)
     assert np.array_equal(gated.class_probs, safety.class_probs)
@@ -170,7 +170,7 @@ def test_the_detector_learns_the_learners_own_error(own_drive, network, error_de
 
     results, run = own_drive
     pi0 = shared_pi0(results)
-    drives = Dataset(run.detector_data).samples
+    drives = Dataset(run.algorithm_data).samples
     predicted = pi0.predict(drives).actions.copy()
     predicted[:, 0] += np.radians(error_deg)
     labelled = dataclasses.replace(drives, actions=predicted)
@@ -207,12 +207,12 @@ def resumes_to_the_reference(reference_results: Path, reference: RunDir, overrid
         Run(config("safedagger", *overrides), 0, results).execute(progress=False)
     monkeypatch.setattr(io_module, "atomic_write", real)
     run = RunDir.of(results, "safedagger", 0)
-    assert Dataset(run.detector_data).rounds == ["pi_0", "pi_1"]
+    assert Dataset(run.algorithm_data).rounds == ["pi_0", "pi_1"]
     resumed = Run(config("safedagger", *overrides), 0, results, resume=True).execute(progress=False)
     assert summary_metrics(resumed) == summary_metrics(summary(reference.path))
     assert without_wall(read_rows(run.iterations)) == without_wall(
         read_rows(reference.iterations))
-    ours, theirs = Dataset(run.detector_data), Dataset(reference.detector_data)
+    ours, theirs = Dataset(run.algorithm_data), Dataset(reference.algorithm_data)
     assert ours.rounds == theirs.rounds
     assert np.array_equal(ours.samples.images, theirs.samples.images)
     assert np.array_equal(ours.samples.actions, theirs.samples.actions)
@@ -237,7 +237,7 @@ def test_weakness_on_own_drive_picks_the_classes_from_the_drives(smoke_grid, tmp
     cfg = config("selective", *overrides)
     Run(cfg, 0, results).execute(progress=False)
     run = RunDir.of(results, "selective", 0)
-    rows, drives = read_iterations(run.iterations), Dataset(run.detector_data).samples
+    rows, drives = read_iterations(run.iterations), Dataset(run.algorithm_data).samples
     params = build_algorithm(cfg).params
     by_validation = []
     for i in range(1, N + 1):

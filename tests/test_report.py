@@ -24,6 +24,7 @@ from sdagger_cli.config.load import load_config, save_config
 from sdagger_cli.config.schema import Config
 from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import CLASS_NAMES, UNSAFE_CLASS_NAMES
+from sdagger_cli.learning.figures import ClosedLoopEvaluation, DetectorFigures
 from sdagger_cli.report import paper_values
 from sdagger_cli.report.build import write_report
 from sdagger_cli.report.figures import (
@@ -87,7 +88,20 @@ def fixture_config(algo: str, iterations: int, queries: int, samples: int) -> Co
                         f"loop.stress_tracks=[{','.join(STRESS_TRACKS)}]"], algo=algo)
 
 
-def track_result(samples: int, seed: int, mean_l2: float) -> dict:
+def evaluation(**figures) -> ClosedLoopEvaluation:
+    """A closed-loop evaluation as learning.evaluate returns it: ``figures`` and, for the rest,
+    nothing the fixtures' summaries keep (the failure's parts absent, as in an older record)."""
+    unset = dict(track="", samples=STATES, cars=1, mean_l2=0.0, l2_steering=None,
+                 l2_speed=None, unsafe_share=0.0, per_class={},
+                 detector=DetectorFigures(None, None, None, None),
+                 mean_abs_steering_error_deg=None, mean_abs_speed_error_ms=None,
+                 mean_speed_ms=None, offroad_events=0, offroad_per_km=None,
+                 mean_abs_lateral_m=0.0, distance_m=0.0, longest_stretch_m=0.0, full_laps=0,
+                 clean_laps=0, full_lap_share=None, wall_s=0.0)
+    return ClosedLoopEvaluation(**{**unset, **figures})
+
+
+def track_result(samples: int, seed: int, mean_l2: float) -> ClosedLoopEvaluation:
     """One test-track evaluation as summary.json keeps it: the maneuver classes partition
     the ``samples`` states, half of them safe (learning.evaluate.class_statistics)."""
     rng = np.random.default_rng(seed)
@@ -100,10 +114,11 @@ def track_result(samples: int, seed: int, mean_l2: float) -> dict:
         per_class[name] = {"count": count, "mean_l2": mean, "sigma": 0.1 if count else None,
                            "n_within": count // 2,
                            "weakness": (count // 2) / count * mean if count else 0.0}
-    return {"mean_l2": mean_l2, "unsafe_share": 0.5,
-            "detector": {"precision": 0.6, "recall": 0.5, "auroc": 0.7, "flagged_share": 0.4},
-            "offroad_per_km": 0.0, "mean_abs_lateral_m": 0.1, "distance_m": 900.0,
-            "per_class": per_class}
+    return evaluation(mean_l2=mean_l2, unsafe_share=0.5,
+                      detector=DetectorFigures(precision=0.6, recall=0.5, auroc=0.7,
+                                               flagged_share=0.4),
+                      offroad_per_km=0.0, mean_abs_lateral_m=0.1, distance_m=900.0,
+                      per_class=per_class)
 
 
 def make_row(algo: str, iteration: int, rng: np.random.Generator, capped: bool,
@@ -179,12 +194,13 @@ def write_run(root: Path, algo: str, seed: int, rng: np.random.Generator,
     best = min(rows, key=lambda row: (row.val_mean_l2, row.iteration))
     tests = {t: track_result(samples, 7 * seed + k, round(rng.uniform(0.3, 0.6), 4))
              for k, t in enumerate(TRACKS)}
-    stress = {t: {"mean_l2": round(rng.uniform(0.5, 2.0), 4), "unsafe_share": 0.6,
-                  "offroad_events": int(rng.integers(0, 5)),
-                  "offroad_per_km": round(rng.uniform(0.0, 4.0), 4),
-                  "mean_abs_lateral_m": round(rng.uniform(0.1, 1.0), 4), "distance_m": 800.0,
-                  "clean_laps": int(rng.integers(0, 4)),
-                  "full_lap_share": round(rng.uniform(0.0, 1.0), 4)} for t in STRESS_TRACKS}
+    stress = {t: evaluation(mean_l2=round(rng.uniform(0.5, 2.0), 4), unsafe_share=0.6,
+                            offroad_events=int(rng.integers(0, 5)),
+                            offroad_per_km=round(rng.uniform(0.0, 4.0), 4),
+                            mean_abs_lateral_m=round(rng.uniform(0.1, 1.0), 4),
+                            distance_m=800.0, clean_laps=int(rng.integers(0, 4)),
+                            full_lap_share=round(rng.uniform(0.0, 1.0), 4))
+              for t in STRESS_TRACKS}
     config = fixture_config(algo, last, max(queries, 1), samples)
     picks = choices(rows)  # every rule's pi_i tested, as the runner does (runs.select)
     tested = {i: tests if i == best.iteration else

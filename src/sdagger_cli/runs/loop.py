@@ -273,8 +273,7 @@ class Run:
         """A finished run resumed with another ``loop.select`` only: selection is a choice among
         the checkpoints made (runs.select), so the run is reopened (DONE removed first, then
         config.yaml takes the new rule) and its resume, finding every iteration done, tests and
-        records again exactly as a run made with the new rule (the same streams), wall_s
-        aside."""
+        records again exactly as a run made with the new rule would, wall_s aside."""
         with open(self.dir.log, "a") as log_file:
             log_file.write(f"{time.strftime(LOG_STAMP)} reselecting with loop.select="
                            f"{self.config.loop.select}\n")
@@ -288,7 +287,7 @@ class Run:
         completed = max(len(self.rows) - 1, 0)
         self.dataset = Dataset(run.data, completed)  # a killed round's shard is dropped unread
         self.dataset.truncate(completed)
-        algorithm.start_run(run.detector_data, self.streams, len(self.rows))
+        algorithm.start_run(run.algorithm_data, self.streams, len(self.rows))
         resuming = bool(self.rows)
         if resuming:
             self.learner = load_learner(run.iteration_dir(completed), config)

@@ -53,7 +53,7 @@ def iteration_files(run: RunDir, iteration: int) -> list[Path]:
     files.append(run.algorithm_state(iteration))
     if iteration >= 1:
         files.append(run.data / shard_name(iteration - 1))
-    files.append(run.detector_data / shard_name(iteration))
+    files.append(run.algorithm_data / shard_name(iteration))
     return [path for path in files if path.is_file()]
 
 

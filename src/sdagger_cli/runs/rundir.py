@@ -126,7 +126,9 @@ class RunDir:
         return self.path / "data"
 
     @property
-    def detector_data(self) -> Path:
+    def algorithm_data(self) -> Path:
+        """What an algorithm labels and keeps beside D_i (algorithms.base.Algorithm.start_run):
+        the own drives of algo.detector=own_drive (algorithms.detector)."""
         return self.path / "detector_data"
 
     @property

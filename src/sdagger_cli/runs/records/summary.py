@@ -147,8 +147,11 @@ class Summary(BaseModel):
 
 
 def _test_record(tests: dict[str, ClosedLoopEvaluation]) -> dict[str, Any]:
-    """What summary.json keeps of each test-track evaluation (:class:`Evaluation`)."""
-    return {t: {k: v for k, v in r.to_dict().items() if k in TEST_KEYS}
+    """What summary.json keeps of each test-track evaluation (:class:`Evaluation`); a part
+    of :data:`TEST_PARTS` that an evaluation does not hold (None) is left out, as in a record
+    of before them."""
+    return {t: {k: v for k, v in r.to_dict().items()
+                if k in TEST_KEYS and not (k in TEST_PARTS and v is None)}
             for t, r in tests.items()}
 
 
