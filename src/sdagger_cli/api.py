@@ -23,7 +23,6 @@ from sdagger_cli.errors import UserInputError
 
 if TYPE_CHECKING:
     from sdagger_cli.config.schema import Config
-    from sdagger_cli.learning.figures import ClosedLoopEvaluation
     from sdagger_cli.learning.policy import Learner
     from sdagger_cli.report.build import ReportResult
     from sdagger_cli.runs.jobs import Job, Outcome
@@ -72,11 +71,11 @@ def load_policy(path: str | Path, config: Config | None = None) -> Learner:
 
 
 def evaluate(policy: Learner, track: str = "train", config: Config | None = None,
-             samples: int | None = None, seed: int = 0) -> ClosedLoopEvaluation:
+             samples: int | None = None, seed: int = 0) -> dict[str, Any]:
     """Closed-loop evaluation (what ``sdagger eval`` prints): ``policy`` drives ``track``
     alone for ``samples`` steps (default ``eval.samples``); the result holds ``mean_l2``
     (Eq. *l2_norm_metric*), ``offroad_per_km``, the detector's figures and per-class l2
-    (learning.figures.ClosedLoopEvaluation; ``to_dict()`` gives them by name)."""
+    (learning.figures.ClosedLoopEvaluation's figures, by name)."""
     import numpy as np
 
     from sdagger_cli.learning.evaluate import evaluate_closed_loop
@@ -84,7 +83,8 @@ def evaluate(policy: Learner, track: str = "train", config: Config | None = None
 
     config = config or load_config()
     load_track_for(track, config.vehicle)
-    return evaluate_closed_loop(policy, config, np.random.default_rng(seed), track, samples)
+    return evaluate_closed_loop(policy, config, np.random.default_rng(seed), track,
+                                samples).to_dict()
 
 
 def run_experiment(algo: str, seed: int = 0, overrides: Sequence[str] = (),

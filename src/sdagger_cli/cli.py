@@ -198,7 +198,7 @@ def evaluate(
     """Closed-loop evaluation: the policy drives alone; the expert labels but never acts."""
     import numpy as np
 
-    from sdagger_cli.api import evaluate as evaluate_policy
+    from sdagger_cli.learning.evaluate import evaluate_closed_loop
     from sdagger_cli.sim.env import load_track_for
 
     if not checkpoint.exists():
@@ -212,7 +212,8 @@ def evaluate(
     load_track_for(track, config.vehicle)
     learner = _load_learner(checkpoint, config)
     with np.errstate(all="ignore"):  # absurd weights: refused below, not warned about
-        result = evaluate_policy(learner, track, config, samples, seed)
+        result = evaluate_closed_loop(learner, config, np.random.default_rng(seed), track,
+                                      samples)
     keys = ("mean_l2", "unsafe_share", "detector", "per_class", "offroad_per_km",
             "mean_abs_lateral_m", "distance_m")
     figures = result.to_dict()
