@@ -74,7 +74,8 @@ def evaluate(policy: Learner, track: str = "train", config: Config | None = None
              samples: int | None = None, seed: int = 0) -> dict[str, Any]:
     """Closed-loop evaluation (what ``sdagger eval`` prints): ``policy`` drives ``track``
     alone for ``samples`` steps (default ``eval.samples``); the result holds ``mean_l2``
-    (Eq. *l2_norm_metric*), ``offroad_per_km``, the detector's figures and per-class l2."""
+    (Eq. *l2_norm_metric*), ``offroad_per_km``, the detector's figures and per-class l2
+    (learning.figures.ClosedLoopEvaluation's figures, by name)."""
     import numpy as np
 
     from sdagger_cli.learning.evaluate import evaluate_closed_loop
@@ -82,7 +83,8 @@ def evaluate(policy: Learner, track: str = "train", config: Config | None = None
 
     config = config or load_config()
     load_track_for(track, config.vehicle)
-    return evaluate_closed_loop(policy, config, np.random.default_rng(seed), track, samples)
+    return evaluate_closed_loop(policy, config, np.random.default_rng(seed), track,
+                                samples).to_dict()
 
 
 def run_experiment(algo: str, seed: int = 0, overrides: Sequence[str] = (),
@@ -93,14 +95,14 @@ def run_experiment(algo: str, seed: int = 0, overrides: Sequence[str] = (),
     summary.json. ``config``: an already loaded config for ``algo`` (else
     :func:`load_config` ``(overrides, algo)``); giving both is refused in one line, since the
     overrides would be silently ignored."""
-    from sdagger_cli.runs.loop import run_experiment as run
+    from sdagger_cli.runs.loop import Run
 
     if config is not None and overrides:
         raise UserInputError("run_experiment: give overrides or config, not both (a loaded "
                              "config already holds its overrides)")
     config = config or load_config(overrides, algo=algo)
     out = Path(results) / config.experiment
-    return run(config, seed, out, resume=resume, force=force, progress=progress)
+    return Run(config, seed, out, resume, force).execute(progress)
 
 
 @dataclass(frozen=True)

@@ -198,7 +198,7 @@ def evaluate(
     """Closed-loop evaluation: the policy drives alone; the expert labels but never acts."""
     import numpy as np
 
-    from sdagger_cli.api import evaluate as evaluate_policy
+    from sdagger_cli.learning.evaluate import evaluate_closed_loop
     from sdagger_cli.sim.env import load_track_for
 
     if not checkpoint.exists():
@@ -212,25 +212,27 @@ def evaluate(
     load_track_for(track, config.vehicle)
     learner = _load_learner(checkpoint, config)
     with np.errstate(all="ignore"):  # absurd weights: refused below, not warned about
-        result = evaluate_policy(learner, track, config, samples, seed)
+        result = evaluate_closed_loop(learner, config, np.random.default_rng(seed), track,
+                                      samples)
     keys = ("mean_l2", "unsafe_share", "detector", "per_class", "offroad_per_km",
             "mean_abs_lateral_m", "distance_m")
-    line = _json({k: result[k] for k in keys}, f"--checkpoint {escaped(checkpoint)}",
+    figures = result.to_dict()
+    line = _json({k: figures[k] for k in keys}, f"--checkpoint {escaped(checkpoint)}",
                  UserInputError)  # a non-finite result is refused, printed or not
     if as_json:
         print(line)
         return
-    print(f"{escaped(result['track'])}: mean l2 {result['mean_l2']:.4f} over "
-          f"{result['samples']} samples, "
-          f"{result['distance_m']:.0f} m, {result['offroad_events']} off-road "
-          f"({result['offroad_per_km'] or 0:.2f}/km), mean |lateral| "
-          f"{result['mean_abs_lateral_m']:.3f} m")
-    detector = {k: "-" if v is None else f"{v:.3f}" for k, v in result["detector"].items()}
-    print(f"  unsafe on {100 * result['unsafe_share']:.1f}% of the states; unsafe detector "
+    print(f"{escaped(result.track)}: mean l2 {result.mean_l2:.4f} over "
+          f"{result.samples} samples, "
+          f"{result.distance_m:.0f} m, {result.offroad_events} off-road "
+          f"({result.offroad_per_km or 0:.2f}/km), mean |lateral| "
+          f"{result.mean_abs_lateral_m:.3f} m")
+    detector = {k: "-" if v is None else f"{v:.3f}" for k, v in figures["detector"].items()}
+    print(f"  unsafe on {100 * result.unsafe_share:.1f}% of the states; unsafe detector "
           f"AUROC {detector['auroc']}, precision {detector['precision']} and recall "
           f"{detector['recall']} at P(unsafe) > 0.5")
     print("  mean l2 per maneuver class (safe and unsafe samples), and over the safe states:")
-    for name, row in result["per_class"].items():
+    for name, row in result.per_class.items():
         mean = "-" if row["mean_l2"] is None else f"{row['mean_l2']:.4f}"
         print(f"  {name:<5} mean l2 {mean:>8}  n={row['count']}")
 
@@ -245,18 +247,15 @@ def run(
     overrides: Overrides = None,
 ) -> None:
     """One algorithm, one seed: D0, pi_0, N aggregation iterations, the best pi_i on the tests."""
-    from sdagger_cli.api import load_config, run_experiment
-    from sdagger_cli.runs.loop import preflight
-    from sdagger_cli.runs.rundir import RunDir
+    from sdagger_cli.api import load_config
+    from sdagger_cli.runs.loop import Run
 
     config = load_config(overrides or [], _algorithm_name(algo))
-    algorithm = preflight(config)
     base = results_base(results)
-    out = base / config.experiment
-    RunDir.of(out, algorithm.name, seed).check(resume, force)
+    experiment = Run(config, seed, base / config.experiment, resume, force)  # checks, no write
     make_results(base)
-    summary = run_experiment(algo, seed, results=base, resume=resume, force=force, config=config)
-    run_dir = RunDir.of(out, summary["algo"], seed).path
+    summary = experiment.execute()
+    run_dir = experiment.dir.path
     tests = ", ".join(f"{k} {v:.4f}" for k, v in summary["test_mean_l2"].items())
     print(f"{summary['algo']} seed {seed}: {summary['queries_total']} queries, best iteration "
           f"{summary['best_iteration']}, test mean l2: {tests}  ({summary['wall_s']:.0f} s)")

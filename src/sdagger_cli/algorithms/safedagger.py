@@ -16,8 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sdagger_cli.algorithms import register
-from sdagger_cli.algorithms.base import Algorithm, unsafe_threshold_field
-from sdagger_cli.algorithms.detector import DetectorParams
+from sdagger_cli.algorithms.base import unsafe_threshold_field
+from sdagger_cli.algorithms.detector import DetectorGated, DetectorParams
 from sdagger_cli.algorithms.types import Decision, StepView, ThresholdPlan
 from sdagger_cli.labels import unsafe_probability
 
@@ -29,14 +29,13 @@ class SafeDaggerParams(DetectorParams):
 
 
 @register("safedagger", title="SafeDAgger", rank=20, cite="Zhang and Cho 2017")
-class SafeDagger(Algorithm):
+class SafeDagger(DetectorGated):
     Params = SafeDaggerParams
-    gates_on_class_head = True
 
-    def begin_iteration(self, iteration, validation, own_drive=None,
+    def begin_iteration(self, iteration, validation, solo_drive=None,
                         generator=None) -> ThresholdPlan:
         return ThresholdPlan(self.hand_over_threshold(
-            self.params.unsafe_threshold, lambda: unsafe_probability(own_drive().class_probs)))
+            self.params.unsafe_threshold, lambda: unsafe_probability(solo_drive().class_probs)))
 
     def decide(self, step: StepView, plan: ThresholdPlan) -> Decision:
         unsafe = float(unsafe_probability(step.class_probs)) > plan.threshold

@@ -1,7 +1,7 @@
 """What passes between the rollout engine (algorithms.rollout) and an algorithm
 (algorithms.base): the step an algorithm sees (:class:`StepView`), what it decides there
 (:class:`Decision`), what it prepares before an iteration (:class:`Plan`), and what the engine
-counts (:class:`CollectStats`; a drive alone is data.drives.OwnDrive). Plain data: no
+counts (:class:`CollectStats`; a drive alone is data.drives.SoloDrive). Plain data: no
 geometry, no engine; an algorithm's file imports its vocabulary from here and its base class
 from base."""
 
@@ -11,9 +11,19 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
+import torch
 
 from sdagger_cli.labels import CLASS_NAMES, SAFE, predicted_class
 from sdagger_cli.learning.policy import PolicyOutput
+
+
+class Streams(Protocol):
+    """A run's seed streams by name and index (runs.seeds.SeedStreams), for what an algorithm
+    draws beyond the rollout."""
+
+    def numpy(self, name: str, index: int = 0) -> np.random.Generator: ...
+
+    def torch(self, name: str, index: int = 0) -> torch.Generator: ...
 
 
 class Watched(Protocol):

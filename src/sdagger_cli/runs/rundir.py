@@ -126,7 +126,9 @@ class RunDir:
         return self.path / "data"
 
     @property
-    def detector_data(self) -> Path:
+    def algorithm_data(self) -> Path:
+        """What an algorithm labels and keeps beside D_i (algorithms.base.Algorithm.start_run):
+        the own drives of algo.detector=own_drive (algorithms.detector)."""
         return self.path / "detector_data"
 
     @property
@@ -190,8 +192,8 @@ class RunDir:
                 "or --force to start again"
             )
 
-    def prepare(self, resume: bool, force: bool) -> None:
-        self.check(resume, force)
+    def prepare(self, force: bool) -> None:
+        """The directory, made (emptied first under ``force``); :meth:`check` has passed."""
         if force and self.path.exists():
             shutil.rmtree(self.path)
         self.path.mkdir(parents=True, exist_ok=True)

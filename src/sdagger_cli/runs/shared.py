@@ -22,6 +22,7 @@ from sdagger_cli.data.store import Dataset
 from sdagger_cli.io import atomic_write_json
 from sdagger_cli.learning.checkpoint import load_checkpoint, save_checkpoint
 from sdagger_cli.learning.evaluate import evaluate_closed_loop, validation_report
+from sdagger_cli.learning.figures import ClosedLoopEvaluation
 from sdagger_cli.learning.members import resolve_member_workers, train_members
 from sdagger_cli.learning.policy import Policy
 from sdagger_cli.learning.train import train_policy
@@ -74,9 +75,22 @@ def _front_camera_only(config: Config) -> Config:
     return dataclasses.replace(config, data=dataclasses.replace(config.data, cameras=["front"]))
 
 
-def shared_start(config: Config, seed: int, results: Path, log=print):
-    """(D0, validation set, pi_0, pi_0's validation report, pi_0's evaluation), computed once
-    per seed and configuration, whichever algorithm asks first (a file lock serialises them)."""
+@dataclasses.dataclass(frozen=True)
+class SharedStart:
+    """Algorithm 1's first two lines for one seed: D0 collected by the expert, pi_0 trained on
+    it, and the pre-collected validation set, with pi_0's validation report and closed-loop
+    evaluation (row 0 when the algorithm starts from pi_0 itself)."""
+
+    d0: Samples
+    validation_set: Samples
+    pi0: Policy
+    pi0_validation: dict
+    pi0_evaluation: ClosedLoopEvaluation
+
+
+def shared_start(config: Config, seed: int, results: Path, log=print) -> SharedStart:
+    """The seed's :class:`SharedStart`, computed once per seed and configuration, whichever
+    algorithm asks first (a file lock serialises them)."""
     shared = SharedDir.of(results, shared_key(config), seed)
     with shared.locked():
         if not shared.finished:
@@ -95,13 +109,12 @@ def shared_start(config: Config, seed: int, results: Path, log=print):
             report = validation_report(pi0, validation, config.labels)
             evaluation = evaluate_closed_loop(pi0, config, numpy_rng(seed, "eval0"), "train")
             atomic_write_json(shared.pi0_metrics, {"validation": report,
-                                                   "evaluation": evaluation})
+                                                   "evaluation": evaluation.to_dict()})
             shared.mark_done()
-    d0 = Dataset(shared.d0).samples
-    validation = Dataset(shared.validation).samples
-    pi0 = load_checkpoint(shared.pi0, config.train.device)
     metrics = json.loads(shared.pi0_metrics.read_text())
-    return d0, validation, pi0, metrics["validation"], metrics["evaluation"]
+    return SharedStart(Dataset(shared.d0).samples, Dataset(shared.validation).samples,
+                       load_checkpoint(shared.pi0, config.train.device), metrics["validation"],
+                       ClosedLoopEvaluation.from_dict(metrics["evaluation"]))
 
 
 def shared_members(config: Config, seed: int, results: Path, d0: Samples,
