@@ -602,3 +602,24 @@ def test_a_new_algorithms_rule_and_plan_key_reach_iterations_csv_and_the_report(
             records.read_iterations(run.iterations)
     finally:
         algorithms._REGISTRY.pop("test_coin", None)
+
+
+def test_summary_totals_are_the_rows_sums():
+    """summary.json's totals come from rows 1..N alone (records.run.round_totals): here three
+    rounds with known counts, the second capped, give the sums worked out by hand."""
+    from test_report import make_row
+
+    from sdagger_cli.runs.records.run import round_totals
+
+    rng = np.random.default_rng(0)
+    rows = [make_row("safedagger", i, rng, capped=(i == 2), dominant="", queries=10)
+            for i in range(4)]
+    for row, (queries, safe, calls, handovers) in zip(
+            rows[1:], [(10, 4, 30, 2), (5, 5, 0, 1), (10, 0, 7, 0)], strict=True):
+        row.queries, row.detector_labels = queries, 0
+        row.queries_true = {**row.queries_true, "safe": safe}
+        row.expert_calls, row.handovers = calls, handovers
+    assert round_totals(rows) == {
+        "queries_total": 25, "queries_per_iteration": [10, 5, 10], "budget_spent": False,
+        "capped_iterations": [2], "query_unsafe_share": (6 + 0 + 10) / 25,
+        "expert_calls_total": 37, "handovers_total": 3}

@@ -13,7 +13,7 @@ from sdagger_cli.errors import UserInputError
 from sdagger_cli.labels import UNSAFE_CLASS_NAMES
 from sdagger_cli.runs.records.checks import NAME, check, number, shown
 from sdagger_cli.runs.records.row_rules import _close
-from sdagger_cli.runs.records.rows import IterationRow
+from sdagger_cli.runs.records.rows import IterationRow, _cell
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,42 @@ def run_facts(config: dict[str, Any], where: str) -> RunFacts:
     return RunFacts(**found, protocol_version=version, select=select)
 
 
+TOTAL_KEYS = ("queries_total", "queries_per_iteration", "budget_spent", "capped_iterations",
+              "query_unsafe_share", "expert_calls_total", "handovers_total")
+"""summary.json's keys that :func:`round_totals` derives from rows 1..N."""
+
+
+def round_totals(rows: list[IterationRow]) -> dict[str, Any]:
+    """summary.json's totals over the rounds (rows 1..N), the one derivation of them: labels
+    spent per round and in all (queries and detector_labels), the rounds that ended on the
+    step cap, the share of queried states truly unsafe (None when none was queried), expert
+    calls and hand-overs. A total whose column an older record's rows lack is left out: it
+    cannot be derived, and the reader keeps the recorded value (:func:`check_run`)."""
+    rounds = rows[1:]
+    spent = [row.spent for row in rounds]
+    totals: dict[str, Any] = {"queries_total": sum(spent), "queries_per_iteration": spent}
+    if all(row.capped is not None for row in rounds):
+        capped = [row.iteration for row in rounds if row.capped]
+        totals |= {"budget_spent": not capped, "capped_iterations": capped}
+    if all(row.queries_true["safe"] is not None for row in rounds):
+        queried = sum(row.queries for row in rounds)
+        unsafe = sum(row.queries - row.queries_true["safe"] for row in rounds)
+        totals["query_unsafe_share"] = unsafe / queried if queried else None
+    for key, column in (("expert_calls_total", "expert_calls"),
+                        ("handovers_total", "handovers")):
+        values = [row.value(column) for row in rounds]
+        if None not in values:
+            totals[key] = sum(values)
+    return totals
+
+
+def iterate_figures(rows: list[IterationRow], best: IterationRow) -> dict[str, Any]:
+    """summary.json's figures of two rows: the chosen pi_i's validation l2 and the last
+    iterate's closed-loop l2, as their rows round them."""
+    return {"best_val_mean_l2": _cell(best.val_mean_l2, "float", 6),
+            "final_eval_mean_l2": _cell(rows[-1].eval_mean_l2, "float", 6)}
+
+
 def check_run(rows: list[IterationRow], summary: dict[str, Any], facts: RunFacts,
               algo: str, seed: int, rows_file: str, summary_file: str) -> None:
     """The rules between a run's rows, its summary (both already checked alone) and its
@@ -110,39 +146,24 @@ def check_run(rows: list[IterationRow], summary: dict[str, Any], facts: RunFacts
             raise UserInputError(f"{summary_file}: {key} is {shown(value)}, but {why} "
                                  f"{shown(expected)}")
 
-    rounds = rows[1:]
     same("algo", summary["algo"], algo, "its folder is")
     same("seed", summary["seed"], seed, "its folder is seed")
     same("protocol", summary["protocol"], facts.protocol, "config.yaml's loop.protocol is")
-    spent = [row.spent for row in rounds]
-    same("queries_per_iteration", summary["queries_per_iteration"], spent,
-         "iterations.csv's rows 1..N give (queries and detector_labels)")
-    same("queries_total", summary["queries_total"], sum(spent),
-         "iterations.csv's rows 1..N sum to (queries and detector_labels)")
-    if all(row.capped is not None for row in rounds):
-        capped = [row.iteration for row in rounds if row.capped]
-        same("capped_iterations", summary["capped_iterations"], capped,
-             "iterations.csv's column 'capped' gives")
-    same("budget_spent", summary["budget_spent"], not summary["capped_iterations"],
-         "capped_iterations gives")
-    for key, column in (("expert_calls_total", "expert_calls"),
-                        ("handovers_total", "handovers")):
-        values = [row.value(column) for row in rounds]
-        if None not in values:
-            same(key, summary[key], sum(values), f"iterations.csv's column {column!r} sums to")
-    if all(row.queries_true["safe"] is not None for row in rounds):
-        unsafe = sum(row.queries - row.queries_true["safe"] for row in rounds)
-        queried = sum(row.queries for row in rounds)
-        share = unsafe / queried if queried else None
-        recorded = summary["query_unsafe_share"]
-        if (share is None) != (recorded is None) or (
-                share is not None and not _close(recorded, share, 9)):
-            same("query_unsafe_share", recorded, share, "iterations.csv's counts give")
+    totals = round_totals(rows)
+    totals.setdefault("budget_spent", not summary["capped_iterations"])
+    for key, derived in totals.items():
+        recorded = summary[key]
+        alike = (_close(recorded, derived, 9)
+                 if key == "query_unsafe_share" and None not in (recorded, derived)
+                 else recorded == derived)
+        if not alike:
+            same(key, recorded, derived, "iterations.csv's rows 1..N give")
     best = summary["best_iteration"]
     if not 0 <= best <= last:
         raise UserInputError(f"{summary_file}: best_iteration is {best}, but the run has "
                              f"iterations 0..{last} ({rows_file})")
-    same("best_val_mean_l2", summary["best_val_mean_l2"], rows[best].val_mean_l2,
+    figures = iterate_figures(rows, rows[best])
+    same("best_val_mean_l2", summary["best_val_mean_l2"], figures["best_val_mean_l2"],
          f"iterations.csv's row {best} has val_mean_l2")
     from sdagger_cli.runs.select import RULE_WORDS, check_selections, chosen
 
@@ -151,7 +172,7 @@ def check_run(rows: list[IterationRow], summary: dict[str, Any], facts: RunFacts
     if choice is not None:
         same("best_iteration", best, choice, f"loop.select={rule} ({RULE_WORDS[rule]}) in "
              "iterations.csv is row")
-    same("final_eval_mean_l2", summary["final_eval_mean_l2"], rows[-1].eval_mean_l2,
+    same("final_eval_mean_l2", summary["final_eval_mean_l2"], figures["final_eval_mean_l2"],
          f"iterations.csv's last row ({last}) has eval_mean_l2")
     tracks = sorted(facts.test_tracks)
     same("test_mean_l2's tracks", sorted(summary["test_mean_l2"]), tracks,

@@ -27,8 +27,14 @@ from sdagger_cli.runs.records.checks import (
     one_line,
     short,
 )
-from sdagger_cli.runs.records.rows import IterationRow, _cell
-from sdagger_cli.runs.records.run import RunFacts, check_run
+from sdagger_cli.runs.records.rows import IterationRow
+from sdagger_cli.runs.records.run import (
+    TOTAL_KEYS,
+    RunFacts,
+    check_run,
+    iterate_figures,
+    round_totals,
+)
 
 NUMBER = number()
 """A finite number >= 0."""
@@ -166,25 +172,14 @@ def build_summary(algo: str, seed: int, protocol: str, rows: list[IterationRow],
     ``loop.stress_tracks``, also ``stress``: per stress track the closed-loop safety figures
     (:data:`STRESS_KEYS`); ``selections``: per selection rule, (its pi_i, that pi_i's test
     evaluations)."""
-    rounds = rows[1:]
-    spent = [row.spent for row in rounds]
-    queried = sum(row.queries for row in rounds)
-    capped = [row.iteration for row in rounds if row.capped]
-    truly_unsafe = sum(row.queries - row.queries_true["safe"] for row in rounds)
+    totals = round_totals(rows)
     summary = {
         "algo": algo,
         "seed": seed,
         "protocol": protocol,
-        "queries_total": sum(spent),
-        "queries_per_iteration": spent,
-        "budget_spent": not capped,
-        "capped_iterations": capped,
-        "query_unsafe_share": truly_unsafe / queried if queried else None,
-        "expert_calls_total": sum(row.expert_calls for row in rounds),
-        "handovers_total": sum(row.handovers for row in rounds),
+        **{key: totals[key] for key in TOTAL_KEYS},
         "best_iteration": best.iteration,
-        "best_val_mean_l2": _cell(best.val_mean_l2, "float", 6),
-        "final_eval_mean_l2": _cell(rows[-1].eval_mean_l2, "float", 6),
+        **iterate_figures(rows, best),
         "test_mean_l2": {t: round(r.mean_l2, 6) for t, r in tests.items()},
         "test": _test_record(tests),
         "wall_s": round(wall_s, 2),
