@@ -12,7 +12,7 @@ and, within that order:
   torch directly;
 - ``runs.records`` (each module of the package) and ``runs.rundir`` never import torch (the
   report imports them);
-- only ``config/load.py`` imports Hydra or OmegaConf; only ``cli.py`` imports Typer;
+- only ``config/load.py`` imports Hydra or OmegaConf; only the ``cli`` package imports Typer;
 - ``algorithms/base.py`` (the algorithm interface) runs without the rollout engine
   (``algorithms/rollout.py``, ``sim/fleet.py``), which it names for type hints only.
 """
@@ -124,9 +124,10 @@ def test_the_run_record_needs_no_torch(module):
                                             ("omegaconf", "sdagger_cli.config.load"),
                                             ("typer", "sdagger_cli.cli")])
 def test_one_owner_per_framework(library, owner):
+    """The owner is a module or a package (the package's modules then share it)."""
     users = sorted(m for m, targets in MODULES.items()
                    if any(_top(t) == library for t in targets))
-    assert users == [owner]
+    assert users and all(m == owner or m.startswith(f"{owner}.") for m in users), users
 
 
 def test_the_algorithm_interface_holds_no_rollout_engine():

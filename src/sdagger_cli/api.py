@@ -8,7 +8,7 @@
     sd.write_report("results/smoke")
 
 Every name here is re-exported by ``sdagger_cli`` on first use (``import sdagger_cli`` stays
-light). The CLI (``cli.py``) calls these same functions. Bad input raises
+light). The CLI (:mod:`sdagger_cli.cli`) calls these same functions. Bad input raises
 :class:`sdagger_cli.errors.UserInputError` with the CLI's one-line message.
 """
 

@@ -1,6 +1,6 @@
 """The command reference, docs/cli.md, generated from the Typer app of sdagger_cli.cli
 (`sdagger cli-reference > docs/cli.md`). It reads the commands' signatures, docstrings and
-option metadata by duck typing, so that Typer stays the one import of cli.py."""
+option metadata by duck typing, so that only the cli package imports Typer."""
 
 from __future__ import annotations
 
