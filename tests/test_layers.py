@@ -177,8 +177,8 @@ def test_the_walker_sees_function_local_imports(tmp_path):
     assert imports(source) == {"sdagger_cli.cli", "torch.nn"}
 
 
-MAX_MODULE_LINES = 450
-"""The house rule: no module over 450 lines."""
+MAX_MODULE_LINES = 400
+"""The house rule: no module over 400 lines (a longer one is split by responsibility)."""
 
 
 def test_no_module_is_longer_than_the_rule_allows():

@@ -5,11 +5,11 @@ rows and summary (:mod:`sdagger_cli.runs.records`) and, optionally, the closed-l
 evaluation states of its iterations. Output, in its report folder
 (:func:`sdagger_cli.runs.rundir.report_dir`):
 
-- tables (:mod:`sdagger_cli.report.tables`) as .md, .csv and .tex: ``query_table`` (paper
-  table "Query to expert"), ``weakness_table`` ("Coefficient of weakness for each class"),
-  ``test_tracks_table`` ("Mean l2-Norm on Unseen Test Track"), with the paper's published
-  values (:mod:`sdagger_cli.report.paper_values`) beside ours, ``aggregate_table`` (the
-  IQM over seeds and tracks with a stratified-bootstrap interval: :mod:`.aggregate`),
+- tables as .md, .csv and .tex: ``query_table`` (paper table "Query to expert"),
+  ``weakness_table`` ("Coefficient of weakness for each class"), ``test_tracks_table``
+  ("Mean l2-Norm on Unseen Test Track"), with the paper's published values
+  (:mod:`sdagger_cli.report.paper_values`) beside ours: :mod:`.tables`; ``aggregate_table``
+  (the IQM over seeds and tracks with a stratified-bootstrap interval: :mod:`.aggregate`),
   ``paired_table`` (each algorithm against Selective SafeDAgger, paired over seeds:
   :mod:`.paired`), ``beyond_table`` (each algorithm beyond the paper against the paper's four
   DAgger variants, paired over seeds), ``claims_table`` (each claim of the paper, and ours on
@@ -17,7 +17,8 @@ evaluation states of its iterations. Output, in its report folder
   until the train-track l2 is repaired: :mod:`.repair`), ``selection_table`` (each seed's
   test-track l2 under every selection rule: :mod:`.selection`), ``iterations_table`` (every
   algorithm's rounds: labels by true class, rollout steps, |D_i|, beta and threshold) and
-  ``summary_table`` (budget and cost per algorithm), ``gates_table`` (what each gate did);
+  ``summary_table`` (budget and cost per algorithm: :mod:`.budget`), ``gates_table`` (what
+  each gate did: :mod:`.gates`);
 - figures (:mod:`sdagger_cli.report.figures`) as .png and .pdf: ``per_class_l2``,
   ``convergence``, ``paired_iterations`` (DAgger − BC and Selective − SafeDAgger per
   iteration, :mod:`.differences`), ``detector_auroc``, ``queries_per_class``, ``unsafe_map``,
@@ -44,6 +45,7 @@ from pathlib import Path
 from sdagger_cli.io import atomic_write, atomic_write_text
 from sdagger_cli.progress import progress_bar
 from sdagger_cli.report.aggregate import aggregate_table
+from sdagger_cli.report.budget import capped_warnings, iterations_table, summary_table
 from sdagger_cli.report.claims import claims_table, has_claims
 from sdagger_cli.report.differences import drawable_pairs, paired_iterations_figure
 from sdagger_cli.report.figures import (
@@ -57,6 +59,7 @@ from sdagger_cli.report.figures import (
     unsafe_map_figure,
     unsafe_map_iterations,
 )
+from sdagger_cli.report.gates import gates_table, has_gates
 from sdagger_cli.report.names import display_name
 from sdagger_cli.report.paired import beyond_table, has_beyond, paired_table
 from sdagger_cli.report.read import Run, complete_seeds, discover_runs, not_run
@@ -64,16 +67,7 @@ from sdagger_cli.report.repair import repair_table
 from sdagger_cli.report.selection import has_selections, selection_table
 from sdagger_cli.report.stress import has_stress, stress_figure, stress_table
 from sdagger_cli.report.table import Table
-from sdagger_cli.report.tables import (
-    capped_warnings,
-    gates_table,
-    has_gates,
-    iterations_table,
-    query_table,
-    summary_table,
-    unseen_tracks_table,
-    weakness_table,
-)
+from sdagger_cli.report.tables import query_table, unseen_tracks_table, weakness_table
 from sdagger_cli.runs.rundir import report_dir as report_dir_of
 
 TABLES = ("query_table", "weakness_table", "test_tracks_table", "aggregate_table",
@@ -110,7 +104,7 @@ class ReportResult:
     """Those runs themselves (with ``complete_seeds``, after the filter), for the README's
     blocks (:mod:`report.readme`), so that no caller filters them again."""
     warnings: list[str] = field(default_factory=list)
-    """Runs whose numbers need care, one line each (see :func:`tables.capped_warnings`)."""
+    """Runs whose numbers need care, one line each (see :func:`budget.capped_warnings`)."""
     tables: dict[str, Table] = field(default_factory=dict, repr=False)
     """The tables written, by name, for the README's block (:mod:`report.readme`)."""
 
