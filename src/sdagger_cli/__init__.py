@@ -24,11 +24,10 @@ KERNELS_CHOICES = ("avx2", "native")
 
 def _cap_cpu_kernels() -> None:
     """Cap torch's CPU kernels at AVX2 on x86, so that one seed and config give the same
-    floats on every AVX2 host, AVX-512 ones included: oneDNN's convolutions round otherwise
-    on AVX-512 (seed 4's pi_0 of ``experiment=paper``: validation l2 0.132924 there, 0.129891
-    with the cap and on the 2-core Zen 3 host of the committed records; docs/CHANGELOG.md,
-    interface changes). Both variables are read when torch first runs a kernel, so setting
-    them at import is early enough; a value the user set is kept."""
+    floats on every AVX2 host, AVX-512 ones included: oneDNN's convolutions round differently
+    on AVX-512, enough to move a run's validation l2 in the third decimal. Both variables are
+    read when torch first runs a kernel, so setting them at import is early enough; a value
+    the user set is kept."""
     if _os.environ.get(KERNELS_ENV) == "native":  # a bad value keeps the cap (and is refused)
         return
     if _platform.machine().lower() in ("x86_64", "amd64"):

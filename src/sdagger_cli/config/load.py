@@ -200,9 +200,9 @@ protocol 3, a kept last partial batch and selection on the validation set; the C
 
 UNRESOLVED_DEVICE_RAN_ON = "cpu"
 """What a ``train.device: auto`` of a record made before runs recorded their device means: the
-CPU, where every committed record ran (ThriftyDAgger could not run on CUDA then). A resolved
-config never holds auto, so such a record resumes, is reused and is reported beside newer
-seeds on the CPU, and is refused on a GPU."""
+CPU, where every committed record without a recorded device ran. A resolved config never holds
+auto, so such a record resumes, is reused and is reported beside newer seeds on the CPU, and
+is refused on a GPU."""
 ALGO_KEYS_ADDED_WITH_DEFAULT = {
     ("safedagger", "selective"): {"algo.detector": "holdout", "algo.detector_labels": 100,
                                   "algo.detector_stride": 10, "algo.detector_epochs": 50,

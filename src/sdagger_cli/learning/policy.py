@@ -53,8 +53,8 @@ def describe_host(device: torch.device) -> str:
     """The machine that computes a run's floats, as one line: CPU model and whether it has
     AMX (precision.cpu_flags, where /proc/cpuinfo lists flags), torch build, torch's CPU
     kernel level and thread count, oneDNN's ISA cap, and the CUDA device where one is used.
-    Records compare bit for bit only where the kernels are the same (docs/CHANGELOG.md,
-    version 2 and interface changes), so each run logs them."""
+    Records compare bit for bit only where the kernels are the same, so each run logs
+    them."""
     cpu = platform.processor() or platform.machine()
     try:
         cpu = next((line.split(":", 1)[1].strip()

@@ -5,10 +5,9 @@ Statistical Precipice") recommend for few runs.
 The scores of one algorithm are its returned policy's mean l2 on each unseen test track, one
 per (seed, track), **normalised** before they are pooled, as rliable does: each is divided by
 the same seed's BC score on the same track (``REFERENCE``), so 1 is BC's level on every track
-and a hard track weighs no more than an easy one (raw l2 pooled over the three test tracks of
-the v2 records was mostly test2's: each IQM lay within 0.011 of test2's mean). Without BC runs
-the scores stay raw, and the table says so. The IQM is the mean of the middle 50% of all of
-them
+and a hard track weighs no more than an easy one (raw l2 pooled over the three test tracks
+would be dominated by the track with the largest l2). Without BC runs the scores stay raw,
+and the table says so. The IQM is the mean of the middle 50% of all of them
 (``scipy.stats.trim_mean(x, 0.25)``). The interval is the percentile bootstrap of
 ``scipy.stats.bootstrap`` with one sample per track, which resamples seeds within each track
 independently: rliable's stratified bootstrap. rliable itself is not used because its

@@ -223,8 +223,7 @@ def premise_claim(dagger: list[Run], bc: list[Run]) -> Reading:
     test-track off-road events per km (each the mean over the test tracks; :func:`any_of`
     over the two that the runs have, Holm within the pair). Null: both paired differences
     have mean zero (interaction repairs nothing that BC's expert data lack). The stress
-    suite's off-road rate is the stress claim's (before this change, docs/CHANGELOG.md, the
-    premise read it in place of the test tracks')."""
+    suite's off-road rate belongs to the stress claim, not to this one."""
     comparisons, labels = [], []
     for label, value in (("test-track l2", mean_test_l2),
                          ("test-track off-road/km", mean_test("offroad_per_km"))):

@@ -5,9 +5,9 @@ median, over the folder's DAgger runs, of the last iterate pi_N's train-track ev
 row's ``eval_mean_l2``): the level that the learner of the premise, which queries every state
 it visits, ends at, driving alone in the same evaluation (protocol 4: 16 cars x 625 steps). A
 folder without DAgger runs takes the median over its runs, controls left out
-(``names.is_control``: each re-runs a learner with one ingredient changed), the definition of
-protocol 2's former constant (0.3137, the median of its 80 runs). A median over every run of a
-protocol-4 folder would sit among BC's runaways and call half of BC's seeds repaired.
+(``names.is_control``: each re-runs a learner with one ingredient changed). A median over
+every run, BC's included, would sit among BC's runaways and call half of BC's seeds
+repaired.
 
 A run is repaired at iteration i when pi_i's train-track eval l2 is below the target and
 either pi_{i+1}'s is too, or pi_i is the run's selected policy (``best_iteration``, the pi_i

@@ -56,8 +56,8 @@ def regime(runs: dict[str, list[Run]], folder: str) -> str:
     """The regime in words, from the runs' configs (:attr:`Run.config`): their D0
     (noise-injected where ``data.steering_noise`` or ``data.speed_noise`` is set, the paper's
     clean D0 where neither is; "mixed" if the runs differ), their protocol version (one per
-    report, report.read.check_alike) and folder. The preset's name is left out: a record keeps the
-    name it ran under, and ``experiment=paper`` was protocol 2's before it was protocol 4's."""
+    report, report.read.check_alike) and folder. The preset's name is left out: a record keeps
+    the name it ran under, and one preset's name can stand for different protocol versions."""
     configs = [run.config for found in runs.values() for run in found]
     if not configs:
         return f"No runs (`{folder}/`)"
