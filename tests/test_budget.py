@@ -321,7 +321,7 @@ def test_thriftydaggers_score_ranks_novelty_and_risk_alike_within_zero_and_one()
     """The larger of the doubt's rank and the risk's (low Q_risk ranking high) among the solo
     drive: finite, in [0, 1], never lower for more doubt or less Q_risk, and states beyond
     every solo state on either rule rank above all of them and apart (no tie at the top)."""
-    from sdagger_cli.algorithms.thriftydagger import novelty_risk_rank
+    from sdagger_cli.algorithms.thrifty_rules import novelty_risk_rank
 
     doubts, risks = np.linspace(0.0, 0.1, 50), np.linspace(0.2, 1.0, 50)
     grid = [(d, q) for d in (-1.0, 0.0, 0.03, 0.05, 0.1, 5.0, math.inf)

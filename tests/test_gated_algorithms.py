@@ -17,7 +17,8 @@ from sdagger_cli.algorithms.base import Algorithm
 from sdagger_cli.algorithms.hgdagger import unsafe_rule
 from sdagger_cli.algorithms.lazydagger import LazyPlan
 from sdagger_cli.algorithms.rollout import collect
-from sdagger_cli.algorithms.thriftydagger import ThriftyPlan, episode_thresholds
+from sdagger_cli.algorithms.thrifty_rules import episode_thresholds
+from sdagger_cli.algorithms.thriftydagger import ThriftyPlan
 from sdagger_cli.algorithms.types import Decision, Plan, StepView
 from sdagger_cli.config.load import load_config, parse_params
 from sdagger_cli.data.drives import SoloDrive

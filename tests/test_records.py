@@ -607,9 +607,8 @@ def test_a_new_algorithms_rule_and_plan_key_reach_iterations_csv_and_the_report(
 def test_summary_totals_are_the_rows_sums():
     """summary.json's totals come from rows 1..N alone (records.run.round_totals): here three
     rounds with known counts, the second capped, give the sums worked out by hand."""
-    from test_report import make_row
-
     from sdagger_cli.runs.records.run import round_totals
+    from test_report import make_row
 
     rng = np.random.default_rng(0)
     rows = [make_row("safedagger", i, rng, capped=(i == 2), dominant="", queries=10)
