@@ -1,13 +1,15 @@
 """The documents' results against the committed run records, so the two cannot drift apart:
-each generated block (`sdagger report <folder> --doc docs/results.md`, and the README's small
-headline block, `--doc README.md`) is what the report computes from its study's committed
-records now (the final study, and version 1's under `results/v1/`), every committed report
-is what `sdagger report` regenerates from them byte for byte, every number of
-docs/results.md's typed seed-0 tables is version 1's seed-0 record, and the README's
-algorithm table is the registry's."""
+each generated block (`sdagger report <folder> --doc <file>`: docs/results.md for the current
+protocol, docs/archive/*.md for the superseded ones, the README's verdicts and headline blocks)
+is what the report computes from its study's committed records now, every committed report the
+documents cite is what `sdagger report` regenerates from them byte for byte, every number of
+the archived version-1 page's typed seed-0 tables is version 1's seed-0 record, the README's
+algorithm table is the registry's, and every document has a contents list and links that
+resolve."""
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -26,24 +28,37 @@ from sdagger_cli.report.verdicts import verdicts_block
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
-RESULTS_DOC = (ROOT / "docs" / "results.md").read_text()
-ARCHIVE = ROOT / "docs" / "archive" / "version-1.md"
+DOCS = ROOT / "docs"
+RESULTS_DOC = (DOCS / "results.md").read_text()
+"""The current results: protocol 4's study, its variants and the controls."""
+PROTOCOL_2_DOC = (DOCS / "archive" / "protocol-2.md").read_text()
+"""Protocol 2's ten-seed study and its `calibrated` variant, archived, their blocks checked."""
+ARCHIVE = DOCS / "archive" / "version-1.md"
 ARCHIVE_DOC = ARCHIVE.read_text()
-"""Version 1's study, archived (issue 39), its blocks and typed tables still checked."""
+"""Version 1's study, archived, its blocks and typed tables still checked."""
+CURRENT = ("results/v4/paper",)
+"""The current protocol's study, whose results block docs/results.md holds."""
 FINAL = ("results/paper", "results/calibrated/paper")
-# The protocol version each final study was made under (docs/CHANGELOG.md): protocol 3 moved
-# the metrics, so these stay version 2's records until a v3 study replaces them.
+"""Protocol 2's ten-seed study and its variant: every algorithm on one grid of seeds."""
 FINAL_VERSION = {"results/paper": 2, "results/calibrated/paper": 2}
-"""The final study's folders (protocol version 2, issue 26) that hold committed seeds."""
+"""The protocol version each of them was made under (docs/CHANGELOG.md)."""
 V1 = ("results/v1/paper", "results/v1/calibrated/paper")
 """The version-1 study, kept as committed (moved from results/paper and results/calibrated)."""
-STUDIES = (*FINAL, *V1)
-"""On disk, from the project root."""
-DOC_OF = {**{study: RESULTS_DOC for study in FINAL}, **{study: ARCHIVE_DOC for study in V1}}
-MARKER_PREFIX = {**dict.fromkeys(FINAL, "../"), **dict.fromkeys(V1, "../../")}
+STUDIES = (*CURRENT, *FINAL, *V1)
+"""On disk, from the project root: every study with a results block."""
+DOC_OF = {**dict.fromkeys(CURRENT, RESULTS_DOC), **dict.fromkeys(FINAL, PROTOCOL_2_DOC),
+          **dict.fromkeys(V1, ARCHIVE_DOC)}
+DOC_PATH = {id(RESULTS_DOC): "docs/results.md", id(PROTOCOL_2_DOC): "docs/archive/protocol-2.md",
+            id(ARCHIVE_DOC): "docs/archive/version-1.md"}
+MARKER_PREFIX = {**dict.fromkeys(CURRENT, "../"), **dict.fromkeys((*FINAL, *V1), "../../")}
 """How each study's document names it in its markers: from docs/, or from docs/archive/."""
-HEADLINE = FINAL[0] if FINAL else V1[0]
+HEADLINE = CURRENT[0]
 """The study the README's headline block is made from."""
+RESULTS_HEADLINES = ("results/controls/paper_v2",)
+"""The folders whose headline block docs/results.md holds (the ensemble controls)."""
+CITED = ("results/controls/paper_v2", "results/v4/own_drive200/paper",
+         "results/v3/paper")
+"""Folders beyond STUDIES whose committed report tables the documents cite."""
 FIVE = ("selective", "safedagger", "ensembledagger", "dagger", "bc")
 EIGHT = (*FIVE, "hgdagger", "lazydagger", "thriftydagger")
 
@@ -127,17 +142,90 @@ def test_each_results_doc_block_is_what_report_computes_from_the_records(committ
     doc = DOC_OF[folder]
     blocks = readme_blocks(doc)
     assert set(blocks) == {f"{MARKER_PREFIX[s]}{s}" for s in STUDIES if DOC_OF[s] is doc}
-    assert readme_blocks(doc, "headline") == {}
     runs, missing = discover_runs(committed / folder)
     assert not missing, missing
     name = f"{MARKER_PREFIX[folder]}{folder}"
-    where = "docs/results.md" if doc is RESULTS_DOC else "docs/archive/version-1.md"
     assert blocks[name] == results_block(runs, name), (
-        f"stale: run `sdagger report {folder} --doc {where}`")
+        f"stale: run `sdagger report {folder} --tables-only --doc {DOC_PATH[id(doc)]}`")
+
+
+@pytest.mark.parametrize("folder", RESULTS_HEADLINES)
+def test_the_results_doc_headline_blocks_are_what_report_computes(committed, folder):
+    """docs/results.md's small tables (the controls'), and none in the archive pages."""
+    blocks = readme_blocks(RESULTS_DOC, "headline")
+    assert set(blocks) == {f"../{f}" for f in RESULTS_HEADLINES}
+    assert readme_blocks(PROTOCOL_2_DOC, "headline") == readme_blocks(ARCHIVE_DOC, "headline") == {}
+    runs, missing = discover_runs(committed / folder)
+    assert not missing, missing
+    assert blocks[f"../{folder}"] == headline_block(runs, f"../{folder}"), (
+        f"stale: run `sdagger report {folder} --tables-only --doc docs/results.md`")
+
+
+RESULTS_LINES = 500
+"""docs/results.md holds the current results only; the superseded ones are in docs/archive/."""
+PAGES = ("results.md", "archive/protocol-2.md", "archive/protocol-3.md")
+"""The result pages whose contents list names every ``##`` heading."""
+
+
+def _anchor(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def _headings(text: str, level: str = "##") -> list[str]:
+    fence = False
+    found = []
+    for line in text.splitlines():
+        fence ^= line.startswith("```")
+        if not fence and line.startswith(level + " "):
+            found.append(line[len(level) + 1:])
+    return found
+
+
+def test_the_results_page_is_short_and_opens_with_its_contents_and_how_to_read_it():
+    lines = RESULTS_DOC.splitlines()
+    assert len(lines) <= RESULTS_LINES, f"docs/results.md has {len(lines)} lines"
+    headings = _headings(RESULTS_DOC)
+    assert headings[:2] == ["Contents", "How to read the tables"]
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_each_results_page_lists_every_section(page):
+    text = (DOCS / page).read_text()
+    listed = set(re.findall(r"^- \[[^\]]*\]\(#([^)]+)\)", text, flags=re.M))
+    wanted = {_anchor(h) for h in _headings(text) if h != "Contents"}
+    assert wanted <= listed, sorted(wanted - listed)
+
+
+def _markdown_files() -> list[Path]:
+    return [ROOT / "README.md", *sorted(DOCS.glob("*.md")), *sorted(DOCS.glob("archive/*.md"))]
+
+
+@pytest.mark.parametrize("path", _markdown_files(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_relative_link_of_the_documents_resolves(path):
+    """Every link to a file of the repository names one that exists, and every #anchor into a
+    Markdown page names one of its headings, so moving a section cannot leave a link behind."""
+    text = path.read_text()
+    broken = []
+    for target in re.findall(r"\]\(([^)\s]+)\)", text):
+        if re.match(r"[a-z]+:", target):
+            continue
+        file, _, anchor = target.partition("#")
+        where = (path.parent / file).resolve() if file else path
+        if not where.exists():
+            broken.append(target)
+        elif anchor and where.suffix == ".md":
+            page = where.read_text()
+            anchors = {_anchor(h) for level in ("#", "##", "###", "####")
+                       for h in _headings(page, level)}
+            anchors |= set(re.findall(r'<a id="([^"]+)"', page))
+            if anchor not in anchors:
+                broken.append(target)
+    assert not broken, broken
 
 
 README_LINES = 250
-"""A short README (issue 39): what it is, how to run it, the answer; the rest is in docs/."""
+"""A short README: what it is, how to run it, the answer; the rest is in docs/."""
 
 
 def test_the_readme_is_short_and_opens_with_how_to_run_it():
@@ -167,7 +255,7 @@ current protocol) and the noise-injected D0 (protocol 2's ten-seed study)."""
 def test_the_readme_states_both_regimes_verdicts_from_the_records(committed):
     """Each regime's verdicts block is what report.verdicts makes from the committed records
     (which words every claims-table row in its place: tests/test_verdicts.py), and the two
-    blocks are at most ten lines together (issue 40)."""
+    blocks are at most ten lines together."""
     import pandas as pd
 
     from test_verdicts import readings
@@ -223,6 +311,24 @@ def test_the_committed_records_regenerate_the_committed_report(committed, folder
             assert made == kept, f"{folder}/report/{name}{suffix} is stale"
     for name in FIGURES:  # the PNGs are committed (the PDFs are not)
         assert (committed / folder / "report" / name).with_suffix(".png").is_file(), name
+
+
+@pytest.mark.parametrize("folder", CITED)
+def test_every_cited_report_regenerates_from_its_records(committed, folder, tmp_path):
+    """The report tables the documents quote (repair, selection, claims, ...) of the folders
+    beyond the studies above: `sdagger report --tables-only` on the committed records writes
+    every committed table byte for byte, and no other."""
+    fresh = tmp_path / "fresh"
+    shutil.copytree(committed / folder, fresh, ignore=shutil.ignore_patterns("report"))
+    result = write_report(fresh, progress=False, tables_only=True)
+    assert result.complete, result.missing
+    for name in TABLES:
+        for suffix in TABLE_SUFFIXES:
+            made = (fresh / "report" / name).with_suffix(suffix)
+            kept = (committed / folder / "report" / name).with_suffix(suffix)
+            assert made.exists() == kept.exists(), f"{kept}"
+            if kept.exists():
+                assert made.read_bytes() == kept.read_bytes(), f"{folder}/report/{name}{suffix} is stale"
 
 
 @pytest.mark.parametrize("label, algos, occurrence", [
@@ -299,3 +405,44 @@ def test_the_committed_study_regenerates_its_table_from_its_spec(committed, name
     assert f"skipped {len(jobs)} finished job(s)" in out  # nothing ran
     assert table.read_bytes() == kept, f"results/{name}/study.md is stale"
     assert (table.parent / "study.png").is_file()
+
+
+SESSION_WORDS = re.compile(
+    r"\b(this|last|next|earlier|previous) session\b|(?<![/`])\btoday\b(?![/_=`])", re.IGNORECASE)
+"""Words that date a document to the day it was written; the records' own setting names
+(`today`, `results/regime/today*`, protocol 2's noise-injected D0) are names, not dates."""
+
+
+def _tracked(*patterns: str) -> list[Path]:
+    try:
+        listed = subprocess.run(["git", "ls-files", "-z", *patterns], cwd=ROOT, check=True,
+                                capture_output=True, text=True).stdout.split("\0")
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("no git checkout")
+    return [ROOT / p for p in listed if p and not p.startswith("results/")]
+
+
+def test_no_file_names_an_issue_of_the_tracker():
+    """The tracker is not part of the repository: no "issue N" in its text, CHANGELOG too."""
+    named = [f"{p.relative_to(ROOT)}:{i}" for p in _tracked("*.md", "*.py", "*.yaml")
+             for i, line in enumerate(p.read_text().splitlines(), 1)
+             if re.search(r"issue #?[0-9]", line, re.IGNORECASE)]
+    assert not named, named
+
+
+def test_the_documents_name_no_commit_and_no_session_but_in_the_changelog():
+    """A document states what holds now: the commits a figure was measured at are in
+    docs/CHANGELOG.md (Measurements), and no page says "this session" or "today"."""
+    pages = [p for p in _tracked("*.md") if p.name != "CHANGELOG.md"]
+    tokens = {(p, t) for p in pages for t in re.findall(r"\b[0-9a-f]{7,40}\b", p.read_text())
+              if re.search("[a-f]", t)}
+    found = subprocess.run(["git", "cat-file", "--batch-check"], cwd=ROOT, check=True, text=True,
+                           capture_output=True,
+                           input="".join(f"{t}\n" for _, t in tokens)).stdout.splitlines()
+    commits = {line.split()[0] for line in found if line.split()[1:2] == ["commit"]}
+    hashes = sorted(f"{p.relative_to(ROOT)}: {t}" for p, t in tokens
+                    if any(c.startswith(t) for c in commits))
+    assert not hashes, hashes
+    dated = [f"{p.relative_to(ROOT)}:{i}" for p in pages
+             for i, line in enumerate(p.read_text().splitlines(), 1) if SESSION_WORDS.search(line)]
+    assert not dated, dated
