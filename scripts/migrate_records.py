@@ -1,8 +1,8 @@
-"""Correct the committed records' config.yaml to what ran (issue 21), idempotently.
+"""Correct the committed records' config.yaml to what ran, idempotently.
 
     .venv/bin/python scripts/migrate_records.py [--check]
 
-Before issue 21 every run recorded ``seed: 0`` (``Config.seed`` was never set from the run's
+Before that correction every run recorded ``seed: 0`` (``Config.seed`` was never set from the run's
 seed) and ``train.threads: null`` (torch's default for ``run``, cpus / workers for a
 ``compare`` job). The committed records were all made by ``compare --workers 2`` on a 2-core
 machine, so they ran at 1 thread. In every git-tracked ``seed_<N>/config.yaml`` of the

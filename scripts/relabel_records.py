@@ -7,7 +7,7 @@ code computes exactly what they hold.
 ``experiment=paper_v2`` computes what protocol 2 computed (docs/CHANGELOG.md, versions 3 and
 4: a smoke run at both commits, key for key), but its runs record this code's version, and
 the report never mixes versions in one folder. So a new run under ``paper_v2`` (the ensemble
-controls BC x5 and DAgger x5, issue 38) can sit beside version 2's records of the other
+controls BC x5 and DAgger x5) can sit beside version 2's records of the other
 algorithms only when those are relabelled. For each run ``SRC/<algo>/seed_<N>/`` this checks
 that its config.yaml, read as the report reads it (config.load.recorded_config), equals key
 for key what ``sdagger run --algo <algo> --seed N experiment=PRESET`` resolves to with this

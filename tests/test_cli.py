@@ -156,7 +156,7 @@ def within_rounding(ratio: float, ratio_step: float, top: float, bottom: float,
 
 def test_the_descriptions_name_no_fixed_set_of_algorithms():
     """pyproject's description names every registered algorithm; the CLI's help names none
-    but defers to `sdagger algos`, the registry's list (issue 24: both named four)."""
+    but defers to `sdagger algos`, the registry's list (both once named four)."""
     import tomllib
 
     from sdagger_cli.algorithms import titles

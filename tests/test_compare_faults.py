@@ -1,4 +1,4 @@
-"""Faults in `compare` stay inside one job (issue 21, class 6): a local job's process killed
+"""Faults in `compare` stay inside one job (fault class 6): a local job's process killed
 by SIGKILL fails that job alone, and the same compare resumes it; SIGTERM or SIGINT to compare
 stops every job's process and exits with 128 + the signal, naming it in one line.
 

@@ -1,5 +1,5 @@
 """The unsafe detector trained where it is used: ``algo.detector=own_drive`` (algorithms.detector,
-issue 23; a named variant). A smoke run's bookkeeping (each drive charged to
+a named variant). A smoke run's bookkeeping (each drive charged to
 the round it gates, pi_N not driving, front-camera labels, the summary's totals), the class head
 learning the learner's own error and nothing else changing, resume after a failed commit,
 ``holdout`` one override away, Selective SafeDAgger's weakness coefficients on the drives

@@ -501,7 +501,7 @@ def test_compare_plans_seed_by_seed_the_costliest_algorithm_first(tmp_path):
 
 def test_train_threads_pins_the_thread_count_of_run_and_compare(tmp_path, monkeypatch):
     """train.threads: the same torch thread count (so the same bits) for `run` and for every
-    `compare` job, by default 1 whatever the machine's cores and --workers (issue 21)."""
+    `compare` job, by default 1 whatever the machine's cores and --workers."""
     import sdagger_cli.runs.loop as experiment
     from sdagger_cli.runs.grid import plan
 

@@ -1,4 +1,4 @@
-"""The hostile-value corpus (issue 21, classes 1, 3, 4 and 5): every config field and every
+"""The hostile-value corpus (classes 1, 3, 4 and 5): every config field and every
 numeric CLI option given 0, a negative, NaN, infinity, a huge integer, a wrong type, a bool
 for a number, a list for a scalar, a derived shape that cannot work (an ROI outside the
 frame, a kernel larger than the ROI, a device the machine lacks), a duplicate list entry, an

@@ -1,4 +1,4 @@
-"""Learning core: dataset, network, training, checkpoints, evaluation, BC (issue 3)."""
+"""Learning core: dataset, network, training, checkpoints, evaluation, BC."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 23, item 1: an observable label, as two named variants one override away.
+"""An observable label, as two named variants one override away.
 
 a. ``model.wheel_angle_input``: the previous executed steering command beside the speed
    profile, from the env through Samples and the network to every act, recorded in checkpoints.

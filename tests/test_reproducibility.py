@@ -1,4 +1,4 @@
-"""A seed reproduces, and its record says what ran (issue 21, classes 5 and 7): config.yaml
+"""A seed reproduces, and its record says what ran (fault classes 5 and 7): config.yaml
 holds the true seed, the thread count and the protocol version; the keys that the command line
 sets are refused as overrides; --resume and compare compare all three; `sdagger run` and
 `sdagger compare` give the same numbers for one seed; the committed records' migration
@@ -226,7 +226,7 @@ def _summary(path: Path) -> dict:
 
 
 def test_run_and_compare_give_the_same_numbers_for_one_seed(smoke_grid, tmp_path):
-    """`sdagger run` (before issue 21: torch's default threads, the machine's cores) from its
+    """`sdagger run` (before the records were corrected: torch's default threads, the machine's cores) from its
     own shared start, in a fresh process, and the smoke grid's `compare` job (2 workers, cpus /
     workers threads): the same metrics to the bit, the same config.yaml."""
     assert smoke_grid["compare"].returncode == 0, smoke_grid["compare"].stderr

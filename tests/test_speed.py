@@ -1,4 +1,4 @@
-"""Issue 22's means: train.precision (bf16 autocast, fp32 master weights), an ensemble's members
+"""The speed means: train.precision (bf16 autocast, fp32 master weights), an ensemble's members
 trained side by side (learning.members) and the bench's figures."""
 
 from __future__ import annotations

@@ -7,4 +7,4 @@ v_min: 3.0          # floor on the speed command, so a sharp turn never asks to 
 # Our addition: the smallest feedback that keeps the car on the road (README, "The expert").
 k_lateral: 0.02     # rad of steering per metre of lateral offset
 k_heading: 0.25     # rad of steering per rad of heading error
-heading_feedback: course  # the heading k_heading corrects: course (direction of travel, holds the slip) or body (named variant, issue 23)
+heading_feedback: course  # the heading k_heading corrects: course (direction of travel, holds the slip) or body (named variant)

@@ -6,4 +6,4 @@ visual_fc: [64, 32]     # visual encoder FCs; the last feeds the steering output
 lstm_hidden: 16         # LSTM over the past speed profile
 speed_fc: [16]          # FCs after the LSTM
 head_fc: 32             # hidden width of the speed and class heads on [visual, speed] features
-wheel_angle_input: false  # named variant (issue 23): the previous executed steering command beside the speed profile
+wheel_angle_input: false  # named variant: the previous executed steering command beside the speed profile
