@@ -26,7 +26,7 @@ loss alone on the same relabelled drives (:func:`train_dedicated_detector`). pi_
 copy's class probabilities gate it (learning.policy.GatedPolicy, saved as ``detector.pt``
 beside pi_i). Zhang and Cho's safety network reads the primary policy's features, as the
 default shared head (``shared_head``) does; on pi_0's own drives the dedicated copy ranks
-better once it has a few hundred labels (docs/results.md).
+better once it has a few hundred labels (docs/archive/protocol-2.md).
 
 pi_N, which no round follows, does not drive: its head is retrained on the drives of
 pi_0..pi_{N-1}, so N rounds spend N x T labels in all. The drives are kept in the run's

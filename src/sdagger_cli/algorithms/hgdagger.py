@@ -15,7 +15,7 @@ course reaches the edge it is heading for. It takes over when
 and hands back once the margin is at least ``algo.handback_margin_m`` (2.5 m: within 1 m of
 the centreline) and the course does not reach the edge within the horizon. The row counts
 ``takeovers_margin``, ``takeovers_heading`` and ``handbacks``. These margins leave the expert's
-own driving (0.04-0.07 m mean offset) well inside; docs/results.md has a
+own driving (0.04-0.07 m mean offset) well inside; docs/archive/protocol-2.md has a
 sensitivity run over the two take-over thresholds.
 
 Reference: ryanhoque/thriftydagger runs HG-DAgger as ``thrifty(..., num_nets=1,

@@ -293,9 +293,11 @@ def write_report(
             result.written += _save_table(built, stem)
         else:
             result.written += save_figure(built, stem)
+    cost_file = out / "cost.md"
     if cost:
-        atomic_write_text(out / "cost.md", cost_text)
-        result.written.append(out / "cost.md")
+        atomic_write_text(cost_file, cost_text)
+    if cost_file.exists():  # written now, or kept from an earlier --cost: the index lists it
+        result.written.append(cost_file)
     index = out / "index.md"
     atomic_write_text(index, _index(result))
     result.written.append(index)

@@ -13,7 +13,7 @@ DAgger is lower, DAgger - BC in test-track off-road events per km, and the l2's 
 each (labels.scaled_parts: the failure BC's copying makes). The verdict is the premise claim's
 rule (report.claims.any_of over the l2 and the off-road rate, Holm within the pair): it reads
 one cell alone. Choosing the best of several cells on the same seeds is exploratory; the
-chosen setting is confirmed on seeds of its own (docs/results.md).
+chosen setting is confirmed on seeds of its own (docs/archive/protocol-3.md).
 """
 
 from __future__ import annotations

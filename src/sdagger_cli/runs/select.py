@@ -2,7 +2,7 @@
 
 Algorithm 1 returns "the best pi_i over the validation set". With the paper's clean D0 that set
 is 1000 expert states, where a policy that copies its last speed command is exactly right, so it
-cannot see what interaction repairs (docs/results.md, protocol 3). The rules:
+cannot see what interaction repairs (docs/archive/protocol-3.md). The rules:
 
 - ``validation``: the lowest val_mean_l2 (the paper's; protocol 2 and before, the only rule);
 - ``closed_loop``: the lowest eval_mean_l2, pi_i driving alone on the *train* track from its own
