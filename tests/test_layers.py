@@ -187,3 +187,62 @@ def test_no_module_is_longer_than_the_rule_allows():
     too_long = {m: n for m, n in lengths.items()
                 if n > MAX_MODULE_LINES}
     assert not too_long, f"modules over {MAX_MODULE_LINES} lines: {too_long}"
+
+
+LOOP = PACKAGE / "runs" / "loop.py"
+MAX_LOOP_PARAMETERS = 5
+"""The most parameters (less ``self``) a function of the loop's module takes: what a function
+needs beyond that lives on the run (runs.loop.Run)."""
+MAX_ALGORITHM_1_LINES = 40
+"""Algorithm 1 (Run.aggregate) reads in one screen beside the paper's."""
+
+
+def _functions(tree: ast.AST):
+    return [node for node in ast.walk(tree)
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef)]
+
+
+def test_the_loop_passes_no_positional_plumbing():
+    """Every function of runs/loop.py takes at most 5 parameters besides ``self``."""
+    too_many = []
+    for node in _functions(ast.parse(LOOP.read_text())):
+        args = node.args
+        names = [a.arg for a in (*args.posonlyargs, *args.args, *args.kwonlyargs)]
+        names += [a.arg for a in (args.vararg, args.kwarg) if a is not None]
+        names = [name for name in names if name not in ("self", "cls")]
+        if len(names) > MAX_LOOP_PARAMETERS:
+            too_many.append(f"{node.name}({', '.join(names)})")
+    assert not too_many, too_many
+
+
+def test_algorithm_1_is_one_short_method_of_the_run():
+    """Run.aggregate is Algorithm 1, at most 40 lines, docstring included."""
+    tree = ast.parse(LOOP.read_text())
+    run = next(node for node in tree.body if isinstance(node, ast.ClassDef)
+               and node.name == "Run")
+    aggregate = next(node for node in run.body if isinstance(node, ast.FunctionDef)
+                     and node.name == "aggregate")
+    assert aggregate.end_lineno - aggregate.lineno + 1 <= MAX_ALGORITHM_1_LINES
+
+
+def test_the_loop_names_no_algorithm_and_no_variant():
+    """runs/loop.py holds no code of one algorithm or one variant: no registered algorithm's
+    name, no value of loop.protocol, algo.detector or algo.weakness_on appears in it (they
+    live behind the Algorithm hooks)."""
+    from sdagger_cli.algorithms import available
+    from sdagger_cli.config.schema import PROTOCOLS
+
+    words = set(available()) | set(PROTOCOLS) | {"own_drive", "OwnDrive", "detector_data",
+                                                "thrifty", "selective", "ensemble"}
+    words -= {"paper"}  # the paper is the whole protocol, and its docstrings cite it
+    text = LOOP.read_text()
+    found = sorted(word for word in words
+                   if any(token == word or token.startswith(word + "_")
+                          for token in _tokens(text)))
+    assert not found, found
+
+
+def _tokens(text: str) -> list[str]:
+    import re
+
+    return re.findall(r"[A-Za-z_][A-Za-z0-9_]*", text)
