@@ -1,11 +1,14 @@
 """iterations.csv's row (runs.records): :class:`IterationRow` and its columns; the rules
 within a row and between the rows of one run are runs.records.row_rules.
 
-Besides its fixed columns, a row keeps what an algorithm declares, namespaced, so that a new
-algorithm's record needs no change here (:attr:`IterationRow.extra`): each take-over rule
-``r`` of ``Algorithm.rules`` in ``takeovers_r``, and each key ``k`` of its ``Plan.log()`` that
-is no fixed column in ``plan_k``. Such a column holds integers, finite numbers or one-line
-text (a logged bool is written, and read back, as 0 or 1)."""
+What an algorithm declares reaches its row one way (:func:`algorithm_columns`,
+:meth:`IterationRow.place`), so that a new algorithm's record needs no change here: each key
+``k`` of its ``Plan.log()``, each take-over rule ``r`` of ``Algorithm.rules`` as
+``takeovers_r``, its hand-backs and its round's own columns. A name that is a fixed column
+(``beta``, ``threshold``, ``takeovers_margin``, ...) fills it in the header's fixed place;
+any other is kept, namespaced (``plan_k``, ``takeovers_r``, ``budget_*``), in
+:attr:`IterationRow.extra`, after the fixed columns. Such a column holds integers, finite
+numbers or one-line text (a logged bool is written, and read back, as 0 or 1)."""
 
 from __future__ import annotations
 
@@ -177,16 +180,8 @@ class IterationRow:
             dataset_size=dataset_size,
             wall_s=wall_s,
             fit_loss=fit_loss,
-            dominant=info.get("dominant", ""),
-            allowable=info.get("allowable", ""),
-            beta=info.get("beta"),
-            threshold=info.get("threshold"),
-            handback_threshold=info.get("handback_threshold"),
-            risk_threshold=info.get("risk_threshold"),
-            risk_failures=info.get("risk_failures"),
-            extra={f"{PLAN_PREFIX}{key}": value for key, value in info.items()
-                   if key not in PLAN_COLUMNS},
         )
+        row.place(algorithm_columns(info, stats))
         if stats is None:
             row.queries_by_class = dict.fromkeys(CLASS_NAMES, 0)
             row.queries_true = dict.fromkeys(CLASS_NAMES, 0)
@@ -202,15 +197,17 @@ class IterationRow:
         row.capped = stats.capped
         row.query_unsafe_share = stats.query_unsafe_share
         row.steps_per_query = stats.steps_per_query
-        for rule, count in stats.takeovers_by_rule.items():
-            column = f"{TAKEOVER_PREFIX}{rule}"
-            if column in COLUMN_KINDS:
-                setattr(row, column, count)
-            else:
-                row.extra[column] = count
-        row.handbacks = stats.handbacks
-        row.extra.update(stats.columns)
         return row.rounded()
+
+    def place(self, declared: dict[str, Any]) -> None:
+        """An algorithm's declared columns (:func:`algorithm_columns`) into this row: one that
+        is a fixed column fills it, in the header's fixed place; any other is kept in
+        :attr:`extra`."""
+        for column, value in declared.items():
+            if column in COLUMN_KINDS:
+                setattr(self, column, value)
+            else:
+                self.extra[column] = value
 
     def rounded(self) -> IterationRow:
         """The row as the CSV holds it: numbers rounded to their columns' digits, so a row
@@ -270,6 +267,22 @@ class IterationRow:
         """The expert labels of this round's budget T: its queries and its own-drive labels
         (``detector_labels``; absent from a file of before the column: 0)."""
         return self.queries + (self.detector_labels or 0)
+
+
+def algorithm_columns(info: dict[str, Any], stats) -> dict[str, Any]:
+    """What an algorithm declares for its row, by column name: the one way its own figures
+    reach iterations.csv (module docstring). Its plan's log (a key ``k`` in column ``k`` when
+    it is one of :data:`PLAN_COLUMNS`, else ``plan_k``); and, for a round (``stats``, None for
+    row 0), each take-over rule's count (``takeovers_r``), its hand-backs and the round's own
+    columns (CollectStats.columns: a budget-matched gate's ``budget_*``)."""
+    declared = {key if key in PLAN_COLUMNS else f"{PLAN_PREFIX}{key}": value
+                for key, value in info.items()}
+    if stats is not None:
+        declared |= {f"{TAKEOVER_PREFIX}{rule}": count
+                     for rule, count in stats.takeovers_by_rule.items()}
+        declared["handbacks"] = stats.handbacks
+        declared |= stats.columns
+    return declared
 
 
 def columns(rows: Iterable[IterationRow] = ()) -> list[str]:
