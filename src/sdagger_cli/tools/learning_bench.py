@@ -200,8 +200,8 @@ def check_learning(config: Config, seed: int | None = None) -> dict:
     return {
         "train_s": round(result.wall_s, 1),
         "lap": lap,
-        "trained": trained_eval,
-        "untrained": untrained_eval,
+        "trained": trained_eval.to_dict(),  # the bench's JSON: every figure by name
+        "untrained": untrained_eval.to_dict(),
         "trained_mean_l2": trained_eval.mean_l2,
         "untrained_mean_l2": untrained_eval.mean_l2,
         "full_lap": lap["full_lap"],
