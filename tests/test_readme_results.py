@@ -328,7 +328,8 @@ def test_every_cited_report_regenerates_from_its_records(committed, folder, tmp_
             kept = (committed / folder / "report" / name).with_suffix(suffix)
             assert made.exists() == kept.exists(), f"{kept}"
             if kept.exists():
-                assert made.read_bytes() == kept.read_bytes(), f"{folder}/report/{name}{suffix} is stale"
+                stale = f"{folder}/report/{name}{suffix} is stale"
+                assert made.read_bytes() == kept.read_bytes(), stale
 
 
 @pytest.mark.parametrize("label, algos, occurrence", [

@@ -226,9 +226,10 @@ def _summary(path: Path) -> dict:
 
 
 def test_run_and_compare_give_the_same_numbers_for_one_seed(smoke_grid, tmp_path):
-    """`sdagger run` (before the records were corrected: torch's default threads, the machine's cores) from its
-    own shared start, in a fresh process, and the smoke grid's `compare` job (2 workers, cpus /
-    workers threads): the same metrics to the bit, the same config.yaml."""
+    """`sdagger run` (before the records were corrected: torch's default threads, the
+    machine's cores) from its own shared start, in a fresh process, and the smoke grid's
+    `compare` job (2 workers, cpus / workers threads): the same metrics to the bit, the same
+    config.yaml."""
     assert smoke_grid["compare"].returncode == 0, smoke_grid["compare"].stderr
     ran = cli("run", "--algo", "dagger", "--results", str(tmp_path / "run"), *SMOKE)
     assert ran.returncode == 0, ran.stderr
