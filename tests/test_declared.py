@@ -188,3 +188,23 @@ def test_the_committed_paper_threshold_claim_reads_untestable():
     assert len(paper) == 4
     assert all(v.startswith("untestable: ") and "of their budget" in v
                for v in paper["verdict"])
+
+
+def test_a_declared_row_names_the_share_of_labels_the_fill_supplied(tmp_path):
+    """A budget-matched round's fill spends labels no gate chose (report.testable): where a
+    side's fills supplied more than 5% of its labels the declared row says how much, for each
+    side; below that it says nothing."""
+    runs = declared_runs(tmp_path, 3, gap=0.1)
+    for k, found in enumerate(runs["selective"]):
+        for row in found.rows[1:]:
+            row.extra["budget_filled"] = 96 if k else 32  # 30% and 10% of T
+    data = claims_table(runs).data
+    measure = data[data["claim"] == "Selective below SafeDAgger"].iloc[0]["measure"]
+    assert measure.endswith("; the fill supplied 23% of Selective SafeDAgger's labels and 0% "
+                            "of SafeDAgger's labels")  # (2 x 96 + 32) / (3 x 320) = 23%
+    for found in runs["selective"]:
+        for row in found.rows[1:]:
+            row.extra["budget_filled"] = 16  # 5%: not named
+    data = claims_table(runs).data
+    measure = data[data["claim"] == "Selective below SafeDAgger"].iloc[0]["measure"]
+    assert measure.endswith("(pre-registered primary)")

@@ -333,7 +333,8 @@ def claim_rows(runs: dict[str, list[Run]]) -> list[tuple[str, str, Reading]]:
     plan = preregistration_of(runs)
     if plan is None:
         return rows
-    declared = [(claim.words, declared_measure(claim), as_reading(declared_reading(claim, runs)))
+    declared = [(claim.words, declared_measure(claim, runs),
+                 as_reading(declared_reading(claim, runs)))
                 for claim in plan.claims]
     return [(claim, measure, held_to(reading, plan)) for claim, measure, reading in
             declared + [(claim, f"{measure} (secondary)", reading)

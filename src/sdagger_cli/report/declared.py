@@ -30,7 +30,7 @@ from sdagger_cli.report.names import display_name
 from sdagger_cli.report.paired import selected_mean
 from sdagger_cli.report.read import Run
 from sdagger_cli.report.readings import Reading, single
-from sdagger_cli.report.testable import untestable
+from sdagger_cli.report.testable import fill_note, untestable
 from sdagger_cli.runs.records.preregistration import (
     METRICS,
     PREREGISTRATION,
@@ -40,10 +40,12 @@ from sdagger_cli.runs.records.preregistration import (
 )
 
 
-def declared_measure(claim: DeclaredClaim) -> str:
-    """A declared claim's "measured" words in the claims table."""
+def declared_measure(claim: DeclaredClaim, runs: dict[str, list[Run]]) -> str:
+    """A declared claim's "measured" words in the claims table, with the share of each side's
+    labels a budget-matched fill supplied where it is large (report.testable.fill_note)."""
+    sides = [(algo, runs.get(algo, [])) for algo in (claim.first, claim.second)]
     return (f"{display_name(claim.first)} - {display_name(claim.second)} {claim.metric}, "
-            f"paired, pi_i by {claim.select} (pre-registered primary)")
+            f"paired, pi_i by {claim.select} (pre-registered primary){fill_note(sides)}")
 
 
 

@@ -11,6 +11,11 @@ comparison is untestable, not inconclusive, when:
 
 "inconclusive at n seeds" would say a test was made and did not decide; the claims table
 reads "untestable: <the reason>" instead (report.claims).
+
+Under ``loop.protocol=budget`` a round's last labels may come from the fill, which queries
+every state once no more car-steps remain than labels (algorithms.budget): those labels are
+spent, but no gate chose them. A comparison stays testable, and its row names the share the
+fill supplied to each side that had more than :data:`FILL_NOTE` (:func:`fill_note`).
 """
 
 from __future__ import annotations
@@ -24,6 +29,8 @@ from sdagger_cli.report.read import Run
 
 BUDGET_FLOOR = 0.9
 """The share of its budget a side must spend for its comparison to be testable."""
+FILL_NOTE = 0.05
+"""The share of a side's labels the fill supplied above which the claims row names it."""
 METRIC_COLUMNS = ("queries", "detector_labels", "rollout_steps", "dataset_size",
                   "val_mean_l2", "eval_mean_l2", "eval_offroad_per_km", "eval_distance_m")
 """The row columns two runs must share, row for row, to be the same run (with the test-track
@@ -41,6 +48,27 @@ def budget_share(runs: Sequence[Run]) -> float:
         budget += loop["iterations"] * loop["queries_per_iteration"]
         spent += sum(row.spent for row in run.rows if row.iteration)
     return spent / budget if budget else math.nan
+
+
+def fill_share(runs: Sequence[Run]) -> float:
+    """The share of the labels ``runs`` spent in rounds 1..N that a budget-matched round's fill
+    supplied (the rows' ``budget_filled``); 0 where no row records a fill."""
+    spent = filled = 0
+    for run in runs:
+        for row in run.rows[1:]:
+            spent += row.spent
+            filled += row.extra.get("budget_filled") or 0
+    return filled / spent if spent else 0.0
+
+
+def fill_note(sides: Sequence[tuple[str, Sequence[Run]]]) -> str:
+    """"; the fill supplied 28% of A's labels and 1% of B's" for the sides whose fill share
+    exceeds :data:`FILL_NOTE` (every side named then), or "" (module docstring)."""
+    shares = [(algo, fill_share(runs)) for algo, runs in sides]
+    if all(share <= FILL_NOTE for _, share in shares):
+        return ""
+    return "; the fill supplied " + " and ".join(
+        f"{share:.0%} of {display_name(algo)}'s labels" for algo, share in shares)
 
 
 def identical(first: Run, second: Run) -> bool:
