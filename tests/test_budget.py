@@ -342,3 +342,36 @@ def test_thriftydaggers_score_ranks_novelty_and_risk_alike_within_zero_and_one()
     assert novelty_risk_rank(5.0, None, doubts, None)[1] == "novelty"  # no Q_risk yet
     tied = np.array([0.0, 0.0, 0.0, 1.0])  # a solo drive with ties ranks them at their mid-rank
     assert novelty_risk_rank(0.0, None, tied, None)[0] == pytest.approx(3 / 8)
+
+
+def test_without_the_tail_fill_no_state_is_forced():
+    """``loop.budget_fill=top``: the gate queries only by score, even at the horizon's end (the
+    rollout labels the rest after the drive); equal scores are then never queried."""
+    flat = BudgetGate(10, 100, tail_fill=False)
+    assert sum(offer_all(flat, np.zeros(100))) == 0 and flat.filled == 0
+    rising = BudgetGate(10, 100, tail_fill=False)
+    assert sum(offer_all(rising, np.arange(100.0))) == 10 and rising.filled == 0
+    flat.filled_by(10)
+    assert flat.filled == 10 and flat.remaining_budget == 0
+
+
+@pytest.mark.parametrize("algo", ["safedagger", "selective", "random", "oracle"])
+def test_the_top_fill_labels_the_highest_scoring_passed_states_after_the_drive(env, algo):
+    """Under ``budget_fill=top`` a round still spends exactly T within the horizon; what the
+    gate did not query by the horizon's end is labelled after the drive, and counted as fills,
+    and the expert calls that scored a state it then labelled are no longer calls."""
+    algorithm = make(algo, "loop.protocol=budget", "loop.budget_fill=top")
+    plan = (algorithm.begin_iteration(1, {"per_class": {
+        name: {"weakness": 0.0, "mean_l2": 2.0} for name in CLASS_NAMES}}, None)
+        if algo == "selective" else Plan())
+    budget, horizon = 12, round_horizon(12, algorithm.config.loop.query_rate)
+    samples, stats = collect(algorithm, plan, env, WobblingLearner(env),
+                             Expert(env.track, algorithm.config.expert), budget,
+                             np.random.default_rng(0), 10_000)
+    assert stats.queries == budget == len(samples) and not stats.capped
+    filled = stats.columns["budget_filled"]
+    assert stats.steps == horizon if filled else stats.steps <= horizon
+    if algo == "safedagger":  # P(unsafe) is 0.1 everywhere: the gate never fires on a tie,
+        assert filled == budget and stats.handovers == 0  # so the fill labels all T after it
+    if algo == "oracle":  # asked at every state: each is a label or a call, never both
+        assert stats.expert_calls == stats.steps - stats.queries

@@ -271,12 +271,12 @@ def test_every_numeric_field_declares_a_range():
     import dataclasses
 
     from sdagger_cli.algorithms import available, get_algorithm
-    from sdagger_cli.config import schema, world
+    from sdagger_cli.config import loop, schema, world
 
-    classes = [c for module in (schema, world) for c in vars(module).values()
+    classes = [c for module in (schema, loop, world) for c in vars(module).values()
                if isinstance(c, type) and dataclasses.is_dataclass(c)
                and c.__module__ == module.__name__]
-    assert {schema.Config, schema.LoopConfig, world.CameraConfig} <= set(classes)
+    assert {schema.Config, loop.LoopConfig, world.CameraConfig} <= set(classes)
     classes += [get_algorithm(name).Params for name in available()]
     missing = [f"{cls.__name__}.{item.name}" for cls in classes
                for item in dataclasses.fields(cls)

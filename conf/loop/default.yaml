@@ -11,7 +11,8 @@ warm_start: true             # retrain pi_i from pi_{i-1} for retrain_epochs ins
 retrain_epochs: 3            # warm-started epochs over D_i per iteration (pi_0 gets train.epochs)
 max_rollout_steps: 32000     # per iteration, car-steps of all cars: a guard (10x what calibrated needs); an iteration ending on it is logged as capped
 rollout_cars: 4              # cars driving side by side in the aggregation rollouts (one batched inference per step)
-protocol: paper              # paper: each algorithm's fixed hand-over rule (P(unsafe) > 0.5, ...); calibrated: our variant (README)
-query_rate: 0.1              # calibrated only: the threshold is set so this share of pi_i's own states would be queried
+protocol: paper              # paper: each algorithm's fixed hand-over rule (P(unsafe) > 0.5, ...); calibrated, budget, budget_pool: our variants (docs/protocol.md)
+budget_fill: tail            # budget: tail (every state once no more car-steps remain than labels) or top (the round's highest-scoring unqueried states, labelled after the drive)
+query_rate: 0.1              # calibrated: the share of pi_i's own states its threshold would query; budget, budget_pool: T over a round's car-steps
 calibration_steps: 1000      # calibrated only: car-steps pi_i drives alone before an iteration, to set the threshold
 query_cameras: [front]       # a query labels one state: one front-camera sample

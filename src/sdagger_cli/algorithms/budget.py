@@ -16,7 +16,11 @@ oracle gate), and this module's one mechanism turns any score into T queries a r
   budget over the remaining car-steps of the round's horizon H = ceil(T /
   ``loop.query_rate``) (config.schema.round_horizon). A state is queried when its score
   exceeds it. Once no more car-steps remain than labels, every state is queried: a *fill*,
-  counted in the row's ``budget_filled``. So the round spends T within H car-steps.
+  counted in the row's ``budget_filled``. So the round spends T within H car-steps. Under
+  ``loop.budget_fill=top`` (our variant) no state is forced: the round drives all H car-steps,
+  and after the drive the highest-scoring of its states that were not queried are labelled to
+  complete T, as ``budget_pool`` labels its states (the expert never drove them; they count
+  in ``budget_filled``), so that the gate's score chooses every label.
   An algorithm whose expert, once in control, drives until its own hand-back rule
   (:attr:`Algorithm.budget_interventions`: HG-, Lazy- and ThriftyDAgger) has every state of
   the intervention labelled and counted against T (:meth:`BudgetGate.take`), as its reference
@@ -59,7 +63,10 @@ class BudgetGate:
     state's score in the order the rollout decides them, it answers whether to query it;
     :meth:`take` each car-step of an intervention in progress instead."""
 
-    def __init__(self, budget: int, horizon: int):
+    def __init__(self, budget: int, horizon: int, tail_fill: bool = True):
+        self.tail_fill = tail_fill
+        """``loop.budget_fill=tail``: query every state once no more car-steps remain than
+        labels; False (``top``): never, the rollout fills after the drive (:meth:`filled_by`)."""
         self.remaining_budget = budget
         self.remaining_steps = horizon
         self.seen: list[float] = []
@@ -79,7 +86,7 @@ class BudgetGate:
         bisect.insort(self.seen, score)
         if self.remaining_budget <= 0:
             query = False
-        elif self.remaining_steps <= self.remaining_budget:
+        elif self.tail_fill and self.remaining_steps <= self.remaining_budget:
             query = True
             self.filled += 1
         else:
@@ -90,11 +97,18 @@ class BudgetGate:
         self.started += query
         return query
 
+    def filled_by(self, count: int) -> None:
+        """``top``: ``count`` labels the rollout chose after the drive, counted as fills."""
+        self.filled += count
+        self.remaining_budget -= count
+
     def rate(self) -> float:
         """The share of offered states to query now (module docstring): r = B / (L (S - B)
         + B), L the labels per started intervention so far; B / S while L is 1."""
         per_start = (self.started + self.forced) / self.started if self.started else 1.0
         spare = self.remaining_steps - self.remaining_budget
+        if spare <= 0:  # only without the tail fill: every state is wanted, and still too few
+            return 1.0
         return self.remaining_budget / (per_start * spare + self.remaining_budget)
 
     def take(self) -> bool:

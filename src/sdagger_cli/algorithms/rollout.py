@@ -34,8 +34,15 @@ def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Ex
     config = algorithm.config
     if algorithm.budget_matched and config.loop.protocol == "budget_pool":
         return _collect_pool(algorithm, plan, env, learner, expert, budget, rng)
-    gate = (BudgetGate(budget, round_horizon(budget, config.loop.query_rate))
+    horizon = round_horizon(budget, config.loop.query_rate)
+    top_fill = algorithm.budget_matched and config.loop.budget_fill == "top"
+    gate = (BudgetGate(budget, horizon, tail_fill=not top_fill)
             if algorithm.budget_matched else None)
+    if top_fill:
+        max_steps = min(max_steps, horizon)
+    passed: list[tuple[float, tuple, bool]] = []
+    """``top``: each offered state not queried, (its score, what _label_kept needs, whether
+    the expert was consulted to score it)."""
     fleet = Fleet.on_track(env.track, config, config.loop.rollout_cars, rng, first=env)
     stats = _new_stats(algorithm)
     parts: list[Samples] = []
@@ -59,8 +66,11 @@ def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Ex
             elif in_control[k] and algorithm.budget_interventions:
                 decision = algorithm.budget_decision(step, plan, gate.take())
             else:
-                decision = algorithm.budget_decision(
-                    step, plan, gate.offer(algorithm.gate_score(step, plan)))
+                score = algorithm.gate_score(step, plan)
+                decision = algorithm.budget_decision(step, plan, gate.offer(score))
+                if top_fill and not decision.query:
+                    passed.append((float(score), (frames[k], speeds[k], car.state, step.action),
+                                   step.expert_consulted))
             if decision.query:
                 expert_action = step.expert_action()
                 parts.append(record_state(car, expert_action, config,
@@ -92,10 +102,25 @@ def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Ex
                 stats.offroad_events += 1
                 previous_driver[k] = None
                 in_control[k] = False
+    if top_fill and stats.queries < budget:
+        _fill_top(passed, budget - stats.queries, parts, expert, config, stats, gate)
     stats.capped = stats.queries < budget
     if gate is not None:
         stats.columns = {"budget_filled": gate.filled, "budget_threshold": gate.threshold}
     return _samples(parts, config), stats
+
+
+def _fill_top(passed: list[tuple[float, tuple, bool]], missing: int, parts: list[Samples],
+              expert: Expert, config: Config, stats: CollectStats, gate: BudgetGate) -> None:
+    """``loop.budget_fill=top``: after the drive, the ``missing`` highest-scoring states the
+    gate passed over are labelled (the earlier first among equal scores, as the pool ranks),
+    counted as fills; an expert call made to score one of them becomes its label."""
+    chosen = pool_choice([score for score, _, _ in passed], missing)
+    for index in chosen:
+        _, kept, consulted = passed[index]
+        parts.append(_label_kept(*kept, expert, config, stats))
+        stats.expert_calls -= consulted
+    gate.filled_by(len(chosen))
 
 
 def _collect_pool(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Expert,

@@ -193,10 +193,12 @@ def flat_config(tree: dict, where: str = "the config") -> dict:
 
 KEYS_ADDED_WITH_DEFAULT = {"train.precision": "fp32", "expert.heading_feedback": "course",
                            "model.wheel_angle_input": False, "train.last_batch": "keep",
-                           "loop.select": "validation", "train.device_name": None}
+                           "loop.select": "validation", "train.device_name": None,
+                           "loop.budget_fill": "tail"}
 """Keys added after records were made, with the value every older record ran: a config.yaml
 without the key is that value (the observable-label variants, fp32 the only precision; before
-protocol 3, a kept last partial batch and selection on the validation set; the CPU, no GPU)."""
+protocol 3, a kept last partial batch and selection on the validation set; the CPU, no GPU;
+the tail fill of a budget-matched round)."""
 
 UNRESOLVED_DEVICE_RAN_ON = "cpu"
 """What a ``train.device: auto`` of a record made before runs recorded their device means: the
