@@ -40,9 +40,9 @@ def collect(algorithm: Algorithm, plan: Plan, env: TrackEnv, learner, expert: Ex
             if algorithm.budget_matched else None)
     if top_fill:
         max_steps = min(max_steps, horizon)
+    # top: each offered state not queried, as (its score, what _label_kept needs, whether the
+    # expert was consulted to score it)
     passed: list[tuple[float, tuple, bool]] = []
-    """``top``: each offered state not queried, (its score, what _label_kept needs, whether
-    the expert was consulted to score it)."""
     fleet = Fleet.on_track(env.track, config, config.loop.rollout_cars, rng, first=env)
     stats = _new_stats(algorithm)
     parts: list[Samples] = []

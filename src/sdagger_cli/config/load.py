@@ -252,26 +252,23 @@ def config_differences(before: dict, after: dict, ignore: tuple[str, ...] = ()) 
                   if k not in ignore and before.get(k, _ABSENT) != after.get(k, _ABSENT))
 
 
+def saved_config(saved: Path) -> dict[str, Any]:
+    """A saved config.yaml as :func:`recorded_config` reads it (flat, dotted keys); empty when
+    there is no file."""
+    import yaml
+
+    if not saved.exists():
+        return {}
+    return recorded_config(yaml.safe_load(saved.read_text()) or {})
+
+
 def changed_keys(config: Config, saved: Path, ignore: tuple[str, ...] = ()) -> list[str]:
     """The dotted keys in which ``config`` differs from the saved config.yaml (none when there
     is no file), less :data:`RUN_ONLY_KEYS` and ``ignore``, sorted."""
-    import yaml
-
     if not saved.exists():
         return []
-    before = recorded_config(yaml.safe_load(saved.read_text()) or {})
-    return config_differences(before, recorded_config(config.to_dict()),
+    return config_differences(saved_config(saved), recorded_config(config.to_dict()),
                               ignore=RUN_ONLY_KEYS + ignore)
-
-
-def saved_value(saved: Path, key: str) -> Any:
-    """The value of the dotted ``key`` in a saved config.yaml (as :func:`recorded_config`
-    reads it), or None when the file or the key is absent."""
-    import yaml
-
-    if not saved.exists():
-        return None
-    return recorded_config(yaml.safe_load(saved.read_text()) or {}).get(key)
 
 
 def check_same_config(config: Config, saved: Path,
@@ -284,9 +281,7 @@ def check_same_config(config: Config, saved: Path,
     knows the run does not read (runs.grid.plan)."""
     changed = changed_keys(config, saved, ignore)
     if changed:
-        import yaml
-
-        before = recorded_config(yaml.safe_load(saved.read_text()) or {})
+        before = saved_config(saved)
         now = recorded_config(config.to_dict())
         key = changed[0].rstrip(".")
         raise UserInputError(

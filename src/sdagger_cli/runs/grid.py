@@ -64,12 +64,12 @@ def unread_keys(algorithm, run: RunDir) -> tuple[str, ...]:
     stand beside budget-matched gates in one folder without being run again; an unfinished one
     resumes only under its own config (runs.loop)."""
     from sdagger_cli.algorithms.budget import BUDGET_PROTOCOLS
-    from sdagger_cli.config.load import saved_value
+    from sdagger_cli.config.load import saved_config
 
     alike = ("paper", *BUDGET_PROTOCOLS)
     if (not run.finished or algorithm.has_gate_score()
             or algorithm.config.loop.protocol not in alike
-            or saved_value(run.config, "loop.protocol") not in alike):
+            or saved_config(run.config).get("loop.protocol") not in alike):
         return ()
     return ("loop.protocol",)
 
